@@ -402,7 +402,10 @@ mod tests {
     #[test]
     fn negative_beam_count_is_named() {
         let src = paper_with(|v| {
-            v["sensors"][0]["lidar"]["sub_rays_horizontal"] = toml::Value::Integer(-3);
+            v["sensors"][0]["lidar"]
+                .as_table_mut()
+                .unwrap()
+                .insert("sub_rays_horizontal".into(), toml::Value::Integer(-3));
         });
         let err = Scenario::from_toml_str(&src, "x.toml").unwrap_err().to_string();
         assert!(err.contains("sub_rays_horizontal"), "{err}");
@@ -411,7 +414,10 @@ mod tests {
     #[test]
     fn zero_beam_count_is_named() {
         let src = paper_with(|v| {
-            v["sensors"][0]["lidar"]["sub_rays_vertical"] = toml::Value::Integer(0);
+            v["sensors"][0]["lidar"]
+                .as_table_mut()
+                .unwrap()
+                .insert("sub_rays_vertical".into(), toml::Value::Integer(0));
         });
         let err = Scenario::from_toml_str(&src, "x.toml").unwrap_err().to_string();
         assert!(err.contains("sensors[0].lidar.sub_rays_vertical"), "{err}");
