@@ -98,6 +98,24 @@ pub struct SensorSpec {
     /// Model parameters when `kind = "camera"`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub camera: Option<CameraModel>,
+    /// What the operator knows before calibrating (design drawings, the lens marking). This, never the
+    /// true pose above, is what the solver is given.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub nominal: Option<NominalSpec>,
+}
+
+/// Nominal (design) values of a sensor. Omitted fields default to: translation = the true translation (the
+/// paper assumes translations are measured), rotation = `[0, 0, yaw rounded to 5°]`, focal length = the
+/// true focal length rounded to 0.5 mm.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct NominalSpec {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub translation_m: Option<[f64; 3]>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rotation_deg: Option<[f64; 3]>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub focal_mm: Option<f64>,
 }
 
 impl SensorSpec {
@@ -110,6 +128,28 @@ impl SensorSpec {
 
     pub fn vehicle_from_sensor(&self) -> RigidTransform {
         self.pose().to_transform()
+    }
+
+    /// The nominal pose handed to the solver (see [`NominalSpec`]).
+    pub fn nominal_pose(&self) -> PoseDeg {
+        let n = self.nominal.clone().unwrap_or_default();
+        PoseDeg {
+            translation_m: n.translation_m.unwrap_or(self.translation_m),
+            rotation_deg: n
+                .rotation_deg
+                .unwrap_or([0.0, 0.0, (self.rotation_deg[2] / 5.0).round() * 5.0]),
+        }
+    }
+
+    /// The nominal focal length (the lens marking), for cameras.
+    pub fn nominal_focal_mm(&self) -> Option<f64> {
+        let cam = self.camera.as_ref()?;
+        Some(
+            self.nominal
+                .as_ref()
+                .and_then(|n| n.focal_mm)
+                .unwrap_or((cam.focal_mm * 2.0).round() / 2.0),
+        )
     }
 }
 
