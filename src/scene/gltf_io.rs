@@ -1,1 +1,488 @@
-//! (in progress)
+//! Reading and writing scenes as binary glTF (GLB).
+//!
+//! glTF is y-up; rigcal's vehicle frame is z-up (DIN 70000). Every GLB rigcal writes has one root node,
+//! `vehicle_frame`, whose matrix is [`GLTF_FROM_VEHICLE`] (a −90° turn about x); the coordinates of every node
+//! below it are in the vehicle frame. [`read_glb`] applies the inverse to whatever it reads, so a standard
+//! y-up model loads upright. rigcal-specific data rides in glTF `extras`:
+//! * material: `{"nir_reflectivity": 0.85}` — Lambertian reflectivity at 905 nm (default
+//!   [`DEFAULT_NIR_REFLECTIVITY`] when absent);
+//! * node: `{"rigcal_target_id": 2, "rigcal_target_kind": "v_corner"}` — ground-truth labels.
+
+use std::borrow::Cow;
+
+use glam::{DMat3, DMat4, DVec3};
+use serde_json::{json, Value};
+use thiserror::Error;
+
+use super::{Material, Primitive, Scene, SceneObject, Texture};
+use crate::geometry::RigidTransform;
+use crate::scenario::TargetKind;
+
+/// NIR reflectivity given to a material that does not carry one.
+pub const DEFAULT_NIR_REFLECTIVITY: f32 = 0.3;
+
+/// `point_in_gltf = GLTF_FROM_VEHICLE * point_in_vehicle`: (x, y, z) ↦ (x, z, −y).
+pub const GLTF_FROM_VEHICLE: DMat3 = DMat3::from_cols(
+    DVec3::new(1.0, 0.0, 0.0),
+    DVec3::new(0.0, 0.0, -1.0),
+    DVec3::new(0.0, 1.0, 0.0),
+);
+
+#[derive(Debug, Error)]
+pub enum GltfError {
+    #[error("{origin}: not a readable glTF/GLB file: {source}")]
+    Parse {
+        origin: String,
+        #[source]
+        source: gltf::Error,
+    },
+    #[error("{origin}: {message}")]
+    Unsupported { origin: String, message: String },
+    #[error("cannot encode the scene as GLB: {0}")]
+    Encode(String),
+}
+
+/// Accumulates the binary chunk with 4-byte aligned buffer views.
+#[derive(Default)]
+struct BinBuilder {
+    bin: Vec<u8>,
+    views: Vec<Value>,
+    accessors: Vec<Value>,
+}
+
+impl BinBuilder {
+    fn view(&mut self, bytes: &[u8], target: Option<u32>) -> usize {
+        while self.bin.len() % 4 != 0 {
+            self.bin.push(0);
+        }
+        let mut v = json!({"buffer": 0, "byteOffset": self.bin.len(), "byteLength": bytes.len()});
+        if let Some(t) = target {
+            v["target"] = json!(t);
+        }
+        self.bin.extend_from_slice(bytes);
+        self.views.push(v);
+        self.views.len() - 1
+    }
+
+    fn floats<const N: usize>(
+        &mut self,
+        data: &[[f32; N]],
+        kind: &str,
+        with_bounds: bool,
+    ) -> usize {
+        let bytes: Vec<u8> = data
+            .iter()
+            .flatten()
+            .flat_map(|f| f.to_le_bytes())
+            .collect();
+        let view = self.view(&bytes, Some(34962));
+        let mut acc =
+            json!({"bufferView": view, "componentType": 5126, "count": data.len(), "type": kind});
+        if with_bounds && !data.is_empty() {
+            let mut lo = [f32::INFINITY; N];
+            let mut hi = [f32::NEG_INFINITY; N];
+            for v in data {
+                for i in 0..N {
+                    lo[i] = lo[i].min(v[i]);
+                    hi[i] = hi[i].max(v[i]);
+                }
+            }
+            acc["min"] = json!(lo.to_vec());
+            acc["max"] = json!(hi.to_vec());
+        }
+        self.accessors.push(acc);
+        self.accessors.len() - 1
+    }
+
+    fn indices(&mut self, data: &[u32]) -> usize {
+        let bytes: Vec<u8> = data.iter().flat_map(|i| i.to_le_bytes()).collect();
+        let view = self.view(&bytes, Some(34963));
+        self.accessors
+            .push(json!({"bufferView": view, "componentType": 5125, "count": data.len(), "type": "SCALAR"}));
+        self.accessors.len() - 1
+    }
+}
+
+fn round6(v: f64) -> f64 {
+    // Keeps the JSON stable and short; 1 µm / 1e-6 rad is far below anything rigcal measures.
+    (v * 1e9).round() / 1e9
+}
+
+/// Encodes a scene as GLB. The output depends only on the scene (byte-identical for equal scenes).
+pub fn write_glb(scene: &Scene) -> Result<Vec<u8>, GltfError> {
+    let mut bin = BinBuilder::default();
+    let mut images = Vec::new();
+    for tex in &scene.textures {
+        let img = image::RgbaImage::from_raw(tex.width, tex.height, tex.rgba8.clone()).ok_or_else(
+            || GltfError::Encode(format!("texture {} has the wrong byte count", tex.name)),
+        )?;
+        let mut png = Vec::new();
+        img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+            .map_err(|e| GltfError::Encode(e.to_string()))?;
+        let view = bin.view(&png, None);
+        images.push(json!({"bufferView": view, "mimeType": "image/png", "name": tex.name}));
+    }
+    let textures: Vec<Value> = (0..scene.textures.len())
+        .map(|i| json!({"source": i, "sampler": 0}))
+        .collect();
+    let materials: Vec<Value> = scene
+        .materials
+        .iter()
+        .map(|m| {
+            let mut pbr = json!({
+                "baseColorFactor": m.base_color,
+                "metallicFactor": m.metallic,
+                "roughnessFactor": m.roughness,
+            });
+            if let Some(t) = m.base_color_texture {
+                pbr["baseColorTexture"] = json!({"index": t});
+            }
+            json!({
+                "name": m.name,
+                "pbrMetallicRoughness": pbr,
+                "doubleSided": m.double_sided,
+                "extras": {"nir_reflectivity": m.nir_reflectivity},
+            })
+        })
+        .collect();
+    let mut meshes = Vec::new();
+    let mut nodes = vec![Value::Null];
+    for obj in &scene.objects {
+        let mut prims = Vec::new();
+        for p in &obj.primitives {
+            let mut attrs = json!({"POSITION": bin.floats(&p.positions, "VEC3", true)});
+            if !p.normals.is_empty() {
+                attrs["NORMAL"] = json!(bin.floats(&p.normals, "VEC3", false));
+            }
+            if !p.uvs.is_empty() {
+                attrs["TEXCOORD_0"] = json!(bin.floats(&p.uvs, "VEC2", false));
+            }
+            let idx = bin.indices(&p.indices);
+            prims.push(
+                json!({"attributes": attrs, "indices": idx, "material": p.material, "mode": 4}),
+            );
+        }
+        meshes.push(json!({"name": obj.name, "primitives": prims}));
+        let mut node = json!({
+            "name": obj.name,
+            "mesh": meshes.len() - 1,
+            "matrix": obj.vehicle_from_object.to_cols_array_4x4().map(round6).to_vec(),
+        });
+        if obj.target_id != 0 {
+            node["extras"] = json!({
+                "rigcal_target_id": obj.target_id,
+                "rigcal_target_kind": obj.target_kind.map(TargetKind::as_str),
+            });
+        }
+        nodes.push(node);
+    }
+    let root_matrix = RigidTransform::new(GLTF_FROM_VEHICLE, DVec3::ZERO).to_cols_array_4x4();
+    nodes[0] = json!({
+        "name": "vehicle_frame",
+        "matrix": root_matrix.to_vec(),
+        "children": (1..nodes.len()).collect::<Vec<_>>(),
+    });
+    while bin.bin.len() % 4 != 0 {
+        bin.bin.push(0);
+    }
+    let mut doc = json!({
+        "asset": {"version": "2.0", "generator": concat!("rigcal ", env!("CARGO_PKG_VERSION"))},
+        "scene": 0,
+        "scenes": [{"nodes": [0]}],
+        "nodes": nodes,
+        "meshes": meshes,
+        "materials": materials,
+        "buffers": [{"byteLength": bin.bin.len()}],
+        "bufferViews": bin.views,
+        "accessors": bin.accessors,
+    });
+    if !images.is_empty() {
+        doc["images"] = json!(images);
+        doc["textures"] = json!(textures);
+        // Nearest-free: linear filtering with mipmaps, repeat wrapping (the glTF defaults, spelled out).
+        doc["samplers"] =
+            json!([{"magFilter": 9729, "minFilter": 9987, "wrapS": 10497, "wrapT": 10497}]);
+    }
+    let mut json_bytes = serde_json::to_vec(&doc).map_err(|e| GltfError::Encode(e.to_string()))?;
+    while json_bytes.len() % 4 != 0 {
+        json_bytes.push(b' ');
+    }
+    let glb = gltf::binary::Glb {
+        header: gltf::binary::Header {
+            magic: *b"glTF",
+            version: 2,
+            length: (12 + 8 + json_bytes.len() + 8 + bin.bin.len()) as u32,
+        },
+        json: Cow::Owned(json_bytes),
+        bin: Some(Cow::Owned(bin.bin)),
+    };
+    glb.to_vec().map_err(|e| GltfError::Encode(e.to_string()))
+}
+
+fn extras_json(e: &gltf::json::Extras) -> Option<Value> {
+    e.as_ref()
+        .and_then(|raw| serde_json::from_str(raw.get()).ok())
+}
+
+/// Decodes a glTF/GLB document (embedded buffers and images only) into a [`Scene`] in the vehicle frame.
+/// `origin` names the source in errors.
+pub fn read_glb(bytes: &[u8], origin: &str) -> Result<Scene, GltfError> {
+    let (doc, buffers, images) = gltf::import_slice(bytes).map_err(|source| GltfError::Parse {
+        origin: origin.to_string(),
+        source,
+    })?;
+    let mut scene = Scene::default();
+    for img in &images {
+        use gltf::image::Format;
+        let px = (img.width * img.height) as usize;
+        let rgba8 = match img.format {
+            Format::R8G8B8A8 => img.pixels.clone(),
+            Format::R8G8B8 => img
+                .pixels
+                .chunks_exact(3)
+                .flat_map(|c| [c[0], c[1], c[2], 255])
+                .collect(),
+            Format::R8 => img.pixels.iter().flat_map(|&g| [g, g, g, 255]).collect(),
+            Format::R8G8 => img
+                .pixels
+                .chunks_exact(2)
+                .flat_map(|c| [c[0], c[0], c[0], c[1]])
+                .collect(),
+            other => {
+                return Err(GltfError::Unsupported {
+                    origin: origin.to_string(),
+                    message: format!("texture format {other:?} is not supported (use 8-bit PNG)"),
+                })
+            }
+        };
+        debug_assert_eq!(rgba8.len(), px * 4);
+        scene.textures.push(Texture {
+            name: String::new(),
+            width: img.width,
+            height: img.height,
+            rgba8,
+        });
+    }
+    for img in doc.images() {
+        if let Some(tex) = scene.textures.get_mut(img.index()) {
+            tex.name = img.name().unwrap_or("").to_string();
+        }
+    }
+    // Texture index in glTF is a `textures[]` entry; map it to its image.
+    let tex_to_image: Vec<usize> = doc.textures().map(|t| t.source().index()).collect();
+    for m in doc.materials() {
+        let pbr = m.pbr_metallic_roughness();
+        let nir = extras_json(m.extras())
+            .and_then(|v| v.get("nir_reflectivity").and_then(Value::as_f64))
+            .map(|v| v as f32)
+            .unwrap_or(DEFAULT_NIR_REFLECTIVITY);
+        scene.materials.push(Material {
+            name: m.name().unwrap_or("").to_string(),
+            base_color: pbr.base_color_factor(),
+            metallic: pbr.metallic_factor(),
+            roughness: pbr.roughness_factor(),
+            base_color_texture: pbr
+                .base_color_texture()
+                .and_then(|t| tex_to_image.get(t.texture().index()).copied()),
+            nir_reflectivity: nir,
+            double_sided: m.double_sided(),
+        });
+    }
+    let default_material = scene.materials.len();
+    let mut needs_default = false;
+    let vehicle_from_gltf = DMat4::from_mat3(GLTF_FROM_VEHICLE.transpose());
+    let Some(gscene) = doc.default_scene().or_else(|| doc.scenes().next()) else {
+        return Ok(scene);
+    };
+    let mut stack: Vec<(gltf::Node, DMat4)> =
+        gscene.nodes().map(|n| (n, vehicle_from_gltf)).collect();
+    while let Some((node, parent)) = stack.pop() {
+        let local = glam::Mat4::from_cols_array_2d(&node.transform().matrix()).as_dmat4();
+        let world = parent * local;
+        for child in node.children() {
+            stack.push((child, world));
+        }
+        let Some(mesh) = node.mesh() else { continue };
+        let (pose, bake) = rigid_or_bake(&world);
+        let mut primitives = Vec::new();
+        for prim in mesh.primitives() {
+            if prim.mode() != gltf::mesh::Mode::Triangles {
+                continue;
+            }
+            let reader = prim.reader(|b| buffers.get(b.index()).map(|d| &d.0[..]));
+            let Some(positions) = reader.read_positions() else {
+                continue;
+            };
+            let mut positions: Vec<[f32; 3]> = positions.collect();
+            let mut normals: Vec<[f32; 3]> = reader
+                .read_normals()
+                .map(|n| n.collect())
+                .unwrap_or_default();
+            let uvs: Vec<[f32; 2]> = reader
+                .read_tex_coords(0)
+                .map(|t| t.into_f32().collect())
+                .unwrap_or_default();
+            let indices: Vec<u32> = match reader.read_indices() {
+                Some(i) => i.into_u32().collect(),
+                None => (0..positions.len() as u32).collect(),
+            };
+            if indices.iter().any(|&i| i as usize >= positions.len()) {
+                return Err(GltfError::Unsupported {
+                    origin: origin.to_string(),
+                    message: format!(
+                        "mesh {:?} has an index out of range",
+                        mesh.name().unwrap_or("")
+                    ),
+                });
+            }
+            if let Some(m) = bake {
+                let nm = DMat3::from_mat4(m).inverse().transpose();
+                for p in &mut positions {
+                    *p = m
+                        .transform_point3(DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64))
+                        .as_vec3()
+                        .to_array();
+                }
+                for n in &mut normals {
+                    *n = (nm * DVec3::new(n[0] as f64, n[1] as f64, n[2] as f64))
+                        .normalize_or_zero()
+                        .as_vec3()
+                        .to_array();
+                }
+            }
+            let material = match prim.material().index() {
+                Some(i) => i,
+                None => {
+                    needs_default = true;
+                    default_material
+                }
+            };
+            primitives.push(Primitive {
+                positions,
+                normals,
+                uvs,
+                indices,
+                material,
+            });
+        }
+        let extras = extras_json(node.extras());
+        let target_id = extras
+            .as_ref()
+            .and_then(|v| v.get("rigcal_target_id").and_then(Value::as_u64))
+            .unwrap_or(0) as u32;
+        let target_kind = extras
+            .as_ref()
+            .and_then(|v| v.get("rigcal_target_kind").cloned())
+            .and_then(|k| serde_json::from_value::<TargetKind>(k).ok());
+        scene.objects.push(SceneObject {
+            name: node.name().or(mesh.name()).unwrap_or("").to_string(),
+            target_id,
+            target_kind,
+            vehicle_from_object: pose,
+            primitives,
+        });
+    }
+    // Nodes were visited depth-first from a stack; restore document order for a stable scene.
+    scene.objects.reverse();
+    if needs_default {
+        scene.materials.push(Material {
+            name: "default".into(),
+            base_color: [0.8, 0.8, 0.8, 1.0],
+            metallic: 0.0,
+            roughness: 0.5,
+            base_color_texture: None,
+            nir_reflectivity: DEFAULT_NIR_REFLECTIVITY,
+            double_sided: false,
+        });
+    }
+    Ok(scene)
+}
+
+/// Splits a node's world matrix into a rigid pose (if it is one) or a matrix to bake into the vertices.
+fn rigid_or_bake(m: &DMat4) -> (RigidTransform, Option<DMat4>) {
+    let r = DMat3::from_mat4(*m);
+    let rtr = r.transpose() * r;
+    let rigid = rtr.abs_diff_eq(DMat3::IDENTITY, 1e-5)
+        && r.determinant() > 0.0
+        && m.row(3).abs_diff_eq(glam::DVec4::W, 1e-9);
+    if rigid {
+        (RigidTransform::new(r, m.w_axis.truncate()), None)
+    } else {
+        (RigidTransform::IDENTITY, Some(*m))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::models;
+
+    fn sample_scene() -> Scene {
+        let dims = crate::scenario::LoadedScenario::load("paper")
+            .unwrap()
+            .scenario;
+        let mut s = Scene::default();
+        s.append(
+            models::ground(&dims.ground),
+            RigidTransform::IDENTITY,
+            0,
+            None,
+        );
+        s.append(
+            models::v_corner_target(&dims.targets.v_corner),
+            RigidTransform::from_rpy(DVec3::new(10.0, -0.8, 0.0), 0.0, 0.0, 3.1),
+            2,
+            Some(TargetKind::VCorner),
+        );
+        s.append(
+            models::builtin_clutter("boxcar").unwrap(),
+            RigidTransform::from_rpy(DVec3::new(20.0, -9.0, 0.0), 0.0, 0.0, 1.2),
+            0,
+            None,
+        );
+        s
+    }
+
+    #[test]
+    fn glb_round_trip_keeps_geometry_materials_and_labels() {
+        let s = sample_scene();
+        let bytes = write_glb(&s).unwrap();
+        let back = read_glb(&bytes, "test.glb").unwrap();
+        assert_eq!(back.objects.len(), s.objects.len());
+        assert_eq!(back.materials.len(), s.materials.len());
+        assert_eq!(back.textures, s.textures);
+        for (a, b) in s.materials.iter().zip(&back.materials) {
+            assert_eq!(a.nir_reflectivity, b.nir_reflectivity);
+            assert_eq!(a.base_color_texture, b.base_color_texture);
+        }
+        let (ta, tb) = (s.world_triangles(), back.world_triangles());
+        assert_eq!(ta.len(), tb.len());
+        for (a, b) in ta.iter().zip(&tb) {
+            assert_eq!(a.target_id, b.target_id);
+            for k in 0..3 {
+                assert!(
+                    (a.vertices[k] - b.vertices[k]).length() < 1e-5,
+                    "{a:?} vs {b:?}"
+                );
+            }
+        }
+        assert_eq!(back.objects[1].target_kind, Some(TargetKind::VCorner));
+    }
+
+    #[test]
+    fn glb_is_deterministic_and_y_up() {
+        let s = sample_scene();
+        assert_eq!(write_glb(&s).unwrap(), write_glb(&s).unwrap());
+        // The root node turns the vehicle frame's z (up) into glTF's y (up).
+        assert!((GLTF_FROM_VEHICLE * DVec3::Z).abs_diff_eq(DVec3::Y, 1e-15));
+        assert!((GLTF_FROM_VEHICLE.determinant() - 1.0).abs() < 1e-15);
+    }
+
+    #[test]
+    fn garbage_is_an_error_naming_the_source() {
+        let err = read_glb(b"not a glb", "clutter/x.glb")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("clutter/x.glb"), "{err}");
+    }
+}
