@@ -16,6 +16,7 @@
 //!
 //! `solve` reads only what a real rig records and never imports the simulator (`scene`, `sensors`).
 
+pub mod dataset;
 pub mod geometry;
 pub mod scenario;
 pub mod scene;
