@@ -20,3 +20,4 @@ pub mod dataset;
 pub mod geometry;
 pub mod scenario;
 pub mod scene;
+pub mod seeds;

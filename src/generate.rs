@@ -1,0 +1,391 @@
+//! `rigcal generate`: scenario → scenes → sensor data → a dataset on disk (docs/dataset.md).
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use glam::DVec3;
+use rand::{Rng, SeedableRng};
+use thiserror::Error;
+
+use crate::dataset::{
+    self, pcd::PcdPoint, CaptureFrame, CaptureLog, CaptureTarget, DatasetError, FrameLabels, GroundTruthRig, Manifest,
+    NominalRig, SensorRecord, TargetLabel,
+};
+use crate::geometry::{PoseDeg, RigidTransform};
+use crate::scenario::{LoadedScenario, Scenario, SensorSpec, TargetKind};
+use crate::scene::build::{PlacedTarget, SceneBuilder, SceneError};
+use crate::scene::{gltf_io, models};
+use crate::seeds::{self, stream};
+use crate::sensors::lidar::{self, LidarReturn, SceneTracer};
+
+/// Stated accuracy of the capture log's target positions, metres (the operator's tape and eye).
+pub const CAPTURE_LOG_TOLERANCE_M: f64 = 0.5;
+/// The capture log's positions are the truth plus a uniform error of at most this much per axis, metres.
+const CAPTURE_LOG_ERROR_M: f64 = 0.3;
+
+#[derive(Debug, Error)]
+pub enum GenerateError {
+    #[error(transparent)]
+    Scene(#[from] SceneError),
+    #[error(transparent)]
+    Dataset(#[from] DatasetError),
+    #[error("{path}: {message}")]
+    Output { path: PathBuf, message: String },
+    #[error("frame {frame}: {message}")]
+    Frame { frame: usize, message: String },
+}
+
+#[derive(Debug, Clone)]
+pub struct GenerateOptions {
+    pub seed: u64,
+    /// No noise, one ray per beam, no quantisation, no dropouts.
+    pub ideal: bool,
+    /// Replace an existing dataset at the output path.
+    pub overwrite: bool,
+    /// Draw a progress bar on stderr.
+    pub progress: bool,
+}
+
+impl Default for GenerateOptions {
+    fn default() -> Self {
+        Self {
+            seed: 0,
+            ideal: false,
+            overwrite: false,
+            progress: false,
+        }
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct GenerateSummary {
+    pub out: PathBuf,
+    pub frames: usize,
+    /// Total returns per lidar.
+    pub lidar_returns: BTreeMap<String, usize>,
+}
+
+/// Generates a dataset into `out`. Every input is checked (and every model loaded) before anything is
+/// written; on error nothing that this call wrote is left behind.
+pub fn generate(loaded: &LoadedScenario, out: &Path, opts: &GenerateOptions) -> Result<GenerateSummary, GenerateError> {
+    let builder = SceneBuilder::new(loaded)?;
+    let prepared = prepare_output(out, opts.overwrite)?;
+    let result = generate_into(loaded, &builder, out, opts);
+    if result.is_err() {
+        prepared.cleanup(out);
+    }
+    result
+}
+
+/// What `prepare_output` created, so a failed run can remove exactly that.
+struct Prepared {
+    created_dir: bool,
+}
+
+impl Prepared {
+    fn cleanup(&self, out: &Path) {
+        if self.created_dir {
+            let _ = std::fs::remove_dir_all(out);
+        } else {
+            let _ = std::fs::remove_dir_all(out.join(dataset::FRAMES_DIR));
+            for f in [dataset::MANIFEST_FILE, dataset::CAPTURE_LOG_FILE] {
+                let _ = std::fs::remove_file(out.join(f));
+            }
+        }
+    }
+}
+
+fn prepare_output(out: &Path, overwrite: bool) -> Result<Prepared, GenerateError> {
+    let err = |message: String| GenerateError::Output {
+        path: out.to_path_buf(),
+        message,
+    };
+    let io = |e: std::io::Error| err(e.to_string());
+    if out.exists() {
+        if !out.is_dir() {
+            return Err(err("exists and is not a directory".into()));
+        }
+        let has_dataset = out.join(dataset::MANIFEST_FILE).exists() || out.join(dataset::FRAMES_DIR).exists();
+        if has_dataset && !overwrite {
+            return Err(err("already holds a dataset (pass --overwrite to replace it)".into()));
+        }
+        if has_dataset {
+            let frames = out.join(dataset::FRAMES_DIR);
+            if frames.exists() {
+                std::fs::remove_dir_all(&frames).map_err(io)?;
+            }
+            for f in [dataset::MANIFEST_FILE, dataset::CAPTURE_LOG_FILE] {
+                let p = out.join(f);
+                if p.exists() {
+                    std::fs::remove_file(p).map_err(io)?;
+                }
+            }
+        }
+        std::fs::create_dir_all(out.join(dataset::FRAMES_DIR)).map_err(io)?;
+        Ok(Prepared { created_dir: false })
+    } else {
+        std::fs::create_dir_all(out.join(dataset::FRAMES_DIR)).map_err(io)?;
+        Ok(Prepared { created_dir: true })
+    }
+}
+
+/// The sensor model actually simulated (idealised with `--ideal`).
+fn effective_lidar(spec: &SensorSpec, ideal: bool) -> Option<crate::scenario::LidarModel> {
+    spec.lidar.as_ref().map(|m| if ideal { m.idealised() } else { m.clone() })
+}
+
+fn sensor_record(spec: &SensorSpec, pose: PoseDeg, ideal: bool, nominal: bool) -> SensorRecord {
+    let mut camera = spec.camera.clone();
+    if nominal {
+        if let (Some(cam), Some(f)) = (camera.as_mut(), spec.nominal_focal_mm()) {
+            cam.focal_mm = f;
+        }
+    }
+    SensorRecord {
+        name: spec.name.clone(),
+        kind: spec.kind,
+        translation_m: pose.translation_m,
+        rotation_deg: pose.rotation_deg,
+        lidar: effective_lidar(spec, ideal),
+        camera,
+    }
+}
+
+/// The manifest of a dataset generated from `scenario` (frames counted by the caller).
+pub fn manifest_for(scenario: &Scenario, opts: &GenerateOptions) -> Manifest {
+    Manifest {
+        format: dataset::FORMAT_NAME.into(),
+        format_version: dataset::FORMAT_VERSION,
+        rigcal_version: env!("CARGO_PKG_VERSION").into(),
+        seed: Some(opts.seed),
+        ideal: opts.ideal,
+        frame_count: scenario.frames.len(),
+        scenario: Some(scenario.clone()),
+        nominal: NominalRig {
+            sensors: scenario
+                .sensors
+                .iter()
+                .map(|s| sensor_record(s, s.nominal_pose(), opts.ideal, true))
+                .collect(),
+            targets: scenario.targets.clone(),
+            ground_height_m: scenario.ground.height_m,
+        },
+        ground_truth: Some(GroundTruthRig {
+            sensors: scenario
+                .sensors
+                .iter()
+                .map(|s| sensor_record(s, s.pose(), opts.ideal, false))
+                .collect(),
+        }),
+    }
+}
+
+fn generate_into(
+    loaded: &LoadedScenario,
+    builder: &SceneBuilder,
+    out: &Path,
+    opts: &GenerateOptions,
+) -> Result<GenerateSummary, GenerateError> {
+    let scenario = &loaded.scenario;
+    let n = builder.frame_count();
+    let bar = if opts.progress {
+        let b = indicatif::ProgressBar::new(n as u64);
+        b.set_style(
+            indicatif::ProgressStyle::with_template("{prefix:>10} [{bar:40}] {pos}/{len} frames {elapsed}<{eta} {msg}")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+                .progress_chars("=> "),
+        );
+        b.set_prefix("generate");
+        b
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    let mut totals: BTreeMap<String, usize> = BTreeMap::new();
+    let mut capture = Vec::with_capacity(n);
+    for frame in 0..n {
+        let stats = write_frame(loaded, builder, out, frame, opts)?;
+        for (k, v) in stats {
+            *totals.entry(k).or_default() += v;
+        }
+        capture.push(capture_frame(builder, frame, opts.seed)?);
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    let log = CaptureLog {
+        position_tolerance_m: CAPTURE_LOG_TOLERANCE_M,
+        frames: capture,
+    };
+    dataset::write_atomic(&out.join(dataset::CAPTURE_LOG_FILE), &dataset::to_json_bytes(&log))?;
+    let manifest = manifest_for(scenario, opts);
+    dataset::write_atomic(&out.join(dataset::MANIFEST_FILE), &dataset::to_json_bytes(&manifest))?;
+    Ok(GenerateSummary {
+        out: out.to_path_buf(),
+        frames: n,
+        lidar_returns: totals,
+    })
+}
+
+/// The operator's log of one frame: each target's kind and position to within the stated tolerance.
+fn capture_frame(builder: &SceneBuilder, frame: usize, seed: u64) -> Result<CaptureFrame, GenerateError> {
+    let placed = builder.targets(frame)?;
+    let mut targets = Vec::new();
+    for (i, t) in placed.iter().enumerate() {
+        if t.kind == TargetKind::Chessboard {
+            continue;
+        }
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seeds::derive(&[
+            seed,
+            frame as u64,
+            t.id as u64,
+            stream::CAPTURE_LOG,
+        ]));
+        let p = t.vehicle_from_target.translation;
+        let chessboard_id = placed
+            .get(i + 1)
+            .filter(|b| b.kind == TargetKind::Chessboard)
+            .map(|b| b.id);
+        targets.push(CaptureTarget {
+            id: t.id,
+            kind: t.kind,
+            approx_position_m: [
+                p.x + rng.gen_range(-CAPTURE_LOG_ERROR_M..=CAPTURE_LOG_ERROR_M),
+                p.y + rng.gen_range(-CAPTURE_LOG_ERROR_M..=CAPTURE_LOG_ERROR_M),
+            ],
+            aimed_at: t.aimed_at.clone(),
+            chessboard_id,
+        });
+    }
+    Ok(CaptureFrame { frame, targets })
+}
+
+fn pcd_point(r: &LidarReturn) -> PcdPoint {
+    PcdPoint {
+        x: r.point_in_lidar.x,
+        y: r.point_in_lidar.y,
+        z: r.point_in_lidar.z,
+        intensity: r.intensity as f64,
+        layer: r.layer,
+        echo: r.echo,
+        beam: r.beam as u16,
+        azimuth_deg: r.azimuth_deg,
+        elevation_deg: r.elevation_deg,
+        range_m: r.range_m,
+        target: r.target,
+    }
+}
+
+/// The ground-truth label of a placed target.
+fn target_label(scenario: &Scenario, t: &PlacedTarget) -> TargetLabel {
+    let dims = &scenario.targets;
+    let pose = t.vehicle_from_target;
+    let to_v = |p: DVec3| pose.transform_point(p).to_array();
+    let mut v_apex_in_sensor = BTreeMap::new();
+    let key_points_in_vehicle = match t.kind {
+        TargetKind::Triangle => {
+            let (w, h) = (dims.triangle.base_m, dims.triangle.height_m);
+            vec![
+                to_v(DVec3::new(-w / 2.0, 0.0, 0.0)),
+                to_v(DVec3::new(w / 2.0, 0.0, 0.0)),
+                to_v(DVec3::new(0.0, 0.0, h)),
+            ]
+        }
+        TargetKind::VCorner => {
+            let v = &dims.v_corner;
+            let [a, b] = models::v_corner_face_directions(v);
+            for (spec, _) in scenario.lidars() {
+                let vehicle_from_lidar = spec.vehicle_from_sensor();
+                let apex_at_lidar_height = DVec3::new(
+                    pose.translation.x,
+                    pose.translation.y,
+                    vehicle_from_lidar.translation.z,
+                );
+                let apex_in_lidar = vehicle_from_lidar.inverse().transform_point(apex_at_lidar_height);
+                v_apex_in_sensor.insert(spec.name.clone(), apex_in_lidar.to_array());
+            }
+            vec![
+                to_v(DVec3::ZERO),
+                to_v(DVec3::Z * v.height_m),
+                to_v(a * v.face_width_m),
+                to_v(b * v.face_width_m),
+            ]
+        }
+        TargetKind::Chessboard => models::chessboard_inner_corners(&dims.chessboard)
+            .into_iter()
+            .map(to_v)
+            .collect(),
+    };
+    TargetLabel {
+        id: t.id,
+        kind: t.kind,
+        vehicle_from_target: PoseDeg::from_transform(&pose),
+        key_points_in_vehicle,
+        v_apex_in_sensor,
+        lidar_returns: BTreeMap::new(),
+        cameras: BTreeMap::new(),
+    }
+}
+
+/// Simulates and writes one frame directory atomically; returns the returns per lidar.
+fn write_frame(
+    loaded: &LoadedScenario,
+    builder: &SceneBuilder,
+    out: &Path,
+    frame: usize,
+    opts: &GenerateOptions,
+) -> Result<BTreeMap<String, usize>, GenerateError> {
+    let scenario = &loaded.scenario;
+    let scene = builder.frame(frame)?;
+    let placed = builder.targets(frame)?;
+    let frames_dir = out.join(dataset::FRAMES_DIR);
+    let name = dataset::frame_dir_name(frame);
+    let tmp = frames_dir.join(format!(".{name}.partial-{}", std::process::id()));
+    let io = |path: &Path, e: std::io::Error| GenerateError::Output {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    };
+    if tmp.exists() {
+        std::fs::remove_dir_all(&tmp).map_err(|e| io(&tmp, e))?;
+    }
+    std::fs::create_dir_all(&tmp).map_err(|e| io(&tmp, e))?;
+    let frame_seed = seeds::derive(&[opts.seed, frame as u64]);
+
+    let mut labels: Vec<TargetLabel> = placed.iter().map(|t| target_label(scenario, t)).collect();
+    let tracer = SceneTracer::new(&scene);
+    let mut stats = BTreeMap::new();
+    for (sensor_index, spec) in scenario.sensors.iter().enumerate() {
+        let Some(model) = effective_lidar(spec, opts.ideal) else { continue };
+        let vehicle_from_lidar: RigidTransform = spec.vehicle_from_sensor();
+        let seed = seeds::derive(&[frame_seed, sensor_index as u64, stream::LIDAR]);
+        let returns = lidar::scan(&tracer, &model, &vehicle_from_lidar, seed);
+        for label in &mut labels {
+            let hits = returns.iter().filter(|r| r.target == label.id).count();
+            if hits > 0 {
+                label.lidar_returns.insert(spec.name.clone(), hits);
+            }
+        }
+        stats.insert(spec.name.clone(), returns.len());
+        let points: Vec<PcdPoint> = returns.iter().map(pcd_point).collect();
+        let path = tmp.join(format!("{}.pcd", spec.name));
+        std::fs::write(&path, dataset::pcd::encode(&points)).map_err(|e| io(&path, e))?;
+    }
+
+    let glb = gltf_io::write_glb(&scene).map_err(|e| GenerateError::Frame {
+        frame,
+        message: e.to_string(),
+    })?;
+    let glb_path = tmp.join(dataset::SCENE_FILE);
+    std::fs::write(&glb_path, glb).map_err(|e| io(&glb_path, e))?;
+    let frame_labels = FrameLabels {
+        frame,
+        seed: frame_seed,
+        targets: labels,
+    };
+    let labels_path = tmp.join(dataset::LABELS_FILE);
+    std::fs::write(&labels_path, dataset::to_json_bytes(&frame_labels)).map_err(|e| io(&labels_path, e))?;
+    let final_dir = frames_dir.join(&name);
+    if final_dir.exists() {
+        std::fs::remove_dir_all(&final_dir).map_err(|e| io(&final_dir, e))?;
+    }
+    std::fs::rename(&tmp, &final_dir).map_err(|e| io(&final_dir, e))?;
+    Ok(stats)
+}
