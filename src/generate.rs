@@ -8,8 +8,8 @@ use rand::{Rng, SeedableRng};
 use thiserror::Error;
 
 use crate::dataset::{
-    self, pcd::PcdPoint, CaptureFrame, CaptureLog, CaptureTarget, DatasetError, FrameLabels, GroundTruthRig, Manifest,
-    NominalRig, SensorRecord, TargetLabel,
+    self, pcd::PcdPoint, CaptureFrame, CaptureLog, CaptureTarget, DatasetError, FrameLabels,
+    GroundTruthRig, Manifest, NominalRig, SensorRecord, TargetLabel,
 };
 use crate::geometry::{PoseDeg, RigidTransform};
 use crate::scenario::{LoadedScenario, Scenario, SensorSpec, TargetKind};
@@ -67,7 +67,11 @@ pub struct GenerateSummary {
 
 /// Generates a dataset into `out`. Every input is checked (and every model loaded) before anything is
 /// written; on error nothing that this call wrote is left behind.
-pub fn generate(loaded: &LoadedScenario, out: &Path, opts: &GenerateOptions) -> Result<GenerateSummary, GenerateError> {
+pub fn generate(
+    loaded: &LoadedScenario,
+    out: &Path,
+    opts: &GenerateOptions,
+) -> Result<GenerateSummary, GenerateError> {
     let builder = SceneBuilder::new(loaded)?;
     let prepared = prepare_output(out, opts.overwrite)?;
     let result = generate_into(loaded, &builder, out, opts);
@@ -105,9 +109,12 @@ fn prepare_output(out: &Path, overwrite: bool) -> Result<Prepared, GenerateError
         if !out.is_dir() {
             return Err(err("exists and is not a directory".into()));
         }
-        let has_dataset = out.join(dataset::MANIFEST_FILE).exists() || out.join(dataset::FRAMES_DIR).exists();
+        let has_dataset =
+            out.join(dataset::MANIFEST_FILE).exists() || out.join(dataset::FRAMES_DIR).exists();
         if has_dataset && !overwrite {
-            return Err(err("already holds a dataset (pass --overwrite to replace it)".into()));
+            return Err(err(
+                "already holds a dataset (pass --overwrite to replace it)".into(),
+            ));
         }
         if has_dataset {
             let frames = out.join(dataset::FRAMES_DIR);
@@ -131,7 +138,9 @@ fn prepare_output(out: &Path, overwrite: bool) -> Result<Prepared, GenerateError
 
 /// The sensor model actually simulated (idealised with `--ideal`).
 fn effective_lidar(spec: &SensorSpec, ideal: bool) -> Option<crate::scenario::LidarModel> {
-    spec.lidar.as_ref().map(|m| if ideal { m.idealised() } else { m.clone() })
+    spec.lidar
+        .as_ref()
+        .map(|m| if ideal { m.idealised() } else { m.clone() })
 }
 
 fn sensor_record(spec: &SensorSpec, pose: PoseDeg, ideal: bool, nominal: bool) -> SensorRecord {
@@ -191,9 +200,11 @@ fn generate_into(
     let bar = if opts.progress {
         let b = indicatif::ProgressBar::new(n as u64);
         b.set_style(
-            indicatif::ProgressStyle::with_template("{prefix:>10} [{bar:40}] {pos}/{len} frames {elapsed}<{eta} {msg}")
-                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-                .progress_chars("=> "),
+            indicatif::ProgressStyle::with_template(
+                "{prefix:>10} [{bar:40}] {pos}/{len} frames {elapsed}<{eta} {msg}",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+            .progress_chars("=> "),
         );
         b.set_prefix("generate");
         b
@@ -215,9 +226,15 @@ fn generate_into(
         position_tolerance_m: CAPTURE_LOG_TOLERANCE_M,
         frames: capture,
     };
-    dataset::write_atomic(&out.join(dataset::CAPTURE_LOG_FILE), &dataset::to_json_bytes(&log))?;
+    dataset::write_atomic(
+        &out.join(dataset::CAPTURE_LOG_FILE),
+        &dataset::to_json_bytes(&log),
+    )?;
     let manifest = manifest_for(scenario, opts);
-    dataset::write_atomic(&out.join(dataset::MANIFEST_FILE), &dataset::to_json_bytes(&manifest))?;
+    dataset::write_atomic(
+        &out.join(dataset::MANIFEST_FILE),
+        &dataset::to_json_bytes(&manifest),
+    )?;
     Ok(GenerateSummary {
         out: out.to_path_buf(),
         frames: n,
@@ -226,7 +243,11 @@ fn generate_into(
 }
 
 /// The operator's log of one frame: each target's kind and position to within the stated tolerance.
-fn capture_frame(builder: &SceneBuilder, frame: usize, seed: u64) -> Result<CaptureFrame, GenerateError> {
+fn capture_frame(
+    builder: &SceneBuilder,
+    frame: usize,
+    seed: u64,
+) -> Result<CaptureFrame, GenerateError> {
     let placed = builder.targets(frame)?;
     let mut targets = Vec::new();
     for (i, t) in placed.iter().enumerate() {
@@ -299,7 +320,9 @@ fn target_label(scenario: &Scenario, t: &PlacedTarget) -> TargetLabel {
                     pose.translation.y,
                     vehicle_from_lidar.translation.z,
                 );
-                let apex_in_lidar = vehicle_from_lidar.inverse().transform_point(apex_at_lidar_height);
+                let apex_in_lidar = vehicle_from_lidar
+                    .inverse()
+                    .transform_point(apex_at_lidar_height);
                 v_apex_in_sensor.insert(spec.name.clone(), apex_in_lidar.to_array());
             }
             vec![
@@ -353,10 +376,17 @@ fn write_frame(
     let tracer = SceneTracer::new(&scene);
     let mut stats = BTreeMap::new();
     for (sensor_index, spec) in scenario.sensors.iter().enumerate() {
-        let Some(model) = effective_lidar(spec, opts.ideal) else { continue };
+        let Some(model) = effective_lidar(spec, opts.ideal) else {
+            continue;
+        };
         let vehicle_from_lidar: RigidTransform = spec.vehicle_from_sensor();
         let seed = seeds::derive(&[frame_seed, sensor_index as u64, stream::LIDAR]);
-        let returns = lidar::scan(&tracer, &model, &vehicle_from_lidar, seed);
+        let returns = lidar::scan(&tracer, &model, &vehicle_from_lidar, seed).map_err(|e| {
+            GenerateError::Frame {
+                frame,
+                message: format!("sensor {}: {e}", spec.name),
+            }
+        })?;
         for label in &mut labels {
             let hits = returns.iter().filter(|r| r.target == label.id).count();
             if hits > 0 {
@@ -381,7 +411,8 @@ fn write_frame(
         targets: labels,
     };
     let labels_path = tmp.join(dataset::LABELS_FILE);
-    std::fs::write(&labels_path, dataset::to_json_bytes(&frame_labels)).map_err(|e| io(&labels_path, e))?;
+    std::fs::write(&labels_path, dataset::to_json_bytes(&frame_labels))
+        .map_err(|e| io(&labels_path, e))?;
     let final_dir = frames_dir.join(&name);
     if final_dir.exists() {
         std::fs::remove_dir_all(&final_dir).map_err(|e| io(&final_dir, e))?;

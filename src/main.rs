@@ -11,7 +11,11 @@ use rigcal::generate::{generate, GenerateOptions};
 use rigcal::scenario::{LoadedScenario, PRESETS};
 
 #[derive(Parser)]
-#[command(name = "rigcal", version, about = "Calibrate a two-lidar + CCD-camera vehicle rig, and prove it")]
+#[command(
+    name = "rigcal",
+    version,
+    about = "Calibrate a two-lidar + CCD-camera vehicle rig, and prove it"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -69,7 +73,8 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 overwrite,
                 progress: !quiet,
             };
-            let summary = generate(&loaded, &out, &opts).with_context(|| format!("generating {}", out.display()))?;
+            let summary = generate(&loaded, &out, &opts)
+                .with_context(|| format!("generating {}", out.display()))?;
             if !quiet {
                 let returns: Vec<String> = summary
                     .lidar_returns
@@ -91,7 +96,8 @@ fn run(cli: Cli) -> Result<ExitCode> {
             for (rel, bytes) in rigcal::scene::models::asset_files(&dims)? {
                 let path = out.join(&rel);
                 if let Some(dir) = path.parent() {
-                    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+                    std::fs::create_dir_all(dir)
+                        .with_context(|| format!("creating {}", dir.display()))?;
                 }
                 rigcal::dataset::write_atomic(&path, &bytes)?;
                 println!("{}", path.display());

@@ -11,7 +11,8 @@ pub fn mix64(mut z: u64) -> u64 {
 
 /// A seed derived from a path of keys, e.g. `derive(&[seed, frame, sensor_index])`.
 pub fn derive(keys: &[u64]) -> u64 {
-    keys.iter().fold(0x5EED_CA1Bu64, |acc, &k| mix64(acc ^ mix64(k)))
+    keys.iter()
+        .fold(0x5EED_CA1Bu64, |acc, &k| mix64(acc ^ mix64(k)))
 }
 
 /// Stream tags for [`derive`], so two uses of the same indices never share a stream.
