@@ -150,8 +150,9 @@ impl PoseDeg {
 
     pub fn from_transform(t: &RigidTransform) -> Self {
         Self {
-            translation_m: t.translation.to_array(),
-            rotation_deg: t.rpy().map(f64::to_degrees),
+            // `+ 0.0` turns −0.0 into 0.0 so files do not show "-0.0".
+            translation_m: t.translation.to_array().map(|v| v + 0.0),
+            rotation_deg: t.rpy().map(|a| a.to_degrees() + 0.0),
         }
     }
 
