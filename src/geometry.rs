@@ -269,6 +269,32 @@ mod tests {
     }
 
     #[test]
+    fn papers_yaw_is_the_bearing_of_straight_ahead_so_ours_is_its_negative() {
+        // The paper's Table 3 reports ψ = atan(y*/x*) of the V apex, which stands straight ahead of the
+        // lidar (on a line parallel to the vehicle x axis). For the left lidar ψ = −42.5915°.
+        let psi_paper = -42.5915f64.to_radians();
+        let yaw = -psi_paper;
+        let lidar_from_vehicle = rotation_from_rpy(0.0, 0.0, yaw).transpose();
+        let straight_ahead_in_lidar = lidar_from_vehicle * DVec3::new(10.0, 0.0, 0.0);
+        let (bearing, _) = azimuth_elevation(straight_ahead_in_lidar);
+        assert!((bearing - psi_paper).abs() < 1e-12);
+        // A lidar yawed by +42.6° (outward, to the left) sees straight ahead on its right.
+        assert!(straight_ahead_in_lidar.y < 0.0);
+    }
+
+    #[test]
+    fn levelled_frame_is_ry_rx_of_the_lidar_frame() {
+        // p* = Ry(pitch)·Rx(roll)·p (ERRATA: the printed eq. 14 is the wrong way round): a lidar pitched down
+        // by 1.4° sees the ground ahead below its own x–y plane less steeply than the levelled frame does.
+        let (roll, pitch) = (0.7773f64.to_radians(), 1.3961f64.to_radians());
+        let levelled_from_lidar = rot_y(pitch) * rot_x(roll);
+        let vehicle_from_lidar = rotation_from_rpy(roll, pitch, 0.3);
+        assert!((rot_z(0.3) * levelled_from_lidar).abs_diff_eq(vehicle_from_lidar, 1e-15));
+        // The lidar's own x axis points down in the levelled frame.
+        assert!((levelled_from_lidar * DVec3::X).z < 0.0);
+    }
+
+    #[test]
     fn pose_deg_round_trip() {
         let p = PoseDeg {
             translation_m: [3.5, 0.8, 0.5],
