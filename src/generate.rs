@@ -35,7 +35,7 @@ pub enum GenerateError {
     Frame { frame: usize, message: String },
 }
 
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Default)]
 pub struct GenerateOptions {
     pub seed: u64,
     /// No noise, one ray per beam, no quantisation, no dropouts.
@@ -44,17 +44,6 @@ pub struct GenerateOptions {
     pub overwrite: bool,
     /// Draw a progress bar on stderr.
     pub progress: bool,
-}
-
-impl Default for GenerateOptions {
-    fn default() -> Self {
-        Self {
-            seed: 0,
-            ideal: false,
-            overwrite: false,
-            progress: false,
-        }
-    }
 }
 
 #[derive(Debug, Clone)]

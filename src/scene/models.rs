@@ -421,6 +421,36 @@ pub fn builtin_clutter(name: &str) -> Option<Scene> {
     }
 }
 
+/// The committed glTF assets: `(path relative to assets/, GLB bytes)`, targets at the `paper` preset's
+/// dimensions. `rigcal assets --out assets` writes them; `tests/assets.rs` checks the committed copies.
+pub fn asset_files(
+    dims: &crate::scenario::TargetDimensions,
+) -> Result<Vec<(String, Vec<u8>)>, super::gltf_io::GltfError> {
+    let mut out = vec![
+        (
+            "targets/target1_triangle.glb".to_string(),
+            super::gltf_io::write_glb(&triangle_target(&dims.triangle))?,
+        ),
+        (
+            "targets/target2_v_corner.glb".to_string(),
+            super::gltf_io::write_glb(&v_corner_target(&dims.v_corner))?,
+        ),
+        (
+            "targets/target3_chessboard.glb".to_string(),
+            super::gltf_io::write_glb(&chessboard_target(&dims.chessboard))?,
+        ),
+    ];
+    for name in BUILTIN_CLUTTER {
+        if let Some(scene) = builtin_clutter(name) {
+            out.push((
+                format!("clutter/{name}.glb"),
+                super::gltf_io::write_glb(&scene)?,
+            ));
+        }
+    }
+    Ok(out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -484,34 +514,4 @@ mod tests {
         }
         assert!(builtin_clutter("tree").is_none());
     }
-}
-
-/// The committed glTF assets: `(path relative to assets/, GLB bytes)`, targets at the `paper` preset's
-/// dimensions. `rigcal assets --out assets` writes them; `tests/assets.rs` checks the committed copies.
-pub fn asset_files(
-    dims: &crate::scenario::TargetDimensions,
-) -> Result<Vec<(String, Vec<u8>)>, super::gltf_io::GltfError> {
-    let mut out = vec![
-        (
-            "targets/target1_triangle.glb".to_string(),
-            super::gltf_io::write_glb(&triangle_target(&dims.triangle))?,
-        ),
-        (
-            "targets/target2_v_corner.glb".to_string(),
-            super::gltf_io::write_glb(&v_corner_target(&dims.v_corner))?,
-        ),
-        (
-            "targets/target3_chessboard.glb".to_string(),
-            super::gltf_io::write_glb(&chessboard_target(&dims.chessboard))?,
-        ),
-    ];
-    for name in BUILTIN_CLUTTER {
-        if let Some(scene) = builtin_clutter(name) {
-            out.push((
-                format!("clutter/{name}.glb"),
-                super::gltf_io::write_glb(&scene)?,
-            ));
-        }
-    }
-    Ok(out)
 }
