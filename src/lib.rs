@@ -19,6 +19,7 @@
 pub mod dataset;
 pub mod generate;
 pub mod geometry;
+pub mod pinhole;
 pub mod scenario;
 pub mod scene;
 pub mod seeds;
