@@ -24,3 +24,4 @@ pub mod scenario;
 pub mod scene;
 pub mod seeds;
 pub mod sensors;
+pub mod verify;

@@ -61,8 +61,16 @@ impl Intrinsics {
     }
 
     /// Projects a point of the vehicle frame seen by a camera at `vehicle_from_camera`.
-    pub fn project_vehicle(&self, vehicle_from_camera: &RigidTransform, point_in_vehicle: DVec3) -> Option<[f64; 2]> {
-        self.project_body(vehicle_from_camera.inverse().transform_point(point_in_vehicle))
+    pub fn project_vehicle(
+        &self,
+        vehicle_from_camera: &RigidTransform,
+        point_in_vehicle: DVec3,
+    ) -> Option<[f64; 2]> {
+        self.project_body(
+            vehicle_from_camera
+                .inverse()
+                .transform_point(point_in_vehicle),
+        )
     }
 }
 
@@ -85,11 +93,20 @@ mod tests {
         let k = intr();
         let cam = RigidTransform::IDENTITY;
         // Straight ahead: the principal point.
-        assert_eq!(k.project_vehicle(&cam, DVec3::new(10.0, 0.0, 0.0)), Some([359.5, 287.5]));
+        assert_eq!(
+            k.project_vehicle(&cam, DVec3::new(10.0, 0.0, 0.0)),
+            Some([359.5, 287.5])
+        );
         // 1 m to the left at 10 m: u decreases by fx/10 = 90 px (u grows to the right).
-        assert_eq!(k.project_vehicle(&cam, DVec3::new(10.0, 1.0, 0.0)), Some([269.5, 287.5]));
+        assert_eq!(
+            k.project_vehicle(&cam, DVec3::new(10.0, 1.0, 0.0)),
+            Some([269.5, 287.5])
+        );
         // 1 m up at 10 m: v decreases by fy/10 = 96 px (v grows downwards).
-        assert_eq!(k.project_vehicle(&cam, DVec3::new(10.0, 0.0, 1.0)), Some([359.5, 191.5]));
+        assert_eq!(
+            k.project_vehicle(&cam, DVec3::new(10.0, 0.0, 1.0)),
+            Some([359.5, 191.5])
+        );
         // Behind the camera: nothing.
         assert_eq!(k.project_vehicle(&cam, DVec3::new(-1.0, 0.0, 0.0)), None);
     }
@@ -113,7 +130,10 @@ mod tests {
         k.distortion = [0.1, 0.0, 0.0, 0.0, 0.0];
         let (x, y) = k.distort(0.2, 0.1);
         let r2: f64 = 0.05;
-        assert!((x - 0.2 * (1.0 + 0.1 * r2)).abs() < 1e-15 && (y - 0.1 * (1.0 + 0.1 * r2)).abs() < 1e-15);
+        assert!(
+            (x - 0.2 * (1.0 + 0.1 * r2)).abs() < 1e-15
+                && (y - 0.1 * (1.0 + 0.1 * r2)).abs() < 1e-15
+        );
         k.distortion = [0.0, 0.0, 0.01, 0.0, 0.0];
         let (x, y) = k.distort(0.2, 0.1);
         assert!((x - (0.2 + 2.0 * 0.01 * 0.02)).abs() < 1e-15);
