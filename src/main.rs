@@ -1,7 +1,7 @@
 //! The `rigcal` command line. Library errors carry the file and field; this binary adds context and
 //! decides exit codes: 0 success, 1 `verify` outside tolerance, 2 bad input or failure.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{Context, Result};
@@ -9,6 +9,7 @@ use clap::{Parser, Subcommand};
 
 use rigcal::generate::{generate, GenerateOptions};
 use rigcal::scenario::{LoadedScenario, PRESETS};
+use rigcal::verify;
 
 #[derive(Parser)]
 #[command(
@@ -44,6 +45,19 @@ enum Command {
         #[arg(long)]
         quiet: bool,
     },
+    /// Compare a calibration with the dataset's ground truth; exit 0 within tolerances, 1 outside, 2 on bad input.
+    Verify {
+        /// Dataset directory.
+        dataset: PathBuf,
+        /// Calibration to verify [default: DATASET/calibration.json].
+        #[arg(long)]
+        calibration: Option<PathBuf>,
+        /// Where report.json, report.md and the pictures go [default: DATASET/verify].
+        #[arg(long)]
+        out: Option<PathBuf>,
+        #[command(flatten)]
+        tolerances: ToleranceArgs,
+    },
     /// Write the bundled glTF assets (targets at the `paper` dimensions, clutter) into a directory.
     Assets {
         #[arg(long, default_value = "assets")]
@@ -54,6 +68,67 @@ enum Command {
         /// Preset name.
         name: String,
     },
+}
+
+#[derive(clap::Args)]
+struct ToleranceArgs {
+    /// Per-axis rotation tolerance of every sensor, degrees.
+    #[arg(long, default_value_t = verify::DEFAULT_ROTATION_TOLERANCE_DEG)]
+    rotation_tol_deg: f64,
+    /// Translation tolerance of every sensor, metres.
+    #[arg(long, default_value_t = verify::DEFAULT_TRANSLATION_TOLERANCE_M)]
+    translation_tol_m: f64,
+    /// Focal-length tolerance, percent.
+    #[arg(long, default_value_t = verify::DEFAULT_FOCAL_TOLERANCE_PCT)]
+    focal_tol_pct: f64,
+    /// RMS reprojection tolerance of the ground-truth corners, pixels.
+    #[arg(long, default_value_t = verify::DEFAULT_REPROJECTION_TOLERANCE_PX)]
+    reprojection_tol_px: f64,
+}
+
+impl ToleranceArgs {
+    fn tolerances(&self) -> verify::Tolerances {
+        verify::Tolerances {
+            rotation_deg: self.rotation_tol_deg,
+            translation_m: self.translation_tol_m,
+            focal_pct: self.focal_tol_pct,
+            reprojection_rms_px: self.reprojection_tol_px,
+        }
+    }
+}
+
+/// Runs verify, writes report.json / report.md, prints the table; returns whether it passed.
+fn run_verify(
+    dataset: &Path,
+    calibration: &Path,
+    out: &Path,
+    tolerances: &verify::Tolerances,
+) -> Result<bool> {
+    let report = verify::verify(dataset, calibration, tolerances, out).with_context(|| {
+        format!(
+            "verifying {} against {}",
+            calibration.display(),
+            dataset.display()
+        )
+    })?;
+    let md = verify::to_markdown(&report);
+    rigcal::dataset::write_atomic(
+        &out.join("report.json"),
+        &rigcal::dataset::to_json_bytes(&report),
+    )?;
+    rigcal::dataset::write_atomic(&out.join("report.md"), md.as_bytes())?;
+    let table: String = md
+        .lines()
+        .take_while(|l| !l.starts_with("## Pictures"))
+        .filter(|l| !l.starts_with("![") && !l.starts_with("# rigcal verify"))
+        .collect::<Vec<_>>()
+        .join("\n");
+    println!("{}", table.trim());
+    println!("\nreport: {}", out.join("report.md").display());
+    for p in &report.pictures {
+        println!("picture: {}", p.display());
+    }
+    Ok(report.passed() || !report.has_ground_truth)
 }
 
 fn run(cli: Cli) -> Result<ExitCode> {
@@ -90,6 +165,21 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 );
             }
             Ok(ExitCode::SUCCESS)
+        }
+        Command::Verify {
+            dataset,
+            calibration,
+            out,
+            tolerances,
+        } => {
+            let calibration = calibration.unwrap_or_else(|| dataset.join("calibration.json"));
+            let out = out.unwrap_or_else(|| dataset.join("verify"));
+            let passed = run_verify(&dataset, &calibration, &out, &tolerances.tolerances())?;
+            Ok(if passed {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::from(1)
+            })
         }
         Command::Assets { out } => {
             let dims = LoadedScenario::load("paper")?.scenario.targets;
