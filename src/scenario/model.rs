@@ -3,6 +3,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::geometry::{PoseDeg, RigidTransform};
+pub use crate::sensors::camera::ccd::CcdModel;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -178,7 +179,9 @@ impl Default for LidarModel {
 impl LidarModel {
     /// Number of beams per layer: `azimuth_min_deg + k·azimuth_step_deg` for k in 0..n, up to `azimuth_max_deg`.
     pub fn beams_per_layer(&self) -> usize {
-        ((self.azimuth_max_deg - self.azimuth_min_deg) / self.azimuth_step_deg + 1e-9).floor() as usize + 1
+        ((self.azimuth_max_deg - self.azimuth_min_deg) / self.azimuth_step_deg + 1e-9).floor()
+            as usize
+            + 1
     }
 
     /// Azimuth of beam `k` in degrees.
@@ -215,6 +218,9 @@ pub struct CameraModel {
     pub distortion: [f64; 5],
     /// Supersamples per pixel, area-integrated like a CCD pixel.
     pub samples_per_pixel: u32,
+    /// The CCD sensor (noise, fixed patterns, smear, gamma, …); docs/camera.md.
+    #[serde(default)]
+    pub ccd: CcdModel,
 }
 
 impl Default for CameraModel {
@@ -228,6 +234,7 @@ impl Default for CameraModel {
             principal_point_px: [359.5, 287.5],
             distortion: [0.0; 5],
             samples_per_pixel: 64,
+            ccd: CcdModel::default(),
         }
     }
 }

@@ -1,0 +1,168 @@
+// rigcal camera: scene shading in the camera optical frame (x right, y down, z forward, metres).
+//
+// Per sub-pixel sample pass: a depth-only pre-pass (`vs_main`, no fragment stage), then `fs_shade` with depth
+// compare Equal and additive blending, so that every sample of every pixel is shaded exactly once, plus
+// `fs_background` (full-screen, depth 0 = nothing drawn) for the sky. `fs_label` writes depth and target id
+// at the pixel centre. Outputs are pre-divided by the sample count so the accumulated sum is the box-filter
+// mean over the pixel's area.
+
+struct Pass {
+    // x_clip = proj.x * x + proj.z * z, y_clip = proj.y * y + proj.w * z, z_clip = near, w_clip = z.
+    proj: vec4<f32>,
+    // light_clip = light_from_optical * (p, 1): orthographic sun view, xy in [-1, 1], z in [0, 1].
+    light_from_optical: mat4x4<f32>,
+    // Unit vector towards the sun (optical frame), w = sun irradiance.
+    sun: vec4<f32>,
+    // x = sky irradiance, y = sky background value, z = 1 / samples, w = near plane (m).
+    sky: vec4<f32>,
+    // x = shadow-map texel size in light clip units, y = normal offset (m), z = constant depth bias.
+    shadow: vec4<f32>,
+};
+
+struct Material {
+    base_color: vec4<f32>,
+    // x = metallic, y = roughness, z = 1 if a base-colour texture is bound.
+    params: vec4<f32>,
+};
+
+@group(0) @binding(0) var<uniform> pass_u: Pass;
+@group(0) @binding(1) var shadow_map: texture_depth_2d;
+@group(0) @binding(2) var shadow_sampler: sampler_comparison;
+@group(1) @binding(0) var<uniform> material: Material;
+@group(1) @binding(1) var base_tex: texture_2d<f32>;
+@group(1) @binding(2) var base_sampler: sampler;
+
+struct VertexIn {
+    @location(0) position: vec3<f32>,
+    @location(1) normal: vec3<f32>,
+    @location(2) uv: vec2<f32>,
+    @location(3) target_id: u32,
+};
+
+struct VertexOut {
+    @invariant @builtin(position) clip: vec4<f32>,
+    @location(0) pos: vec3<f32>,
+    @location(1) normal: vec3<f32>,
+    @location(2) uv: vec2<f32>,
+    @location(3) @interpolate(flat) target_id: u32,
+};
+
+const PI: f32 = 3.14159265358979;
+// Rec. 709 / sRGB luminance weights of linear RGB: the mono CCD's spectral response.
+const LUMA: vec3<f32> = vec3<f32>(0.2126, 0.7152, 0.0722);
+
+fn clip_from_optical(p: vec3<f32>) -> vec4<f32> {
+    let pr = pass_u.proj;
+    return vec4<f32>(pr.x * p.x + pr.z * p.z, pr.y * p.y + pr.w * p.z, pass_u.sky.w, p.z);
+}
+
+@vertex
+fn vs_main(v: VertexIn) -> VertexOut {
+    var out: VertexOut;
+    out.clip = clip_from_optical(v.position);
+    out.pos = v.position;
+    out.normal = v.normal;
+    out.uv = v.uv;
+    out.target_id = v.target_id;
+    return out;
+}
+
+// Fraction of the sun visible from `p` (2×2 PCF through the comparison sampler, 3×3 taps).
+fn sun_visibility(p: vec3<f32>, n: vec3<f32>) -> f32 {
+    let offset_p = p + n * pass_u.shadow.y;
+    let lc = pass_u.light_from_optical * vec4<f32>(offset_p, 1.0);
+    let uv = vec2<f32>(lc.x * 0.5 + 0.5, 0.5 - lc.y * 0.5);
+    if (uv.x < 0.0 || uv.x > 1.0 || uv.y < 0.0 || uv.y > 1.0 || lc.z > 1.0) {
+        return 1.0;
+    }
+    let texel = pass_u.shadow.x;
+    let depth_ref = lc.z - pass_u.shadow.z;
+    var sum = 0.0;
+    for (var i = -1; i <= 1; i = i + 1) {
+        for (var j = -1; j <= 1; j = j + 1) {
+            let o = vec2<f32>(f32(i), f32(j)) * texel;
+            sum = sum + textureSampleCompareLevel(shadow_map, shadow_sampler, uv + o, depth_ref);
+        }
+    }
+    return sum / 9.0;
+}
+
+fn ggx_specular(n: vec3<f32>, v: vec3<f32>, l: vec3<f32>, f0: vec3<f32>, roughness: f32) -> vec3<f32> {
+    let h = normalize(v + l);
+    let n_l = max(dot(n, l), 0.0);
+    let n_v = max(dot(n, v), 1e-4);
+    let n_h = max(dot(n, h), 0.0);
+    let v_h = max(dot(v, h), 0.0);
+    let a = max(roughness * roughness, 1e-3);
+    let a2 = a * a;
+    let d_den = n_h * n_h * (a2 - 1.0) + 1.0;
+    let d = a2 / (PI * d_den * d_den);
+    let k = a * 0.5;
+    let g = (n_l / (n_l * (1.0 - k) + k)) * (n_v / (n_v * (1.0 - k) + k));
+    let f = f0 + (vec3<f32>(1.0) - f0) * pow(1.0 - v_h, 5.0);
+    return d * g * f / max(4.0 * n_l * n_v, 1e-4);
+}
+
+// Linear irradiance at the sensor for a surface point, in the units of the scenario's `Lighting`
+// (π × radiance: a white Lambertian surface facing the sun reads sun + sky irradiance).
+fn shade(inp: VertexOut) -> f32 {
+    var base = material.base_color.rgb;
+    if (material.params.z > 0.5) {
+        base = base * textureSample(base_tex, base_sampler, inp.uv).rgb;
+    }
+    let metallic = clamp(material.params.x, 0.0, 1.0);
+    let roughness = clamp(material.params.y, 0.02, 1.0);
+    let v = normalize(-inp.pos);
+    var n = normalize(inp.normal);
+    if (dot(n, v) < 0.0) {
+        n = -n;
+    }
+    let l = pass_u.sun.xyz;
+    let n_l = max(dot(n, l), 0.0);
+    let diffuse = base * (1.0 - metallic);
+    let f0 = mix(vec3<f32>(0.04), base, metallic);
+    var radiance_pi = diffuse * pass_u.sky.x + f0 * pass_u.sky.x * (1.0 - roughness) * 0.5;
+    if (n_l > 0.0) {
+        let vis = sun_visibility(inp.pos, n);
+        let spec = ggx_specular(n, v, l, f0, roughness) * PI;
+        radiance_pi = radiance_pi + (diffuse + spec) * (pass_u.sun.w * n_l * vis);
+    }
+    return dot(radiance_pi, LUMA);
+}
+
+@fragment
+fn fs_shade(inp: VertexOut) -> @location(0) vec4<f32> {
+    return vec4<f32>(shade(inp) * pass_u.sky.z, 0.0, 0.0, 0.0);
+}
+
+// The depth pre-pass writes no colour (its target's write mask is empty).
+@fragment
+fn fs_depth_only() -> @location(0) vec4<f32> {
+    return vec4<f32>(0.0);
+}
+
+struct LabelOut {
+    @location(0) depth: vec4<f32>,
+    @location(1) target_id: vec4<u32>,
+};
+
+@fragment
+fn fs_label(inp: VertexOut) -> LabelOut {
+    var out: LabelOut;
+    out.depth = vec4<f32>(inp.pos.z, 0.0, 0.0, 0.0);
+    out.target_id = vec4<u32>(inp.target_id, 0u, 0u, 0u);
+    return out;
+}
+
+// A triangle covering the whole viewport at depth 0 (reverse-Z "infinitely far").
+@vertex
+fn vs_fullscreen(@builtin(vertex_index) i: u32) -> @builtin(position) vec4<f32> {
+    let x = f32(i32(i & 1u) * 4 - 1);
+    let y = f32(i32(i >> 1u) * 4 - 1);
+    return vec4<f32>(x, y, 0.0, 1.0);
+}
+
+@fragment
+fn fs_background() -> @location(0) vec4<f32> {
+    return vec4<f32>(pass_u.sky.y * pass_u.sky.z, 0.0, 0.0, 0.0);
+}

@@ -1,0 +1,1369 @@
+//! The headless wgpu rasteriser: sun shadow map, metallic-roughness shading, and per-pixel area integration
+//! by stratified sub-pixel passes accumulated into an `R32Float` target.
+//!
+//! Everything is expressed in the camera optical frame (transformed on the CPU in f64, uploaded as f32), so
+//! vertex precision does not depend on how far the camera is from the vehicle origin.
+//!
+//! Each of the `n = nx·ny` sample passes shifts the projection by a sub-pixel offset of a multi-jittered
+//! pattern (every sample in its own cell of the nx × ny grid *and* in its own one of the n columns and n rows,
+//! so axis-aligned edges are resolved to 1/n px) and adds `irradiance / n`: the sum is the mean over the
+//! pixel's square area, i.e. a box filter. Within a pass a depth pre-pass is followed by shading with depth
+//! compare `Equal`, so every sample is shaded exactly once and additive blending is exact.
+
+use std::sync::mpsc;
+
+use bytemuck::{Pod, Zeroable};
+use glam::{DMat3, DVec3, Mat4, Vec3, Vec4};
+
+use super::projection::{self, optical_from_vehicle};
+use super::{CameraError, RenderedFrame};
+use crate::geometry::RigidTransform;
+use crate::scenario::{CameraModel, Lighting};
+use crate::scene::Scene;
+
+/// WGSL sources (validated by naga in the unit tests).
+pub const SCENE_WGSL: &str = include_str!("../../../shaders/scene.wgsl");
+pub const SHADOW_WGSL: &str = include_str!("../../../shaders/shadow.wgsl");
+pub const FILL_WGSL: &str = include_str!("../../../shaders/fill.wgsl");
+
+/// Near plane of the reverse-Z projection, metres along the optical axis.
+pub const NEAR_PLANE_M: f64 = 0.05;
+/// Side of the square sun shadow map, texels.
+pub const SHADOW_MAP_SIZE: u32 = 4096;
+/// Shadow casters and receivers further than this from the camera are left out of the shadow map's extent.
+pub const SHADOW_RADIUS_M: f64 = 60.0;
+/// Normal offset applied before the shadow-map lookup, in shadow-map texels.
+const SHADOW_NORMAL_OFFSET_TEXELS: f64 = 1.5;
+/// Constant depth bias of the shadow lookup, in metres along the sun direction.
+const SHADOW_DEPTH_BIAS_M: f64 = 0.01;
+/// Value of the sky behind everything, as a multiple of the sky irradiance (a bright overcast-blue sky).
+pub const SKY_BACKGROUND_GAIN: f64 = 1.6;
+const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
+const ACCUM_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::R32Float;
+const ID_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::R32Uint;
+/// wgpu's required row alignment for texture→buffer copies.
+const COPY_ROW_ALIGN: u32 = wgpu::COPY_BYTES_PER_ROW_ALIGNMENT;
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct Vertex {
+    position: [f32; 3],
+    normal: [f32; 3],
+    uv: [f32; 2],
+    target_id: u32,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct PassUniform {
+    proj: [f32; 4],
+    light_from_optical: [[f32; 4]; 4],
+    sun: [f32; 4],
+    sky: [f32; 4],
+    shadow: [f32; 4],
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct MaterialUniform {
+    base_color: [f32; 4],
+    params: [f32; 4],
+}
+
+/// Sub-pixel sample offsets in `[-0.5, 0.5)²` (pixel units, u right, v down) for `samples` samples:
+/// an `nx × ny ≥ samples` multi-jittered grid with `nx = ⌈√samples⌉`.
+pub fn sample_offsets(samples: u32) -> Vec<[f64; 2]> {
+    let samples = samples.max(1);
+    let nx = (samples as f64).sqrt().ceil() as u32;
+    let ny = samples.div_ceil(nx);
+    let n = (nx * ny) as f64;
+    let mut out = Vec::with_capacity((nx * ny) as usize);
+    for j in 0..ny {
+        for i in 0..nx {
+            let x = ((i * ny + j) as f64 + 0.5) / n - 0.5;
+            let y = ((j * nx + i) as f64 + 0.5) / n - 0.5;
+            out.push([x, y]);
+        }
+    }
+    out
+}
+
+/// A pinhole camera for the rasteriser: intrinsics in pixels of a `width × height` target.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Pinhole {
+    pub width: u32,
+    pub height: u32,
+    pub fx: f64,
+    pub fy: f64,
+    pub u0: f64,
+    pub v0: f64,
+}
+
+impl Pinhole {
+    pub fn of(model: &CameraModel) -> Self {
+        Self {
+            width: model.width_px,
+            height: model.height_px,
+            fx: model.fx_px(),
+            fy: model.fy_px(),
+            u0: model.principal_point_px[0],
+            v0: model.principal_point_px[1],
+        }
+    }
+
+    /// Projection coefficients for a sample at offset `(ox, oy)` from the pixel centre.
+    fn proj(&self, offset: [f64; 2]) -> [f32; 4] {
+        let (w, h) = (self.width as f64, self.height as f64);
+        [
+            (2.0 * self.fx / w) as f32,
+            (-2.0 * self.fy / h) as f32,
+            (2.0 * (self.u0 - offset[0] + 0.5) / w - 1.0) as f32,
+            (1.0 - 2.0 * (self.v0 - offset[1] + 0.5) / h) as f32,
+        ]
+    }
+}
+
+/// The GPU: one instance, adapter, device and set of pipelines per run.
+pub struct Renderer {
+    device: wgpu::Device,
+    queue: wgpu::Queue,
+    info: wgpu::AdapterInfo,
+    uniform_align: u64,
+    frame_layout: wgpu::BindGroupLayout,
+    material_layout: wgpu::BindGroupLayout,
+    shadow_layout: wgpu::BindGroupLayout,
+    fill_layout: wgpu::BindGroupLayout,
+    prepass_pipeline: wgpu::RenderPipeline,
+    shade_pipeline: wgpu::RenderPipeline,
+    background_pipeline: wgpu::RenderPipeline,
+    label_pipeline: wgpu::RenderPipeline,
+    shadow_pipeline: wgpu::RenderPipeline,
+    fill_pipeline: wgpu::RenderPipeline,
+    base_sampler: wgpu::Sampler,
+    shadow_sampler: wgpu::Sampler,
+    white_texture: wgpu::TextureView,
+}
+
+/// The hint every "no GPU" error carries.
+pub const LAVAPIPE_HINT: &str = "install the software Vulkan driver lavapipe: `apt-get install -y mesa-vulkan-drivers libvulkan1`";
+
+fn vertex_layout() -> [wgpu::VertexAttribute; 4] {
+    wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3, 2 => Float32x2, 3 => Uint32]
+}
+
+impl Renderer {
+    /// Creates the Vulkan instance, picks an adapter (lavapipe is fine) and builds every pipeline.
+    pub fn new() -> Result<Self, CameraError> {
+        let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
+        desc.backends = wgpu::Backends::VULKAN;
+        let instance = wgpu::Instance::new(desc);
+        let adapter = pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
+            power_preference: wgpu::PowerPreference::HighPerformance,
+            force_fallback_adapter: false,
+            compatible_surface: None,
+            apply_limit_buckets: false,
+        }))
+        .map_err(|e| CameraError::NoAdapter(format!("no Vulkan adapter ({e}); {LAVAPIPE_HINT}")))?;
+        let info = adapter.get_info();
+        let features = adapter.features();
+        if !features.contains(wgpu::Features::FLOAT32_BLENDABLE) {
+            return Err(CameraError::NoAdapter(format!(
+                "adapter {} cannot blend R32Float targets (FLOAT32_BLENDABLE); {LAVAPIPE_HINT}",
+                info.name
+            )));
+        }
+        let limits = adapter.limits();
+        if limits.max_texture_dimension_2d < SHADOW_MAP_SIZE {
+            return Err(CameraError::NoAdapter(format!(
+                "adapter {} supports textures of at most {} px (need {SHADOW_MAP_SIZE}); {LAVAPIPE_HINT}",
+                info.name, limits.max_texture_dimension_2d
+            )));
+        }
+        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+            label: Some("rigcal camera"),
+            required_features: wgpu::Features::FLOAT32_BLENDABLE,
+            required_limits: limits.clone(),
+            ..Default::default()
+        }))
+        .map_err(|e| {
+            CameraError::NoAdapter(format!(
+                "cannot open the Vulkan device {}: {e}; {LAVAPIPE_HINT}",
+                info.name
+            ))
+        })?;
+        let uniform_align = limits.min_uniform_buffer_offset_alignment.max(256) as u64;
+
+        let scene_module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("scene.wgsl"),
+            source: wgpu::ShaderSource::Wgsl(SCENE_WGSL.into()),
+        });
+        let shadow_module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("shadow.wgsl"),
+            source: wgpu::ShaderSource::Wgsl(SHADOW_WGSL.into()),
+        });
+        let fill_module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("fill.wgsl"),
+            source: wgpu::ShaderSource::Wgsl(FILL_WGSL.into()),
+        });
+
+        let vis_all = wgpu::ShaderStages::VERTEX_FRAGMENT;
+        let frame_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("frame"),
+            entries: &[
+                wgpu::BindGroupLayoutEntry {
+                    binding: 0,
+                    visibility: vis_all,
+                    ty: wgpu::BindingType::Buffer {
+                        ty: wgpu::BufferBindingType::Uniform,
+                        has_dynamic_offset: true,
+                        min_binding_size: wgpu::BufferSize::new(
+                            std::mem::size_of::<PassUniform>() as u64
+                        ),
+                    },
+                    count: None,
+                },
+                wgpu::BindGroupLayoutEntry {
+                    binding: 1,
+                    visibility: wgpu::ShaderStages::FRAGMENT,
+                    ty: wgpu::BindingType::Texture {
+                        sample_type: wgpu::TextureSampleType::Depth,
+                        view_dimension: wgpu::TextureViewDimension::D2,
+                        multisampled: false,
+                    },
+                    count: None,
+                },
+                wgpu::BindGroupLayoutEntry {
+                    binding: 2,
+                    visibility: wgpu::ShaderStages::FRAGMENT,
+                    ty: wgpu::BindingType::Sampler(wgpu::SamplerBindingType::Comparison),
+                    count: None,
+                },
+            ],
+        });
+        let material_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("material"),
+            entries: &[
+                wgpu::BindGroupLayoutEntry {
+                    binding: 0,
+                    visibility: wgpu::ShaderStages::FRAGMENT,
+                    ty: wgpu::BindingType::Buffer {
+                        ty: wgpu::BufferBindingType::Uniform,
+                        has_dynamic_offset: false,
+                        min_binding_size: None,
+                    },
+                    count: None,
+                },
+                wgpu::BindGroupLayoutEntry {
+                    binding: 1,
+                    visibility: wgpu::ShaderStages::FRAGMENT,
+                    ty: wgpu::BindingType::Texture {
+                        sample_type: wgpu::TextureSampleType::Float { filterable: true },
+                        view_dimension: wgpu::TextureViewDimension::D2,
+                        multisampled: false,
+                    },
+                    count: None,
+                },
+                wgpu::BindGroupLayoutEntry {
+                    binding: 2,
+                    visibility: wgpu::ShaderStages::FRAGMENT,
+                    ty: wgpu::BindingType::Sampler(wgpu::SamplerBindingType::Filtering),
+                    count: None,
+                },
+            ],
+        });
+        let uniform_entry = |visibility| wgpu::BindGroupLayoutEntry {
+            binding: 0,
+            visibility,
+            ty: wgpu::BindingType::Buffer {
+                ty: wgpu::BufferBindingType::Uniform,
+                has_dynamic_offset: false,
+                min_binding_size: None,
+            },
+            count: None,
+        };
+        let shadow_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("shadow"),
+            entries: &[uniform_entry(wgpu::ShaderStages::VERTEX)],
+        });
+        let fill_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("fill"),
+            entries: &[uniform_entry(wgpu::ShaderStages::FRAGMENT)],
+        });
+
+        let scene_pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("scene"),
+            bind_group_layouts: &[Some(&frame_layout), Some(&material_layout)],
+            immediate_size: 0,
+        });
+        let shadow_pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("shadow"),
+            bind_group_layouts: &[Some(&shadow_layout)],
+            immediate_size: 0,
+        });
+        let fill_pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("fill"),
+            bind_group_layouts: &[Some(&fill_layout)],
+            immediate_size: 0,
+        });
+
+        let attrs = vertex_layout();
+        let scene_buffers = [Some(wgpu::VertexBufferLayout {
+            array_stride: std::mem::size_of::<Vertex>() as u64,
+            step_mode: wgpu::VertexStepMode::Vertex,
+            attributes: &attrs,
+        })];
+        let shadow_attrs = [wgpu::VertexAttribute {
+            format: wgpu::VertexFormat::Float32x3,
+            offset: 0,
+            shader_location: 0,
+        }];
+        let shadow_buffers = [Some(wgpu::VertexBufferLayout {
+            array_stride: std::mem::size_of::<Vertex>() as u64,
+            step_mode: wgpu::VertexStepMode::Vertex,
+            attributes: &shadow_attrs,
+        })];
+        let additive = wgpu::BlendState {
+            color: wgpu::BlendComponent {
+                src_factor: wgpu::BlendFactor::One,
+                dst_factor: wgpu::BlendFactor::One,
+                operation: wgpu::BlendOperation::Add,
+            },
+            alpha: wgpu::BlendComponent {
+                src_factor: wgpu::BlendFactor::One,
+                dst_factor: wgpu::BlendFactor::One,
+                operation: wgpu::BlendOperation::Add,
+            },
+        };
+        let accum_target = |blend: Option<wgpu::BlendState>, mask| {
+            [Some(wgpu::ColorTargetState {
+                format: ACCUM_FORMAT,
+                blend,
+                write_mask: mask,
+            })]
+        };
+        let depth_state = |compare, write| {
+            Some(wgpu::DepthStencilState {
+                format: DEPTH_FORMAT,
+                depth_write_enabled: Some(write),
+                depth_compare: Some(compare),
+                stencil: wgpu::StencilState::default(),
+                bias: wgpu::DepthBiasState::default(),
+            })
+        };
+        let no_cull = wgpu::PrimitiveState {
+            topology: wgpu::PrimitiveTopology::TriangleList,
+            cull_mode: None,
+            ..Default::default()
+        };
+        let scene_pipeline = |label: &str,
+                              fs: &str,
+                              targets: &[Option<wgpu::ColorTargetState>],
+                              depth: Option<wgpu::DepthStencilState>| {
+            device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+                label: Some(label),
+                layout: Some(&scene_pl),
+                vertex: wgpu::VertexState {
+                    module: &scene_module,
+                    entry_point: Some("vs_main"),
+                    compilation_options: Default::default(),
+                    buffers: &scene_buffers,
+                },
+                primitive: no_cull,
+                depth_stencil: depth,
+                multisample: wgpu::MultisampleState::default(),
+                fragment: Some(wgpu::FragmentState {
+                    module: &scene_module,
+                    entry_point: Some(fs),
+                    compilation_options: Default::default(),
+                    targets,
+                }),
+                multiview_mask: None,
+                cache: None,
+            })
+        };
+        let prepass_pipeline = scene_pipeline(
+            "depth pre-pass",
+            "fs_depth_only",
+            &accum_target(None, wgpu::ColorWrites::empty()),
+            depth_state(wgpu::CompareFunction::Greater, true),
+        );
+        let shade_pipeline = scene_pipeline(
+            "shade",
+            "fs_shade",
+            &accum_target(Some(additive), wgpu::ColorWrites::RED),
+            depth_state(wgpu::CompareFunction::Equal, false),
+        );
+        let label_pipeline = scene_pipeline(
+            "label",
+            "fs_label",
+            &[
+                Some(wgpu::ColorTargetState {
+                    format: ACCUM_FORMAT,
+                    blend: None,
+                    write_mask: wgpu::ColorWrites::RED,
+                }),
+                Some(wgpu::ColorTargetState {
+                    format: ID_FORMAT,
+                    blend: None,
+                    write_mask: wgpu::ColorWrites::RED,
+                }),
+            ],
+            depth_state(wgpu::CompareFunction::Greater, true),
+        );
+        let background_pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+            label: Some("background"),
+            layout: Some(&scene_pl),
+            vertex: wgpu::VertexState {
+                module: &scene_module,
+                entry_point: Some("vs_fullscreen"),
+                compilation_options: Default::default(),
+                buffers: &[],
+            },
+            primitive: no_cull,
+            depth_stencil: depth_state(wgpu::CompareFunction::Equal, false),
+            multisample: wgpu::MultisampleState::default(),
+            fragment: Some(wgpu::FragmentState {
+                module: &scene_module,
+                entry_point: Some("fs_background"),
+                compilation_options: Default::default(),
+                targets: &accum_target(Some(additive), wgpu::ColorWrites::RED),
+            }),
+            multiview_mask: None,
+            cache: None,
+        });
+        let shadow_pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+            label: Some("shadow map"),
+            layout: Some(&shadow_pl),
+            vertex: wgpu::VertexState {
+                module: &shadow_module,
+                entry_point: Some("vs_shadow"),
+                compilation_options: Default::default(),
+                buffers: &shadow_buffers,
+            },
+            primitive: no_cull,
+            depth_stencil: Some(wgpu::DepthStencilState {
+                format: DEPTH_FORMAT,
+                depth_write_enabled: Some(true),
+                depth_compare: Some(wgpu::CompareFunction::LessEqual),
+                stencil: wgpu::StencilState::default(),
+                bias: wgpu::DepthBiasState {
+                    constant: 2,
+                    slope_scale: 2.0,
+                    clamp: 0.0,
+                },
+            }),
+            multisample: wgpu::MultisampleState::default(),
+            fragment: None,
+            multiview_mask: None,
+            cache: None,
+        });
+        let fill_pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+            label: Some("fill-rate floor"),
+            layout: Some(&fill_pl),
+            vertex: wgpu::VertexState {
+                module: &fill_module,
+                entry_point: Some("vs_fill"),
+                compilation_options: Default::default(),
+                buffers: &[],
+            },
+            primitive: no_cull,
+            depth_stencil: None,
+            multisample: wgpu::MultisampleState::default(),
+            fragment: Some(wgpu::FragmentState {
+                module: &fill_module,
+                entry_point: Some("fs_fill"),
+                compilation_options: Default::default(),
+                targets: &accum_target(Some(additive), wgpu::ColorWrites::RED),
+            }),
+            multiview_mask: None,
+            cache: None,
+        });
+
+        let base_sampler = device.create_sampler(&wgpu::SamplerDescriptor {
+            label: Some("base colour"),
+            address_mode_u: wgpu::AddressMode::Repeat,
+            address_mode_v: wgpu::AddressMode::Repeat,
+            mag_filter: wgpu::FilterMode::Linear,
+            min_filter: wgpu::FilterMode::Linear,
+            ..Default::default()
+        });
+        let shadow_sampler = device.create_sampler(&wgpu::SamplerDescriptor {
+            label: Some("shadow"),
+            address_mode_u: wgpu::AddressMode::ClampToEdge,
+            address_mode_v: wgpu::AddressMode::ClampToEdge,
+            mag_filter: wgpu::FilterMode::Linear,
+            min_filter: wgpu::FilterMode::Linear,
+            compare: Some(wgpu::CompareFunction::LessEqual),
+            ..Default::default()
+        });
+        let white = device.create_texture(&wgpu::TextureDescriptor {
+            label: Some("white"),
+            size: wgpu::Extent3d {
+                width: 1,
+                height: 1,
+                depth_or_array_layers: 1,
+            },
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format: wgpu::TextureFormat::Rgba8UnormSrgb,
+            usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+            view_formats: &[],
+        });
+        write_rgba8(&queue, &white, 1, 1, &[255, 255, 255, 255]);
+        let white_texture = white.create_view(&Default::default());
+
+        Ok(Self {
+            device,
+            queue,
+            info,
+            uniform_align,
+            frame_layout,
+            material_layout,
+            shadow_layout,
+            fill_layout,
+            prepass_pipeline,
+            shade_pipeline,
+            background_pipeline,
+            label_pipeline,
+            shadow_pipeline,
+            fill_pipeline,
+            base_sampler,
+            shadow_sampler,
+            white_texture,
+        })
+    }
+
+    /// Name, driver and backend of the adapter in use.
+    pub fn adapter_description(&self) -> String {
+        format!(
+            "{} ({:?}, {:?}, driver {} {})",
+            self.info.name,
+            self.info.device_type,
+            self.info.backend,
+            self.info.driver,
+            self.info.driver_info
+        )
+    }
+
+    /// Renders `scene` through the camera `model` mounted at `vehicle_from_camera` (body frame: x forward,
+    /// y left, z up). `irradiance` is mono linear (see docs/camera.md), `depth_m` the distance along the
+    /// optical axis at each pixel centre (+∞ for sky), `target_id` the object id at each pixel centre.
+    pub fn render(
+        &self,
+        scene: &Scene,
+        model: &CameraModel,
+        lighting: &Lighting,
+        vehicle_from_camera: &RigidTransform,
+    ) -> Result<RenderedFrame, CameraError> {
+        super::check_model(model)?;
+        let optical_from_vehicle = optical_from_vehicle(vehicle_from_camera);
+        let geometry = SceneGeometry::build(scene, &optical_from_vehicle)?;
+        if !projection::has_distortion(model) {
+            return self.render_pinhole(
+                scene,
+                &geometry,
+                lighting,
+                &optical_from_vehicle,
+                Pinhole::of(model),
+                model.samples_per_pixel,
+            );
+        }
+        super::distortion::render_distorted(
+            self,
+            scene,
+            &geometry,
+            model,
+            lighting,
+            &optical_from_vehicle,
+        )
+    }
+
+    pub(crate) fn render_pinhole(
+        &self,
+        scene: &Scene,
+        geometry: &SceneGeometry,
+        lighting: &Lighting,
+        optical_from_vehicle: &RigidTransform,
+        cam: Pinhole,
+        samples: u32,
+    ) -> Result<RenderedFrame, CameraError> {
+        let max_dim = self.device.limits().max_texture_dimension_2d;
+        if cam.width > max_dim || cam.height > max_dim {
+            return Err(CameraError::InvalidModel(format!(
+                "render target {}×{} exceeds the adapter's {max_dim} px limit",
+                cam.width, cam.height
+            )));
+        }
+        let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let result = self.encode_and_read(
+            scene,
+            geometry,
+            lighting,
+            optical_from_vehicle,
+            cam,
+            samples,
+        );
+        if let Some(err) = pollster::block_on(scope.pop()) {
+            return Err(CameraError::Gpu(err.to_string()));
+        }
+        result
+    }
+
+    fn encode_and_read(
+        &self,
+        scene: &Scene,
+        geometry: &SceneGeometry,
+        lighting: &Lighting,
+        optical_from_vehicle: &RigidTransform,
+        cam: Pinhole,
+        samples: u32,
+    ) -> Result<RenderedFrame, CameraError> {
+        use wgpu::util::DeviceExt;
+        let device = &self.device;
+        let offsets = sample_offsets(samples);
+        let n = offsets.len();
+
+        // Sun and shadow-map projection, optical frame.
+        let (az, el) = (
+            lighting.sun_azimuth_deg.to_radians(),
+            lighting.sun_elevation_deg.to_radians(),
+        );
+        let sun_in_vehicle = DVec3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
+        let sun = (optical_from_vehicle.rotation * sun_in_vehicle).normalize();
+        let (light_from_optical, texel_m) = shadow_projection(&geometry.vertices, sun);
+        let light_cols = light_from_optical.to_cols_array_2d();
+
+        let base = PassUniform {
+            proj: [0.0; 4],
+            light_from_optical: light_cols,
+            sun: [
+                sun.x as f32,
+                sun.y as f32,
+                sun.z as f32,
+                lighting.sun_irradiance as f32,
+            ],
+            sky: [
+                lighting.sky_irradiance as f32,
+                (lighting.sky_irradiance * SKY_BACKGROUND_GAIN) as f32,
+                1.0 / n as f32,
+                NEAR_PLANE_M as f32,
+            ],
+            shadow: [
+                1.0 / SHADOW_MAP_SIZE as f32,
+                (SHADOW_NORMAL_OFFSET_TEXELS * texel_m) as f32,
+                (SHADOW_DEPTH_BIAS_M / geometry_depth_range(&light_from_optical)) as f32,
+                0.0,
+            ],
+        };
+        let stride = self.uniform_align as usize;
+        let mut uniform_bytes = vec![0u8; stride * (n + 1)];
+        for (k, off) in offsets
+            .iter()
+            .chain(std::iter::once(&[0.0, 0.0]))
+            .enumerate()
+        {
+            let mut u = base;
+            u.proj = cam.proj(*off);
+            if k == n {
+                u.sky[2] = 1.0;
+            }
+            let bytes = bytemuck::bytes_of(&u);
+            uniform_bytes[k * stride..k * stride + bytes.len()].copy_from_slice(bytes);
+        }
+        let pass_buffer = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("passes"),
+            contents: &uniform_bytes,
+            usage: wgpu::BufferUsages::UNIFORM,
+        });
+        let light_buffer = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("light"),
+            contents: bytemuck::cast_slice(&light_cols),
+            usage: wgpu::BufferUsages::UNIFORM,
+        });
+
+        let shadow_tex = self.texture(
+            "shadow map",
+            SHADOW_MAP_SIZE,
+            SHADOW_MAP_SIZE,
+            DEPTH_FORMAT,
+            wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::TEXTURE_BINDING,
+        );
+        let shadow_view = shadow_tex.create_view(&Default::default());
+        let frame_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("frame"),
+            layout: &self.frame_layout,
+            entries: &[
+                wgpu::BindGroupEntry {
+                    binding: 0,
+                    resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                        buffer: &pass_buffer,
+                        offset: 0,
+                        size: wgpu::BufferSize::new(std::mem::size_of::<PassUniform>() as u64),
+                    }),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 1,
+                    resource: wgpu::BindingResource::TextureView(&shadow_view),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 2,
+                    resource: wgpu::BindingResource::Sampler(&self.shadow_sampler),
+                },
+            ],
+        });
+        let light_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("light"),
+            layout: &self.shadow_layout,
+            entries: &[wgpu::BindGroupEntry {
+                binding: 0,
+                resource: light_buffer.as_entire_binding(),
+            }],
+        });
+
+        // Materials and textures.
+        let texture_views: Vec<wgpu::TextureView> = scene
+            .textures
+            .iter()
+            .map(|t| {
+                let tex = self.texture(
+                    &t.name,
+                    t.width.max(1),
+                    t.height.max(1),
+                    wgpu::TextureFormat::Rgba8UnormSrgb,
+                    wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+                );
+                write_rgba8(&self.queue, &tex, t.width, t.height, &t.rgba8);
+                tex.create_view(&Default::default())
+            })
+            .collect();
+        let default_material = crate::scene::Material {
+            name: "default".into(),
+            base_color: [0.5, 0.5, 0.5, 1.0],
+            metallic: 0.0,
+            roughness: 1.0,
+            base_color_texture: None,
+            nir_reflectivity: 0.5,
+            double_sided: true,
+        };
+        let material_groups: Vec<wgpu::BindGroup> = scene
+            .materials
+            .iter()
+            .chain(std::iter::once(&default_material))
+            .map(|m| {
+                let tex = m.base_color_texture.and_then(|i| texture_views.get(i));
+                let uniform = MaterialUniform {
+                    base_color: m.base_color,
+                    params: [
+                        m.metallic,
+                        m.roughness,
+                        if tex.is_some() { 1.0 } else { 0.0 },
+                        0.0,
+                    ],
+                };
+                let buf = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                    label: Some("material"),
+                    contents: bytemuck::bytes_of(&uniform),
+                    usage: wgpu::BufferUsages::UNIFORM,
+                });
+                device.create_bind_group(&wgpu::BindGroupDescriptor {
+                    label: Some(&m.name),
+                    layout: &self.material_layout,
+                    entries: &[
+                        wgpu::BindGroupEntry {
+                            binding: 0,
+                            resource: buf.as_entire_binding(),
+                        },
+                        wgpu::BindGroupEntry {
+                            binding: 1,
+                            resource: wgpu::BindingResource::TextureView(
+                                tex.unwrap_or(&self.white_texture),
+                            ),
+                        },
+                        wgpu::BindGroupEntry {
+                            binding: 2,
+                            resource: wgpu::BindingResource::Sampler(&self.base_sampler),
+                        },
+                    ],
+                })
+            })
+            .collect();
+        let default_group = material_groups.len() - 1;
+
+        let (vertex_buffer, index_buffer) = if geometry.indices.is_empty() {
+            (None, None)
+        } else {
+            (
+                Some(
+                    device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                        label: Some("vertices"),
+                        contents: bytemuck::cast_slice(&geometry.vertices),
+                        usage: wgpu::BufferUsages::VERTEX,
+                    }),
+                ),
+                Some(
+                    device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                        label: Some("indices"),
+                        contents: bytemuck::cast_slice(&geometry.indices),
+                        usage: wgpu::BufferUsages::INDEX,
+                    }),
+                ),
+            )
+        };
+
+        let usage_rt = wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC;
+        let accum = self.texture("irradiance", cam.width, cam.height, ACCUM_FORMAT, usage_rt);
+        let label_depth =
+            self.texture("label depth", cam.width, cam.height, ACCUM_FORMAT, usage_rt);
+        let label_id = self.texture("label id", cam.width, cam.height, ID_FORMAT, usage_rt);
+        let depth = self.texture(
+            "depth",
+            cam.width,
+            cam.height,
+            DEPTH_FORMAT,
+            wgpu::TextureUsages::RENDER_ATTACHMENT,
+        );
+        let accum_view = accum.create_view(&Default::default());
+        let label_depth_view = label_depth.create_view(&Default::default());
+        let label_id_view = label_id.create_view(&Default::default());
+        let depth_view = depth.create_view(&Default::default());
+
+        let mut encoder = device.create_command_encoder(&Default::default());
+        {
+            let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("shadow map"),
+                color_attachments: &[],
+                depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+                    view: &shadow_view,
+                    depth_ops: Some(wgpu::Operations {
+                        load: wgpu::LoadOp::Clear(1.0),
+                        store: wgpu::StoreOp::Store,
+                    }),
+                    stencil_ops: None,
+                }),
+                timestamp_writes: None,
+                occlusion_query_set: None,
+                multiview_mask: None,
+            });
+            if let (Some(vb), Some(ib)) = (&vertex_buffer, &index_buffer) {
+                pass.set_pipeline(&self.shadow_pipeline);
+                pass.set_bind_group(0, &light_group, &[]);
+                pass.set_vertex_buffer(0, vb.slice(..));
+                pass.set_index_buffer(ib.slice(..), wgpu::IndexFormat::Uint32);
+                pass.draw_indexed(0..geometry.indices.len() as u32, 0, 0..1);
+            }
+        }
+        let draw_scene = |pass: &mut wgpu::RenderPass<'_>, with_materials: bool| {
+            if let (Some(vb), Some(ib)) = (&vertex_buffer, &index_buffer) {
+                pass.set_vertex_buffer(0, vb.slice(..));
+                pass.set_index_buffer(ib.slice(..), wgpu::IndexFormat::Uint32);
+                if with_materials {
+                    for draw in &geometry.draws {
+                        let g = material_groups
+                            .get(draw.material)
+                            .unwrap_or(&material_groups[default_group]);
+                        pass.set_bind_group(1, g, &[]);
+                        pass.draw_indexed(draw.first..draw.first + draw.count, 0, 0..1);
+                    }
+                } else {
+                    pass.set_bind_group(1, &material_groups[default_group], &[]);
+                    pass.draw_indexed(0..geometry.indices.len() as u32, 0, 0..1);
+                }
+            }
+        };
+        for k in 0..=n {
+            let dyn_offset = (k * stride) as u32;
+            let is_label = k == n;
+            let color_attachments: Vec<Option<wgpu::RenderPassColorAttachment<'_>>> = if is_label {
+                vec![
+                    Some(color_attachment(&label_depth_view, true)),
+                    Some(color_attachment(&label_id_view, true)),
+                ]
+            } else {
+                vec![Some(color_attachment(&accum_view, k == 0))]
+            };
+            let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some(if is_label { "label" } else { "sample" }),
+                color_attachments: &color_attachments,
+                depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+                    view: &depth_view,
+                    depth_ops: Some(wgpu::Operations {
+                        load: wgpu::LoadOp::Clear(0.0),
+                        store: wgpu::StoreOp::Discard,
+                    }),
+                    stencil_ops: None,
+                }),
+                timestamp_writes: None,
+                occlusion_query_set: None,
+                multiview_mask: None,
+            });
+            pass.set_bind_group(0, &frame_group, &[dyn_offset]);
+            if is_label {
+                pass.set_pipeline(&self.label_pipeline);
+                draw_scene(&mut pass, false);
+            } else {
+                pass.set_pipeline(&self.prepass_pipeline);
+                draw_scene(&mut pass, false);
+                pass.set_pipeline(&self.shade_pipeline);
+                draw_scene(&mut pass, true);
+                pass.set_pipeline(&self.background_pipeline);
+                pass.set_bind_group(1, &material_groups[default_group], &[]);
+                pass.draw(0..3, 0..1);
+            }
+        }
+        let readbacks = [
+            self.readback(&mut encoder, &accum, cam.width, cam.height),
+            self.readback(&mut encoder, &label_depth, cam.width, cam.height),
+            self.readback(&mut encoder, &label_id, cam.width, cam.height),
+        ];
+        self.queue.submit([encoder.finish()]);
+        let mut planes = Vec::with_capacity(3);
+        for (buf, row_bytes) in &readbacks {
+            planes.push(self.map_plane(buf, *row_bytes, cam.width, cam.height)?);
+        }
+        let ids: Vec<u32> = bytemuck::cast_slice(&planes[2]).to_vec();
+        let depth_m: Vec<f32> = bytemuck::cast_slice::<u8, f32>(&planes[1])
+            .iter()
+            .map(|&d| if d > 0.0 { d } else { f32::INFINITY })
+            .collect();
+        let irradiance: Vec<f32> = bytemuck::cast_slice(&planes[0]).to_vec();
+        Ok(RenderedFrame {
+            width: cam.width,
+            height: cam.height,
+            irradiance,
+            depth_m,
+            target_id: ids,
+        })
+    }
+
+    fn texture(
+        &self,
+        label: &str,
+        width: u32,
+        height: u32,
+        format: wgpu::TextureFormat,
+        usage: wgpu::TextureUsages,
+    ) -> wgpu::Texture {
+        self.device.create_texture(&wgpu::TextureDescriptor {
+            label: Some(label),
+            size: wgpu::Extent3d {
+                width,
+                height,
+                depth_or_array_layers: 1,
+            },
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format,
+            usage,
+            view_formats: &[],
+        })
+    }
+
+    /// Records a copy of a 4-byte-per-texel target into a mappable buffer; returns it and its padded row size.
+    fn readback(
+        &self,
+        encoder: &mut wgpu::CommandEncoder,
+        tex: &wgpu::Texture,
+        width: u32,
+        height: u32,
+    ) -> (wgpu::Buffer, u32) {
+        let row_bytes = (width * 4).div_ceil(COPY_ROW_ALIGN) * COPY_ROW_ALIGN;
+        let buf = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("readback"),
+            size: row_bytes as u64 * height as u64,
+            usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
+            mapped_at_creation: false,
+        });
+        encoder.copy_texture_to_buffer(
+            wgpu::TexelCopyTextureInfo {
+                texture: tex,
+                mip_level: 0,
+                origin: wgpu::Origin3d::ZERO,
+                aspect: wgpu::TextureAspect::All,
+            },
+            wgpu::TexelCopyBufferInfo {
+                buffer: &buf,
+                layout: wgpu::TexelCopyBufferLayout {
+                    offset: 0,
+                    bytes_per_row: Some(row_bytes),
+                    rows_per_image: Some(height),
+                },
+            },
+            wgpu::Extent3d {
+                width,
+                height,
+                depth_or_array_layers: 1,
+            },
+        );
+        (buf, row_bytes)
+    }
+
+    /// Maps a read-back buffer and strips the row padding.
+    fn map_plane(
+        &self,
+        buf: &wgpu::Buffer,
+        row_bytes: u32,
+        width: u32,
+        height: u32,
+    ) -> Result<Vec<u8>, CameraError> {
+        let (tx, rx) = mpsc::channel();
+        buf.map_async(wgpu::MapMode::Read, .., move |r| {
+            let _ = tx.send(r);
+        });
+        self.device
+            .poll(wgpu::PollType::Wait {
+                submission_index: None,
+                timeout: None,
+            })
+            .map_err(|e| CameraError::Gpu(format!("waiting for the GPU: {e}")))?;
+        rx.recv()
+            .map_err(|e| CameraError::Gpu(format!("buffer map callback lost: {e}")))?
+            .map_err(|e| CameraError::Gpu(format!("cannot map the read-back buffer: {e}")))?;
+        let view = buf
+            .get_mapped_range(..)
+            .map_err(|e| CameraError::Gpu(format!("cannot read the mapped buffer: {e}")))?;
+        let tight = (width * 4) as usize;
+        let mut out = Vec::with_capacity(tight * height as usize);
+        for row in view.chunks_exact(row_bytes as usize) {
+            out.extend_from_slice(&row[..tight]);
+        }
+        drop(view);
+        buf.unmap();
+        Ok(out)
+    }
+
+    /// The fill-rate floor of this adapter: `samples` passes of one full-screen triangle, additively blended
+    /// into a `width × height` R32Float target, then read back — the same sample loop the camera runs with
+    /// nothing to draw. Returns the mean of the target (= 1 when every pass covered every pixel).
+    pub fn fill_rate_floor(
+        &self,
+        width: u32,
+        height: u32,
+        samples: u32,
+    ) -> Result<f64, CameraError> {
+        use wgpu::util::DeviceExt;
+        let n = sample_offsets(samples).len();
+        let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let value = [1.0f32 / n as f32, 0.0, 0.0, 0.0];
+        let buf = self
+            .device
+            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some("fill"),
+                contents: bytemuck::cast_slice(&value),
+                usage: wgpu::BufferUsages::UNIFORM,
+            });
+        let group = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("fill"),
+            layout: &self.fill_layout,
+            entries: &[wgpu::BindGroupEntry {
+                binding: 0,
+                resource: buf.as_entire_binding(),
+            }],
+        });
+        let target = self.texture(
+            "fill",
+            width,
+            height,
+            ACCUM_FORMAT,
+            wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC,
+        );
+        let view = target.create_view(&Default::default());
+        let mut encoder = self.device.create_command_encoder(&Default::default());
+        for k in 0..n {
+            let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("fill"),
+                color_attachments: &[Some(color_attachment(&view, k == 0))],
+                depth_stencil_attachment: None,
+                timestamp_writes: None,
+                occlusion_query_set: None,
+                multiview_mask: None,
+            });
+            pass.set_pipeline(&self.fill_pipeline);
+            pass.set_bind_group(0, &group, &[]);
+            pass.draw(0..3, 0..1);
+        }
+        let (rb, row_bytes) = self.readback(&mut encoder, &target, width, height);
+        self.queue.submit([encoder.finish()]);
+        let plane = self.map_plane(&rb, row_bytes, width, height)?;
+        if let Some(err) = pollster::block_on(scope.pop()) {
+            return Err(CameraError::Gpu(err.to_string()));
+        }
+        let v: &[f32] = bytemuck::cast_slice(&plane);
+        Ok(v.iter().map(|&x| x as f64).sum::<f64>() / v.len() as f64)
+    }
+}
+
+fn color_attachment(view: &wgpu::TextureView, clear: bool) -> wgpu::RenderPassColorAttachment<'_> {
+    wgpu::RenderPassColorAttachment {
+        view,
+        depth_slice: None,
+        resolve_target: None,
+        ops: wgpu::Operations {
+            load: if clear {
+                wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT)
+            } else {
+                wgpu::LoadOp::Load
+            },
+            store: wgpu::StoreOp::Store,
+        },
+    }
+}
+
+fn write_rgba8(queue: &wgpu::Queue, tex: &wgpu::Texture, width: u32, height: u32, rgba: &[u8]) {
+    if width == 0 || height == 0 || rgba.len() < (width * height * 4) as usize {
+        return;
+    }
+    queue.write_texture(
+        wgpu::TexelCopyTextureInfo {
+            texture: tex,
+            mip_level: 0,
+            origin: wgpu::Origin3d::ZERO,
+            aspect: wgpu::TextureAspect::All,
+        },
+        &rgba[..(width * height * 4) as usize],
+        wgpu::TexelCopyBufferLayout {
+            offset: 0,
+            bytes_per_row: Some(width * 4),
+            rows_per_image: Some(height),
+        },
+        wgpu::Extent3d {
+            width,
+            height,
+            depth_or_array_layers: 1,
+        },
+    );
+}
+
+/// One draw call: a range of the index buffer with one material.
+pub(crate) struct Draw {
+    first: u32,
+    count: u32,
+    material: usize,
+}
+
+/// The scene flattened into one vertex and index buffer in the camera optical frame.
+pub(crate) struct SceneGeometry {
+    vertices: Vec<Vertex>,
+    indices: Vec<u32>,
+    draws: Vec<Draw>,
+}
+
+impl SceneGeometry {
+    pub fn build(
+        scene: &Scene,
+        optical_from_vehicle: &RigidTransform,
+    ) -> Result<Self, CameraError> {
+        let mut vertices = Vec::new();
+        let mut indices = Vec::new();
+        let mut draws = Vec::new();
+        for obj in &scene.objects {
+            let optical_from_object = optical_from_vehicle.then(&obj.vehicle_from_object);
+            let rot: DMat3 = optical_from_object.rotation;
+            for (pi, prim) in obj.primitives.iter().enumerate() {
+                let nv = prim.positions.len();
+                if let Some(&bad) = prim.indices.iter().find(|&&i| i as usize >= nv) {
+                    return Err(CameraError::InvalidScene(format!(
+                        "object {:?} primitive {pi}: index {bad} out of range ({nv} vertices)",
+                        obj.name
+                    )));
+                }
+                let base = vertices.len() as u32;
+                let pos: Vec<DVec3> = prim
+                    .positions
+                    .iter()
+                    .map(|p| {
+                        optical_from_object.transform_point(DVec3::new(
+                            p[0] as f64,
+                            p[1] as f64,
+                            p[2] as f64,
+                        ))
+                    })
+                    .collect();
+                let normals: Vec<DVec3> = if prim.normals.len() == nv {
+                    prim.normals
+                        .iter()
+                        .map(|n| {
+                            (rot * DVec3::new(n[0] as f64, n[1] as f64, n[2] as f64))
+                                .normalize_or_zero()
+                        })
+                        .collect()
+                } else {
+                    // Area-weighted vertex normals from the faces.
+                    let mut acc = vec![DVec3::ZERO; nv];
+                    for t in prim.indices.chunks_exact(3) {
+                        let (a, b, c) =
+                            (pos[t[0] as usize], pos[t[1] as usize], pos[t[2] as usize]);
+                        let n = (b - a).cross(c - a);
+                        for &i in t {
+                            acc[i as usize] += n;
+                        }
+                    }
+                    acc.into_iter().map(|n| n.normalize_or_zero()).collect()
+                };
+                for i in 0..nv {
+                    let uv = prim.uvs.get(i).copied().unwrap_or([0.0, 0.0]);
+                    vertices.push(Vertex {
+                        position: pos[i].as_vec3().to_array(),
+                        normal: normals[i].as_vec3().to_array(),
+                        uv,
+                        target_id: obj.target_id,
+                    });
+                }
+                let first = indices.len() as u32;
+                let count = (prim.indices.len() / 3 * 3) as u32;
+                indices.extend(prim.indices[..count as usize].iter().map(|i| i + base));
+                if count > 0 {
+                    draws.push(Draw {
+                        first,
+                        count,
+                        material: prim.material,
+                    });
+                }
+            }
+        }
+        Ok(Self {
+            vertices,
+            indices,
+            draws,
+        })
+    }
+}
+
+/// The orthographic sun view fitted around the camera, as a column-major matrix `light_from_optical`
+/// (xy in [-1, 1], z in [0, 1], 0 nearest the sun) and the size of one shadow texel in metres.
+fn shadow_projection(vertices: &[Vertex], sun: DVec3) -> (Mat4, f64) {
+    let forward = -sun;
+    let helper = if forward.z.abs() < 0.9 {
+        DVec3::Z
+    } else {
+        DVec3::X
+    };
+    let right = helper.cross(forward).normalize();
+    let up = forward.cross(right);
+    let mut lo = DVec3::splat(f64::INFINITY);
+    let mut hi = DVec3::splat(f64::NEG_INFINITY);
+    let mut zlo = f64::INFINITY;
+    let mut zhi = f64::NEG_INFINITY;
+    for v in vertices {
+        let p = Vec3::from_array(v.position).as_dvec3();
+        let l = DVec3::new(p.dot(right), p.dot(up), p.dot(forward));
+        zlo = zlo.min(l.z);
+        zhi = zhi.max(l.z);
+        if p.length() <= SHADOW_RADIUS_M {
+            lo = lo.min(l);
+            hi = hi.max(l);
+        }
+    }
+    if !lo.x.is_finite() {
+        lo = DVec3::splat(-1.0);
+        hi = DVec3::splat(1.0);
+    }
+    if !zlo.is_finite() {
+        zlo = -1.0;
+        zhi = 1.0;
+    }
+    let margin = 0.5;
+    let (cx, cy) = ((lo.x + hi.x) * 0.5, (lo.y + hi.y) * 0.5);
+    let half = ((hi.x - lo.x).max(hi.y - lo.y) * 0.5 + margin).max(1.0);
+    let (z0, z1) = (zlo - margin, zhi + margin);
+    let dz = z1 - z0;
+    // Rows: x_l = (p·right − cx)/half, y_l = (p·up − cy)/half, z_l = (p·forward − z0)/dz.
+    let rows = [
+        (right / half, -cx / half),
+        (up / half, -cy / half),
+        (forward / dz, -z0 / dz),
+    ];
+    let row = |r: (DVec3, f64)| Vec4::new(r.0.x as f32, r.0.y as f32, r.0.z as f32, r.1 as f32);
+    let m = Mat4::from_cols(row(rows[0]), row(rows[1]), row(rows[2]), Vec4::W).transpose();
+    (m, 2.0 * half / SHADOW_MAP_SIZE as f64)
+}
+
+/// Metres per unit of light-clip depth, from the matrix's z row.
+fn geometry_depth_range(light_from_optical: &Mat4) -> f64 {
+    let zrow = light_from_optical.row(2);
+    1.0 / (zrow.truncate().length() as f64).max(1e-12)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_wgsl_file_validates_with_naga() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("shaders");
+        let mut count = 0;
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().and_then(|e| e.to_str()) != Some("wgsl") {
+                continue;
+            }
+            let src = std::fs::read_to_string(&path).unwrap();
+            let module = naga::front::wgsl::parse_str(&src)
+                .unwrap_or_else(|e| panic!("{}: {}", path.display(), e.emit_to_string(&src)));
+            naga::valid::Validator::new(
+                naga::valid::ValidationFlags::all(),
+                naga::valid::Capabilities::all(),
+            )
+            .validate(&module)
+            .unwrap_or_else(|e| panic!("{}: {e:?}", path.display()));
+            count += 1;
+        }
+        assert!(count >= 3, "found {count} WGSL files");
+        // The embedded copies are the files on disk.
+        assert!(
+            SCENE_WGSL.contains("fn fs_shade")
+                && SHADOW_WGSL.contains("fn vs_shadow")
+                && FILL_WGSL.contains("fn fs_fill")
+        );
+    }
+
+    #[test]
+    fn sample_pattern_is_stratified_in_cells_rows_and_columns() {
+        let s = sample_offsets(64);
+        assert_eq!(s.len(), 64);
+        let mut xs: Vec<i64> = s
+            .iter()
+            .map(|p| ((p[0] + 0.5) * 64.0).floor() as i64)
+            .collect();
+        let mut ys: Vec<i64> = s
+            .iter()
+            .map(|p| ((p[1] + 0.5) * 64.0).floor() as i64)
+            .collect();
+        xs.sort();
+        ys.sort();
+        assert_eq!(xs, (0..64).collect::<Vec<_>>());
+        assert_eq!(ys, (0..64).collect::<Vec<_>>());
+        let mut cells: Vec<(i64, i64)> = s
+            .iter()
+            .map(|p| {
+                (
+                    ((p[0] + 0.5) * 8.0).floor() as i64,
+                    ((p[1] + 0.5) * 8.0).floor() as i64,
+                )
+            })
+            .collect();
+        cells.sort();
+        cells.dedup();
+        assert_eq!(cells.len(), 64);
+        let mean = s
+            .iter()
+            .fold([0.0, 0.0], |a, p| [a[0] + p[0] / 64.0, a[1] + p[1] / 64.0]);
+        assert!(mean[0].abs() < 1e-12 && mean[1].abs() < 1e-12);
+        assert_eq!(sample_offsets(1), vec![[0.0, 0.0]]);
+        assert!(sample_offsets(10).len() >= 10);
+    }
+
+    #[test]
+    fn projection_coefficients_put_the_principal_point_at_its_pixel() {
+        let m = CameraModel::default();
+        let p = Pinhole::of(&m).proj([0.0, 0.0]);
+        // A point on the optical axis: x_ndc = proj.z, which maps to framebuffer x = (ndc+1)/2·W = u0 + 0.5.
+        let fb_x = (p[2] as f64 + 1.0) * 0.5 * 720.0;
+        let fb_y = (1.0 - p[3] as f64) * 0.5 * 576.0;
+        assert!(
+            (fb_x - 360.0).abs() < 1e-3 && (fb_y - 288.0).abs() < 1e-3,
+            "{fb_x} {fb_y}"
+        );
+    }
+}

@@ -1,0 +1,3 @@
+//! Simulated sensors: each turns a [`crate::scene::Scene`] into what the real sensor would record.
+
+pub mod camera;
