@@ -98,8 +98,8 @@ impl Default for CcdModel {
 }
 
 impl CcdModel {
-    /// The same sensor without temporal noise, fixed patterns, dark signal and smear (`--ideal`). Optics
-    /// (PSF, vignetting), blooming, gamma and quantisation stay: they are deterministic.
+    /// The same sensor without temporal noise, fixed patterns, dark signal, smear and PSF blur (`--ideal`:
+    /// what corner detectors are checked against). Vignetting, blooming, gamma and quantisation stay.
     pub fn idealised(&self) -> Self {
         Self {
             dark_current_e_per_s: 0.0,
@@ -108,6 +108,7 @@ impl CcdModel {
             shot_noise: false,
             read_noise_e: 0.0,
             smear_ratio: 0.0,
+            psf_sigma_px: 0.0,
             ..self.clone()
         }
     }

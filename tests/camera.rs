@@ -1,0 +1,325 @@
+//! Integration tests of the camera on the Vulkan adapter (lavapipe): edge accuracy of the area-integrated
+//! rasteriser, shadows and textures, occlusion-aware corner labels, file outputs, determinism, and the
+//! no-adapter error. Without an adapter they fail with the install hint, unless `RIGCAL_SKIP_GPU_TESTS=1`.
+
+use std::sync::OnceLock;
+
+use glam::DVec3;
+use rigcal::geometry::RigidTransform;
+use rigcal::scenario::{CameraModel, Lighting};
+use rigcal::scene::{Material, Primitive, Scene, SceneObject};
+use rigcal::sensors::camera::{self, testscene, Renderer};
+
+fn renderer() -> Option<&'static Renderer> {
+    static R: OnceLock<Result<Renderer, String>> = OnceLock::new();
+    match R.get_or_init(|| Renderer::new().map_err(|e| e.to_string())) {
+        Ok(r) => Some(r),
+        Err(e) if std::env::var_os("RIGCAL_SKIP_GPU_TESTS").is_some() => {
+            eprintln!("skipping (RIGCAL_SKIP_GPU_TESTS): {e}");
+            None
+        }
+        Err(e) => panic!("{e}"),
+    }
+}
+
+/// The paper camera's field of view on a `w × h` sensor.
+fn small_camera(w: u32, h: u32, samples: u32) -> CameraModel {
+    let paper = CameraModel::default();
+    CameraModel {
+        width_px: w,
+        height_px: h,
+        pixel_pitch_um: [
+            paper.pixel_pitch_um[0] * paper.width_px as f64 / w as f64,
+            paper.pixel_pitch_um[1] * paper.height_px as f64 / h as f64,
+        ],
+        principal_point_px: [(w as f64 - 1.0) / 2.0, (h as f64 - 1.0) / 2.0],
+        samples_per_pixel: samples,
+        ..CameraModel::default()
+    }
+}
+
+/// A matte vertical quad at `x = depth` (camera at the origin looking along +x) covering `y ∈ [y0, y1]`,
+/// `z ∈ [z0, z1]`, target id 1.
+fn wall(depth: f64, y0: f64, y1: f64, z0: f64, z1: f64) -> Scene {
+    let mut prim = Primitive::default();
+    for (y, z) in [(y0, z0), (y1, z0), (y1, z1), (y0, z1)] {
+        prim.positions.push([depth as f32, y as f32, z as f32]);
+        prim.normals.push([-1.0, 0.0, 0.0]);
+        prim.uvs.push([0.0, 0.0]);
+    }
+    prim.indices = vec![0, 1, 2, 0, 2, 3];
+    Scene {
+        objects: vec![SceneObject {
+            name: "wall".into(),
+            target_id: 1,
+            target_kind: None,
+            vehicle_from_object: RigidTransform::IDENTITY,
+            primitives: vec![prim],
+        }],
+        materials: vec![Material {
+            name: "white".into(),
+            base_color: [0.8, 0.8, 0.8, 1.0],
+            metallic: 0.0,
+            roughness: 1.0,
+            base_color_texture: None,
+            nir_reflectivity: 0.8,
+            double_sided: true,
+        }],
+        textures: vec![],
+    }
+}
+
+/// Sun straight behind the camera, no sky: the wall reads a constant, the sky zero.
+fn sun_behind() -> Lighting {
+    Lighting {
+        sun_azimuth_deg: 180.0,
+        sun_elevation_deg: 0.0,
+        sun_irradiance: 1.0,
+        sky_irradiance: 0.0,
+    }
+}
+
+/// Edge position accuracy of the area integration: an edge at a known sub-pixel column, measured as the
+/// summed coverage along the row, must be within 0.01 px for every offset.
+#[test]
+fn vertical_edges_land_within_a_hundredth_of_a_pixel() {
+    let Some(r) = renderer() else { return };
+    let model = small_camera(48, 16, 64);
+    let fx = model.fx_px();
+    let u0 = model.principal_point_px[0];
+    let depth = 5.0;
+    let mut worst: f64 = 0.0;
+    for k in 0..10 {
+        let u_edge = 20.0 + k as f64 * 0.1 + 0.013;
+        // u = u0 − fx·y/x ⇒ the wall's left edge (largest y) sits at u_edge; it extends right past the image.
+        let y_edge = (u0 - u_edge) * depth / fx;
+        let scene = wall(depth, -10.0, y_edge, -10.0, 10.0);
+        let frame = r
+            .render(&scene, &model, &sun_behind(), &RigidTransform::IDENTITY)
+            .unwrap();
+        let full = frame.irradiance[8 * 48 + 40] as f64;
+        assert!(full > 0.5, "wall not lit: {full}");
+        assert!(frame.irradiance[8 * 48 + 2] == 0.0, "sky should be black");
+        for row in 2..14 {
+            let line = &frame.irradiance[row * 48..(row + 1) * 48];
+            // Coverage of pixels 0..47 (pixel i spans [i − 0.5, i + 0.5]): edge = 47.5 − Σ coverage.
+            let covered: f64 = line.iter().map(|&v| v as f64 / full).sum();
+            let measured = 47.5 - covered;
+            worst = worst.max((measured - u_edge).abs());
+        }
+    }
+    assert!(worst < 0.01, "edge error {worst} px");
+    eprintln!("worst vertical-edge error: {worst:.5} px");
+}
+
+#[test]
+fn depth_and_target_id_match_the_geometry() {
+    let Some(r) = renderer() else { return };
+    let model = small_camera(32, 24, 4);
+    let scene = wall(7.5, -1.0, 1.0, -1.0, 1.0);
+    let frame = r
+        .render(&scene, &model, &sun_behind(), &RigidTransform::IDENTITY)
+        .unwrap();
+    let centre = 12 * 32 + 16;
+    assert_eq!(frame.target_id[centre], 1);
+    assert!(
+        (frame.depth_m[centre] - 7.5).abs() < 1e-4,
+        "{}",
+        frame.depth_m[centre]
+    );
+    assert_eq!(frame.target_id[0], 0);
+    assert!(frame.depth_m[0].is_infinite());
+}
+
+/// The box under the board shadows the ground on the side away from the sun, and the ground's texture
+/// modulates the ground.
+#[test]
+fn sun_casts_shadows_and_textures_show() {
+    let Some(r) = renderer() else { return };
+    let model = small_camera(160, 120, 4);
+    let mut scene = Scene::default();
+    testscene::add_ground(&mut scene, 0.0, 40.0, 0.5, None, 1.0);
+    // A tall box 4 m ahead; the sun is low behind-left, so the shadow falls ahead-right of the box.
+    testscene::add_box(
+        &mut scene,
+        DVec3::new(4.0, 0.0, 0.5),
+        DVec3::new(0.1, 0.1, 0.5),
+        0.5,
+        2,
+    );
+    let lighting = Lighting {
+        sun_azimuth_deg: 135.0,
+        sun_elevation_deg: 30.0,
+        sun_irradiance: 1.0,
+        sky_irradiance: 0.2,
+    };
+    let cam = RigidTransform::from_rpy(DVec3::new(0.0, 0.0, 1.5), 0.0, 0.35, 0.0);
+    let frame = r.render(&scene, &model, &lighting, &cam).unwrap();
+    // The ground point 1 m beyond the box, shifted right, along the shadow direction (away from the sun).
+    let shadow_dir = -DVec3::new(135f64.to_radians().cos(), 135f64.to_radians().sin(), 0.0);
+    let in_shadow = DVec3::new(4.0, 0.0, 0.0) + shadow_dir * 1.0;
+    let lit = DVec3::new(4.0, 0.0, 0.0) - shadow_dir * 1.0;
+    let px = |p: DVec3| {
+        let uv = camera::project(&model, &cam, p).unwrap();
+        assert!(camera::in_image(&model, uv), "{uv:?}");
+        frame.irradiance[uv[1].round() as usize * 160 + uv[0].round() as usize]
+    };
+    let (dark, bright) = (px(in_shadow), px(lit));
+    assert!(dark < 0.5 * bright, "shadow {dark} vs lit {bright}");
+    // Textured ground: a checker of 255/170 cells modulates the irradiance.
+    let mut textured = Scene::default();
+    testscene::add_ground(&mut textured, 0.0, 40.0, 0.5, Some(4), 1.0);
+    let f2 = r.render(&textured, &model, &lighting, &cam).unwrap();
+    let row = &f2.irradiance[100 * 160..101 * 160];
+    let (lo, hi) = row
+        .iter()
+        .fold((f32::MAX, f32::MIN), |(a, b), &v| (a.min(v), b.max(v)));
+    assert!(hi > 1.5 * lo, "texture contrast {lo}..{hi}");
+}
+
+#[test]
+fn corner_labels_flag_occluded_and_out_of_image_corners() {
+    let Some(r) = renderer() else { return };
+    let model = small_camera(360, 288, 1);
+    let board = testscene::paper_board();
+    let cam = RigidTransform::from_rpy(DVec3::new(0.0, 0.0, 1.0), 0.0, 0.0, 0.0);
+    let vehicle_from_board =
+        testscene::board_facing(cam.translation, DVec3::new(4.0, 0.0, 1.0), 0.0);
+    let mut scene = Scene::default();
+    testscene::add_chessboard(&mut scene, &board, vehicle_from_board, 5);
+    // A post 1 m in front of the board hides its left-most corner column (board +x is to the viewer's right).
+    testscene::add_box(
+        &mut scene,
+        DVec3::new(3.0, 0.225, 1.0),
+        DVec3::new(0.02, 0.03, 0.6),
+        0.3,
+        6,
+    );
+    let frame = r.render(&scene, &model, &sun_behind(), &cam).unwrap();
+    let corners = testscene::inner_corners_in_vehicle(&board, &vehicle_from_board);
+    let label = camera::chessboard_labels(
+        &model,
+        &cam,
+        &frame,
+        5,
+        board.inner_corners,
+        &corners,
+        vehicle_from_board.translation,
+    )
+    .unwrap();
+    assert_eq!(label.grid, [7, 5]);
+    assert_eq!(label.corners_px.len(), 35);
+    for (i, vis) in label.visible.iter().enumerate() {
+        let col = i % 7;
+        assert_eq!(*vis, col != 0, "corner {i} (column {col})");
+    }
+    assert!(label.centre_visible);
+    // JSON round trip of the label.
+    let json = serde_json::to_string(&label).unwrap();
+    let back: camera::ChessboardLabel = serde_json::from_str(&json).unwrap();
+    assert_eq!(back, label);
+    // Turn the camera so the board leaves the image: nothing visible, pixels still reported.
+    let away = RigidTransform::from_rpy(cam.translation, 0.0, 0.0, 0.6);
+    let label = camera::chessboard_labels(
+        &model,
+        &away,
+        &frame,
+        5,
+        board.inner_corners,
+        &corners,
+        vehicle_from_board.translation,
+    )
+    .unwrap();
+    assert!(label.visible.iter().all(|v| !v));
+    assert!(label.corners_px.iter().all(|c| c.is_some()));
+    // Wrong corner count is an error.
+    assert!(
+        camera::chessboard_labels(&model, &cam, &frame, 5, [7, 4], &corners, DVec3::ZERO).is_err()
+    );
+}
+
+/// Same seed ⇒ byte-identical PNG and EXR, whatever the rayon thread count; another seed differs.
+#[test]
+fn same_seed_gives_byte_identical_files_across_runs_and_thread_counts() {
+    let Some(r) = renderer() else { return };
+    let model = small_camera(180, 144, 16);
+    let board = testscene::paper_board();
+    let cam = RigidTransform::from_rpy(DVec3::new(1.9, 0.0, 1.55), 0.0, 0.02, 0.0);
+    let mut scene = Scene::default();
+    testscene::add_ground(&mut scene, 0.0, 120.0, 0.16, Some(8), 2.0);
+    testscene::add_chessboard(
+        &mut scene,
+        &board,
+        testscene::board_facing(cam.translation, DVec3::new(6.0, 0.2, 1.0), 0.3),
+        3,
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let run = |threads: usize, seed: u64, tag: &str| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let frame = r
+                .render(&scene, &model, &Lighting::default(), &cam)
+                .unwrap();
+            let img = camera::expose(&frame, &model, "camera", seed, false).unwrap();
+            let png = dir.path().join(format!("{tag}.png"));
+            let exr = dir.path().join(format!("{tag}.exr"));
+            camera::write_png(&png, &img).unwrap();
+            camera::write_exr(&exr, &frame).unwrap();
+            (
+                std::fs::read(png).unwrap(),
+                std::fs::read(exr).unwrap(),
+                frame,
+            )
+        })
+    };
+    let (png1, exr1, frame) = run(1, 42, "a");
+    let (png2, exr2, _) = run(4, 42, "b");
+    assert!(png1 == png2, "PNG differs across runs/thread counts");
+    assert!(exr1 == exr2, "EXR differs across runs/thread counts");
+    let (png3, _, _) = run(2, 43, "c");
+    assert!(
+        png1 != png3,
+        "another seed must give another noise realisation"
+    );
+    // The EXR reads back to the frame.
+    let back = camera::read_exr(&dir.path().join("a.exr")).unwrap();
+    assert_eq!(back, frame);
+}
+
+/// With `VK_ICD_FILENAMES` pointing nowhere the Vulkan loader finds no driver: `Renderer::new` must return
+/// an error naming the lavapipe package, not panic. Runs itself as a child process with that environment.
+#[test]
+fn missing_adapter_is_an_error_with_the_install_hint() {
+    if std::env::var_os("RIGCAL_NO_ADAPTER_CHILD").is_some() {
+        let err = Renderer::new()
+            .err()
+            .expect("no adapter expected")
+            .to_string();
+        assert!(
+            err.contains("apt-get install -y mesa-vulkan-drivers libvulkan1"),
+            "{err}"
+        );
+        return;
+    }
+    let exe = std::env::current_exe().unwrap();
+    let out = std::process::Command::new(exe)
+        .args([
+            "--exact",
+            "missing_adapter_is_an_error_with_the_install_hint",
+            "--nocapture",
+        ])
+        .env("RIGCAL_NO_ADAPTER_CHILD", "1")
+        .env("VK_ICD_FILENAMES", "/nonexistent/icd.json")
+        .env("VK_DRIVER_FILES", "/nonexistent/icd.json")
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "child failed:\n{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
