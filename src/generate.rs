@@ -16,6 +16,7 @@ use crate::scenario::{LoadedScenario, Scenario, SensorSpec, TargetKind};
 use crate::scene::build::{PlacedTarget, SceneBuilder, SceneError};
 use crate::scene::{gltf_io, models};
 use crate::seeds::{self, stream};
+use crate::sensors::camera::{self, CameraError, Renderer};
 use crate::sensors::lidar::{self, LidarReturn, SceneTracer};
 
 /// Stated accuracy of the capture log's target positions, metres (the operator's tape and eye).
@@ -29,6 +30,8 @@ pub enum GenerateError {
     Scene(#[from] SceneError),
     #[error(transparent)]
     Dataset(#[from] DatasetError),
+    #[error(transparent)]
+    Camera(#[from] CameraError),
     #[error("{path}: {message}")]
     Output { path: PathBuf, message: String },
     #[error("frame {frame}: {message}")]
@@ -62,8 +65,14 @@ pub fn generate(
     opts: &GenerateOptions,
 ) -> Result<GenerateSummary, GenerateError> {
     let builder = SceneBuilder::new(loaded)?;
+    // The GPU device is created once per run, and before anything is written (no adapter ⇒ a clear error).
+    let renderer = if loaded.scenario.cameras().next().is_some() {
+        Some(Renderer::new()?)
+    } else {
+        None
+    };
     let prepared = prepare_output(out, opts.overwrite)?;
-    let result = generate_into(loaded, &builder, out, opts);
+    let result = generate_into(loaded, &builder, renderer.as_ref(), out, opts);
     if result.is_err() {
         prepared.cleanup(out);
     }
@@ -181,6 +190,7 @@ pub fn manifest_for(scenario: &Scenario, opts: &GenerateOptions) -> Manifest {
 fn generate_into(
     loaded: &LoadedScenario,
     builder: &SceneBuilder,
+    renderer: Option<&Renderer>,
     out: &Path,
     opts: &GenerateOptions,
 ) -> Result<GenerateSummary, GenerateError> {
@@ -203,7 +213,7 @@ fn generate_into(
     let mut totals: BTreeMap<String, usize> = BTreeMap::new();
     let mut capture = Vec::with_capacity(n);
     for frame in 0..n {
-        let stats = write_frame(loaded, builder, out, frame, opts)?;
+        let stats = write_frame(loaded, builder, renderer, out, frame, opts)?;
         for (k, v) in stats {
             *totals.entry(k).or_default() += v;
         }
@@ -341,6 +351,7 @@ fn target_label(scenario: &Scenario, t: &PlacedTarget) -> TargetLabel {
 fn write_frame(
     loaded: &LoadedScenario,
     builder: &SceneBuilder,
+    renderer: Option<&Renderer>,
     out: &Path,
     frame: usize,
     opts: &GenerateOptions,
@@ -386,6 +397,43 @@ fn write_frame(
         let points: Vec<PcdPoint> = returns.iter().map(pcd_point).collect();
         let path = tmp.join(format!("{}.pcd", spec.name));
         std::fs::write(&path, dataset::pcd::encode(&points)).map_err(|e| io(&path, e))?;
+    }
+
+    for (sensor_index, spec) in scenario.sensors.iter().enumerate() {
+        let (Some(model), Some(renderer)) = (spec.camera.as_ref(), renderer) else {
+            continue;
+        };
+        let vehicle_from_camera = spec.vehicle_from_sensor();
+        let rendered = renderer.render(&scene, model, &scenario.lighting, &vehicle_from_camera)?;
+        let seed = seeds::derive(&[frame_seed, sensor_index as u64, stream::CAMERA]);
+        let image = camera::expose(&rendered, model, &spec.name, seed, opts.ideal)?;
+        camera::write_png(&tmp.join(format!("{}.png", spec.name)), &image)?;
+        camera::write_exr(&tmp.join(format!("{}.exr", spec.name)), &rendered)?;
+        let board = &scenario.targets.chessboard;
+        for (label, t) in labels.iter_mut().zip(&placed) {
+            if t.kind != TargetKind::Chessboard {
+                continue;
+            }
+            let corners: Vec<DVec3> = label
+                .key_points_in_vehicle
+                .iter()
+                .map(|p| DVec3::from_array(*p))
+                .collect();
+            let board_label = camera::chessboard_labels(
+                model,
+                &vehicle_from_camera,
+                &rendered,
+                t.id,
+                board.inner_corners,
+                &corners,
+                t.vehicle_from_target.translation,
+            )?;
+            let value = serde_json::to_value(&board_label).map_err(|e| GenerateError::Frame {
+                frame,
+                message: e.to_string(),
+            })?;
+            label.cameras.insert(spec.name.clone(), value);
+        }
     }
 
     let glb = gltf_io::write_glb(&scene).map_err(|e| GenerateError::Frame {
