@@ -47,6 +47,16 @@ pub struct GenerateOptions {
     pub overwrite: bool,
     /// Draw a progress bar on stderr.
     pub progress: bool,
+    /// Simulate only these sensors (all when `None`); the manifest still describes the whole rig.
+    pub sensors: Option<Vec<String>>,
+}
+
+impl GenerateOptions {
+    fn simulates(&self, name: &str) -> bool {
+        self.sensors
+            .as_ref()
+            .is_none_or(|s| s.iter().any(|n| n == name))
+    }
 }
 
 #[derive(Debug, Clone)]
@@ -64,9 +74,33 @@ pub fn generate(
     out: &Path,
     opts: &GenerateOptions,
 ) -> Result<GenerateSummary, GenerateError> {
+    if let Some(names) = &opts.sensors {
+        for n in names {
+            if loaded.scenario.sensor(n).is_none() {
+                return Err(GenerateError::Output {
+                    path: out.to_path_buf(),
+                    message: format!(
+                        "--sensors names {n:?}, which is not a sensor of scenario {} (sensors: {})",
+                        loaded.origin,
+                        loaded
+                            .scenario
+                            .sensors
+                            .iter()
+                            .map(|s| s.name.as_str())
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    ),
+                });
+            }
+        }
+    }
     let builder = SceneBuilder::new(loaded)?;
     // The GPU device is created once per run, and before anything is written (no adapter ⇒ a clear error).
-    let renderer = if loaded.scenario.cameras().next().is_some() {
+    let renderer = if loaded
+        .scenario
+        .cameras()
+        .any(|(s, _)| opts.simulates(&s.name))
+    {
         Some(Renderer::new()?)
     } else {
         None

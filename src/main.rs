@@ -44,6 +44,9 @@ enum Command {
         /// Do not draw a progress bar.
         #[arg(long)]
         quiet: bool,
+        /// Simulate only these sensors (comma-separated names); the manifest still describes the whole rig.
+        #[arg(long, value_delimiter = ',')]
+        sensors: Option<Vec<String>>,
     },
     /// Compare a calibration with the dataset's ground truth; exit 0 within tolerances, 1 outside, 2 on bad input.
     Verify {
@@ -140,6 +143,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             ideal,
             overwrite,
             quiet,
+            sensors,
         } => {
             let loaded = LoadedScenario::load(&scenario)?;
             let opts = GenerateOptions {
@@ -147,6 +151,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 ideal,
                 overwrite,
                 progress: !quiet,
+                sensors,
             };
             let summary = generate(&loaded, &out, &opts)
                 .with_context(|| format!("generating {}", out.display()))?;
@@ -212,6 +217,11 @@ fn run(cli: Cli) -> Result<ExitCode> {
 }
 
 fn main() -> ExitCode {
+    // Mesa's Vulkan loader complains on every start when this is unset (headless CI, containers); give it
+    // the temporary directory before any thread exists.
+    if std::env::var_os("XDG_RUNTIME_DIR").is_none() {
+        std::env::set_var("XDG_RUNTIME_DIR", std::env::temp_dir());
+    }
     let cli = Cli::parse();
     match run(cli) {
         Ok(code) => code,

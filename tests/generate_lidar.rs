@@ -13,13 +13,22 @@ fn rigcal() -> Command {
     Command::new(env!("CARGO_BIN_EXE_rigcal"))
 }
 
+/// Runs `rigcal generate`; the lidars only unless `args` holds the marker `--with-camera` (not passed on).
 fn generate(args: &[&str], out: &Path, threads: Option<usize>) {
     let mut cmd = rigcal();
+    let real: Vec<&str> = args
+        .iter()
+        .copied()
+        .filter(|a| *a != "--with-camera")
+        .collect();
     cmd.arg("generate")
-        .args(args)
+        .args(&real)
         .arg("--out")
         .arg(out)
         .arg("--quiet");
+    if !args.contains(&"--with-camera") {
+        cmd.args(["--sensors", "lidar_left,lidar_right"]);
+    }
     if let Some(n) = threads {
         cmd.env("RAYON_NUM_THREADS", n.to_string());
     }
@@ -214,13 +223,37 @@ fn same_seed_gives_byte_identical_datasets_for_any_thread_count() {
         tmp.path().join("c"),
         tmp.path().join("d"),
     );
-    generate(&["--scenario", "small", "--seed", "42"], &a, Some(1));
-    generate(&["--scenario", "small", "--seed", "42"], &b, Some(2));
-    generate(&["--scenario", "small", "--seed", "42"], &c, Some(2));
+    // Camera included: PNG and EXR must be byte-identical too.
+    generate(
+        &["--scenario", "small", "--seed", "42", "--with-camera"],
+        &a,
+        Some(1),
+    );
+    generate(
+        &["--scenario", "small", "--seed", "42", "--with-camera"],
+        &b,
+        Some(2),
+    );
+    generate(
+        &["--scenario", "small", "--seed", "42", "--with-camera"],
+        &c,
+        Some(2),
+    );
+    assert!(
+        a.join("frames/000000/camera.png").exists() && a.join("frames/000000/camera.exr").exists()
+    );
     assert_same_tree(&a, &b);
     assert_same_tree(&b, &c);
     // A different seed changes the noise.
-    generate(&["--scenario", "small", "--seed", "43"], &d, Some(2));
+    generate(
+        &["--scenario", "small", "--seed", "43", "--with-camera"],
+        &d,
+        Some(2),
+    );
+    assert_ne!(
+        std::fs::read(a.join("frames/000000/camera.png")).unwrap(),
+        std::fs::read(d.join("frames/000000/camera.png")).unwrap()
+    );
     let pcd_a = std::fs::read(a.join("frames/000000/lidar_left.pcd")).unwrap();
     let pcd_d = std::fs::read(d.join("frames/000000/lidar_left.pcd")).unwrap();
     assert_ne!(pcd_a, pcd_d);
