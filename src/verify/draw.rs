@@ -61,7 +61,8 @@ pub fn fill(img: &mut RgbImage, c: [u8; 3]) {
 
 /// A colour ramp from blue (t = 0) through green to red (t = 1).
 pub fn ramp(t: f64) -> [u8; 3] {
-    let t = t.clamp(0.0, 1.0);
+    // Jet, trimmed so that both ends are saturated: t = 0 pure blue, t = 1 pure red.
+    let t = 0.125 + 0.75 * t.clamp(0.0, 1.0);
     let r = (255.0 * (1.5 - (4.0 * t - 3.0).abs()).clamp(0.0, 1.0)) as u8;
     let g = (255.0 * (1.5 - (4.0 * t - 2.0).abs()).clamp(0.0, 1.0)) as u8;
     let b = (255.0 * (1.5 - (4.0 * t - 1.0).abs()).clamp(0.0, 1.0)) as u8;
