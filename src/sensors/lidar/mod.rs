@@ -282,6 +282,8 @@ struct SubHit {
 /// Per-thread buffers reused across beams.
 #[derive(Default)]
 struct Scratch {
+    dirs: Vec<Vec3>,
+    ray_hits: Vec<Option<RayHit>>,
     hits: Vec<SubHit>,
     target_power: Vec<(u32, f64)>,
 }
@@ -341,10 +343,21 @@ fn trace_beam(
     let m = geo.beam_rotation(model, beam);
     let t_min = model.min_range_m as f32;
     let t_max = model.max_range_m as f32;
+    scratch.dirs.clear();
+    scratch
+        .dirs
+        .extend(geo.sub_dirs[layer].iter().map(|&u| (m * u).as_vec3()));
+    scratch.ray_hits.resize(scratch.dirs.len(), None);
+    tracer.trace_bundle(
+        geo.origin,
+        &scratch.dirs,
+        t_min,
+        t_max,
+        &mut scratch.ray_hits,
+    );
     scratch.hits.clear();
-    for &u in &geo.sub_dirs[layer] {
-        let dir = (m * u).as_vec3();
-        let Some(hit) = tracer.trace_range(geo.origin, dir, t_min, t_max) else {
+    for (&dir, hit) in scratch.dirs.iter().zip(&scratch.ray_hits) {
+        let Some(hit) = hit else {
             continue;
         };
         let Some(info) = tracer.triangle(hit.triangle) else {

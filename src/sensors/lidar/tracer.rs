@@ -3,8 +3,9 @@
 
 use std::time::Duration;
 
-use glam::{Vec3, Vec3A};
+use glam::{UVec2, Vec3, Vec3A};
 use obvhs::cwbvh::builder::build_cwbvh_from_tris;
+use obvhs::cwbvh::node::{extract_byte64, CwBvhNode};
 use obvhs::cwbvh::CwBvh;
 use obvhs::ray::{Ray, RayHit as ObvhsHit};
 use obvhs::rt_triangle::RtTriangle;
@@ -12,6 +13,12 @@ use obvhs::triangle::Triangle;
 use obvhs::BvhBuildParams;
 
 use crate::scene::{Scene, WorldTriangle};
+
+/// Rays traced together by one bundle traversal; longer bundles are split into chunks of this size.
+pub const MAX_BUNDLE_RAYS: usize = 32;
+/// Padding of every BVH box in the conservative bundle test (metres), against rounding in the interval
+/// arithmetic. It only adds candidate triangles; hits are still exact per ray.
+const BUNDLE_BOX_PAD_M: f32 = 1e-4;
 
 /// Twice the area below which a triangle is degenerate and left out of the BVH (m²).
 const DEGENERATE_DOUBLE_AREA_M2: f32 = 1e-12;
@@ -186,6 +193,192 @@ impl SceneTracer {
             triangle: self.bvh_to_triangle[hit.primitive_id as usize],
         })
     }
+
+    /// Closest hits of a bundle of rays sharing `origin` (`hits[i]` for `dirs[i]`; `hits` must be at least
+    /// as long as `dirs`), each exactly what [`Self::trace_range`] returns up to ties between triangles at
+    /// the same distance.
+    ///
+    /// One BVH traversal serves up to [`MAX_BUNDLE_RAYS`] rays: a node is entered if any ray of the bundle
+    /// could hit it (interval arithmetic over the bundle's direction components), and leaf triangles are
+    /// tested against every ray. A lidar beam's sub-rays are within a fraction of a degree of each other, so
+    /// this visits nearly the nodes of one ray for the price of the leaf tests of all.
+    pub fn trace_bundle(
+        &self,
+        origin: Vec3,
+        dirs: &[Vec3],
+        t_min: f32,
+        t_max: f32,
+        hits: &mut [Option<RayHit>],
+    ) {
+        for (d, h) in dirs
+            .chunks(MAX_BUNDLE_RAYS)
+            .zip(hits.chunks_mut(MAX_BUNDLE_RAYS))
+        {
+            self.trace_bundle_chunk(origin, d, t_min, t_max, h);
+        }
+    }
+
+    fn trace_bundle_chunk(
+        &self,
+        origin: Vec3,
+        dirs: &[Vec3],
+        t_min: f32,
+        t_max: f32,
+        hits: &mut [Option<RayHit>],
+    ) {
+        let n = dirs.len().min(hits.len());
+        hits[..n].fill(None);
+        let Some(bvh) = self.bvh.as_ref() else {
+            return;
+        };
+        if n == 0 {
+            return;
+        }
+        let o = Vec3A::from(origin);
+        let mut rays = [Ray::new_inf(Vec3A::ZERO, Vec3A::X); MAX_BUNDLE_RAYS];
+        let mut slot = [u32::MAX; MAX_BUNDLE_RAYS];
+        let (mut dlo, mut dhi) = (Vec3A::splat(f32::INFINITY), Vec3A::splat(f32::NEG_INFINITY));
+        let mut mean = Vec3A::ZERO;
+        for (ray, &d) in rays.iter_mut().zip(&dirs[..n]) {
+            let d = Vec3A::from(d) + Vec3A::ZERO;
+            *ray = Ray::new(o, d, t_min, t_max);
+            dlo = dlo.min(d);
+            dhi = dhi.max(d);
+            mean += d;
+        }
+        let bundle = Bundle::new(o, dlo, dhi, t_min);
+        let mut bundle_t_max = t_max;
+        let tris = &self.bvh_triangles;
+        let cull = &self.bvh_cull_back;
+        let mut state = bvh.new_traversal(mean);
+        let mut node: &CwBvhNode;
+        obvhs::traverse!(
+            bvh,
+            node,
+            state,
+            bundle.node_hitmask(node, bundle_t_max, state.oct_inv4),
+            {
+                let k = state.primitive_id as usize;
+                let tri = &tris[k];
+                let mut changed = false;
+                for (ray, s) in rays[..n].iter_mut().zip(slot.iter_mut()) {
+                    let t = tri.intersect(ray);
+                    if t < ray.tmax && !(cull[k] && tri.ng.dot(ray.direction) < 0.0) {
+                        ray.tmax = t;
+                        *s = k as u32;
+                        changed = true;
+                    }
+                }
+                if changed {
+                    bundle_t_max = rays[..n].iter().fold(0.0f32, |m, r| m.max(r.tmax));
+                }
+            }
+        );
+        for ((h, ray), &s) in hits.iter_mut().zip(&rays[..n]).zip(&slot[..n]) {
+            if s != u32::MAX {
+                *h = Some(RayHit {
+                    t: ray.tmax,
+                    triangle: self.bvh_to_triangle[s as usize],
+                });
+            }
+        }
+    }
+}
+
+/// A bundle of rays from one origin whose direction components lie in `[dlo, dhi]` per axis.
+struct Bundle {
+    origin: Vec3A,
+    dlo: Vec3A,
+    dhi: Vec3A,
+    inv_dlo: Vec3A,
+    inv_dhi: Vec3A,
+    t_min: f32,
+}
+
+impl Bundle {
+    fn new(origin: Vec3A, dlo: Vec3A, dhi: Vec3A, t_min: f32) -> Self {
+        Self {
+            origin,
+            dlo,
+            dhi,
+            inv_dlo: Vec3A::ONE / dlo,
+            inv_dhi: Vec3A::ONE / dhi,
+            t_min,
+        }
+    }
+
+    /// The CWBVH hitmask of `node`'s children that some ray of the bundle may hit before `t_max`.
+    #[inline(always)]
+    fn node_hitmask(&self, node: &CwBvhNode, t_max: f32, oct_inv4: u32) -> u32 {
+        let (child_bits8, bit_index8) = node.get_child_and_index_bits(oct_inv4);
+        let ext = node.compute_extent();
+        let p = Vec3A::from(node.p);
+        let mut mask = 0;
+        for child in 0..8 {
+            if node.is_child_empty(child) {
+                continue;
+            }
+            let local = node.local_child_aabb(child);
+            let lo = p + ext * local.min - Vec3A::splat(BUNDLE_BOX_PAD_M);
+            let hi = p + ext * local.max + Vec3A::splat(BUNDLE_BOX_PAD_M);
+            if self.may_hit(lo, hi, t_max) {
+                mask |= extract_byte64(child_bits8, child) << extract_byte64(bit_index8, child);
+            }
+        }
+        mask
+    }
+
+    /// Conservative: false only if no ray `origin + t·d`, `d` in the direction box, `t_min ≤ t ≤ t_max`,
+    /// meets the box `[lo, hi]`.
+    #[inline(always)]
+    fn may_hit(&self, lo: Vec3A, hi: Vec3A, t_max: f32) -> bool {
+        let nlo = lo - self.origin;
+        let nhi = hi - self.origin;
+        let mut enter = self.t_min;
+        let mut exit = t_max;
+        for a in 0..3 {
+            let (e, x) = axis_interval(
+                nlo[a],
+                nhi[a],
+                self.dlo[a],
+                self.dhi[a],
+                self.inv_dlo[a],
+                self.inv_dhi[a],
+            );
+            enter = enter.max(e);
+            exit = exit.min(x);
+        }
+        enter <= exit
+    }
+}
+
+/// The range of `t` over which `o + t·d` (slab offsets `nlo = min − o ≤ nhi = max − o`) can lie inside the
+/// slab for some `d ∈ [dlo, dhi]`, as `(earliest entry, latest exit)`; an empty range when none can.
+#[inline(always)]
+fn axis_interval(nlo: f32, nhi: f32, dlo: f32, dhi: f32, inv_dlo: f32, inv_dhi: f32) -> (f32, f32) {
+    const INF: f32 = f32::INFINITY;
+    if nlo > 0.0 {
+        // Slab ahead on the + side: only d > 0 reaches it.
+        if dhi <= 0.0 {
+            return (INF, -INF);
+        }
+        (nlo * inv_dhi, if dlo > 0.0 { nhi * inv_dlo } else { INF })
+    } else if nhi < 0.0 {
+        if dlo >= 0.0 {
+            return (INF, -INF);
+        }
+        (nhi * inv_dlo, if dhi < 0.0 { nlo * inv_dhi } else { INF })
+    } else {
+        // Origin inside the slab.
+        let exit = if dlo > 0.0 {
+            nhi * inv_dlo
+        } else if dhi < 0.0 {
+            nlo * inv_dhi
+        } else {
+            INF
+        };
+        (-INF, exit)
+    }
 }
 
 #[cfg(test)]
@@ -262,6 +455,77 @@ mod tests {
             .trace(Vec3::new(30.0, 1.0, 0.3), -Vec3::X, 100.0)
             .expect("hit");
         assert!((hit.t - 10.0).abs() < 1e-5);
+    }
+
+    #[test]
+    fn bundles_hit_exactly_what_single_rays_hit() {
+        // A cluttered scene: many small squares at random poses, a ground plane, single- and double-sided.
+        let mut tris = Vec::new();
+        let mut state = 0x1234_5678_9abc_def0u64;
+        let mut uniform = || {
+            state = crate::sensors::lidar::splitmix64(state);
+            (state >> 11) as f32 / (1u64 << 53) as f32
+        };
+        for i in 0..300 {
+            let c = Vec3::new(
+                3.0 + 40.0 * uniform(),
+                -20.0 + 40.0 * uniform(),
+                -1.0 + 3.0 * uniform(),
+            );
+            let n =
+                Vec3::new(uniform() - 0.5, uniform() - 0.5, uniform() - 0.5).normalize_or(Vec3::X);
+            let u = n.any_orthonormal_vector() * (0.05 + 0.6 * uniform());
+            let v = n.cross(u);
+            let id = i % 7;
+            tris.push(WorldTriangle {
+                vertices: [c - u - v, c + u - v, c + u + v],
+                material: i % 2,
+                target_id: id,
+            });
+            tris.push(WorldTriangle {
+                vertices: [c - u - v, c + u + v, c - u + v],
+                material: i % 2,
+                target_id: id,
+            });
+        }
+        let g = Vec3::new(0.0, 0.0, -0.3);
+        tris.push(WorldTriangle {
+            vertices: [
+                g + Vec3::new(-60.0, -60.0, 0.0),
+                g + Vec3::new(60.0, -60.0, 0.0),
+                g + Vec3::new(60.0, 60.0, 0.0),
+            ],
+            material: 0,
+            target_id: 0,
+        });
+        let tracer = SceneTracer::from_world_triangles(&tris, |m| Some((0.5, m == 1)));
+        let origin = Vec3::new(0.2, 0.1, 0.4);
+        let mut checked_hits = 0;
+        for k in 0..2000 {
+            // Bundles of 21 rays within ±0.04° × ±0.4°, also some wide ones (±5°) and axis-straddling ones.
+            let spread = if k % 10 == 0 { 0.09 } else { 0.007 };
+            let az = (uniform() - 0.5) * 2.0;
+            let el = (uniform() - 0.5) * 0.1;
+            let dirs: Vec<Vec3> = (0..21)
+                .map(|i| {
+                    let da = ((i % 3) as f32 - 1.0) * spread * 0.1;
+                    let de = ((i / 3) as f32 - 3.0) * spread / 3.0;
+                    let (a, e) = (az + da, el + de);
+                    Vec3::new(e.cos() * a.cos(), e.cos() * a.sin(), e.sin())
+                })
+                .collect();
+            let mut hits = vec![None; dirs.len()];
+            tracer.trace_bundle(origin, &dirs, 0.3, 200.0, &mut hits);
+            for (d, h) in dirs.iter().zip(&hits) {
+                let single = tracer.trace_range(origin, *d, 0.3, 200.0);
+                assert_eq!(single.map(|s| s.t), h.map(|s| s.t), "bundle {k} dir {d}");
+                checked_hits += usize::from(single.is_some());
+            }
+        }
+        assert!(
+            checked_hits > 10_000,
+            "the scene should be hit often ({checked_hits})"
+        );
     }
 
     #[test]

@@ -1,0 +1,174 @@
+#!/usr/bin/env python3
+"""Embree peer for the lidar benchmark (see bench/LIDAR.md).
+
+Runs `cargo bench --bench lidar` (unless --no-rust), which writes bench/out/{scene.glb, rays.f32, hits.u32,
+lidar_bench.json}; then traces the very same rays with Embree (embreex) over the same scene.glb, checks that
+the hit distances agree with ours, and prints rays/s and the ratio ours/Embree: one thread against one
+thread, all threads against all threads (Embree in one process per core, each with its own scene, since
+embreex's `run` is a single-threaded C loop).
+
+Needs: pip install embreex numpy   (bench-only; never a runtime dependency of rigcal)
+"""
+
+import argparse
+import json
+import multiprocessing as mp
+import os
+import struct
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from embreex import rtcore_scene
+from embreex.mesh_construction import TriangleMesh
+
+ROOT = Path(__file__).resolve().parent.parent
+OUT = ROOT / "bench" / "out"
+MIN_MEASURE_S = 1.5
+# Distances agree if within this (f32 Möller–Trumbore in both; the scene spans ~60 m).
+DT_TOLERANCE_M = 1e-3
+
+
+def read_glb_triangles(path):
+    """Triangles (n, 3, 3) float32 of a GLB with one mesh primitive (POSITION + indices), no node transforms."""
+    data = path.read_bytes()
+    magic, version, length = struct.unpack_from("<4sII", data, 0)
+    if magic != b"glTF" or version != 2 or length != len(data):
+        raise ValueError(f"{path}: not a glTF 2 binary")
+    off = 12
+    json_chunk = bin_chunk = None
+    while off < len(data):
+        clen, ctype = struct.unpack_from("<I4s", data, off)
+        body = data[off + 8 : off + 8 + clen]
+        if ctype == b"JSON":
+            json_chunk = json.loads(body)
+        elif ctype == b"BIN\0":
+            bin_chunk = body
+        off += 8 + clen
+    doc = json_chunk
+    tris = []
+    for node in doc["nodes"]:
+        if "matrix" in node or "translation" in node or "rotation" in node or "scale" in node:
+            raise ValueError("node transforms are not supported by this reader")
+        for prim in doc["meshes"][node["mesh"]]["primitives"]:
+
+            def accessor(i, dtype, width):
+                acc = doc["accessors"][i]
+                view = doc["bufferViews"][acc["bufferView"]]
+                start = view.get("byteOffset", 0) + acc.get("byteOffset", 0)
+                count = acc["count"] * width
+                return np.frombuffer(bin_chunk, dtype=dtype, count=count, offset=start).reshape(-1, width)
+
+            pos = accessor(prim["attributes"]["POSITION"], "<f4", 3)
+            idx_acc = doc["accessors"][prim["indices"]]
+            idx_type = {5125: "<u4", 5123: "<u2", 5121: "u1"}[idx_acc["componentType"]]
+            idx = accessor(prim["indices"], idx_type, 1).reshape(-1, 3)
+            tris.append(pos[idx])
+    return np.ascontiguousarray(np.concatenate(tris).astype(np.float32))
+
+
+def embree_scene(tris):
+    scene = rtcore_scene.EmbreeScene()
+    TriangleMesh(scene, tris)
+    return scene
+
+
+def time_embree(scene, origins, dirs, tmax):
+    """Closest-hit rays/s of one thread (embreex's run loops rtcIntersect1 in C)."""
+    scene.run(origins, dirs, dists=tmax)  # warm-up (and commit)
+    reps, start = 0, time.perf_counter()
+    while time.perf_counter() - start < MIN_MEASURE_S:
+        scene.run(origins, dirs, dists=tmax)
+        reps += 1
+    return reps * len(origins) / (time.perf_counter() - start)
+
+
+def _worker(tris, origins, dirs, tmax, reps, barrier, results):
+    scene = embree_scene(tris)
+    scene.run(origins[:16], dirs[:16], dists=tmax[:16])
+    barrier.wait()
+    for _ in range(reps):
+        scene.run(origins, dirs, dists=tmax)
+    results.put(reps * len(origins))
+
+
+def time_embree_parallel(tris, origins, dirs, tmax, processes, one_thread_rate):
+    """All-cores rays/s: one process per core, each tracing its share of the rays; wall time from a barrier."""
+    ctx = mp.get_context("fork")
+    share = np.array_split(np.arange(len(origins)), processes)
+    reps = max(1, int(MIN_MEASURE_S * one_thread_rate / len(origins)))
+    barrier = ctx.Barrier(processes + 1)
+    results = ctx.Queue()
+    procs = [
+        ctx.Process(
+            target=_worker,
+            args=(tris, origins[s], dirs[s], tmax[s], reps, barrier, results),
+        )
+        for s in share
+    ]
+    for p in procs:
+        p.start()
+    barrier.wait()
+    start = time.perf_counter()
+    total = sum(results.get() for _ in procs)
+    elapsed = time.perf_counter() - start
+    for p in procs:
+        p.join()
+    return total / elapsed
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--no-rust", action="store_true", help="reuse bench/out from an earlier cargo bench run")
+    ap.add_argument("--processes", type=int, default=os.cpu_count(), help="Embree processes for all-threads")
+    args = ap.parse_args()
+
+    if not args.no_rust:
+        subprocess.run(["cargo", "bench", "--bench", "lidar"], cwd=ROOT, check=True)
+
+    ours = json.loads((OUT / "lidar_bench.json").read_text())
+    tris = read_glb_triangles(OUT / "scene.glb")
+    rays = np.fromfile(OUT / "rays.f32", dtype="<f4").reshape(-1, 9)
+    our_tri = np.fromfile(OUT / "hits.u32", dtype="<u4")
+    origins = np.ascontiguousarray(rays[:, 0:3])
+    dirs = np.ascontiguousarray(rays[:, 3:6])
+    tmin, tmax = rays[:, 6], np.ascontiguousarray(rays[:, 7])
+    our_t = rays[:, 8]
+    if len(tris) != ours["triangles"] or len(rays) != ours["rays"]:
+        sys.exit("bench/out is inconsistent: rerun without --no-rust")
+    # embreex starts every ray at tnear = 0; ours start at t_min (the lidar's minimum range). Nothing in the
+    # bench scene is that close, which the agreement check below confirms.
+    scene = embree_scene(tris)
+    res = scene.run(origins, dirs, dists=tmax.copy(), output=1)
+    e_hit = res["primID"] >= 0
+    e_t = np.where(e_hit, res["tfar"], np.inf).astype(np.float32)
+    o_hit = np.isfinite(our_t)
+    both = e_hit & o_hit
+    dt = np.abs(e_t[both] - our_t[both])
+    too_near = e_hit & (e_t < tmin)
+    print(f"\nEmbree check over {len(rays)} rays, {len(tris)} triangles:")
+    print(f"  hit by both {both.sum()}, missed by both {(~e_hit & ~o_hit).sum()}, "
+          f"only Embree {(e_hit & ~o_hit).sum()}, only ours {(o_hit & ~e_hit).sum()}, "
+          f"Embree hits nearer than t_min {too_near.sum()}")
+    print(f"  max |Δt| {dt.max() if dt.size else 0.0:.3e} m, same triangle {np.mean(res['primID'][both] == our_tri[both]):.5f}")
+    agree = (e_hit == o_hit).all() and (dt.size == 0 or dt.max() <= DT_TOLERANCE_M)
+
+    e1 = time_embree(scene, origins, dirs, tmax)
+    en = time_embree_parallel(tris, origins, dirs, tmax, args.processes, e1)
+    print("\nclosest-hit rays/s over the same rays and scene (Embree: rtcIntersect1 per ray):")
+    print(f"  Embree      1 thread  {e1 / 1e6:8.3f} M    all ({args.processes} processes) {en / 1e6:8.3f} M")
+    for label, key in [("ours, single rays ", "raw_trace"), ("ours, beam bundles", "bundle_trace")]:
+        o1 = ours[f"{key}_rays_per_s_1_thread"]
+        on = ours[f"{key}_rays_per_s_all_threads"]
+        print(f"  {label} 1 thread  {o1 / 1e6:8.3f} M ({o1 / e1:.2f}x Embree)    "
+              f"all ({ours['threads']} threads) {on / 1e6:8.3f} M ({on / en:.2f}x Embree)")
+    print(f"  full lidar scans (ours, echoes + noise included): 1 thread "
+          f"{ours['scan_rays_per_s_1_thread'] / 1e6:.3f} M, all {ours['scan_rays_per_s_all_threads'] / 1e6:.3f} M rays/s")
+    if not agree:
+        sys.exit("hit distances disagree with Embree")
+
+
+if __name__ == "__main__":
+    main()
