@@ -29,44 +29,83 @@ OUT = ROOT / "bench" / "out"
 MIN_MEASURE_S = 1.5
 # Distances agree if within this (f32 Möller–Trumbore in both; the scene spans ~60 m).
 DT_TOLERANCE_M = 1e-3
+# Fraction of rays that one tracer may hit and the other miss (edge cases on shared edges).
+MAX_HIT_MISMATCH_FRACTION = 1e-4
+
+
+# rigcal's GLBs hold the vehicle frame (z up) under a root node turning it into glTF's y-up frame:
+# point_in_gltf = GLTF_FROM_VEHICLE · point_in_vehicle, (x, y, z) -> (x, z, -y) (src/scene/gltf_io.rs).
+GLTF_FROM_VEHICLE = np.array([[1, 0, 0], [0, 0, 1], [0, -1, 0]], dtype=np.float64)
+
+
+def _node_matrix(node):
+    if "matrix" in node:
+        return np.array(node["matrix"], dtype=np.float64).reshape(4, 4).T  # column-major
+    m = np.eye(4)
+    if "scale" in node:
+        m = np.diag(list(node["scale"]) + [1.0]) @ m
+    if "rotation" in node:
+        x, y, z, w = node["rotation"]
+        r = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                      [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                      [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+        rm = np.eye(4)
+        rm[:3, :3] = r
+        m = rm @ m
+    if "translation" in node:
+        t = np.eye(4)
+        t[:3, 3] = node["translation"]
+        m = t @ m
+    return m
 
 
 def read_glb_triangles(path):
-    """Triangles (n, 3, 3) float32 of a GLB with one mesh primitive (POSITION + indices), no node transforms."""
+    """Every triangle of a GLB in the vehicle frame, (n, 3, 3) float32, in node (depth-first) order."""
     data = path.read_bytes()
     magic, version, length = struct.unpack_from("<4sII", data, 0)
     if magic != b"glTF" or version != 2 or length != len(data):
         raise ValueError(f"{path}: not a glTF 2 binary")
     off = 12
-    json_chunk = bin_chunk = None
+    doc = bin_chunk = None
     while off < len(data):
         clen, ctype = struct.unpack_from("<I4s", data, off)
         body = data[off + 8 : off + 8 + clen]
         if ctype == b"JSON":
-            json_chunk = json.loads(body)
+            doc = json.loads(body)
         elif ctype == b"BIN\0":
             bin_chunk = body
         off += 8 + clen
-    doc = json_chunk
+
+    def accessor(i):
+        acc = doc["accessors"][i]
+        view = doc["bufferViews"][acc["bufferView"]]
+        dtype = {5126: "<f4", 5125: "<u4", 5123: "<u2", 5121: "u1"}[acc["componentType"]]
+        width = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4}[acc["type"]]
+        start = view.get("byteOffset", 0) + acc.get("byteOffset", 0)
+        return np.frombuffer(bin_chunk, dtype=dtype, count=acc["count"] * width, offset=start).reshape(-1, width)
+
     tris = []
-    for node in doc["nodes"]:
-        if "matrix" in node or "translation" in node or "rotation" in node or "scale" in node:
-            raise ValueError("node transforms are not supported by this reader")
-        for prim in doc["meshes"][node["mesh"]]["primitives"]:
 
-            def accessor(i, dtype, width):
-                acc = doc["accessors"][i]
-                view = doc["bufferViews"][acc["bufferView"]]
-                start = view.get("byteOffset", 0) + acc.get("byteOffset", 0)
-                count = acc["count"] * width
-                return np.frombuffer(bin_chunk, dtype=dtype, count=count, offset=start).reshape(-1, width)
+    def visit(index, parent):
+        node = doc["nodes"][index]
+        world = parent @ _node_matrix(node)
+        if "mesh" in node:
+            for prim in doc["meshes"][node["mesh"]]["primitives"]:
+                if prim.get("mode", 4) != 4:
+                    continue
+                pos = accessor(prim["attributes"]["POSITION"]).astype(np.float64)
+                pos = pos @ world[:3, :3].T + world[:3, 3]
+                idx = accessor(prim["indices"]).reshape(-1, 3) if "indices" in prim else \
+                    np.arange(len(pos)).reshape(-1, 3)
+                tris.append(pos[idx])
+        for child in node.get("children", []):
+            visit(child, world)
 
-            pos = accessor(prim["attributes"]["POSITION"], "<f4", 3)
-            idx_acc = doc["accessors"][prim["indices"]]
-            idx_type = {5125: "<u4", 5123: "<u2", 5121: "u1"}[idx_acc["componentType"]]
-            idx = accessor(prim["indices"], idx_type, 1).reshape(-1, 3)
-            tris.append(pos[idx])
-    return np.ascontiguousarray(np.concatenate(tris).astype(np.float32))
+    for root in doc["scenes"][doc.get("scene", 0)]["nodes"]:
+        visit(root, np.eye(4))
+    gltf = np.concatenate(tris)
+    vehicle = gltf @ GLTF_FROM_VEHICLE  # row vectors: p_vehicle = GLTF_FROM_VEHICLEᵀ · p_gltf
+    return np.ascontiguousarray(vehicle.astype(np.float32))
 
 
 def embree_scene(tris):
@@ -119,16 +158,8 @@ def time_embree_parallel(tris, origins, dirs, tmax, processes, one_thread_rate):
     return total / elapsed
 
 
-def main():
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--no-rust", action="store_true", help="reuse bench/out from an earlier cargo bench run")
-    ap.add_argument("--processes", type=int, default=os.cpu_count(), help="Embree processes for all-threads")
-    args = ap.parse_args()
-
-    if not args.no_rust:
-        subprocess.run(["cargo", "bench", "--bench", "lidar"], cwd=ROOT, check=True)
-
-    ours = json.loads((OUT / "lidar_bench.json").read_text())
+def check_agreement(ours):
+    """Traces bench/out's rays with Embree once and compares with our hits."""
     tris = read_glb_triangles(OUT / "scene.glb")
     rays = np.fromfile(OUT / "rays.f32", dtype="<f4").reshape(-1, 9)
     our_tri = np.fromfile(OUT / "hits.u32", dtype="<u4")
@@ -153,10 +184,39 @@ def main():
           f"only Embree {(e_hit & ~o_hit).sum()}, only ours {(o_hit & ~e_hit).sum()}, "
           f"Embree hits nearer than t_min {too_near.sum()}")
     print(f"  max |Δt| {dt.max() if dt.size else 0.0:.3e} m, same triangle {np.mean(res['primID'][both] == our_tri[both]):.5f}")
-    agree = (e_hit == o_hit).all() and (dt.size == 0 or dt.max() <= DT_TOLERANCE_M)
+    # Rays grazing a shared edge may be caught by one tracer's edge test and not the other's.
+    mismatch = np.mean(e_hit != o_hit)
+    agree = mismatch <= MAX_HIT_MISMATCH_FRACTION and (dt.size == 0 or dt.max() <= DT_TOLERANCE_M)
 
-    e1 = time_embree(scene, origins, dirs, tmax)
-    en = time_embree_parallel(tris, origins, dirs, tmax, args.processes, e1)
+    return tris, origins, dirs, tmax, agree
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--no-rust", action="store_true", help="reuse bench/out from an earlier cargo bench run")
+    ap.add_argument("--processes", type=int, default=os.cpu_count(), help="Embree processes for all-threads")
+    ap.add_argument("--repeats", type=int, default=3,
+                    help="interleaved rounds of (ours, Embree); the best of each is reported (shared machines)")
+    args = ap.parse_args()
+
+    rounds = []
+    for r in range(max(1, args.repeats)):
+        if not args.no_rust:
+            subprocess.run(["cargo", "bench", "--bench", "lidar"], cwd=ROOT, check=True)
+        ours_r = json.loads((OUT / "lidar_bench.json").read_text())
+        rounds.append(ours_r)
+        if r == 0:
+            tris, origins, dirs, tmax, agree = check_agreement(ours_r)
+            scene = embree_scene(tris)
+        e1_r = time_embree(scene, origins, dirs, tmax)
+        en_r = time_embree_parallel(tris, origins, dirs, tmax, args.processes, e1_r)
+        rounds[-1]["embree_1"] = e1_r
+        rounds[-1]["embree_n"] = en_r
+        print(f"round {r + 1}: Embree 1 thread {e1_r / 1e6:.3f} M, all {en_r / 1e6:.3f} M rays/s")
+    ours = {k: max(rr[k] for rr in rounds) for k in rounds[0] if isinstance(rounds[0][k], float)}
+    ours["threads"] = rounds[0]["threads"]
+    e1, en = ours["embree_1"], ours["embree_n"]
+    print(f"\nbest of {len(rounds)} rounds:")
     print("\nclosest-hit rays/s over the same rays and scene (Embree: rtcIntersect1 per ray):")
     print(f"  Embree      1 thread  {e1 / 1e6:8.3f} M    all ({args.processes} processes) {en / 1e6:8.3f} M")
     for label, key in [("ours, single rays ", "raw_trace"), ("ours, beam bundles", "bundle_trace")]:

@@ -559,3 +559,40 @@ fn beam_seeds_differ_per_beam_and_layer() {
     }
     assert_ne!(beam_seed(1, 0, 0), beam_seed(2, 0, 0));
 }
+
+#[test]
+fn paper_frame_0_lidar_left_sees_its_triangle_where_it_stands() {
+    use crate::scenario::LoadedScenario;
+    use crate::scene::build::SceneBuilder;
+    let loaded = LoadedScenario::load("paper").expect("paper preset");
+    let builder = SceneBuilder::new(&loaded).expect("scene builder");
+    let tracer = SceneTracer::new(&builder.frame(0).expect("frame 0"));
+    let spec = loaded.scenario.sensor("lidar_left").expect("lidar_left");
+    let model = spec.lidar.clone().expect("lidar model").idealised();
+    let vehicle_from_lidar = spec.vehicle_from_sensor();
+    let target = builder
+        .targets(0)
+        .expect("targets")
+        .into_iter()
+        .find(|t| t.aimed_at.as_deref() == Some("lidar_left"))
+        .expect("a target aimed at lidar_left");
+    let returns = scan(&tracer, &model, &vehicle_from_lidar, 0).expect("scan");
+    let on_target: Vec<_> = returns.iter().filter(|r| r.target == target.id).collect();
+    // 6 m away a 2 m-wide target spans ~19° of azimuth: dozens of beams in every layer that reaches it.
+    assert!(
+        on_target.len() > 60,
+        "{} points on target {}",
+        on_target.len(),
+        target.id
+    );
+    let target_from_vehicle = target.vehicle_from_target.inverse();
+    for r in &on_target {
+        let p = target_from_vehicle * (vehicle_from_lidar * r.point_in_lidar);
+        // The triangle stands in its local x–z plane, base on the ground, apex 2 m up.
+        assert!(p.y.abs() < 1e-3, "{} m off the target plane", p.y);
+        assert!(p.z > -1e-3 && p.z < 2.0 + 1e-3, "height {}", p.z);
+        assert!(p.x.abs() < 1.0 + 1e-3, "across {}", p.x);
+    }
+    // Background points exist too (ground, clutter), and the ground is background.
+    assert!(returns.iter().any(|r| r.target == 0));
+}
