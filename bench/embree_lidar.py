@@ -195,6 +195,8 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--no-rust", action="store_true", help="reuse bench/out from an earlier cargo bench run")
     ap.add_argument("--processes", type=int, default=os.cpu_count(), help="Embree processes for all-threads")
+    ap.add_argument("--scenario", default="paper", help="preset name or scenario TOML path")
+    ap.add_argument("--frame", type=int, default=0)
     ap.add_argument("--repeats", type=int, default=3,
                     help="interleaved rounds of (ours, Embree); the best of each is reported (shared machines)")
     args = ap.parse_args()
@@ -202,7 +204,8 @@ def main():
     rounds = []
     for r in range(max(1, args.repeats)):
         if not args.no_rust:
-            subprocess.run(["cargo", "bench", "--bench", "lidar"], cwd=ROOT, check=True)
+            subprocess.run(["cargo", "bench", "--bench", "lidar", "--", args.scenario, str(args.frame)],
+                           cwd=ROOT, check=True)
         ours_r = json.loads((OUT / "lidar_bench.json").read_text())
         rounds.append(ours_r)
         if r == 0:

@@ -1,6 +1,6 @@
 //! Lidar tracing benchmark (`cargo bench --bench lidar`; see bench/LIDAR.md).
 //!
-//! Builds frame 0 of the `paper` preset (`scene::build`: ground, the two triangle targets, the wall, poles
+//! Builds frame 0 of the `paper` preset (or `cargo bench --bench lidar -- SCENARIO FRAME`) (`scene::build`: ground, the two triangle targets, the wall, poles
 //! and the box-car), traces every sub-ray of both lidars' models many times, single rays and per-beam
 //! bundles, single-threaded and on all threads, and prints rays/s for the raw traces and for full scans.
 //! Writes under bench/out/: `scene.glb` (`scene::gltf_io::write_glb`; its triangles in node order are
@@ -43,8 +43,15 @@ fn measure(work: usize, mut f: impl FnMut() -> usize) -> (f64, usize) {
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let loaded = LoadedScenario::load("paper")?;
-    let scene = SceneBuilder::new(&loaded)?.frame(0)?;
+    // `cargo bench --bench lidar -- [SCENARIO [FRAME]]` (cargo adds `--bench`; flags are ignored).
+    let args: Vec<String> = std::env::args()
+        .skip(1)
+        .filter(|a| !a.starts_with("--"))
+        .collect();
+    let scenario = args.first().map_or("paper", String::as_str);
+    let frame: usize = args.get(1).map_or(Ok(0), |f| f.parse())?;
+    let loaded = LoadedScenario::load(scenario)?;
+    let scene = SceneBuilder::new(&loaded)?.frame(frame)?;
     let world = scene.world_triangles();
 
     let t0 = Instant::now();
@@ -82,7 +89,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let n = rays.len();
     let threads = rayon::current_num_threads();
     println!(
-        "lidar bench: {} triangles, BVH built in {build_ms:.2} ms, {} lidars, {n} sub-rays per frame, {threads} threads",
+        "lidar bench: {scenario} frame {frame}, {} triangles, BVH built in {build_ms:.2} ms, {} lidars, {n} sub-rays per frame, {threads} threads",
         world.len(),
         lidars.len()
     );
