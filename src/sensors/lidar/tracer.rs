@@ -526,6 +526,20 @@ mod tests {
             checked_hits > 10_000,
             "the scene should be hit often ({checked_hits})"
         );
+
+        // A bundle longer than MAX_BUNDLE_RAYS is split into chunks, each still exact.
+        let dirs: Vec<Vec3> = (0..(2 * MAX_BUNDLE_RAYS + 5))
+            .map(|i| Vec3::new(1.0, -0.4 + 0.8 * i as f32 / 70.0, -0.05).normalize())
+            .collect();
+        let mut hits = vec![None; dirs.len()];
+        tracer.trace_bundle(origin, &dirs, 0.3, 200.0, &mut hits);
+        let singles: Vec<Option<f32>> = dirs
+            .iter()
+            .map(|d| tracer.trace_range(origin, *d, 0.3, 200.0).map(|h| h.t))
+            .collect();
+        let bundled: Vec<Option<f32>> = hits.iter().map(|h| h.map(|h| h.t)).collect();
+        assert_eq!(bundled, singles);
+        assert!(singles.iter().filter(|h| h.is_some()).count() > 30);
     }
 
     #[test]
