@@ -19,7 +19,9 @@
 pub mod dataset;
 pub mod generate;
 pub mod geometry;
+pub mod pinhole;
 pub mod scenario;
 pub mod scene;
 pub mod seeds;
 pub mod sensors;
+pub mod verify;
