@@ -84,6 +84,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         renderer.render(&scene, model, &scenario.lighting, &vehicle_from_camera)?;
         Ok(())
     })?;
+    let one = rigcal::scenario::CameraModel {
+        samples_per_pixel: 1,
+        ..model.clone()
+    };
+    let one_s = time(&mut || {
+        renderer.render(&scene, &one, &scenario.lighting, &vehicle_from_camera)?;
+        Ok(())
+    })?;
     let frame = renderer.render(&scene, model, &scenario.lighting, &vehicle_from_camera)?;
     let ccd_s = time(&mut || {
         camera::expose(&frame, model, &spec.name, 1, false)?;
@@ -99,6 +107,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         render_s,
         1.0 / render_s
     );
+    println!("  of which fixed (shadow map, upload, label pass, read-back; = 1-sample render): {one_s:.3} s");
     println!("CCD model (CPU) : {:8.3} s/frame", ccd_s);
     println!(
         "ratio render / floor = {:.2} (target ≤ 2)",

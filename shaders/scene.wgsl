@@ -1,10 +1,13 @@
 // rigcal camera: scene shading in the camera optical frame (x right, y down, z forward, metres).
 //
-// Per sub-pixel sample pass: a depth-only pre-pass (`vs_main`, no fragment stage), then `fs_shade` with depth
-// compare Equal and additive blending, so that every sample of every pixel is shaded exactly once, plus
-// `fs_background` (full-screen, depth 0 = nothing drawn) for the sky. `fs_label` writes depth and target id
-// at the pixel centre. Outputs are pre-divided by the sample count so the accumulated sum is the box-filter
-// mean over the pixel's area.
+// Shading is decoupled from coverage. The centre pass (`fs_centre`, after a depth pre-pass, depth compare
+// Equal) shades the visible surface once at every pixel centre and writes shade, surface id, depth and
+// target id. Each sub-pixel sample pass then runs a depth pre-pass and `fs_sample` (compare Equal, additive
+// blending, so each sample counts exactly once): it looks the shade of its own surface up at its pixel — or,
+// across an edge, at the neighbouring pixels whose centres lie on that surface — and falls back to an unshadowed
+// untextured Lambertian shade only when no neighbour shows it (features thinner than a pixel). `fs_background` (full-screen at depth 0, where nothing was drawn) adds the sky.
+// Sample outputs are pre-divided by the sample count, so the accumulated sum is the box-filter mean of
+// coverage over the pixel's area.
 
 struct Pass {
     // x_clip = proj.x * x + proj.z * z, y_clip = proj.y * y + proj.w * z, z_clip = near, w_clip = z.
@@ -31,12 +34,15 @@ struct Material {
 @group(1) @binding(0) var<uniform> material: Material;
 @group(1) @binding(1) var base_tex: texture_2d<f32>;
 @group(1) @binding(2) var base_sampler: sampler;
+@group(2) @binding(0) var centre_shade: texture_2d<f32>;
+@group(2) @binding(1) var centre_surface: texture_2d<u32>;
 
 struct VertexIn {
     @location(0) position: vec3<f32>,
     @location(1) normal: vec3<f32>,
     @location(2) uv: vec2<f32>,
     @location(3) target_id: u32,
+    @location(4) surface: u32,
 };
 
 struct VertexOut {
@@ -45,6 +51,7 @@ struct VertexOut {
     @location(1) normal: vec3<f32>,
     @location(2) uv: vec2<f32>,
     @location(3) @interpolate(flat) target_id: u32,
+    @location(4) @interpolate(flat) surface: u32,
 };
 
 const PI: f32 = 3.14159265358979;
@@ -64,10 +71,11 @@ fn vs_main(v: VertexIn) -> VertexOut {
     out.normal = v.normal;
     out.uv = v.uv;
     out.target_id = v.target_id;
+    out.surface = v.surface;
     return out;
 }
 
-// Fraction of the sun visible from `p` (2×2 PCF through the comparison sampler, 3×3 taps).
+// Fraction of the sun visible from `p`: one hardware 2×2 PCF tap of the comparison sampler.
 fn sun_visibility(p: vec3<f32>, n: vec3<f32>) -> f32 {
     let offset_p = p + n * pass_u.shadow.y;
     let lc = pass_u.light_from_optical * vec4<f32>(offset_p, 1.0);
@@ -75,16 +83,7 @@ fn sun_visibility(p: vec3<f32>, n: vec3<f32>) -> f32 {
     if (uv.x < 0.0 || uv.x > 1.0 || uv.y < 0.0 || uv.y > 1.0 || lc.z > 1.0) {
         return 1.0;
     }
-    let texel = pass_u.shadow.x;
-    let depth_ref = lc.z - pass_u.shadow.z;
-    var sum = 0.0;
-    for (var i = -1; i <= 1; i = i + 1) {
-        for (var j = -1; j <= 1; j = j + 1) {
-            let o = vec2<f32>(f32(i), f32(j)) * texel;
-            sum = sum + textureSampleCompareLevel(shadow_map, shadow_sampler, uv + o, depth_ref);
-        }
-    }
-    return sum / 9.0;
+    return textureSampleCompareLevel(shadow_map, shadow_sampler, uv, lc.z - pass_u.shadow.z);
 }
 
 fn ggx_specular(n: vec3<f32>, v: vec3<f32>, l: vec3<f32>, f0: vec3<f32>, roughness: f32) -> vec3<f32> {
@@ -105,10 +104,10 @@ fn ggx_specular(n: vec3<f32>, v: vec3<f32>, l: vec3<f32>, f0: vec3<f32>, roughne
 
 // Linear irradiance at the sensor for a surface point, in the units of the scenario's `Lighting`
 // (π × radiance: a white Lambertian surface facing the sun reads sun + sky irradiance).
-fn shade(inp: VertexOut) -> f32 {
+fn shade(inp: VertexOut, lod: f32) -> f32 {
     var base = material.base_color.rgb;
     if (material.params.z > 0.5) {
-        base = base * textureSample(base_tex, base_sampler, inp.uv).rgb;
+        base = base * textureSampleLevel(base_tex, base_sampler, inp.uv, lod).rgb;
     }
     let metallic = clamp(material.params.x, 0.0, 1.0);
     let roughness = clamp(material.params.y, 0.02, 1.0);
@@ -130,28 +129,74 @@ fn shade(inp: VertexOut) -> f32 {
     return dot(radiance_pi, LUMA);
 }
 
-@fragment
-fn fs_shade(inp: VertexOut) -> @location(0) vec4<f32> {
-    return vec4<f32>(shade(inp) * pass_u.sky.z, 0.0, 0.0, 0.0);
+// Mip level of the base-colour texture for a pixel footprint (must be called in uniform control flow).
+fn texture_lod(uv: vec2<f32>) -> f32 {
+    let size = vec2<f32>(textureDimensions(base_tex));
+    let dx = dpdx(uv) * size;
+    let dy = dpdy(uv) * size;
+    let rho = max(dot(dx, dx), dot(dy, dy));
+    return max(0.5 * log2(max(rho, 1e-12)), 0.0);
 }
 
-// The depth pre-pass writes no colour (its target's write mask is empty).
-@fragment
-fn fs_depth_only() -> @location(0) vec4<f32> {
-    return vec4<f32>(0.0);
-}
-
-struct LabelOut {
-    @location(0) depth: vec4<f32>,
-    @location(1) target_id: vec4<u32>,
+struct CentreOut {
+    @location(0) shade: vec4<f32>,
+    @location(1) surface: vec4<u32>,
+    @location(2) depth: vec4<f32>,
+    @location(3) target_id: vec4<u32>,
 };
 
 @fragment
-fn fs_label(inp: VertexOut) -> LabelOut {
-    var out: LabelOut;
+fn fs_centre(inp: VertexOut) -> CentreOut {
+    let lod = texture_lod(inp.uv);
+    var out: CentreOut;
+    out.shade = vec4<f32>(shade(inp, lod), 0.0, 0.0, 0.0);
+    out.surface = vec4<u32>(inp.surface, 0u, 0u, 0u);
     out.depth = vec4<f32>(inp.pos.z, 0.0, 0.0, 0.0);
     out.target_id = vec4<u32>(inp.target_id, 0u, 0u, 0u);
     return out;
+}
+
+// The fallback of a sample whose surface shows at none of the 3×3 pixel centres around it (a feature
+// thinner than a pixel): Lambertian sun + sky on the untextured base colour, no shadow.
+fn shade_unshadowed(inp: VertexOut) -> f32 {
+    let v = normalize(-inp.pos);
+    var n = normalize(inp.normal);
+    if (dot(n, v) < 0.0) {
+        n = -n;
+    }
+    let diffuse = material.base_color.rgb * (1.0 - clamp(material.params.x, 0.0, 1.0));
+    let e = pass_u.sky.x + pass_u.sun.w * max(dot(n, pass_u.sun.xyz), 0.0);
+    return dot(diffuse * e, LUMA);
+}
+
+@fragment
+fn fs_sample(inp: VertexOut) -> @location(0) vec4<f32> {
+    let size = vec2<i32>(textureDimensions(centre_surface));
+    let px = vec2<i32>(inp.clip.xy);
+    var value = 0.0;
+    if (textureLoad(centre_surface, px, 0).r == inp.surface) {
+        value = textureLoad(centre_shade, px, 0).r;
+    } else {
+        var sum = 0.0;
+        var count = 0.0;
+        for (var dy = -1; dy <= 1; dy = dy + 1) {
+            for (var dx = -1; dx <= 1; dx = dx + 1) {
+                let q = px + vec2<i32>(dx, dy);
+                if (q.x >= 0 && q.y >= 0 && q.x < size.x && q.y < size.y) {
+                    if (textureLoad(centre_surface, q, 0).r == inp.surface) {
+                        sum = sum + textureLoad(centre_shade, q, 0).r;
+                        count = count + 1.0;
+                    }
+                }
+            }
+        }
+        if (count > 0.0) {
+            value = sum / count;
+        } else {
+            value = shade_unshadowed(inp);
+        }
+    }
+    return vec4<f32>(value * pass_u.sky.z, 0.0, 0.0, 0.0);
 }
 
 // A triangle covering the whole viewport at depth 0 (reverse-Z "infinitely far").

@@ -1,3 +1,4 @@
-//! Simulated sensors: each turns a [`crate::scene::Scene`] into what the real sensor would record.
+//! Sensor simulators: they read a [`crate::scene::Scene`] and produce what a real sensor records.
 
 pub mod camera;
+pub mod lidar;
