@@ -9,8 +9,10 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use glam::DVec3;
-use rigcal::scenario::LoadedScenario;
+use glam::{DMat3, DVec3};
+use rigcal::geometry::RigidTransform;
+use rigcal::scenario::{LoadedScenario, TargetKind};
+use rigcal::scene::models;
 use rigcal::sensors::camera::{self, testscene, Renderer};
 
 /// Board slants about its vertical axis, degrees.
@@ -57,7 +59,18 @@ fn main() -> anyhow::Result<()> {
             Some(16),
             2.0,
         );
-        testscene::add_chessboard(&mut scene, &board, vehicle_from_board, 3);
+        // The scene builder's board model (frame: x = face normal, y = right as seen from the front, z up).
+        let r = vehicle_from_board.rotation;
+        let builder_pose = RigidTransform::new(
+            DMat3::from_cols(r.z_axis, r.x_axis, r.y_axis),
+            vehicle_from_board.translation,
+        );
+        scene.append(
+            models::chessboard_target(&board),
+            builder_pose,
+            3,
+            Some(TargetKind::Chessboard),
+        );
         testscene::add_box(
             &mut scene,
             DVec3::new(centre.x + 0.3, centre.y, 0.3),
@@ -68,7 +81,10 @@ fn main() -> anyhow::Result<()> {
         let t = std::time::Instant::now();
         let frame = renderer.render(&scene, &model, &scenario.lighting, &vehicle_from_camera)?;
         let image = camera::expose(&frame, &model, &spec.name, 0, true)?;
-        let corners = testscene::inner_corners_in_vehicle(&board, &vehicle_from_board);
+        let corners: Vec<DVec3> = models::chessboard_inner_corners(&board)
+            .into_iter()
+            .map(|p| builder_pose * p)
+            .collect();
         let label = camera::chessboard_labels(
             &model,
             &vehicle_from_camera,

@@ -573,6 +573,10 @@ mod tests {
         // PRNU from the brightest level: sqrt(s²_y − s²_y.dark) / (μy − μy.dark).
         let (mu, _, s_spatial) = pts[pts.len() - 1];
         let prnu = (s_spatial - s_dark).max(0.0).sqrt() / (mu - mu_dark);
+        eprintln!(
+            "photon transfer: K = {k:.5} DN/e⁻ (set {}), read noise {read_noise_e:.2} e⁻ (set {}), PRNU {:.4} (set {})",
+            ccd.system_gain_dn_per_e, ccd.read_noise_e, prnu, ccd.prnu
+        );
         let rel = (prnu - ccd.prnu).abs() / ccd.prnu;
         assert!(rel < 0.1, "PRNU {prnu} vs {} (rel {rel})", ccd.prnu);
     }
@@ -668,9 +672,10 @@ mod tests {
 
     #[test]
     fn vignetting_darkens_corners_by_cos4() {
-        let mut model = CameraModel::default();
-        model.ccd = CcdModel::default().idealised();
-        model.ccd.psf_sigma_px = 0.0;
+        let model = CameraModel {
+            ccd: CcdModel::default().idealised(),
+            ..CameraModel::default()
+        };
         let frame = flat_frame(720, 576, 0.3);
         let e = electrons(&frame, &model, &model.ccd, "c", 0).unwrap();
         let centre = e[287 * 720 + 359];

@@ -82,7 +82,7 @@ pub fn normalised_from_pixel(model: &CameraModel, uv: [f64; 2]) -> DVec2 {
 
 /// Projects a point of the camera optical frame; `None` behind (or within 1 mm of) the optical centre.
 pub fn project_optical(model: &CameraModel, point_in_optical: DVec3) -> Option<[f64; 2]> {
-    if !(point_in_optical.z > MIN_PROJECTION_DEPTH_M) {
+    if point_in_optical.z.is_nan() || point_in_optical.z <= MIN_PROJECTION_DEPTH_M {
         return None;
     }
     let xn = DVec2::new(
