@@ -72,18 +72,33 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
         Ok(median(t))
     };
-    let floor_s = time(&mut || {
+    // Interleaved (floor, render) pairs: on a shared machine the load changes between measurements, and the
+    // per-pair ratio is the robust figure.
+    let floor = || -> Result<f64, Box<dyn std::error::Error>> {
+        let start = Instant::now();
         let mean =
             renderer.fill_rate_floor(model.width_px, model.height_px, model.samples_per_pixel)?;
         if (mean - 1.0).abs() > 1e-3 {
             return Err(format!("fill-rate floor covered {mean} of the target").into());
         }
-        Ok(())
-    })?;
-    let render_s = time(&mut || {
+        Ok(start.elapsed().as_secs_f64())
+    };
+    let render = || -> Result<f64, Box<dyn std::error::Error>> {
+        let start = Instant::now();
         renderer.render(&scene, model, &scenario.lighting, &vehicle_from_camera)?;
-        Ok(())
-    })?;
+        Ok(start.elapsed().as_secs_f64())
+    };
+    floor()?;
+    render()?;
+    let (mut floors, mut renders, mut ratios) = (Vec::new(), Vec::new(), Vec::new());
+    for _ in 0..REPS {
+        let f = floor()?;
+        let r = render()?;
+        floors.push(f);
+        renders.push(r);
+        ratios.push(r / f);
+    }
+    let (floor_s, render_s, ratio) = (median(floors), median(renders), median(ratios));
     let one = rigcal::scenario::CameraModel {
         samples_per_pixel: 1,
         ..model.clone()

@@ -34,8 +34,8 @@ struct Material {
 @group(1) @binding(0) var<uniform> material: Material;
 @group(1) @binding(1) var base_tex: texture_2d<f32>;
 @group(1) @binding(2) var base_sampler: sampler;
-@group(2) @binding(0) var centre_shade: texture_2d<f32>;
-@group(2) @binding(1) var centre_surface: texture_2d<u32>;
+// x = shade, y = surface id (exact as a float).
+@group(2) @binding(0) var centre: texture_2d<f32>;
 
 struct VertexIn {
     @location(0) position: vec3<f32>,
@@ -139,26 +139,43 @@ fn texture_lod(uv: vec2<f32>) -> f32 {
 }
 
 struct CentreOut {
-    @location(0) shade: vec4<f32>,
-    @location(1) surface: vec4<u32>,
-    @location(2) depth: vec4<f32>,
-    @location(3) target_id: vec4<u32>,
+    @location(0) shade_surface: vec4<f32>,
+    @location(1) depth: vec4<f32>,
+    @location(2) target_id: vec4<u32>,
 };
 
 @fragment
 fn fs_centre(inp: VertexOut) -> CentreOut {
     let lod = texture_lod(inp.uv);
     var out: CentreOut;
-    out.shade = vec4<f32>(shade(inp, lod), 0.0, 0.0, 0.0);
-    out.surface = vec4<u32>(inp.surface, 0u, 0u, 0u);
+    out.shade_surface = vec4<f32>(shade(inp, lod), f32(inp.surface), 0.0, 0.0);
     out.depth = vec4<f32>(inp.pos.z, 0.0, 0.0, 0.0);
     out.target_id = vec4<u32>(inp.target_id, 0u, 0u, 0u);
     return out;
 }
 
+// What a coverage sample needs: its position and surface, plus flat (provoking-vertex) normal and position
+// for the rare fallback.
+struct SampleVertexOut {
+    @invariant @builtin(position) clip: vec4<f32>,
+    @location(0) @interpolate(flat) pos: vec3<f32>,
+    @location(1) @interpolate(flat) normal: vec3<f32>,
+    @location(2) @interpolate(flat) surface: u32,
+};
+
+@vertex
+fn vs_sample(v: VertexIn) -> SampleVertexOut {
+    var out: SampleVertexOut;
+    out.clip = clip_from_optical(v.position);
+    out.pos = v.position;
+    out.normal = v.normal;
+    out.surface = v.surface;
+    return out;
+}
+
 // The fallback of a sample whose surface shows at none of the 3×3 pixel centres around it (a feature
 // thinner than a pixel): Lambertian sun + sky on the untextured base colour, no shadow.
-fn shade_unshadowed(inp: VertexOut) -> f32 {
+fn shade_unshadowed(inp: SampleVertexOut) -> f32 {
     let v = normalize(-inp.pos);
     var n = normalize(inp.normal);
     if (dot(n, v) < 0.0) {
@@ -170,23 +187,22 @@ fn shade_unshadowed(inp: VertexOut) -> f32 {
 }
 
 @fragment
-fn fs_sample(inp: VertexOut) -> @location(0) vec4<f32> {
-    let size = vec2<i32>(textureDimensions(centre_surface));
+fn fs_sample(inp: SampleVertexOut) -> @location(0) vec4<f32> {
     let px = vec2<i32>(inp.clip.xy);
-    var value = 0.0;
-    if (textureLoad(centre_surface, px, 0).r == inp.surface) {
-        value = textureLoad(centre_shade, px, 0).r;
-    } else {
+    let own = f32(inp.surface);
+    let c = textureLoad(centre, px, 0);
+    var value = c.x;
+    if (c.y != own) {
+        let size = vec2<i32>(textureDimensions(centre));
         var sum = 0.0;
         var count = 0.0;
         for (var dy = -1; dy <= 1; dy = dy + 1) {
             for (var dx = -1; dx <= 1; dx = dx + 1) {
-                let q = px + vec2<i32>(dx, dy);
-                if (q.x >= 0 && q.y >= 0 && q.x < size.x && q.y < size.y) {
-                    if (textureLoad(centre_surface, q, 0).r == inp.surface) {
-                        sum = sum + textureLoad(centre_shade, q, 0).r;
-                        count = count + 1.0;
-                    }
+                let q = clamp(px + vec2<i32>(dx, dy), vec2<i32>(0), size - vec2<i32>(1));
+                let n = textureLoad(centre, q, 0);
+                if (n.y == own) {
+                    sum = sum + n.x;
+                    count = count + 1.0;
                 }
             }
         }

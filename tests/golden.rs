@@ -117,6 +117,27 @@ fn check_golden(name: &str, img: &CameraImage, max_mean_flip: f32) {
     }
 }
 
+/// The metric discriminates: two different committed goldens of the same size are far apart.
+#[test]
+fn flip_tells_different_frames_apart() {
+    let dir = golden_dir();
+    let load = |n: &str| image::open(dir.join(format!("{n}.png"))).map(|i| i.into_rgb8());
+    let (Ok(a), Ok(b)) = (load("board_head_on_noisy"), load("board_slanted_60_noisy")) else {
+        eprintln!("goldens not written yet: run `cargo test --test golden` once");
+        return;
+    };
+    let fa = nv_flip::FlipImageRgb8::with_data(a.width(), a.height(), &a);
+    let fb = nv_flip::FlipImageRgb8::with_data(b.width(), b.height(), &b);
+    let mean =
+        nv_flip::FlipPool::from_image(&nv_flip::flip(fa, fb, nv_flip::DEFAULT_PIXELS_PER_DEGREE))
+            .mean();
+    assert!(
+        mean > FLIP_NOISY,
+        "FLIP between different frames is only {mean}"
+    );
+    eprintln!("FLIP between the head-on and the 60° frame: {mean:.4}");
+}
+
 /// Noise-free images only differ across platforms by rounding in the shader maths.
 const FLIP_IDEAL: f32 = 0.01;
 /// Noisy images use a fixed seed, so they are identical too; the margin covers rounding amplified by noise.

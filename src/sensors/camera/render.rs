@@ -41,6 +41,8 @@ pub const SKY_BACKGROUND_GAIN: f64 = 1.6;
 const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
 const ACCUM_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::R32Float;
 const ID_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::R32Uint;
+/// Centre-pass shade and surface id (as an exact small float), one texel fetch per sample.
+const CENTRE_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rg32Float;
 /// wgpu's required row alignment for texture→buffer copies.
 const COPY_ROW_ALIGN: u32 = wgpu::COPY_BYTES_PER_ROW_ALIGNMENT;
 
@@ -286,10 +288,10 @@ impl Renderer {
         };
         let centre_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("centre"),
-            entries: &[
-                texture_entry(0, wgpu::TextureSampleType::Float { filterable: false }),
-                texture_entry(1, wgpu::TextureSampleType::Uint),
-            ],
+            entries: &[texture_entry(
+                0,
+                wgpu::TextureSampleType::Float { filterable: false },
+            )],
         });
         let uniform_entry = |visibility| wgpu::BindGroupLayoutEntry {
             binding: 0,
@@ -386,6 +388,7 @@ impl Renderer {
         };
         let scene_pipeline = |label: &str,
                               layout: &wgpu::PipelineLayout,
+                              vs: &str,
                               fs: &str,
                               targets: &[Option<wgpu::ColorTargetState>],
                               depth: Option<wgpu::DepthStencilState>| {
@@ -394,7 +397,7 @@ impl Renderer {
                 layout: Some(layout),
                 vertex: wgpu::VertexState {
                     module: &scene_module,
-                    entry_point: Some("vs_main"),
+                    entry_point: Some(vs),
                     compilation_options: Default::default(),
                     buffers: &scene_buffers,
                 },
@@ -432,6 +435,7 @@ impl Renderer {
         let sample_pipeline = scene_pipeline(
             "sample",
             &sample_pl,
+            "vs_sample",
             "fs_sample",
             &accum_target(Some(additive), wgpu::ColorWrites::RED),
             depth_state(wgpu::CompareFunction::Equal, false),
@@ -446,10 +450,14 @@ impl Renderer {
         let centre_pipeline = scene_pipeline(
             "centre",
             &scene_pl,
+            "vs_main",
             "fs_centre",
             &[
-                plain(ACCUM_FORMAT),
-                plain(ID_FORMAT),
+                Some(wgpu::ColorTargetState {
+                    format: CENTRE_FORMAT,
+                    blend: None,
+                    write_mask: wgpu::ColorWrites::RED | wgpu::ColorWrites::GREEN,
+                }),
                 plain(ACCUM_FORMAT),
                 plain(ID_FORMAT),
             ],
@@ -873,14 +881,7 @@ impl Renderer {
             "centre shade",
             cam.width,
             cam.height,
-            ACCUM_FORMAT,
-            usage_centre,
-        );
-        let centre_surface = self.texture(
-            "centre surface",
-            cam.width,
-            cam.height,
-            ID_FORMAT,
+            CENTRE_FORMAT,
             usage_centre,
         );
         let label_depth =
@@ -898,20 +899,14 @@ impl Renderer {
         let label_id_view = label_id.create_view(&Default::default());
         let depth_view = depth.create_view(&Default::default());
         let centre_shade_view = centre_shade.create_view(&Default::default());
-        let centre_surface_view = centre_surface.create_view(&Default::default());
+
         let centre_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("centre"),
             layout: &self.centre_layout,
-            entries: &[
-                wgpu::BindGroupEntry {
-                    binding: 0,
-                    resource: wgpu::BindingResource::TextureView(&centre_shade_view),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 1,
-                    resource: wgpu::BindingResource::TextureView(&centre_surface_view),
-                },
-            ],
+            entries: &[wgpu::BindGroupEntry {
+                binding: 0,
+                resource: wgpu::BindingResource::TextureView(&centre_shade_view),
+            }],
         });
 
         let mut encoder = device.create_command_encoder(&Default::default());
@@ -964,7 +959,6 @@ impl Renderer {
             let color_attachments: Vec<Option<wgpu::RenderPassColorAttachment<'_>>> = if is_centre {
                 vec![
                     Some(color_attachment(&centre_shade_view, true)),
-                    Some(color_attachment(&centre_surface_view, true)),
                     Some(color_attachment(&label_depth_view, true)),
                     Some(color_attachment(&label_id_view, true)),
                 ]
