@@ -122,12 +122,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         render_s,
         1.0 / render_s
     );
-    println!("  of which fixed (shadow map, upload, label pass, read-back; = 1-sample render): {one_s:.3} s");
+    println!("  of which fixed (shadow map, upload, centre pass, read-back; = 1-sample render): {one_s:.3} s");
     println!("CCD model (CPU) : {:8.3} s/frame", ccd_s);
-    println!(
-        "ratio render / floor = {:.2} (target ≤ 2)",
-        render_s / floor_s
-    );
+    println!("ratio render / floor = {ratio:.2} (median of {REPS} interleaved pairs; target ≤ 2)");
     println!(
         "ratio (render + CCD) / floor = {:.2}",
         (render_s + ccd_s) / floor_s
