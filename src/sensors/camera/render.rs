@@ -29,7 +29,7 @@ pub const FILL_WGSL: &str = include_str!("../../../shaders/fill.wgsl");
 /// Near plane of the reverse-Z projection, metres along the optical axis.
 pub const NEAR_PLANE_M: f64 = 0.05;
 /// Side of the square sun shadow map, texels.
-pub const SHADOW_MAP_SIZE: u32 = 4096;
+pub const SHADOW_MAP_SIZE: u32 = 2048;
 /// Shadow casters and receivers further than this from the camera are left out of the shadow map's extent.
 pub const SHADOW_RADIUS_M: f64 = 60.0;
 /// Normal offset applied before the shadow-map lookup, in shadow-map texels.
@@ -41,6 +41,8 @@ pub const SKY_BACKGROUND_GAIN: f64 = 1.6;
 const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
 const ACCUM_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::R32Float;
 const ID_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::R32Uint;
+/// Centre-pass shade and surface id (as an exact small float), one texel fetch per sample.
+const CENTRE_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rg32Float;
 /// wgpu's required row alignment for texture→buffer copies.
 const COPY_ROW_ALIGN: u32 = wgpu::COPY_BYTES_PER_ROW_ALIGNMENT;
 
@@ -51,6 +53,8 @@ struct Vertex {
     normal: [f32; 3],
     uv: [f32; 2],
     target_id: u32,
+    /// 1 + index of the draw (primitive) this vertex belongs to; 0 is the sky.
+    surface: u32,
 }
 
 #[repr(C)]
@@ -131,12 +135,13 @@ pub struct Renderer {
     uniform_align: u64,
     frame_layout: wgpu::BindGroupLayout,
     material_layout: wgpu::BindGroupLayout,
+    centre_layout: wgpu::BindGroupLayout,
     shadow_layout: wgpu::BindGroupLayout,
     fill_layout: wgpu::BindGroupLayout,
     prepass_pipeline: wgpu::RenderPipeline,
-    shade_pipeline: wgpu::RenderPipeline,
+    centre_pipeline: wgpu::RenderPipeline,
+    sample_pipeline: wgpu::RenderPipeline,
     background_pipeline: wgpu::RenderPipeline,
-    label_pipeline: wgpu::RenderPipeline,
     shadow_pipeline: wgpu::RenderPipeline,
     fill_pipeline: wgpu::RenderPipeline,
     base_sampler: wgpu::Sampler,
@@ -147,8 +152,8 @@ pub struct Renderer {
 /// The hint every "no GPU" error carries.
 pub const LAVAPIPE_HINT: &str = "install the software Vulkan driver lavapipe: `apt-get install -y mesa-vulkan-drivers libvulkan1`";
 
-fn vertex_layout() -> [wgpu::VertexAttribute; 4] {
-    wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3, 2 => Float32x2, 3 => Uint32]
+fn vertex_layout() -> [wgpu::VertexAttribute; 5] {
+    wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3, 2 => Float32x2, 3 => Uint32, 4 => Uint32]
 }
 
 impl Renderer {
@@ -271,6 +276,23 @@ impl Renderer {
                 },
             ],
         });
+        let texture_entry = |binding, sample_type| wgpu::BindGroupLayoutEntry {
+            binding,
+            visibility: wgpu::ShaderStages::FRAGMENT,
+            ty: wgpu::BindingType::Texture {
+                sample_type,
+                view_dimension: wgpu::TextureViewDimension::D2,
+                multisampled: false,
+            },
+            count: None,
+        };
+        let centre_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("centre"),
+            entries: &[texture_entry(
+                0,
+                wgpu::TextureSampleType::Float { filterable: false },
+            )],
+        });
         let uniform_entry = |visibility| wgpu::BindGroupLayoutEntry {
             binding: 0,
             visibility,
@@ -293,6 +315,15 @@ impl Renderer {
         let scene_pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
             label: Some("scene"),
             bind_group_layouts: &[Some(&frame_layout), Some(&material_layout)],
+            immediate_size: 0,
+        });
+        let sample_pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("sample"),
+            bind_group_layouts: &[
+                Some(&frame_layout),
+                Some(&material_layout),
+                Some(&centre_layout),
+            ],
             immediate_size: 0,
         });
         let shadow_pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
@@ -356,15 +387,17 @@ impl Renderer {
             ..Default::default()
         };
         let scene_pipeline = |label: &str,
+                              layout: &wgpu::PipelineLayout,
+                              vs: &str,
                               fs: &str,
                               targets: &[Option<wgpu::ColorTargetState>],
                               depth: Option<wgpu::DepthStencilState>| {
             device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
                 label: Some(label),
-                layout: Some(&scene_pl),
+                layout: Some(layout),
                 vertex: wgpu::VertexState {
                     module: &scene_module,
-                    entry_point: Some("vs_main"),
+                    entry_point: Some(vs),
                     compilation_options: Default::default(),
                     buffers: &scene_buffers,
                 },
@@ -381,34 +414,54 @@ impl Renderer {
                 cache: None,
             })
         };
-        let prepass_pipeline = scene_pipeline(
-            "depth pre-pass",
-            "fs_depth_only",
-            &accum_target(None, wgpu::ColorWrites::empty()),
-            depth_state(wgpu::CompareFunction::Greater, true),
-        );
-        let shade_pipeline = scene_pipeline(
-            "shade",
-            "fs_shade",
+        // Depth only, in a render pass of its own (a colour-less pipeline is far faster on llvmpipe than
+        // one with masked colour writes).
+        let prepass_pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+            label: Some("depth pre-pass"),
+            layout: Some(&scene_pl),
+            vertex: wgpu::VertexState {
+                module: &scene_module,
+                entry_point: Some("vs_main"),
+                compilation_options: Default::default(),
+                buffers: &scene_buffers,
+            },
+            primitive: no_cull,
+            depth_stencil: depth_state(wgpu::CompareFunction::Greater, true),
+            multisample: wgpu::MultisampleState::default(),
+            fragment: None,
+            multiview_mask: None,
+            cache: None,
+        });
+        let sample_pipeline = scene_pipeline(
+            "sample",
+            &sample_pl,
+            "vs_sample",
+            "fs_sample",
             &accum_target(Some(additive), wgpu::ColorWrites::RED),
             depth_state(wgpu::CompareFunction::Equal, false),
         );
-        let label_pipeline = scene_pipeline(
-            "label",
-            "fs_label",
+        let plain = |format| {
+            Some(wgpu::ColorTargetState {
+                format,
+                blend: None,
+                write_mask: wgpu::ColorWrites::RED,
+            })
+        };
+        let centre_pipeline = scene_pipeline(
+            "centre",
+            &scene_pl,
+            "vs_main",
+            "fs_centre",
             &[
                 Some(wgpu::ColorTargetState {
-                    format: ACCUM_FORMAT,
+                    format: CENTRE_FORMAT,
                     blend: None,
-                    write_mask: wgpu::ColorWrites::RED,
+                    write_mask: wgpu::ColorWrites::RED | wgpu::ColorWrites::GREEN,
                 }),
-                Some(wgpu::ColorTargetState {
-                    format: ID_FORMAT,
-                    blend: None,
-                    write_mask: wgpu::ColorWrites::RED,
-                }),
+                plain(ACCUM_FORMAT),
+                plain(ID_FORMAT),
             ],
-            depth_state(wgpu::CompareFunction::Greater, true),
+            depth_state(wgpu::CompareFunction::Equal, false),
         );
         let background_pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
             label: Some("background"),
@@ -485,6 +538,7 @@ impl Renderer {
             address_mode_v: wgpu::AddressMode::Repeat,
             mag_filter: wgpu::FilterMode::Linear,
             min_filter: wgpu::FilterMode::Linear,
+            mipmap_filter: wgpu::MipmapFilterMode::Linear,
             ..Default::default()
         });
         let shadow_sampler = device.create_sampler(&wgpu::SamplerDescriptor {
@@ -510,7 +564,7 @@ impl Renderer {
             usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
             view_formats: &[],
         });
-        write_rgba8(&queue, &white, 1, 1, &[255, 255, 255, 255]);
+        write_rgba8_mips(&queue, &white, 1, 1, &[255, 255, 255, 255]);
         let white_texture = white.create_view(&Default::default());
 
         Ok(Self {
@@ -520,12 +574,13 @@ impl Renderer {
             uniform_align,
             frame_layout,
             material_layout,
+            centre_layout,
             shadow_layout,
             fill_layout,
             prepass_pipeline,
-            shade_pipeline,
+            centre_pipeline,
+            sample_pipeline,
             background_pipeline,
-            label_pipeline,
             shadow_pipeline,
             fill_pipeline,
             base_sampler,
@@ -726,14 +781,22 @@ impl Renderer {
             .textures
             .iter()
             .map(|t| {
-                let tex = self.texture(
-                    &t.name,
-                    t.width.max(1),
-                    t.height.max(1),
-                    wgpu::TextureFormat::Rgba8UnormSrgb,
-                    wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
-                );
-                write_rgba8(&self.queue, &tex, t.width, t.height, &t.rgba8);
+                let (w, h) = (t.width.max(1), t.height.max(1));
+                let tex = self.device.create_texture(&wgpu::TextureDescriptor {
+                    label: Some(&t.name),
+                    size: wgpu::Extent3d {
+                        width: w,
+                        height: h,
+                        depth_or_array_layers: 1,
+                    },
+                    mip_level_count: mip_count(w, h),
+                    sample_count: 1,
+                    dimension: wgpu::TextureDimension::D2,
+                    format: wgpu::TextureFormat::Rgba8UnormSrgb,
+                    usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+                    view_formats: &[],
+                });
+                write_rgba8_mips(&self.queue, &tex, t.width, t.height, &t.rgba8);
                 tex.create_view(&Default::default())
             })
             .collect();
@@ -812,7 +875,15 @@ impl Renderer {
         };
 
         let usage_rt = wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC;
+        let usage_centre = usage_rt | wgpu::TextureUsages::TEXTURE_BINDING;
         let accum = self.texture("irradiance", cam.width, cam.height, ACCUM_FORMAT, usage_rt);
+        let centre_shade = self.texture(
+            "centre shade",
+            cam.width,
+            cam.height,
+            CENTRE_FORMAT,
+            usage_centre,
+        );
         let label_depth =
             self.texture("label depth", cam.width, cam.height, ACCUM_FORMAT, usage_rt);
         let label_id = self.texture("label id", cam.width, cam.height, ID_FORMAT, usage_rt);
@@ -827,6 +898,16 @@ impl Renderer {
         let label_depth_view = label_depth.create_view(&Default::default());
         let label_id_view = label_id.create_view(&Default::default());
         let depth_view = depth.create_view(&Default::default());
+        let centre_shade_view = centre_shade.create_view(&Default::default());
+
+        let centre_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("centre"),
+            layout: &self.centre_layout,
+            entries: &[wgpu::BindGroupEntry {
+                binding: 0,
+                resource: wgpu::BindingResource::TextureView(&centre_shade_view),
+            }],
+        });
 
         let mut encoder = device.create_command_encoder(&Default::default());
         {
@@ -871,24 +952,46 @@ impl Renderer {
                 }
             }
         };
-        for k in 0..=n {
+        // The centre pass first (uniform slot n: no offset), then the n sample passes.
+        for k in std::iter::once(n).chain(0..n) {
             let dyn_offset = (k * stride) as u32;
-            let is_label = k == n;
-            let color_attachments: Vec<Option<wgpu::RenderPassColorAttachment<'_>>> = if is_label {
+            let is_centre = k == n;
+            let color_attachments: Vec<Option<wgpu::RenderPassColorAttachment<'_>>> = if is_centre {
                 vec![
+                    Some(color_attachment(&centre_shade_view, true)),
                     Some(color_attachment(&label_depth_view, true)),
                     Some(color_attachment(&label_id_view, true)),
                 ]
             } else {
                 vec![Some(color_attachment(&accum_view, k == 0))]
             };
+            {
+                let mut pre = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+                    label: Some("depth pre-pass"),
+                    color_attachments: &[],
+                    depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+                        view: &depth_view,
+                        depth_ops: Some(wgpu::Operations {
+                            load: wgpu::LoadOp::Clear(0.0),
+                            store: wgpu::StoreOp::Store,
+                        }),
+                        stencil_ops: None,
+                    }),
+                    timestamp_writes: None,
+                    occlusion_query_set: None,
+                    multiview_mask: None,
+                });
+                pre.set_bind_group(0, &frame_group, &[dyn_offset]);
+                pre.set_pipeline(&self.prepass_pipeline);
+                draw_scene(&mut pre, false);
+            }
             let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
-                label: Some(if is_label { "label" } else { "sample" }),
+                label: Some(if is_centre { "centre" } else { "sample" }),
                 color_attachments: &color_attachments,
                 depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
                     view: &depth_view,
                     depth_ops: Some(wgpu::Operations {
-                        load: wgpu::LoadOp::Clear(0.0),
+                        load: wgpu::LoadOp::Load,
                         store: wgpu::StoreOp::Discard,
                     }),
                     stencil_ops: None,
@@ -898,13 +1001,12 @@ impl Renderer {
                 multiview_mask: None,
             });
             pass.set_bind_group(0, &frame_group, &[dyn_offset]);
-            if is_label {
-                pass.set_pipeline(&self.label_pipeline);
-                draw_scene(&mut pass, false);
+            if is_centre {
+                pass.set_pipeline(&self.centre_pipeline);
+                draw_scene(&mut pass, true);
             } else {
-                pass.set_pipeline(&self.prepass_pipeline);
-                draw_scene(&mut pass, false);
-                pass.set_pipeline(&self.shade_pipeline);
+                pass.set_pipeline(&self.sample_pipeline);
+                pass.set_bind_group(2, &centre_group, &[]);
                 draw_scene(&mut pass, true);
                 pass.set_pipeline(&self.background_pipeline);
                 pass.set_bind_group(1, &material_groups[default_group], &[]);
@@ -1110,29 +1212,89 @@ fn color_attachment(view: &wgpu::TextureView, clear: bool) -> wgpu::RenderPassCo
     }
 }
 
-fn write_rgba8(queue: &wgpu::Queue, tex: &wgpu::Texture, width: u32, height: u32, rgba: &[u8]) {
+fn mip_count(width: u32, height: u32) -> u32 {
+    32 - width.max(height).max(1).leading_zeros()
+}
+
+fn srgb_to_linear(c: u8) -> f32 {
+    let c = c as f32 / 255.0;
+    if c <= 0.04045 {
+        c / 12.92
+    } else {
+        ((c + 0.055) / 1.055).powf(2.4)
+    }
+}
+
+fn linear_to_srgb(l: f32) -> u8 {
+    let c = if l <= 0.003_130_8 {
+        l * 12.92
+    } else {
+        1.055 * l.powf(1.0 / 2.4) - 0.055
+    };
+    (c * 255.0).round().clamp(0.0, 255.0) as u8
+}
+
+/// Uploads an sRGB texture and its mip chain (2×2 box filter in linear light).
+fn write_rgba8_mips(
+    queue: &wgpu::Queue,
+    tex: &wgpu::Texture,
+    width: u32,
+    height: u32,
+    rgba: &[u8],
+) {
     if width == 0 || height == 0 || rgba.len() < (width * height * 4) as usize {
         return;
     }
-    queue.write_texture(
-        wgpu::TexelCopyTextureInfo {
-            texture: tex,
-            mip_level: 0,
-            origin: wgpu::Origin3d::ZERO,
-            aspect: wgpu::TextureAspect::All,
-        },
-        &rgba[..(width * height * 4) as usize],
-        wgpu::TexelCopyBufferLayout {
-            offset: 0,
-            bytes_per_row: Some(width * 4),
-            rows_per_image: Some(height),
-        },
-        wgpu::Extent3d {
-            width,
-            height,
-            depth_or_array_layers: 1,
-        },
-    );
+    let mut level: Vec<u8> = rgba[..(width * height * 4) as usize].to_vec();
+    let (mut w, mut h) = (width, height);
+    for mip in 0..tex.mip_level_count() {
+        queue.write_texture(
+            wgpu::TexelCopyTextureInfo {
+                texture: tex,
+                mip_level: mip,
+                origin: wgpu::Origin3d::ZERO,
+                aspect: wgpu::TextureAspect::All,
+            },
+            &level,
+            wgpu::TexelCopyBufferLayout {
+                offset: 0,
+                bytes_per_row: Some(w * 4),
+                rows_per_image: Some(h),
+            },
+            wgpu::Extent3d {
+                width: w,
+                height: h,
+                depth_or_array_layers: 1,
+            },
+        );
+        let (nw, nh) = ((w / 2).max(1), (h / 2).max(1));
+        let mut next = vec![0u8; (nw * nh * 4) as usize];
+        for y in 0..nh {
+            for x in 0..nw {
+                for c in 0..4 {
+                    let mut acc = 0.0;
+                    for (dx, dy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
+                        let (sx, sy) = ((2 * x + dx).min(w - 1), (2 * y + dy).min(h - 1));
+                        let v = level[((sy * w + sx) * 4 + c) as usize];
+                        acc += if c == 3 {
+                            v as f32 / 255.0
+                        } else {
+                            srgb_to_linear(v)
+                        };
+                    }
+                    acc /= 4.0;
+                    next[((y * nw + x) * 4 + c) as usize] = if c == 3 {
+                        (acc * 255.0).round() as u8
+                    } else {
+                        linear_to_srgb(acc)
+                    };
+                }
+            }
+        }
+        level = next;
+        w = nw;
+        h = nh;
+    }
 }
 
 /// One draw call: a range of the index buffer with one material.
@@ -1201,6 +1363,7 @@ impl SceneGeometry {
                     }
                     acc.into_iter().map(|n| n.normalize_or_zero()).collect()
                 };
+                let surface = draws.len() as u32 + 1;
                 for i in 0..nv {
                     let uv = prim.uvs.get(i).copied().unwrap_or([0.0, 0.0]);
                     vertices.push(Vertex {
@@ -1208,6 +1371,7 @@ impl SceneGeometry {
                         normal: normals[i].as_vec3().to_array(),
                         uv,
                         target_id: obj.target_id,
+                        surface,
                     });
                 }
                 let first = indices.len() as u32;
@@ -1312,7 +1476,7 @@ mod tests {
         assert!(count >= 3, "found {count} WGSL files");
         // The embedded copies are the files on disk.
         assert!(
-            SCENE_WGSL.contains("fn fs_shade")
+            SCENE_WGSL.contains("fn fs_sample")
                 && SHADOW_WGSL.contains("fn vs_shadow")
                 && FILL_WGSL.contains("fn fs_fill")
         );
