@@ -1,0 +1,405 @@
+//! Steps 3 and 4: the camera's roll, pitch and yaw (the paper's §4.2.1, eq. 19–26) and its focal length
+//! (§4.2.2, eq. 27–28).
+//!
+//! The board centre (target 3, an inner corner) stands directly above target 2's apex at a known height, so the
+//! calibrated lidar gives its vehicle-frame position: the apex `p_c*` of the levelled frame through
+//! `vehicle = Rz(yaw)·p* + t` (eq. 19/21, translations known), with z replaced by the known height. Its pixel
+//! follows from the pinhole model of eq. 22–24 — in our optical frame (x right, y down, z forward; eq. 17 is
+//! [`BODY_FROM_OPTICAL`]) `u = u0 + (f/dy)·x/z`, `v = v0 + (f/dz)·y/z` — and eq. 26 stacks N ≥ 3 placements for
+//! L-M over `(roll, pitch, yaw)` with the translation known.
+//!
+//! * [`Method::Paper`](super::Method): board centres only, nominal focal length, solved on every 3-placement
+//!   subset (Tables 5–6) and averaged; then eq. 27 once, `f = d·n·(h_CCD/H_CCD)/h`, with `n` the pixel height of
+//!   the board's corner grid, `h` its physical height, `d` its distance along the optical axis and
+//!   `h_CCD/H_CCD` our vertical pixel pitch (the paper's c = 0.0063 mm/px is 3.6 mm / 576 rounded).
+//! * [`Method::Exact`](super::Method): all corners of every placement, jointly over roll, pitch, yaw, the focal
+//!   length and each board's heading (the board is vertical and centred above the apex, its heading is not
+//!   measured), which also solves eq. 27's focal length simultaneously with the orientation.
+
+use glam::{DMat3, DVec3};
+use nalgebra::{DMatrix, DVector};
+use serde::{Deserialize, Serialize};
+
+use super::lidar_tilt::{d_rot_x, d_rot_y, d_rot_z};
+use super::lm::Model;
+use crate::geometry::{rot_x, rot_y, rot_z, rotation_from_rpy, BODY_FROM_OPTICAL};
+use crate::scenario::{CameraModel, ChessboardTarget};
+
+/// Camera intrinsics the solver works with: pixel pitch and principal point known, focal length solved.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Intrinsics {
+    pub pitch_mm: [f64; 2],
+    pub principal_px: [f64; 2],
+}
+
+impl Intrinsics {
+    pub fn from_model(m: &CameraModel) -> Self {
+        Self {
+            pitch_mm: [m.pixel_pitch_um[0] / 1000.0, m.pixel_pitch_um[1] / 1000.0],
+            principal_px: m.principal_point_px,
+        }
+    }
+}
+
+/// Eq. 22–24: pixel of a camera-optical-frame point.
+pub fn project(intr: &Intrinsics, focal_mm: f64, o: DVec3) -> [f64; 2] {
+    [
+        intr.principal_px[0] + focal_mm / intr.pitch_mm[0] * o.x / o.z,
+        intr.principal_px[1] + focal_mm / intr.pitch_mm[1] * o.y / o.z,
+    ]
+}
+
+/// `optical_from_vehicle` rotation for `(roll, pitch, yaw)` of `vehicle_from_camera`.
+pub fn optical_from_vehicle(rpy: [f64; 3]) -> DMat3 {
+    BODY_FROM_OPTICAL.transpose() * rotation_from_rpy(rpy[0], rpy[1], rpy[2]).transpose()
+}
+
+/// Rotation derivatives `∂(optical_from_vehicle)/∂(roll, pitch, yaw)`.
+fn d_optical_from_vehicle(rpy: [f64; 3]) -> [DMat3; 3] {
+    let (rx, ry, rz) = (rot_x(rpy[0]), rot_y(rpy[1]), rot_z(rpy[2]));
+    let bt = BODY_FROM_OPTICAL.transpose();
+    [
+        bt * (rz * ry * d_rot_x(rpy[0])).transpose(),
+        bt * (rz * d_rot_y(rpy[1]) * rx).transpose(),
+        bt * (d_rot_z(rpy[2]) * ry * rx).transpose(),
+    ]
+}
+
+/// `∂(u, v)/∂o` and `∂(u, v)/∂f`.
+fn projection_derivatives(intr: &Intrinsics, focal_mm: f64, o: DVec3) -> ([DVec3; 2], [f64; 2]) {
+    let fx = focal_mm / intr.pitch_mm[0];
+    let fy = focal_mm / intr.pitch_mm[1];
+    let iz = 1.0 / o.z;
+    (
+        [
+            DVec3::new(fx * iz, 0.0, -fx * o.x * iz * iz),
+            DVec3::new(0.0, fy * iz, -fy * o.y * iz * iz),
+        ],
+        [o.x * iz / intr.pitch_mm[0], o.y * iz / intr.pitch_mm[1]],
+    )
+}
+
+/// Eq. 26: board centres (vehicle frame) and their pixels; unknowns `[roll, pitch, yaw]`, focal fixed.
+pub struct CentreModel {
+    pub intr: Intrinsics,
+    pub focal_mm: f64,
+    pub camera_position: DVec3,
+    pub centres: Vec<DVec3>,
+    pub pixels: Vec<[f64; 2]>,
+}
+
+impl Model for CentreModel {
+    fn residuals(&self, x: &DVector<f64>) -> DVector<f64> {
+        let r = optical_from_vehicle([x[0], x[1], x[2]]);
+        let mut out = DVector::zeros(2 * self.centres.len());
+        for (i, (c, px)) in self.centres.iter().zip(&self.pixels).enumerate() {
+            let uv = project(&self.intr, self.focal_mm, r * (*c - self.camera_position));
+            out[2 * i] = uv[0] - px[0];
+            out[2 * i + 1] = uv[1] - px[1];
+        }
+        out
+    }
+
+    fn jacobian(&self, x: &DVector<f64>) -> DMatrix<f64> {
+        let rpy = [x[0], x[1], x[2]];
+        let r = optical_from_vehicle(rpy);
+        let dr = d_optical_from_vehicle(rpy);
+        let mut j = DMatrix::zeros(2 * self.centres.len(), 3);
+        for (i, c) in self.centres.iter().enumerate() {
+            let p = *c - self.camera_position;
+            let (duv, _) = projection_derivatives(&self.intr, self.focal_mm, r * p);
+            for (k, d) in dr.iter().enumerate() {
+                let dop = *d * p;
+                j[(2 * i, k)] = duv[0].dot(dop);
+                j[(2 * i + 1, k)] = duv[1].dot(dop);
+            }
+        }
+        j
+    }
+}
+
+/// One placement for the joint model: board centre (vehicle frame) and all its corners' pixels in canonical
+/// order (row 0 at the top of the image, column 0 at its left).
+#[derive(Debug, Clone, PartialEq)]
+pub struct BoardView {
+    pub centre: DVec3,
+    pub corners_px: Vec<[f64; 2]>,
+}
+
+/// The board's horizontal "right as seen by the camera" axis for a board facing heading `gamma` (its normal
+/// `(cos γ, sin γ, 0)` points towards the camera): `ẑ × n`.
+pub fn board_right(gamma: f64) -> DVec3 {
+    DVec3::new(-gamma.sin(), gamma.cos(), 0.0)
+}
+
+/// Board-plane offsets `(right, up)` of corner `(col, row)` from the centre, metres.
+pub fn corner_offset(board: &ChessboardTarget, col: u32, row: u32) -> (f64, f64) {
+    let cx = (board.inner_corners[0] as f64 - 1.0) / 2.0;
+    let cy = (board.inner_corners[1] as f64 - 1.0) / 2.0;
+    (
+        (col as f64 - cx) * board.square_m,
+        (cy - row as f64) * board.square_m,
+    )
+}
+
+/// Exact camera model: unknowns `[roll, pitch, yaw, focal_mm, γ_1 … γ_N]`.
+pub struct JointModel {
+    pub intr: Intrinsics,
+    pub board: ChessboardTarget,
+    pub camera_position: DVec3,
+    pub views: Vec<BoardView>,
+}
+
+impl JointModel {
+    fn visit(
+        &self,
+        x: &DVector<f64>,
+        mut f: impl FnMut(usize, [f64; 2], [[f64; 2]; 4], usize, [f64; 2]),
+    ) {
+        let rpy = [x[0], x[1], x[2]];
+        let focal = x[3];
+        let r = optical_from_vehicle(rpy);
+        let dr = d_optical_from_vehicle(rpy);
+        let cols = self.board.inner_corners[0];
+        let mut row_i = 0;
+        for (i, view) in self.views.iter().enumerate() {
+            let gamma = x[4 + i];
+            let right = board_right(gamma);
+            let d_right = DVec3::new(-gamma.cos(), -gamma.sin(), 0.0);
+            for (k, px) in view.corners_px.iter().enumerate() {
+                let (c, rr) = ((k as u32) % cols, (k as u32) / cols);
+                let (a, b) = corner_offset(&self.board, c, rr);
+                let p = view.centre + right * a + DVec3::Z * b - self.camera_position;
+                let o = r * p;
+                let uv = project(&self.intr, focal, o);
+                let (duv, df) = projection_derivatives(&self.intr, focal, o);
+                let mut d = [[0.0; 2]; 4];
+                for (m, dm) in dr.iter().enumerate() {
+                    let dop = *dm * p;
+                    d[m] = [duv[0].dot(dop), duv[1].dot(dop)];
+                }
+                d[3] = df;
+                let dog = r * (d_right * a);
+                f(
+                    row_i,
+                    [uv[0] - px[0], uv[1] - px[1]],
+                    d,
+                    i,
+                    [duv[0].dot(dog), duv[1].dot(dog)],
+                );
+                row_i += 2;
+            }
+        }
+    }
+
+    fn rows(&self) -> usize {
+        self.views.iter().map(|v| 2 * v.corners_px.len()).sum()
+    }
+}
+
+impl Model for JointModel {
+    fn residuals(&self, x: &DVector<f64>) -> DVector<f64> {
+        let mut out = DVector::zeros(self.rows());
+        self.visit(x, |row, e, _, _, _| {
+            out[row] = e[0];
+            out[row + 1] = e[1];
+        });
+        out
+    }
+
+    fn jacobian(&self, x: &DVector<f64>) -> DMatrix<f64> {
+        let mut j = DMatrix::zeros(self.rows(), 4 + self.views.len());
+        self.visit(x, |row, _, d, i, dg| {
+            for (m, dm) in d.iter().enumerate() {
+                j[(row, m)] = dm[0];
+                j[(row + 1, m)] = dm[1];
+            }
+            j[(row, 4 + i)] = dg[0];
+            j[(row + 1, 4 + i)] = dg[1];
+        });
+        j
+    }
+}
+
+/// Put detected corners in canonical order (row 0 at the top of the image, column 0 at its left), whatever
+/// corner the detector started from. `None` when the count does not match the board.
+pub fn canonical_corners(board: &ChessboardTarget, corners: &[[f64; 2]]) -> Option<Vec<[f64; 2]>> {
+    let (cols, rows) = (
+        board.inner_corners[0] as usize,
+        board.inner_corners[1] as usize,
+    );
+    if corners.len() != cols * rows || cols < 2 || rows < 2 {
+        return None;
+    }
+    let mut c = corners.to_vec();
+    if c[0][1] > c[c.len() - 1][1] {
+        c.reverse();
+    }
+    if c[0][0] > c[cols - 1][0] {
+        for r in 0..rows {
+            c[r * cols..(r + 1) * cols].reverse();
+        }
+    }
+    Some(c)
+}
+
+/// The board centre's pixel: the central inner corner (odd × odd grids), else the mean of the central ones.
+pub fn centre_pixel(board: &ChessboardTarget, canonical: &[[f64; 2]]) -> [f64; 2] {
+    let (cols, rows) = (
+        board.inner_corners[0] as usize,
+        board.inner_corners[1] as usize,
+    );
+    let cs: Vec<usize> = if cols % 2 == 1 {
+        vec![cols / 2]
+    } else {
+        vec![cols / 2 - 1, cols / 2]
+    };
+    let rs: Vec<usize> = if rows % 2 == 1 {
+        vec![rows / 2]
+    } else {
+        vec![rows / 2 - 1, rows / 2]
+    };
+    let mut s = [0.0, 0.0];
+    let mut n = 0.0;
+    for &r in &rs {
+        for &c in &cs {
+            s[0] += canonical[r * cols + c][0];
+            s[1] += canonical[r * cols + c][1];
+            n += 1.0;
+        }
+    }
+    [s[0] / n, s[1] / n]
+}
+
+/// Eq. 27: `f = d · n · pitch_v / h` for one view — `n` the pixel height of the corner grid's central column,
+/// `h` its physical height, `d` the board centre's depth along the optical axis.
+pub fn eq27_focal_mm(
+    board: &ChessboardTarget,
+    intr: &Intrinsics,
+    canonical: &[[f64; 2]],
+    depth_m: f64,
+) -> f64 {
+    let (cols, rows) = (
+        board.inner_corners[0] as usize,
+        board.inner_corners[1] as usize,
+    );
+    let c = cols / 2;
+    let top = canonical[c];
+    let bottom = canonical[(rows - 1) * cols + c];
+    let n = ((bottom[0] - top[0]).powi(2) + (bottom[1] - top[1]).powi(2)).sqrt();
+    let h = (rows - 1) as f64 * board.square_m;
+    depth_m * n * intr.pitch_mm[1] / h
+}
+
+/// One row of Tables 5/6: a subset's solution and its residuals.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CameraSubsetRow {
+    pub placements: Vec<usize>,
+    pub rotation_deg: [f64; 3],
+    /// `[u_1 − û_1, v_1 − v̂_1, …]` (Table 5: f_{2i−1} ↔ u_i, f_{2i} ↔ v_i), pixels.
+    pub residuals_px: Vec<f64>,
+    pub converged: bool,
+    pub condition_number: f64,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::solve::lm::Problem;
+    use levenberg_marquardt::differentiate_numerically;
+
+    fn board() -> ChessboardTarget {
+        ChessboardTarget {
+            inner_corners: [7, 5],
+            square_m: 0.1,
+            margin_m: 0.05,
+            centre_height_m: 1.025,
+            nir_reflectivity_white: 0.8,
+            nir_reflectivity_black: 0.06,
+        }
+    }
+
+    fn intr() -> Intrinsics {
+        Intrinsics::from_model(&CameraModel::default())
+    }
+
+    #[test]
+    fn joint_and_centre_jacobians_match_numerical() {
+        let cam = DVec3::new(1.9, 0.0, 1.55);
+        let views = vec![
+            BoardView {
+                centre: DVec3::new(7.0, -0.1, 1.025),
+                corners_px: vec![[300.0, 200.0]; 35],
+            },
+            BoardView {
+                centre: DVec3::new(5.5, 1.0, 1.025),
+                corners_px: vec![[100.0, 250.0]; 35],
+            },
+        ];
+        let model = JointModel {
+            intr: intr(),
+            board: board(),
+            camera_position: cam,
+            views: views.clone(),
+        };
+        let x = DVector::from_vec(vec![0.02, 0.015, -0.01, 6.0, 3.0, 2.9]);
+        let mut p = Problem {
+            model: &model,
+            x: x.clone(),
+        };
+        let num = differentiate_numerically(&mut p).unwrap();
+        let ana = model.jacobian(&x);
+        let rel = (&num - &ana).abs().max() / ana.abs().max();
+        assert!(rel < 1e-6, "joint jacobian rel err {rel}");
+
+        let cm = CentreModel {
+            intr: intr(),
+            focal_mm: 6.0,
+            camera_position: cam,
+            centres: views.iter().map(|v| v.centre).collect(),
+            pixels: vec![[300.0, 200.0], [100.0, 250.0]],
+        };
+        let x = DVector::from_vec(vec![0.02, 0.015, -0.01]);
+        let mut p = Problem {
+            model: &cm,
+            x: x.clone(),
+        };
+        let num = differentiate_numerically(&mut p).unwrap();
+        let ana = cm.jacobian(&x);
+        let rel = (&num - &ana).abs().max() / ana.abs().max();
+        assert!(rel < 1e-6, "centre jacobian rel err {rel}");
+    }
+
+    #[test]
+    fn canonical_order_undoes_a_half_turn() {
+        let b = board();
+        let grid: Vec<[f64; 2]> = (0..35)
+            .map(|k| [(k % 7) as f64 * 10.0, (k / 7) as f64 * 10.0])
+            .collect();
+        let mut rev = grid.clone();
+        rev.reverse();
+        assert_eq!(canonical_corners(&b, &rev).unwrap(), grid);
+        let mut mirrored = grid.clone();
+        for r in 0..5 {
+            mirrored[r * 7..(r + 1) * 7].reverse();
+        }
+        assert_eq!(canonical_corners(&b, &mirrored).unwrap(), grid);
+        assert_eq!(centre_pixel(&b, &grid), [30.0, 20.0]);
+        assert!(canonical_corners(&b, &grid[..34]).is_none());
+    }
+
+    #[test]
+    fn projection_of_the_optical_axis_is_the_principal_point() {
+        let i = intr();
+        let uv = project(&i, 6.0, DVec3::new(0.0, 0.0, 5.0));
+        assert_eq!(uv, i.principal_px);
+        // Camera looking along vehicle +x: a point ahead and to the left lands left of centre (smaller u).
+        let r = optical_from_vehicle([0.0, 0.0, 0.0]);
+        let o = r * DVec3::new(5.0, 0.5, -0.2);
+        let uv = project(&i, 6.0, o);
+        assert!(
+            uv[0] < i.principal_px[0] && uv[1] > i.principal_px[1],
+            "{uv:?}"
+        );
+    }
+}

@@ -1,0 +1,899 @@
+//! `solve`: calibrate the rig from what a real rig records (Luo et al. 2012, §3–4), never from ground truth.
+//!
+//! Steps, each a module with its equations:
+//! * [`preprocess`] — pick and segment each logged target's returns, robust line fits, target 1's regression
+//!   points and chord ends, target 2's face lines and apex;
+//! * [`lidar_tilt`] — step 1, each lidar's roll and pitch from target 1 (eq. 8–15);
+//! * [`lidar_yaw`] — step 2, each lidar's yaw from target 2 (eq. 16);
+//! * [`camera`] — steps 3–4, the camera's roll/pitch/yaw from lidar-measured board centres and their pixels
+//!   (eq. 19–26) and its focal length (eq. 27–28).
+//!
+//! [`Method::Paper`] follows the printed equations (with ERRATA's corrections); [`Method::Exact`] uses the true
+//! target geometry. [`solve`] runs all steps on a [`SolveInput`]; degeneracies, non-convergence and missing
+//! targets end up in [`Calibration::warnings`], and the solve goes on without what is missing.
+
+pub mod camera;
+pub mod input;
+pub mod lidar_tilt;
+pub mod lidar_yaw;
+pub mod lines;
+pub mod lm;
+pub mod preprocess;
+
+use glam::DVec3;
+use serde::{Deserialize, Serialize};
+
+pub use input::{FrameInput, LidarScan, LoggedTarget, NominalSensor, ScanPoint, SolveInput};
+
+use crate::geometry::rot_z;
+use crate::scenario::{SensorKind, TargetKind};
+use camera::{BoardView, CameraSubsetRow, CentreModel, Intrinsics, JointModel};
+use lidar_tilt::{
+    ExactChord, ExactTiltModel, PairSolve, PaperTiltModel, TiltObservability, PAPER_LAYER,
+};
+use lidar_yaw::YawPlacement;
+use lm::LmSummary;
+
+/// Which equations to use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Method {
+    /// The paper's equations as printed (ERRATA's corrections applied).
+    Paper,
+    /// The true target geometry.
+    #[default]
+    Exact,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum SolveError {
+    #[error("sensor {sensor}: a {kind} without its model parameters")]
+    MissingModel { sensor: String, kind: &'static str },
+    #[error("the rig has no {0}")]
+    NoSensor(&'static str),
+}
+
+/// Something the solve could not do or could not trust, by name.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "warning", rename_all = "snake_case")]
+pub enum Warning {
+    /// A logged target gave no usable returns in a scan; the solve went on without it.
+    TargetNotFound {
+        frame: usize,
+        target_id: u32,
+        kind: TargetKind,
+        sensor: String,
+        reason: String,
+    },
+    /// No chessboard corners for a logged board.
+    BoardNotDetected { frame: usize, target_id: u32 },
+    /// Roll/pitch are (nearly) unobservable about a horizontal axis — e.g. a single target-1 placement, whose
+    /// points share one bearing, cannot fix the rotation about its line of sight.
+    TiltUnobservableAboutLineOfSight {
+        sensor: String,
+        about_bearing_deg: f64,
+        ratio: f64,
+    },
+    /// Levenberg–Marquardt stopped without success (its `TerminationReason`).
+    NotConverged {
+        sensor: String,
+        step: String,
+        termination: String,
+    },
+    /// Fewer placements than a step needs.
+    TooFewPlacements {
+        sensor: String,
+        step: String,
+        found: usize,
+        needed: usize,
+    },
+    /// The step did not run; the sensor keeps its nominal value for what it would have solved.
+    StepSkipped {
+        sensor: String,
+        step: String,
+        reason: String,
+    },
+}
+
+/// A sensor's solved pose (vehicle_from_sensor) and, for the camera, focal length.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SensorCalibration {
+    pub name: String,
+    pub kind: SensorKind,
+    pub translation_m: [f64; 3],
+    /// `[roll, pitch, yaw]`, degrees, `R = Rz(yaw)·Ry(pitch)·Rx(roll)`.
+    pub rotation_deg: [f64; 3],
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub focal_mm: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fx_px: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fy_px: Option<f64>,
+}
+
+/// One target-1 placement in step 1 (Tables 1–2).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TiltPlacement {
+    pub frame: usize,
+    pub target_id: u32,
+    /// Bearing of p_a in the lidar frame, degrees.
+    pub bearing_deg: f64,
+    pub layers: Vec<u32>,
+    /// Paper: the layer used, its regression points, eq. 9's α and eq. 10's z_a*.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub paper: Option<PaperPlacement>,
+    /// Exact: the fitted base midpoint and heading in the levelled frame `[x0, y0, β°]`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub levelled_pose: Option<[f64; 3]>,
+    /// This placement's residuals in the joint solve (paper: f1–f3 of Table 1; exact: RMS of its rows), metres.
+    pub residuals_m: Vec<f64>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PaperPlacement {
+    pub layer: u32,
+    pub p_a: [f64; 3],
+    pub p_b: [f64; 3],
+    pub alpha_deg: f64,
+    pub z_star_a_m: f64,
+    /// The paper's Table 2 row: (p_a, p_b) of this placement solved alone.
+    pub pair: Option<PairSolve>,
+}
+
+/// Step 1 for one lidar.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TiltReport {
+    pub sensor: String,
+    pub roll_deg: f64,
+    pub pitch_deg: f64,
+    pub lm: LmSummary,
+    pub observability: TiltObservability,
+    pub placements: Vec<TiltPlacement>,
+}
+
+/// Step 2 for one lidar (Table 3).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct YawReport {
+    pub sensor: String,
+    /// Mean ψ of eq. 16 (the paper's sign), degrees.
+    pub psi_mean_deg: f64,
+    pub psi_std_deg: f64,
+    /// Our yaw, `−ψ`, degrees.
+    pub yaw_deg: f64,
+    pub placements: Vec<YawPlacement>,
+    pub assumption: String,
+}
+
+/// One board placement in step 3.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CameraPlacement {
+    pub frame: usize,
+    pub target_id: u32,
+    pub lidar: String,
+    /// Board centre from the lidar (vehicle frame), metres.
+    pub centre_vehicle_m: [f64; 3],
+    pub centre_px: [f64; 2],
+    /// Residual of the centre `[u, v]` with the final camera, pixels.
+    pub centre_residual_px: [f64; 2],
+    /// RMS of all corners with the final camera (exact: with its fitted board heading), pixels.
+    pub corners_rms_px: Option<f64>,
+    /// Eq. 27 for this view, millimetres.
+    pub focal_eq27_mm: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub board_heading_deg: Option<f64>,
+}
+
+/// Steps 3–4.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CameraReport {
+    pub sensor: String,
+    pub rotation_deg: [f64; 3],
+    pub focal_mm: f64,
+    pub nominal_focal_mm: f64,
+    /// The solve giving `rotation_deg` (paper: the all-placement centre solve used for reporting; exact: joint).
+    pub lm: LmSummary,
+    /// Paper: every 3-placement subset (Tables 5–6), the final angles their mean.
+    pub subsets: Vec<CameraSubsetRow>,
+    pub placements: Vec<CameraPlacement>,
+}
+
+/// `calibration.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Calibration {
+    pub method: Method,
+    pub sensors: Vec<SensorCalibration>,
+    pub lidar_tilt: Vec<TiltReport>,
+    pub lidar_yaw: Vec<YawReport>,
+    pub camera: Option<CameraReport>,
+    pub warnings: Vec<Warning>,
+}
+
+impl Calibration {
+    pub fn sensor(&self, name: &str) -> Option<&SensorCalibration> {
+        self.sensors.iter().find(|s| s.name == name)
+    }
+}
+
+/// Solver seed for RANSAC: a hash of (frame, sensor, target) so results never depend on order or threads.
+fn item_seed(frame: usize, sensor: &str, target: u32) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in frame
+        .to_le_bytes()
+        .iter()
+        .chain(sensor.as_bytes())
+        .chain(target.to_le_bytes().iter())
+    {
+        h ^= u64::from(*b);
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    h
+}
+
+fn is_for(t: &LoggedTarget, sensor: &str) -> bool {
+    t.aimed_at.as_deref().is_none_or(|a| a == sensor)
+}
+
+struct Found {
+    frame: usize,
+    target_id: u32,
+    obs: preprocess::TriangleObservation,
+}
+
+/// Step 1 for one lidar. Returns `None` (with warnings) when it cannot run.
+fn solve_tilt(
+    input: &SolveInput,
+    sensor: &NominalSensor,
+    method: Method,
+    warnings: &mut Vec<Warning>,
+) -> Result<Option<TiltReport>, SolveError> {
+    let model = sensor
+        .lidar
+        .as_ref()
+        .ok_or_else(|| SolveError::MissingModel {
+            sensor: sensor.name.clone(),
+            kind: "lidar",
+        })?;
+    let vehicle_from_lidar = sensor.vehicle_from_sensor();
+    let t_z = sensor.pose.translation_m[2];
+    let dims = &input.targets.triangle;
+    let [roll0, pitch0, _] = sensor.pose.rotation_deg.map(f64::to_radians);
+    let step = "lidar roll/pitch (target 1)".to_string();
+    let mut found = Vec::new();
+    for frame in &input.frames {
+        let Some(scan) = frame.scans.get(&sensor.name) else {
+            continue;
+        };
+        for t in frame
+            .targets
+            .iter()
+            .filter(|t| t.kind == TargetKind::Triangle)
+        {
+            let aimed = is_for(t, &sensor.name);
+            // The paper uses the placements meant for this lidar; exact also tries every other triangle it sees.
+            if !aimed && method == Method::Paper {
+                continue;
+            }
+            let seed = item_seed(frame.index, &sensor.name, t.id);
+            match preprocess::find_triangle(
+                scan,
+                model,
+                &vehicle_from_lidar,
+                t.approx_position_m,
+                dims,
+                seed,
+            ) {
+                Ok(obs) => found.push(Found {
+                    frame: frame.index,
+                    target_id: t.id,
+                    obs,
+                }),
+                Err(e) if aimed => warnings.push(Warning::TargetNotFound {
+                    frame: frame.index,
+                    target_id: t.id,
+                    kind: t.kind,
+                    sensor: sensor.name.clone(),
+                    reason: e.to_string(),
+                }),
+                Err(_) => {}
+            }
+        }
+    }
+    if found.is_empty() {
+        warnings.push(Warning::StepSkipped {
+            sensor: sensor.name.clone(),
+            step,
+            reason: "no target-1 placement found".into(),
+        });
+        return Ok(None);
+    }
+    if found.len() < 2 {
+        warnings.push(Warning::TooFewPlacements {
+            sensor: sensor.name.clone(),
+            step: step.clone(),
+            found: found.len(),
+            needed: 2,
+        });
+    }
+    let report = match method {
+        Method::Paper => tilt_paper(sensor, &found, dims, t_z, warnings),
+        Method::Exact => tilt_exact(sensor, &found, dims, t_z, roll0, pitch0),
+    };
+    let Some(report) = report else {
+        warnings.push(Warning::StepSkipped {
+            sensor: sensor.name.clone(),
+            step,
+            reason: "eq. 9 has no real root for any placement".into(),
+        });
+        return Ok(None);
+    };
+    if !report.lm.converged {
+        warnings.push(Warning::NotConverged {
+            sensor: sensor.name.clone(),
+            step: step.clone(),
+            termination: report.lm.termination.clone(),
+        });
+    }
+    if report.observability.ratio > lidar_tilt::TILT_OBSERVABILITY_RATIO {
+        warnings.push(Warning::TiltUnobservableAboutLineOfSight {
+            sensor: sensor.name.clone(),
+            about_bearing_deg: report.observability.weak_axis_bearing_deg,
+            ratio: report.observability.ratio,
+        });
+    }
+    Ok(Some(report))
+}
+
+fn v3(a: [f64; 3]) -> DVec3 {
+    DVec3::from_array(a)
+}
+
+fn tilt_paper(
+    sensor: &NominalSensor,
+    found: &[Found],
+    dims: &crate::scenario::TriangleTarget,
+    t_z: f64,
+    warnings: &mut Vec<Warning>,
+) -> Option<TiltReport> {
+    let mut rows = Vec::new();
+    let mut points = Vec::new();
+    let mut z_star = Vec::new();
+    for f in found {
+        // The paper's layer, else the layer crossing the target with the most beams.
+        let chord = f
+            .obs
+            .chords
+            .iter()
+            .find(|c| c.layer == PAPER_LAYER)
+            .or_else(|| f.obs.chords.iter().max_by_key(|c| c.beams))?;
+        let (pa, pb) = (v3(chord.p_a), v3(chord.p_b));
+        let Some(alpha) =
+            lidar_tilt::eq9_alpha(pa.length(), pb.length(), dims.base_m, dims.height_m, t_z)
+        else {
+            warnings.push(Warning::TargetNotFound {
+                frame: f.frame,
+                target_id: f.target_id,
+                kind: TargetKind::Triangle,
+                sensor: sensor.name.clone(),
+                reason: "eq. 9 has no real root for its range difference".into(),
+            });
+            continue;
+        };
+        let zs = -pa.length() * alpha.sin();
+        points.push(pa);
+        z_star.push(zs);
+        rows.push(TiltPlacement {
+            frame: f.frame,
+            target_id: f.target_id,
+            bearing_deg: pa.y.atan2(pa.x).to_degrees(),
+            layers: vec![chord.layer],
+            paper: Some(PaperPlacement {
+                layer: chord.layer,
+                p_a: chord.p_a,
+                p_b: chord.p_b,
+                alpha_deg: alpha.to_degrees(),
+                z_star_a_m: zs,
+                pair: lidar_tilt::solve_pair(pa, pb, dims, t_z),
+            }),
+            levelled_pose: None,
+            residuals_m: Vec::new(),
+        });
+    }
+    if points.is_empty() {
+        return None;
+    }
+    let model = PaperTiltModel { points, z_star };
+    // §3.1.2: L-M from roll = pitch = 0 and p* = p.
+    let out = lm::solve(&model, model.initial(0.0, 0.0));
+    for (i, row) in rows.iter_mut().enumerate() {
+        row.residuals_m = out.residuals.rows(3 * i, 3).iter().copied().collect();
+    }
+    Some(TiltReport {
+        sensor: sensor.name.clone(),
+        roll_deg: out.x[0].to_degrees(),
+        pitch_deg: out.x[1].to_degrees(),
+        observability: lidar_tilt::tilt_observability(&out.jacobian),
+        lm: out.summary,
+        placements: rows,
+    })
+}
+
+fn tilt_exact(
+    sensor: &NominalSensor,
+    found: &[Found],
+    dims: &crate::scenario::TriangleTarget,
+    t_z: f64,
+    roll0: f64,
+    pitch0: f64,
+) -> Option<TiltReport> {
+    let placements: Vec<Vec<ExactChord>> = found
+        .iter()
+        .map(|f| {
+            f.obs
+                .chords
+                .iter()
+                .map(|c| ExactChord {
+                    edge_a: v3(c.edge_a),
+                    edge_b: v3(c.edge_b),
+                    interior: c.interior.iter().map(|p| v3(*p)).collect(),
+                })
+                .collect()
+        })
+        .collect();
+    let model = ExactTiltModel {
+        placements,
+        base_m: dims.base_m,
+        height_m: dims.height_m,
+        t_z,
+    };
+    let out = lm::solve(&model, model.initial(roll0, pitch0));
+    let mut rows = Vec::new();
+    let mut offset = 0;
+    for (i, f) in found.iter().enumerate() {
+        let n: usize = f.obs.chords.iter().map(|c| 4 + c.interior.len()).sum();
+        let part = out.residuals.rows(offset, n);
+        offset += n;
+        let pa = f.obs.chords.first().map_or(DVec3::X, |c| v3(c.edge_a));
+        rows.push(TiltPlacement {
+            frame: f.frame,
+            target_id: f.target_id,
+            bearing_deg: pa.y.atan2(pa.x).to_degrees(),
+            layers: f.obs.chords.iter().map(|c| c.layer).collect(),
+            paper: None,
+            levelled_pose: Some([
+                out.x[2 + 3 * i],
+                out.x[3 + 3 * i],
+                out.x[4 + 3 * i].to_degrees(),
+            ]),
+            residuals_m: vec![(part.norm_squared() / n.max(1) as f64).sqrt()],
+        });
+    }
+    Some(TiltReport {
+        sensor: sensor.name.clone(),
+        roll_deg: out.x[0].to_degrees(),
+        pitch_deg: out.x[1].to_degrees(),
+        observability: lidar_tilt::tilt_observability(&out.jacobian),
+        lm: out.summary,
+        placements: rows,
+    })
+}
+
+/// A V apex found by one lidar, in the vehicle frame via the calibrated lidar.
+struct Apex {
+    frame: usize,
+    target_id: u32,
+    lidar: String,
+    vehicle_xy: [f64; 2],
+}
+
+/// Step 2 for one lidar, given its step-1 roll and pitch.
+fn solve_yaw(
+    input: &SolveInput,
+    sensor: &NominalSensor,
+    roll: f64,
+    pitch: f64,
+    warnings: &mut Vec<Warning>,
+) -> Result<Option<YawReport>, SolveError> {
+    let model = sensor
+        .lidar
+        .as_ref()
+        .ok_or_else(|| SolveError::MissingModel {
+            sensor: sensor.name.clone(),
+            kind: "lidar",
+        })?;
+    let vehicle_from_lidar = sensor.vehicle_from_sensor();
+    let levelled = lidar_tilt::levelled_from_lidar(roll, pitch);
+    let mut rows = Vec::new();
+    for frame in &input.frames {
+        let Some(scan) = frame.scans.get(&sensor.name) else {
+            continue;
+        };
+        for t in frame.targets.iter().filter(|t| {
+            t.kind == TargetKind::VCorner
+                && !t.carries_chessboard
+                && t.aimed_at.as_deref() == Some(&sensor.name)
+        }) {
+            let seed = item_seed(frame.index, &sensor.name, t.id);
+            match preprocess::find_v(
+                scan,
+                model,
+                &vehicle_from_lidar,
+                &levelled,
+                t.approx_position_m,
+                &input.targets.v_corner,
+                seed,
+            ) {
+                Ok(v) => rows.push(YawPlacement {
+                    frame: frame.index,
+                    target_id: t.id,
+                    apex_levelled_m: v.apex_levelled,
+                    psi_deg: lidar_yaw::eq16_bearing_deg(v.apex_levelled[0], v.apex_levelled[1]),
+                    face_rms_m: v.face_rms_m,
+                    opening_deg: v.opening_deg,
+                }),
+                Err(e) => warnings.push(Warning::TargetNotFound {
+                    frame: frame.index,
+                    target_id: t.id,
+                    kind: t.kind,
+                    sensor: sensor.name.clone(),
+                    reason: e.to_string(),
+                }),
+            }
+        }
+    }
+    let Some(psi) = lidar_yaw::mean_psi_deg(&rows) else {
+        warnings.push(Warning::StepSkipped {
+            sensor: sensor.name.clone(),
+            step: "lidar yaw (target 2)".into(),
+            reason: "no target-2 placement aimed at this lidar was found".into(),
+        });
+        return Ok(None);
+    };
+    Ok(Some(YawReport {
+        sensor: sensor.name.clone(),
+        psi_mean_deg: psi,
+        psi_std_deg: lidar_yaw::spread_psi_deg(&rows),
+        yaw_deg: -psi,
+        placements: rows,
+        assumption: "each target-2 apex marked aimed_at this lidar stands on the line through the lidar parallel to \
+                     the vehicle x axis (the paper's fig. 14)"
+            .into(),
+    }))
+}
+
+/// Steps 3–4. `lidars` are the calibrated lidars (name, vehicle_from_lidar-as-(roll, pitch, yaw), model).
+fn solve_camera(
+    input: &SolveInput,
+    camera: &NominalSensor,
+    lidars: &[(NominalSensor, [f64; 3])],
+    method: Method,
+    warnings: &mut Vec<Warning>,
+) -> Result<Option<CameraReport>, SolveError> {
+    let cam_model = camera
+        .camera
+        .as_ref()
+        .ok_or_else(|| SolveError::MissingModel {
+            sensor: camera.name.clone(),
+            kind: "camera",
+        })?;
+    let board = &input.targets.chessboard;
+    let intr = Intrinsics::from_model(cam_model);
+    let nominal_focal = cam_model.focal_mm;
+    let cam_pos = v3(camera.pose.translation_m);
+    let step = "camera orientation (targets 2+3)".to_string();
+    let mut apexes = Vec::new();
+    let mut views = Vec::new();
+    for frame in &input.frames {
+        for t in frame
+            .targets
+            .iter()
+            .filter(|t| t.kind == TargetKind::VCorner && t.carries_chessboard)
+        {
+            let Some(corners) = frame
+                .board_corners_px
+                .as_ref()
+                .and_then(|c| camera::canonical_corners(board, c))
+            else {
+                warnings.push(Warning::BoardNotDetected {
+                    frame: frame.index,
+                    target_id: t.id,
+                });
+                continue;
+            };
+            // The lidar the log names first, then any other that finds the V.
+            let mut order: Vec<&(NominalSensor, [f64; 3])> = lidars.iter().collect();
+            order.sort_by_key(|(s, _)| t.aimed_at.as_deref() != Some(s.name.as_str()));
+            let mut apex = None;
+            let mut reasons = Vec::new();
+            for (s, rpy) in order {
+                let (Some(model), Some(scan)) = (s.lidar.as_ref(), frame.scans.get(&s.name)) else {
+                    continue;
+                };
+                let levelled = lidar_tilt::levelled_from_lidar(rpy[0], rpy[1]);
+                let seed = item_seed(frame.index, &s.name, t.id);
+                match preprocess::find_v(
+                    scan,
+                    model,
+                    &s.vehicle_from_sensor(),
+                    &levelled,
+                    t.approx_position_m,
+                    &input.targets.v_corner,
+                    seed,
+                ) {
+                    Ok(v) => {
+                        // Eq. 19/21: levelled → vehicle is Rz(yaw) plus the known translation.
+                        let p = rot_z(rpy[2])
+                            * DVec3::new(v.apex_levelled[0], v.apex_levelled[1], 0.0)
+                            + v3(s.pose.translation_m);
+                        apex = Some(Apex {
+                            frame: frame.index,
+                            target_id: t.id,
+                            lidar: s.name.clone(),
+                            vehicle_xy: [p.x, p.y],
+                        });
+                        break;
+                    }
+                    Err(e) => reasons.push(format!("{}: {e}", s.name)),
+                }
+            }
+            match apex {
+                Some(a) => {
+                    views.push(BoardView {
+                        centre: DVec3::new(a.vehicle_xy[0], a.vehicle_xy[1], board.centre_height_m),
+                        corners_px: corners,
+                    });
+                    apexes.push(a);
+                }
+                None => warnings.push(Warning::TargetNotFound {
+                    frame: frame.index,
+                    target_id: t.id,
+                    kind: t.kind,
+                    sensor: t.aimed_at.clone().unwrap_or_default(),
+                    reason: if reasons.is_empty() {
+                        "no lidar scan".into()
+                    } else {
+                        reasons.join("; ")
+                    },
+                }),
+            }
+        }
+    }
+    if views.is_empty() {
+        warnings.push(Warning::StepSkipped {
+            sensor: camera.name.clone(),
+            step,
+            reason: "no board placement with both a lidar apex and detected corners".into(),
+        });
+        return Ok(None);
+    }
+    if views.len() < 3 {
+        warnings.push(Warning::TooFewPlacements {
+            sensor: camera.name.clone(),
+            step: step.clone(),
+            found: views.len(),
+            needed: 3,
+        });
+    }
+    let centre_px: Vec<[f64; 2]> = views
+        .iter()
+        .map(|v| camera::centre_pixel(board, &v.corners_px))
+        .collect();
+    let x0 = nalgebra::DVector::from_vec(camera.pose.rotation_deg.map(f64::to_radians).to_vec());
+    let centre_model = |focal: f64, idx: &[usize]| CentreModel {
+        intr,
+        focal_mm: focal,
+        camera_position: cam_pos,
+        centres: idx.iter().map(|&i| views[i].centre).collect(),
+        pixels: idx.iter().map(|&i| centre_px[i]).collect(),
+    };
+    let all: Vec<usize> = (0..views.len()).collect();
+    let mut subsets = Vec::new();
+    let (rpy, focal, summary, headings) = match method {
+        Method::Paper => {
+            // Tables 5–6: every 3-placement subset, the plain mean of their angles.
+            let combos = combinations3(views.len());
+            let mut sum = [0.0; 3];
+            for c in &combos {
+                let m = centre_model(nominal_focal, c);
+                let out = lm::solve(&m, x0.clone());
+                let r = [out.x[0], out.x[1], out.x[2]];
+                for k in 0..3 {
+                    sum[k] += r[k];
+                }
+                subsets.push(CameraSubsetRow {
+                    placements: c.iter().map(|&i| apexes[i].frame).collect(),
+                    rotation_deg: r.map(f64::to_degrees),
+                    residuals_px: out.residuals.iter().copied().collect(),
+                    converged: out.summary.converged,
+                    condition_number: out.summary.condition_number,
+                });
+                if !out.summary.converged {
+                    warnings.push(Warning::NotConverged {
+                        sensor: camera.name.clone(),
+                        step: format!("{step}, subset {c:?}"),
+                        termination: out.summary.termination.clone(),
+                    });
+                }
+            }
+            let m = centre_model(nominal_focal, &all);
+            let out = lm::solve(&m, x0.clone());
+            let rpy = if combos.is_empty() {
+                [out.x[0], out.x[1], out.x[2]]
+            } else {
+                sum.map(|s| s / combos.len() as f64)
+            };
+            // Step 4, eq. 27 once with the orientation found with the nominal focal length.
+            let r = camera::optical_from_vehicle(rpy);
+            let f: f64 = views
+                .iter()
+                .map(|v| {
+                    camera::eq27_focal_mm(board, &intr, &v.corners_px, (r * (v.centre - cam_pos)).z)
+                })
+                .sum::<f64>()
+                / views.len() as f64;
+            (rpy, f, out.summary, None)
+        }
+        Method::Exact => {
+            let jm = JointModel {
+                intr,
+                board: board.clone(),
+                camera_position: cam_pos,
+                views: views.clone(),
+            };
+            let mut x = vec![x0[0], x0[1], x0[2], nominal_focal];
+            for v in &views {
+                // Start facing the camera.
+                let d = cam_pos - v.centre;
+                x.push(d.y.atan2(d.x));
+            }
+            let out = lm::solve(&jm, nalgebra::DVector::from_vec(x));
+            let headings: Vec<f64> = (0..views.len()).map(|i| out.x[4 + i]).collect();
+            (
+                [out.x[0], out.x[1], out.x[2]],
+                out.x[3],
+                out.summary,
+                Some(headings),
+            )
+        }
+    };
+    if !summary.converged {
+        warnings.push(Warning::NotConverged {
+            sensor: camera.name.clone(),
+            step: step.clone(),
+            termination: summary.termination.clone(),
+        });
+    }
+    let r = camera::optical_from_vehicle(rpy);
+    let placements = apexes
+        .iter()
+        .zip(&views)
+        .enumerate()
+        .map(|(i, (a, v))| {
+            let uv = camera::project(&intr, focal, r * (v.centre - cam_pos));
+            let corners_rms_px = headings.as_ref().map(|h| {
+                let right = camera::board_right(h[i]);
+                let cols = board.inner_corners[0];
+                let ss: f64 = v
+                    .corners_px
+                    .iter()
+                    .enumerate()
+                    .map(|(k, px)| {
+                        let (a, b) = camera::corner_offset(board, k as u32 % cols, k as u32 / cols);
+                        let p = v.centre + right * a + DVec3::Z * b;
+                        let q = camera::project(&intr, focal, r * (p - cam_pos));
+                        (q[0] - px[0]).powi(2) + (q[1] - px[1]).powi(2)
+                    })
+                    .sum();
+                (ss / v.corners_px.len() as f64).sqrt()
+            });
+            CameraPlacement {
+                frame: a.frame,
+                target_id: a.target_id,
+                lidar: a.lidar.clone(),
+                centre_vehicle_m: v.centre.to_array(),
+                centre_px: centre_px[i],
+                centre_residual_px: [uv[0] - centre_px[i][0], uv[1] - centre_px[i][1]],
+                corners_rms_px,
+                focal_eq27_mm: camera::eq27_focal_mm(
+                    board,
+                    &intr,
+                    &v.corners_px,
+                    (r * (v.centre - cam_pos)).z,
+                ),
+                board_heading_deg: headings.as_ref().map(|h| h[i].to_degrees()),
+            }
+        })
+        .collect();
+    Ok(Some(CameraReport {
+        sensor: camera.name.clone(),
+        rotation_deg: rpy.map(f64::to_degrees),
+        focal_mm: focal,
+        nominal_focal_mm: nominal_focal,
+        lm: summary,
+        subsets,
+        placements,
+    }))
+}
+
+fn combinations3(n: usize) -> Vec<Vec<usize>> {
+    let mut out = Vec::new();
+    for a in 0..n {
+        for b in a + 1..n {
+            for c in b + 1..n {
+                out.push(vec![a, b, c]);
+            }
+        }
+    }
+    out
+}
+
+/// Run steps 1–4 on `input`.
+pub fn solve(input: &SolveInput, method: Method) -> Result<Calibration, SolveError> {
+    let mut warnings = Vec::new();
+    let mut lidar_tilt = Vec::new();
+    let mut lidar_yaw = Vec::new();
+    let mut sensors = Vec::new();
+    let mut calibrated_lidars = Vec::new();
+    for s in input.sensors.iter().filter(|s| s.kind == SensorKind::Lidar) {
+        let [mut roll, mut pitch, mut yaw] = s.pose.rotation_deg.map(f64::to_radians);
+        if let Some(t) = solve_tilt(input, s, method, &mut warnings)? {
+            roll = t.roll_deg.to_radians();
+            pitch = t.pitch_deg.to_radians();
+            lidar_tilt.push(t);
+        }
+        if let Some(y) = solve_yaw(input, s, roll, pitch, &mut warnings)? {
+            yaw = y.yaw_deg.to_radians();
+            lidar_yaw.push(y);
+        }
+        let rpy = [roll, pitch, yaw];
+        sensors.push(SensorCalibration {
+            name: s.name.clone(),
+            kind: s.kind,
+            translation_m: s.pose.translation_m,
+            rotation_deg: rpy.map(f64::to_degrees),
+            focal_mm: None,
+            fx_px: None,
+            fy_px: None,
+        });
+        calibrated_lidars.push((s.clone(), rpy));
+    }
+    if calibrated_lidars.is_empty() {
+        return Err(SolveError::NoSensor("lidar"));
+    }
+    let mut camera = None;
+    for s in input
+        .sensors
+        .iter()
+        .filter(|s| s.kind == SensorKind::Camera)
+    {
+        let report = solve_camera(input, s, &calibrated_lidars, method, &mut warnings)?;
+        let model = s.camera.as_ref();
+        let (rot, focal) = match &report {
+            Some(r) => (r.rotation_deg, Some(r.focal_mm)),
+            None => (s.pose.rotation_deg, model.map(|m| m.focal_mm)),
+        };
+        sensors.push(SensorCalibration {
+            name: s.name.clone(),
+            kind: s.kind,
+            translation_m: s.pose.translation_m,
+            rotation_deg: rot,
+            focal_mm: focal,
+            fx_px: focal
+                .zip(model)
+                .map(|(f, m)| f * 1000.0 / m.pixel_pitch_um[0]),
+            fy_px: focal
+                .zip(model)
+                .map(|(f, m)| f * 1000.0 / m.pixel_pitch_um[1]),
+        });
+        if camera.is_none() {
+            camera = report;
+        }
+    }
+    Ok(Calibration {
+        method,
+        sensors,
+        lidar_tilt,
+        lidar_yaw,
+        camera,
+        warnings,
+    })
+}

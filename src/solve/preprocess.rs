@@ -1,0 +1,378 @@
+//! Lidar preprocessing (the paper's §3.1.1 and §3.2, fig. 9–10, 13–16): pick each logged target's returns near
+//! its approximate position, segment them by range discontinuities along each scan line, fit lines robustly
+//! (RANSAC + least squares, so mixed edge echoes and stray returns fall out) and extract
+//! * target 1: per layer the regression points p_a (near) and p_b (far) — the fitted line at the first and
+//!   last beam on the target (the paper's "回归点") — and the sub-step chord ends (the edge taken halfway to
+//!   the first missing beam, or inside the edge beam's footprint from its echo energy);
+//! * target 2: the two face lines in the levelled frame and their intersection p_c* (eq. 16's input).
+
+use std::collections::BTreeMap;
+
+use glam::{DMat3, DVec2, DVec3};
+use serde::{Deserialize, Serialize};
+
+use super::input::{LidarScan, ScanPoint};
+use super::lines::{closest_on_line_to_ray, fit_line3, intersect, ransac_line2, Ransac};
+use crate::geometry::{beam_direction, RigidTransform};
+use crate::scenario::{LidarModel, TriangleTarget, VCornerTarget};
+
+/// Returns farther than this from the logged position (beyond the target's own extent) are not the target:
+/// the log is good to ±0.5 m and the nominal yaw to ±2.5° (5° rounding) — at 20 m that is 0.9 m.
+pub const SEARCH_MARGIN_M: f64 = 1.5;
+/// Adjacent returns of one scan line whose ranges differ by more than this are different objects.
+pub const RANGE_JUMP_M: f64 = 0.35;
+/// A scan line needs this many returns on a target to count.
+pub const MIN_POINTS_PER_LAYER: usize = 4;
+/// Inlier band of the line fits: this many range-noise σ (noise and quantisation combined), plus a floor.
+pub const INLIER_SIGMAS: f64 = 3.0;
+pub const INLIER_FLOOR_M: f64 = 0.005;
+/// RANSAC iterations (exhaustive over pairs when fewer pairs exist).
+pub const RANSAC_ITERATIONS: usize = 400;
+/// An edge beam whose echo energy is below this fraction of its neighbours' is taken as partially on the target.
+pub const PARTIAL_BEAM_FRACTION: f64 = 0.85;
+/// Target 2's two faces must meet at the nominal opening to within this.
+pub const V_OPENING_TOLERANCE_DEG: f64 = 20.0;
+/// Returns below this height (nominal vehicle frame) are ground.
+pub const GROUND_CLEARANCE_M: f64 = 0.05;
+
+/// Why a logged target gave no observation in a scan.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum NotFound {
+    NoReturnsNearLoggedPosition,
+    TooFewScanLines { found: usize },
+    NoTwoFaces,
+    FacesNotAtOpening { angle_deg: f64 },
+}
+
+impl std::fmt::Display for NotFound {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            NotFound::NoReturnsNearLoggedPosition => {
+                write!(f, "no returns near the logged position")
+            }
+            NotFound::TooFewScanLines { found } => {
+                write!(f, "only {found} scan line(s) cross the target")
+            }
+            NotFound::NoTwoFaces => write!(f, "two face lines could not be fitted"),
+            NotFound::FacesNotAtOpening { angle_deg } => {
+                write!(f, "fitted faces meet at {angle_deg:.1}°")
+            }
+        }
+    }
+}
+
+/// One scan line across target 1.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Chord {
+    pub layer: u32,
+    /// Regression points (lidar frame): the fitted line at the first / last beam on the target, near first.
+    pub p_a: [f64; 3],
+    pub p_b: [f64; 3],
+    /// Sub-step chord ends (lidar frame), same order.
+    pub edge_a: [f64; 3],
+    pub edge_b: [f64; 3],
+    /// Inlier returns on the target, lidar frame.
+    #[serde(skip)]
+    pub interior: Vec<[f64; 3]>,
+    pub beams: usize,
+}
+
+/// Target 1 in one scan.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TriangleObservation {
+    pub chords: Vec<Chord>,
+}
+
+/// Target 2 in one scan, in the levelled frame (eq. 16's p_c*).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct VObservation {
+    pub apex_levelled: [f64; 2],
+    pub face_rms_m: [f64; 2],
+    pub face_points: [usize; 2],
+    pub opening_deg: f64,
+}
+
+fn inlier_band(model: &LidarModel) -> f64 {
+    let q = model.range_quantization_m;
+    let sigma = (model.range_noise_sigma_m.powi(2) + q * q / 12.0).sqrt();
+    INLIER_SIGMAS * sigma + INLIER_FLOOR_M
+}
+
+fn to_vec(p: &ScanPoint) -> DVec3 {
+    DVec3::from_array(p.xyz)
+}
+
+/// Returns within `radius` of the logged `[x, y]` (nominal vehicle frame), above the ground.
+fn near(
+    scan: &LidarScan,
+    vehicle_from_lidar: &RigidTransform,
+    xy: [f64; 2],
+    radius: f64,
+    top: f64,
+) -> Vec<ScanPoint> {
+    let c = DVec2::from_array(xy);
+    scan.points
+        .iter()
+        .filter(|p| {
+            let v = vehicle_from_lidar.transform_point(to_vec(p));
+            v.truncate().distance(c) <= radius && v.z > GROUND_CLEARANCE_M && v.z < top
+        })
+        .copied()
+        .collect()
+}
+
+fn beam_index(model: &LidarModel, azimuth_deg: f64) -> i64 {
+    ((azimuth_deg - model.azimuth_min_deg) / model.azimuth_step_deg).round() as i64
+}
+
+/// Split one scan line's returns into runs of adjacent beams without range jumps; every echo is a node, two
+/// nodes join when their beams are adjacent (or equal) and their ranges within [`RANGE_JUMP_M`].
+fn segments(model: &LidarModel, pts: &[ScanPoint]) -> Vec<Vec<ScanPoint>> {
+    let n = pts.len();
+    let mut parent: Vec<usize> = (0..n).collect();
+    fn find(p: &mut [usize], i: usize) -> usize {
+        let mut r = i;
+        while p[r] != r {
+            r = p[r];
+        }
+        let mut j = i;
+        while p[j] != r {
+            let next = p[j];
+            p[j] = r;
+            j = next;
+        }
+        r
+    }
+    let beams: Vec<i64> = pts
+        .iter()
+        .map(|p| beam_index(model, p.azimuth_deg))
+        .collect();
+    let mut order: Vec<usize> = (0..n).collect();
+    order.sort_by_key(|&i| beams[i]);
+    for (oi, &i) in order.iter().enumerate() {
+        for &j in &order[oi + 1..] {
+            if beams[j] - beams[i] > 1 {
+                break;
+            }
+            if beams[j] != beams[i] && (pts[i].range_m - pts[j].range_m).abs() < RANGE_JUMP_M {
+                let (a, b) = (find(&mut parent, i), find(&mut parent, j));
+                parent[a] = b;
+            }
+        }
+    }
+    let mut groups: BTreeMap<usize, Vec<ScanPoint>> = BTreeMap::new();
+    for (i, p) in pts.iter().enumerate() {
+        let r = find(&mut parent, i);
+        groups.entry(r).or_default().push(*p);
+    }
+    groups.into_values().collect()
+}
+
+/// Target 1 (eq. 9's inputs) from one scan. `vehicle_from_lidar` is the nominal pose.
+pub fn find_triangle(
+    scan: &LidarScan,
+    model: &LidarModel,
+    vehicle_from_lidar: &RigidTransform,
+    approx_xy: [f64; 2],
+    dims: &TriangleTarget,
+    seed: u64,
+) -> Result<TriangleObservation, NotFound> {
+    let radius = 0.5 * dims.base_m + SEARCH_MARGIN_M;
+    let pts = near(
+        scan,
+        vehicle_from_lidar,
+        approx_xy,
+        radius,
+        dims.height_m + SEARCH_MARGIN_M,
+    );
+    if pts.is_empty() {
+        return Err(NotFound::NoReturnsNearLoggedPosition);
+    }
+    let band = inlier_band(model);
+    let mut by_layer: BTreeMap<u32, Vec<ScanPoint>> = BTreeMap::new();
+    for p in pts {
+        by_layer.entry(p.layer).or_default().push(p);
+    }
+    let mut chords = Vec::new();
+    for (layer, lp) in by_layer {
+        // The biggest segment is the target (the search disc holds little else).
+        let Some(seg) = segments(model, &lp).into_iter().max_by_key(|s| s.len()) else {
+            continue;
+        };
+        if seg.len() < MIN_POINTS_PER_LAYER {
+            continue;
+        }
+        let xy: Vec<DVec2> = seg.iter().map(|p| to_vec(p).truncate()).collect();
+        let cfg = Ransac {
+            iterations: RANSAC_ITERATIONS,
+            inlier_distance: band,
+            min_inliers: MIN_POINTS_PER_LAYER,
+            seed: seed ^ u64::from(layer),
+        };
+        let Some((_, inliers)) = ransac_line2(&xy, &cfg) else {
+            continue;
+        };
+        let inl: Vec<ScanPoint> = inliers.iter().map(|&k| seg[k]).collect();
+        let Some(line) = fit_line3(&inl.iter().map(to_vec).collect::<Vec<_>>()) else {
+            continue;
+        };
+        let elevation =
+            (inl.iter().map(|p| p.elevation_deg).sum::<f64>() / inl.len() as f64).to_radians();
+        let (Some(first), Some(last)) = (
+            inl.iter()
+                .min_by(|a, b| a.azimuth_deg.total_cmp(&b.azimuth_deg)),
+            inl.iter()
+                .max_by(|a, b| a.azimuth_deg.total_cmp(&b.azimuth_deg)),
+        ) else {
+            continue;
+        };
+        let beams = (beam_index(model, last.azimuth_deg) - beam_index(model, first.azimuth_deg) + 1)
+            as usize;
+        let reference = median(inl.iter().map(|p| p.intensity).collect());
+        let step = model.azimuth_step_deg;
+        let div = model.horizontal_divergence_deg.min(step);
+        let partial = |p: &ScanPoint| -> Option<f64> {
+            if reference <= 0.0 || model.sub_rays_horizontal <= 1 {
+                return None;
+            }
+            let f = (p.intensity / reference).clamp(0.0, 1.0);
+            (f < PARTIAL_BEAM_FRACTION).then_some(f)
+        };
+        // Edge at the low-azimuth end: target on the high side of the edge.
+        let low_edge = match partial(first) {
+            Some(f) => first.azimuth_deg + 0.5 * div - f * div,
+            None => first.azimuth_deg - 0.5 * step,
+        };
+        let high_edge = match partial(last) {
+            Some(f) => last.azimuth_deg - 0.5 * div + f * div,
+            None => last.azimuth_deg + 0.5 * step,
+        };
+        let at = |az_deg: f64| {
+            closest_on_line_to_ray(
+                &line,
+                DVec3::ZERO,
+                beam_direction(az_deg.to_radians(), elevation),
+            )
+        };
+        let (Some(r_first), Some(r_last), Some(e_low), Some(e_high)) = (
+            at(first.azimuth_deg),
+            at(last.azimuth_deg),
+            at(low_edge),
+            at(high_edge),
+        ) else {
+            continue;
+        };
+        let (p_a, p_b, edge_a, edge_b) = if r_first.length() <= r_last.length() {
+            (r_first, r_last, e_low, e_high)
+        } else {
+            (r_last, r_first, e_high, e_low)
+        };
+        chords.push(Chord {
+            layer,
+            p_a: p_a.to_array(),
+            p_b: p_b.to_array(),
+            edge_a: edge_a.to_array(),
+            edge_b: edge_b.to_array(),
+            interior: inl.iter().map(|p| p.xyz).collect(),
+            beams,
+        });
+    }
+    if chords.is_empty() {
+        return Err(NotFound::TooFewScanLines { found: 0 });
+    }
+    Ok(TriangleObservation { chords })
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// Target 2 from one scan: both faces' lines in the levelled frame `levelled_from_lidar` (eq. 8 with the
+/// step-1 roll and pitch) and their intersection, the apex p_c* of eq. 16.
+pub fn find_v(
+    scan: &LidarScan,
+    model: &LidarModel,
+    vehicle_from_lidar: &RigidTransform,
+    levelled_from_lidar: &DMat3,
+    approx_xy: [f64; 2],
+    dims: &VCornerTarget,
+    seed: u64,
+) -> Result<VObservation, NotFound> {
+    let radius = dims.face_width_m + SEARCH_MARGIN_M;
+    let pts = near(
+        scan,
+        vehicle_from_lidar,
+        approx_xy,
+        radius,
+        dims.height_m + SEARCH_MARGIN_M,
+    );
+    if pts.is_empty() {
+        return Err(NotFound::NoReturnsNearLoggedPosition);
+    }
+    // Keep the segments of each scan line that are long enough to be a face.
+    let mut by_layer: BTreeMap<u32, Vec<ScanPoint>> = BTreeMap::new();
+    for p in pts {
+        by_layer.entry(p.layer).or_default().push(p);
+    }
+    let mut xy = Vec::new();
+    let mut layers = 0;
+    for lp in by_layer.values() {
+        if let Some(seg) = segments(model, lp).into_iter().max_by_key(|s| s.len()) {
+            if seg.len() >= 2 * MIN_POINTS_PER_LAYER {
+                layers += 1;
+                xy.extend(
+                    seg.iter()
+                        .map(|p| (*levelled_from_lidar * to_vec(p)).truncate()),
+                );
+            }
+        }
+    }
+    if layers == 0 {
+        return Err(NotFound::TooFewScanLines { found: 0 });
+    }
+    let band = inlier_band(model);
+    let cfg = Ransac {
+        iterations: RANSAC_ITERATIONS,
+        inlier_distance: band,
+        min_inliers: MIN_POINTS_PER_LAYER,
+        seed,
+    };
+    let (first, inl1) = ransac_line2(&xy, &cfg).ok_or(NotFound::NoTwoFaces)?;
+    let rest: Vec<DVec2> = (0..xy.len())
+        .filter(|k| !inl1.contains(k))
+        .map(|k| xy[k])
+        .collect();
+    let (second, _) = ransac_line2(
+        &rest,
+        &Ransac {
+            seed: seed.wrapping_add(1),
+            ..cfg
+        },
+    )
+    .ok_or(NotFound::NoTwoFaces)?;
+    let angle_deg = first
+        .direction
+        .dot(second.direction)
+        .abs()
+        .clamp(0.0, 1.0)
+        .acos()
+        .to_degrees();
+    // Lines are undirected: the angle between faces is the angle or its supplement; both equal at 90°.
+    let opening_err = (angle_deg - dims.opening_deg)
+        .abs()
+        .min((180.0 - angle_deg - dims.opening_deg).abs());
+    if opening_err > V_OPENING_TOLERANCE_DEG {
+        return Err(NotFound::FacesNotAtOpening { angle_deg });
+    }
+    let apex = intersect(&first, &second).ok_or(NotFound::NoTwoFaces)?;
+    Ok(VObservation {
+        apex_levelled: apex.to_array(),
+        face_rms_m: [first.rms, second.rms],
+        face_points: [first.count, second.count],
+        opening_deg: angle_deg,
+    })
+}
