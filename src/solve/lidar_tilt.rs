@@ -28,6 +28,8 @@ pub const PAPER_LAYER: u32 = 3;
 /// Roll/pitch are unobservable about an axis when the marginal information's eigenvalues differ by more than
 /// this factor in standard deviation (`sqrt(λmax/λmin)`).
 pub const TILT_OBSERVABILITY_RATIO: f64 = 30.0;
+/// Target-1 placements whose bearings span less than this leave the rotation about that bearing unobservable.
+pub const MIN_BEARING_SPREAD_DEG: f64 = 5.0;
 
 /// `dRx/dα`.
 pub fn d_rot_x(a: f64) -> DMat3 {
@@ -143,6 +145,8 @@ pub struct ExactTiltModel {
     pub height_m: f64,
     /// Lidar height above the ground (the nominal translation's z).
     pub t_z: f64,
+    /// Ground returns (lidar frame): the plane the triangles stand on, `z* = −t_z`.
+    pub ground: Vec<DVec3>,
 }
 
 impl ExactTiltModel {
@@ -151,7 +155,8 @@ impl ExactTiltModel {
             .iter()
             .flatten()
             .map(|c| 4 + c.interior.len())
-            .sum()
+            .sum::<usize>()
+            + self.ground.len()
     }
 
     /// Start: nominal roll/pitch, each placement's pose from its longest chord.
@@ -172,8 +177,13 @@ impl ExactTiltModel {
         DVector::from_vec(x)
     }
 
-    /// Visit every residual: `f(row, value, ∂/∂roll, ∂/∂pitch, placement, ∂/∂(x0, y0, β))`.
-    fn visit(&self, x: &DVector<f64>, mut f: impl FnMut(usize, f64, f64, f64, usize, [f64; 3])) {
+    /// Visit every residual: `f(row, value, ∂/∂roll, ∂/∂pitch, placement, ∂/∂(x0, y0, β))` (no placement for
+    /// ground rows).
+    fn visit(
+        &self,
+        x: &DVector<f64>,
+        mut f: impl FnMut(usize, f64, f64, f64, Option<usize>, [f64; 3]),
+    ) {
         let (roll, pitch) = (x[0], x[1]);
         let l = levelled_from_lidar(roll, pitch);
         let dl_roll = rot_y(pitch) * d_rot_x(roll);
@@ -199,7 +209,7 @@ impl ExactTiltModel {
                         nv,
                         nrm.dot(dq_r),
                         nrm.dot(dq_p),
-                        i,
+                        Some(i),
                         [-nrm.x, -nrm.y, -u.dot(d)],
                     );
                     *row += 1;
@@ -213,7 +223,7 @@ impl ExactTiltModel {
                             v,
                             g.dot(dq_r),
                             g.dot(dq_p),
-                            i,
+                            Some(i),
                             [-d.x, -d.y, u.dot(nrm)],
                         );
                         *row += 1;
@@ -225,6 +235,11 @@ impl ExactTiltModel {
                     point(*p, None, &mut row);
                 }
             }
+        }
+        for p in &self.ground {
+            let v = (l * *p).z + self.t_z;
+            f(row, v, (dl_roll * *p).z, (dl_pitch * *p).z, None, [0.0; 3]);
+            row += 1;
         }
     }
 }
@@ -241,8 +256,10 @@ impl Model for ExactTiltModel {
         self.visit(x, |row, _, dr, dp, i, dl| {
             j[(row, 0)] = dr;
             j[(row, 1)] = dp;
-            for k in 0..3 {
-                j[(row, 2 + 3 * i + k)] = dl[k];
+            if let Some(i) = i {
+                for k in 0..3 {
+                    j[(row, 2 + 3 * i + k)] = dl[k];
+                }
             }
         });
         j
@@ -376,6 +393,7 @@ mod tests {
             base_m: 2.0,
             height_m: 2.0,
             t_z: 0.5,
+            ground: vec![DVec3::new(12.0, 3.0, -0.6), DVec3::new(15.0, -4.0, -0.8)],
         };
         let mut x = model.initial(0.013, 0.024);
         x[6] += 0.05;

@@ -55,6 +55,9 @@ pub fn fit_line2(points: &[DVec2]) -> Option<Line2> {
     })
 }
 
+/// Grouped RANSAC draws this many times more pairs (same-group pairs are skipped).
+const GROUPED_OVERSAMPLING: usize = 2;
+
 /// RANSAC settings.
 #[derive(Debug, Clone, Copy)]
 pub struct Ransac {
@@ -65,15 +68,22 @@ pub struct Ransac {
 }
 
 /// RANSAC line followed by a least-squares refit on the inliers (twice, re-selecting inliers). Returns the
-/// line and the inlier indices.
-pub fn ransac_line2(points: &[DVec2], cfg: &Ransac) -> Option<(Line2, Vec<usize>)> {
+/// line and the inlier indices. With `groups`, hypotheses come only from pairs in different groups (e.g. two
+/// scan layers: a vertical face puts every layer on one line, the ground does not).
+pub fn ransac_line2(
+    points: &[DVec2],
+    groups: Option<&[u32]>,
+    cfg: &Ransac,
+) -> Option<(Line2, Vec<usize>)> {
     let n = points.len();
     if n < cfg.min_inliers.max(2) {
         return None;
     }
+    // Grouping only constrains a set that has two groups or more.
+    let groups = groups.filter(|g| g.iter().any(|x| *x != g[0]));
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
     let mut best: Option<(usize, f64, Vec<usize>)> = None;
-    let exhaustive = n * (n - 1) / 2 <= cfg.iterations;
+    let exhaustive = n * (n - 1) / 2 <= cfg.iterations * GROUPED_OVERSAMPLING;
     let mut pairs = Vec::new();
     if exhaustive {
         for i in 0..n {
@@ -82,7 +92,13 @@ pub fn ransac_line2(points: &[DVec2], cfg: &Ransac) -> Option<(Line2, Vec<usize>
             }
         }
     } else {
-        for _ in 0..cfg.iterations {
+        for _ in 0..cfg.iterations
+            * if groups.is_some() {
+                GROUPED_OVERSAMPLING
+            } else {
+                1
+            }
+        {
             let i = rng.gen_range(0..n);
             let mut j = rng.gen_range(0..n - 1);
             if j >= i {
@@ -92,6 +108,9 @@ pub fn ransac_line2(points: &[DVec2], cfg: &Ransac) -> Option<(Line2, Vec<usize>
         }
     }
     for (i, j) in pairs {
+        if groups.is_some_and(|g| g[i] == g[j]) {
+            continue;
+        }
         let d = points[j] - points[i];
         let len = d.length();
         if len <= 1e-9 {
@@ -207,7 +226,7 @@ mod tests {
             min_inliers: 5,
             seed: 7,
         };
-        let (l, inl) = ransac_line2(&pts, &cfg).unwrap();
+        let (l, inl) = ransac_line2(&pts, None, &cfg).unwrap();
         assert_eq!(inl.len(), 40);
         let slope = l.direction.y / l.direction.x;
         assert!((slope - 0.5).abs() < 1e-9, "{slope}");

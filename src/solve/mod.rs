@@ -25,7 +25,7 @@ use serde::{Deserialize, Serialize};
 
 pub use input::{FrameInput, LidarScan, LoggedTarget, NominalSensor, ScanPoint, SolveInput};
 
-use crate::geometry::rot_z;
+use crate::geometry::{rot_z, RigidTransform};
 use crate::scenario::{SensorKind, TargetKind};
 use camera::{BoardView, CameraSubsetRow, CentreModel, Intrinsics, JointModel};
 use lidar_tilt::{
@@ -73,6 +73,7 @@ pub enum Warning {
         sensor: String,
         about_bearing_deg: f64,
         ratio: f64,
+        bearing_spread_deg: f64,
     },
     /// Levenberg–Marquardt stopped without success (its `TerminationReason`).
     NotConverged {
@@ -147,8 +148,22 @@ pub struct TiltReport {
     pub roll_deg: f64,
     pub pitch_deg: f64,
     pub lm: LmSummary,
+    /// Of target 1 alone (exact: before the ground plane joins; paper: the solve itself).
     pub observability: TiltObservability,
     pub placements: Vec<TiltPlacement>,
+    /// Exact: the solution from target 1 alone, before the ground returns join.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub targets_only: Option<TargetsOnly>,
+    /// Exact: ground returns in the final solve.
+    pub ground_points: usize,
+}
+
+/// Step 1 from target 1 alone.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TargetsOnly {
+    pub roll_deg: f64,
+    pub pitch_deg: f64,
+    pub lm: LmSummary,
 }
 
 /// Step 2 for one lidar (Table 3).
@@ -258,46 +273,76 @@ fn solve_tilt(
     let dims = &input.targets.triangle;
     let [roll0, pitch0, _] = sensor.pose.rotation_deg.map(f64::to_radians);
     let step = "lidar roll/pitch (target 1)".to_string();
-    let mut found = Vec::new();
-    for frame in &input.frames {
-        let Some(scan) = frame.scans.get(&sensor.name) else {
-            continue;
-        };
-        for t in frame
-            .targets
-            .iter()
-            .filter(|t| t.kind == TargetKind::Triangle)
-        {
-            let aimed = is_for(t, &sensor.name);
-            // The paper uses the placements meant for this lidar; exact also tries every other triangle it sees.
-            if !aimed && method == Method::Paper {
+    // Pass 1 with the nominal tilt; pass 2 re-selects the returns in the levelled frame of pass 1, where the
+    // ground can be told from the target by height.
+    let pass = |pose: &RigidTransform, clearance: f64, warnings: &mut Vec<Warning>| {
+        let mut found = Vec::new();
+        for frame in &input.frames {
+            let Some(scan) = frame.scans.get(&sensor.name) else {
                 continue;
-            }
-            let seed = item_seed(frame.index, &sensor.name, t.id);
-            match preprocess::find_triangle(
-                scan,
-                model,
-                &vehicle_from_lidar,
-                t.approx_position_m,
-                dims,
-                seed,
-            ) {
-                Ok(obs) => found.push(Found {
-                    frame: frame.index,
-                    target_id: t.id,
-                    obs,
-                }),
-                Err(e) if aimed => warnings.push(Warning::TargetNotFound {
-                    frame: frame.index,
-                    target_id: t.id,
-                    kind: t.kind,
-                    sensor: sensor.name.clone(),
-                    reason: e.to_string(),
-                }),
-                Err(_) => {}
+            };
+            for t in frame
+                .targets
+                .iter()
+                .filter(|t| t.kind == TargetKind::Triangle)
+            {
+                let aimed = is_for(t, &sensor.name);
+                // The paper uses the placements meant for this lidar; exact also tries every other triangle it sees.
+                if !aimed && method == Method::Paper {
+                    continue;
+                }
+                let seed = item_seed(frame.index, &sensor.name, t.id);
+                match preprocess::find_triangle(
+                    scan,
+                    model,
+                    pose,
+                    t.approx_position_m,
+                    dims,
+                    clearance,
+                    seed,
+                ) {
+                    Ok(obs) => found.push(Found {
+                        frame: frame.index,
+                        target_id: t.id,
+                        obs,
+                    }),
+                    Err(e) if aimed => warnings.push(Warning::TargetNotFound {
+                        frame: frame.index,
+                        target_id: t.id,
+                        kind: t.kind,
+                        sensor: sensor.name.clone(),
+                        reason: e.to_string(),
+                    }),
+                    Err(_) => {}
+                }
             }
         }
-    }
+        found
+    };
+    let mut scratch = Vec::new();
+    let first = pass(
+        &vehicle_from_lidar,
+        preprocess::GROUND_CLEARANCE_NOMINAL_M,
+        &mut scratch,
+    );
+    let solve_once = |found: &[Found], ground: Vec<DVec3>, warnings: &mut Vec<Warning>| match method
+    {
+        Method::Paper => tilt_paper(sensor, found, dims, t_z, warnings),
+        Method::Exact => tilt_exact(sensor, found, dims, t_z, roll0, pitch0, ground),
+    };
+    let first_report = solve_once(&first, Vec::new(), &mut Vec::new());
+    let found = match &first_report {
+        Some(r) => {
+            let levelled =
+                lidar_tilt::levelled_from_lidar(r.roll_deg.to_radians(), r.pitch_deg.to_radians());
+            let pose = preprocess::levelled_vehicle_pose(&vehicle_from_lidar, &levelled);
+            pass(&pose, preprocess::GROUND_CLEARANCE_LEVELLED_M, warnings)
+        }
+        None => {
+            warnings.append(&mut scratch);
+            first
+        }
+    };
     if found.is_empty() {
         warnings.push(Warning::StepSkipped {
             sensor: sensor.name.clone(),
@@ -314,11 +359,7 @@ fn solve_tilt(
             needed: 2,
         });
     }
-    let report = match method {
-        Method::Paper => tilt_paper(sensor, &found, dims, t_z, warnings),
-        Method::Exact => tilt_exact(sensor, &found, dims, t_z, roll0, pitch0),
-    };
-    let Some(report) = report else {
+    let Some(mut report) = solve_once(&found, Vec::new(), warnings) else {
         warnings.push(Warning::StepSkipped {
             sensor: sensor.name.clone(),
             step,
@@ -326,6 +367,42 @@ fn solve_tilt(
         });
         return Ok(None);
     };
+    let observability = report.observability.clone();
+    let bearings: Vec<f64> = report.placements.iter().map(|p| p.bearing_deg).collect();
+    let spread = bearings.iter().copied().fold(f64::MIN, f64::max)
+        - bearings.iter().copied().fold(f64::MAX, f64::min);
+    if method == Method::Exact {
+        // The model stands the triangles on the ground plane z = 0; the ground returns around the rig must lie on
+        // the same plane. Selected with the target-only tilt, then again, tighter, with the joint one.
+        let scans: Vec<&LidarScan> = input
+            .frames
+            .iter()
+            .filter_map(|f| f.scans.get(&sensor.name))
+            .collect();
+        let targets_only = TargetsOnly {
+            roll_deg: report.roll_deg,
+            pitch_deg: report.pitch_deg,
+            lm: report.lm.clone(),
+        };
+        for tolerance in [
+            preprocess::GROUND_SELECT_WIDE,
+            preprocess::GROUND_SELECT_TIGHT,
+        ] {
+            let levelled = lidar_tilt::levelled_from_lidar(
+                report.roll_deg.to_radians(),
+                report.pitch_deg.to_radians(),
+            );
+            let ground = preprocess::select_ground(&scans, &levelled, t_z, tolerance);
+            if ground.len() < preprocess::MIN_GROUND_POINTS {
+                break;
+            }
+            if let Some(r) = solve_once(&found, ground, warnings) {
+                report = r;
+            }
+        }
+        report.observability = observability.clone();
+        report.targets_only = Some(targets_only);
+    }
     if !report.lm.converged {
         warnings.push(Warning::NotConverged {
             sensor: sensor.name.clone(),
@@ -333,11 +410,20 @@ fn solve_tilt(
             termination: report.lm.termination.clone(),
         });
     }
-    if report.observability.ratio > lidar_tilt::TILT_OBSERVABILITY_RATIO {
+    // Target 1 alone: flagged when its information is lopsided or its placements share one bearing.
+    if observability.ratio > lidar_tilt::TILT_OBSERVABILITY_RATIO
+        || spread < lidar_tilt::MIN_BEARING_SPREAD_DEG
+    {
+        let about = if spread < lidar_tilt::MIN_BEARING_SPREAD_DEG {
+            bearings.iter().sum::<f64>() / bearings.len().max(1) as f64
+        } else {
+            observability.weak_axis_bearing_deg
+        };
         warnings.push(Warning::TiltUnobservableAboutLineOfSight {
             sensor: sensor.name.clone(),
-            about_bearing_deg: report.observability.weak_axis_bearing_deg,
-            ratio: report.observability.ratio,
+            about_bearing_deg: about,
+            ratio: observability.ratio,
+            bearing_spread_deg: spread,
         });
     }
     Ok(Some(report))
@@ -414,6 +500,8 @@ fn tilt_paper(
         observability: lidar_tilt::tilt_observability(&out.jacobian),
         lm: out.summary,
         placements: rows,
+        targets_only: None,
+        ground_points: 0,
     })
 }
 
@@ -424,6 +512,7 @@ fn tilt_exact(
     t_z: f64,
     roll0: f64,
     pitch0: f64,
+    ground: Vec<DVec3>,
 ) -> Option<TiltReport> {
     let placements: Vec<Vec<ExactChord>> = found
         .iter()
@@ -444,7 +533,9 @@ fn tilt_exact(
         base_m: dims.base_m,
         height_m: dims.height_m,
         t_z,
+        ground,
     };
+    let ground_points = model.ground.len();
     let out = lm::solve(&model, model.initial(roll0, pitch0));
     let mut rows = Vec::new();
     let mut offset = 0;
@@ -474,6 +565,8 @@ fn tilt_exact(
         observability: lidar_tilt::tilt_observability(&out.jacobian),
         lm: out.summary,
         placements: rows,
+        targets_only: None,
+        ground_points,
     })
 }
 

@@ -12,8 +12,8 @@ use glam::{DMat3, DVec2, DVec3};
 use serde::{Deserialize, Serialize};
 
 use super::input::{LidarScan, ScanPoint};
-use super::lines::{closest_on_line_to_ray, fit_line3, intersect, ransac_line2, Ransac};
-use crate::geometry::{beam_direction, RigidTransform};
+use super::lines::{closest_on_line_to_ray, fit_line2, fit_line3, intersect, ransac_line2, Ransac};
+use crate::geometry::{beam_direction, rot_z, RigidTransform};
 use crate::scenario::{LidarModel, TriangleTarget, VCornerTarget};
 
 /// Returns farther than this from the logged position (beyond the target's own extent) are not the target:
@@ -23,6 +23,10 @@ pub const SEARCH_MARGIN_M: f64 = 1.5;
 pub const RANGE_JUMP_M: f64 = 0.35;
 /// A scan line needs this many returns on a target to count.
 pub const MIN_POINTS_PER_LAYER: usize = 4;
+/// Target 1 needs this many scan lines across it.
+pub const MIN_CHORDS: usize = 2;
+/// A chord may exceed the base by this factor (sub-step ends reach half a step beyond the last return).
+pub const CHORD_MAX_FACTOR: f64 = 1.15;
 /// Inlier band of the line fits: this many range-noise σ (noise and quantisation combined), plus a floor.
 pub const INLIER_SIGMAS: f64 = 3.0;
 pub const INLIER_FLOOR_M: f64 = 0.005;
@@ -30,10 +34,16 @@ pub const INLIER_FLOOR_M: f64 = 0.005;
 pub const RANSAC_ITERATIONS: usize = 400;
 /// An edge beam whose echo energy is below this fraction of its neighbours' is taken as partially on the target.
 pub const PARTIAL_BEAM_FRACTION: f64 = 0.85;
+/// Rounds of reassigning target 2's returns to the nearer face before the final fits.
+pub const REASSIGN_ROUNDS: usize = 3;
 /// Target 2's two faces must meet at the nominal opening to within this.
 pub const V_OPENING_TOLERANCE_DEG: f64 = 20.0;
-/// Returns below this height (nominal vehicle frame) are ground.
-pub const GROUND_CLEARANCE_M: f64 = 0.05;
+/// Returns below this height are ground: with the nominal tilt (first pass over target 1) and in the levelled
+/// frame (second pass over target 1, and target 2), where the targets are crossed around the lidar's own height.
+pub const GROUND_CLEARANCE_NOMINAL_M: f64 = 0.05;
+pub const GROUND_CLEARANCE_LEVELLED_M: f64 = 0.1;
+/// Inlier band of target 1's plane across all layers (the plane is not vertical in the tilted lidar frame).
+pub const PLANE_BAND_M: f64 = 0.03;
 
 /// Why a logged target gave no observation in a scan.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -108,6 +118,7 @@ fn near(
     vehicle_from_lidar: &RigidTransform,
     xy: [f64; 2],
     radius: f64,
+    bottom: f64,
     top: f64,
 ) -> Vec<ScanPoint> {
     let c = DVec2::from_array(xy);
@@ -115,10 +126,21 @@ fn near(
         .iter()
         .filter(|p| {
             let v = vehicle_from_lidar.transform_point(to_vec(p));
-            v.truncate().distance(c) <= radius && v.z > GROUND_CLEARANCE_M && v.z < top
+            v.truncate().distance(c) <= radius && v.z > bottom && v.z < top
         })
         .copied()
         .collect()
+}
+
+/// The nominal pose with its roll/pitch replaced by a levelled-frame estimate: `Rz(nominal yaw)·L`.
+pub fn levelled_vehicle_pose(
+    vehicle_from_lidar: &RigidTransform,
+    levelled_from_lidar: &DMat3,
+) -> RigidTransform {
+    RigidTransform::new(
+        rot_z(vehicle_from_lidar.rpy()[2]) * *levelled_from_lidar,
+        vehicle_from_lidar.translation,
+    )
 }
 
 fn beam_index(model: &LidarModel, azimuth_deg: f64) -> i64 {
@@ -175,41 +197,69 @@ pub fn find_triangle(
     vehicle_from_lidar: &RigidTransform,
     approx_xy: [f64; 2],
     dims: &TriangleTarget,
+    ground_clearance_m: f64,
     seed: u64,
 ) -> Result<TriangleObservation, NotFound> {
     let radius = 0.5 * dims.base_m + SEARCH_MARGIN_M;
-    let pts = near(
+    let all = near(
         scan,
         vehicle_from_lidar,
         approx_xy,
         radius,
+        f64::NEG_INFINITY,
         dims.height_m + SEARCH_MARGIN_M,
     );
-    if pts.is_empty() {
+    if all.is_empty() {
         return Err(NotFound::NoReturnsNearLoggedPosition);
     }
-    let band = inlier_band(model);
+    // Drop whole runs that lie on the ground (a cut-off run would move the chord's ends).
+    let height = |p: &ScanPoint| vehicle_from_lidar.transform_point(to_vec(p)).z;
     let mut by_layer: BTreeMap<u32, Vec<ScanPoint>> = BTreeMap::new();
-    for p in pts {
+    for p in all {
         by_layer.entry(p.layer).or_default().push(p);
+    }
+    let mut pts = Vec::new();
+    for lp in by_layer.values() {
+        for seg in segments(model, lp) {
+            if median(seg.iter().map(height).collect()) > ground_clearance_m {
+                pts.extend(seg);
+            }
+        }
+    }
+    let band = inlier_band(model);
+    // The target's plane: a line in x–y shared by every layer (the ground is hit by one layer at a time).
+    let xy: Vec<DVec2> = pts.iter().map(|p| to_vec(p).truncate()).collect();
+    let groups: Vec<u32> = pts.iter().map(|p| p.layer).collect();
+    let cfg = Ransac {
+        iterations: RANSAC_ITERATIONS,
+        inlier_distance: band,
+        min_inliers: MIN_POINTS_PER_LAYER,
+        seed,
+    };
+    // The plane leans by the unknown tilt in the lidar frame: layers 8 cm apart shift by a few millimetres.
+    let plane_cfg = Ransac {
+        inlier_distance: band.max(PLANE_BAND_M),
+        ..cfg
+    };
+    let Some((_, plane_inliers)) = ransac_line2(&xy, Some(&groups), &plane_cfg) else {
+        return Err(NotFound::TooFewScanLines { found: 0 });
+    };
+    let mut by_layer: BTreeMap<u32, Vec<ScanPoint>> = BTreeMap::new();
+    for &k in &plane_inliers {
+        by_layer.entry(pts[k].layer).or_default().push(pts[k]);
     }
     let mut chords = Vec::new();
     for (layer, lp) in by_layer {
-        // The biggest segment is the target (the search disc holds little else).
-        let Some(seg) = segments(model, &lp).into_iter().max_by_key(|s| s.len()) else {
+        // One run of adjacent beams: the target's chord.
+        let Some(seg) = nearest_segment(segments(model, &lp), vehicle_from_lidar, approx_xy) else {
             continue;
         };
-        if seg.len() < MIN_POINTS_PER_LAYER {
-            continue;
-        }
         let xy: Vec<DVec2> = seg.iter().map(|p| to_vec(p).truncate()).collect();
         let cfg = Ransac {
-            iterations: RANSAC_ITERATIONS,
-            inlier_distance: band,
-            min_inliers: MIN_POINTS_PER_LAYER,
             seed: seed ^ u64::from(layer),
+            ..cfg
         };
-        let Some((_, inliers)) = ransac_line2(&xy, &cfg) else {
+        let Some((_, inliers)) = ransac_line2(&xy, None, &cfg) else {
             continue;
         };
         let inl: Vec<ScanPoint> = inliers.iter().map(|&k| seg[k]).collect();
@@ -277,10 +327,38 @@ pub fn find_triangle(
             beams,
         });
     }
-    if chords.is_empty() {
-        return Err(NotFound::TooFewScanLines { found: 0 });
+    // A chord longer than the base is not this target (a ground arc, a wall).
+    chords.retain(|c| {
+        DVec3::from_array(c.edge_a).distance(DVec3::from_array(c.edge_b))
+            <= CHORD_MAX_FACTOR * dims.base_m
+    });
+    if chords.len() < MIN_CHORDS {
+        return Err(NotFound::TooFewScanLines {
+            found: chords.len(),
+        });
     }
     Ok(TriangleObservation { chords })
+}
+
+/// Of the runs with at least [`MIN_POINTS_PER_LAYER`] returns, the one whose centroid (vehicle frame) is
+/// nearest the logged position — another target or clutter may share the search disc.
+fn nearest_segment(
+    segs: Vec<Vec<ScanPoint>>,
+    vehicle_from_lidar: &RigidTransform,
+    xy: [f64; 2],
+) -> Option<Vec<ScanPoint>> {
+    let c = DVec2::from_array(xy);
+    let dist = |s: &Vec<ScanPoint>| {
+        let m = s
+            .iter()
+            .map(|p| vehicle_from_lidar.transform_point(to_vec(p)).truncate())
+            .sum::<DVec2>()
+            / s.len() as f64;
+        m.distance(c)
+    };
+    segs.into_iter()
+        .filter(|s| s.len() >= MIN_POINTS_PER_LAYER)
+        .min_by(|a, b| dist(a).total_cmp(&dist(b)))
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -303,11 +381,14 @@ pub fn find_v(
     seed: u64,
 ) -> Result<VObservation, NotFound> {
     let radius = dims.face_width_m + SEARCH_MARGIN_M;
+    // Heights from the levelled frame (step 1 done): ground returns beyond ~10 m would otherwise pass as faces.
+    let levelled_pose = levelled_vehicle_pose(vehicle_from_lidar, levelled_from_lidar);
     let pts = near(
         scan,
-        vehicle_from_lidar,
+        &levelled_pose,
         approx_xy,
         radius,
+        f64::NEG_INFINITY,
         dims.height_m + SEARCH_MARGIN_M,
     );
     if pts.is_empty() {
@@ -319,16 +400,22 @@ pub fn find_v(
         by_layer.entry(p.layer).or_default().push(p);
     }
     let mut xy = Vec::new();
+    let mut groups = Vec::new();
     let mut layers = 0;
-    for lp in by_layer.values() {
-        if let Some(seg) = segments(model, lp).into_iter().max_by_key(|s| s.len()) {
-            if seg.len() >= 2 * MIN_POINTS_PER_LAYER {
-                layers += 1;
-                xy.extend(
-                    seg.iter()
-                        .map(|p| (*levelled_from_lidar * to_vec(p)).truncate()),
-                );
-            }
+    let height = |p: &ScanPoint| levelled_pose.transform_point(to_vec(p)).z;
+    for (layer, lp) in &by_layer {
+        // Whole runs on the ground go; of the rest, the run nearest the logged apex.
+        let above: Vec<Vec<ScanPoint>> = segments(model, lp)
+            .into_iter()
+            .filter(|s| median(s.iter().map(height).collect()) > GROUND_CLEARANCE_LEVELLED_M)
+            .collect();
+        if let Some(seg) = nearest_segment(above, &levelled_pose, approx_xy) {
+            layers += 1;
+            xy.extend(
+                seg.iter()
+                    .map(|p| (*levelled_from_lidar * to_vec(p)).truncate()),
+            );
+            groups.extend(seg.iter().map(|_| *layer));
         }
     }
     if layers == 0 {
@@ -341,19 +428,35 @@ pub fn find_v(
         min_inliers: MIN_POINTS_PER_LAYER,
         seed,
     };
-    let (first, inl1) = ransac_line2(&xy, &cfg).ok_or(NotFound::NoTwoFaces)?;
-    let rest: Vec<DVec2> = (0..xy.len())
-        .filter(|k| !inl1.contains(k))
-        .map(|k| xy[k])
-        .collect();
-    let (second, _) = ransac_line2(
-        &rest,
-        &Ransac {
-            seed: seed.wrapping_add(1),
-            ..cfg
-        },
-    )
-    .ok_or(NotFound::NoTwoFaces)?;
+    let grouped = (layers > 1).then_some(groups.as_slice());
+    let (first, inl1) = ransac_line2(&xy, grouped, &cfg).ok_or(NotFound::NoTwoFaces)?;
+    let rest_idx: Vec<usize> = (0..xy.len()).filter(|k| !inl1.contains(k)).collect();
+    let rest: Vec<DVec2> = rest_idx.iter().map(|&k| xy[k]).collect();
+    let rest_groups: Vec<u32> = rest_idx.iter().map(|&k| groups[k]).collect();
+    let grouped = (layers > 1).then_some(rest_groups.as_slice());
+    let second_cfg = Ransac {
+        seed: seed.wrapping_add(1),
+        ..cfg
+    };
+    let (second, _) = ransac_line2(&rest, grouped, &second_cfg).ok_or(NotFound::NoTwoFaces)?;
+    // Reassign every return to its nearer face, leave out the apex zone (near both lines) and strays, refit.
+    let (mut first, mut second) = (first, second);
+    for _ in 0..REASSIGN_ROUNDS {
+        let (mut a, mut b) = (Vec::new(), Vec::new());
+        for p in &xy {
+            let (d1, d2) = (first.distance(*p).abs(), second.distance(*p).abs());
+            if d1.min(d2) > band || d1.max(d2) <= band {
+                continue;
+            }
+            if d1 < d2 {
+                a.push(*p);
+            } else {
+                b.push(*p);
+            }
+        }
+        first = fit_line2(&a).ok_or(NotFound::NoTwoFaces)?;
+        second = fit_line2(&b).ok_or(NotFound::NoTwoFaces)?;
+    }
     let angle_deg = first
         .direction
         .dot(second.direction)
@@ -375,4 +478,44 @@ pub fn find_v(
         face_points: [first.count, second.count],
         opening_deg: angle_deg,
     })
+}
+
+/// How far from the levelled ground plane a return may be to count as ground: `abs + range·tan(angle)`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GroundTolerance {
+    pub abs_m: f64,
+    pub angle_deg: f64,
+}
+
+/// First selection, with the target-only tilt (good to a few tenths of a degree).
+pub const GROUND_SELECT_WIDE: GroundTolerance = GroundTolerance {
+    abs_m: 0.05,
+    angle_deg: 0.8,
+};
+/// Second selection, with the joint tilt.
+pub const GROUND_SELECT_TIGHT: GroundTolerance = GroundTolerance {
+    abs_m: 0.03,
+    angle_deg: 0.05,
+};
+/// Ground returns farther than this are not used (the ground is only assumed flat near the rig).
+pub const GROUND_MAX_RANGE_M: f64 = 30.0;
+/// Fewer ground returns than this and the ground plane is left out.
+pub const MIN_GROUND_POINTS: usize = 20;
+
+/// Ground returns of `scans` (lidar frame): within `tol` of `z* = −t_z` in the levelled frame and within
+/// [`GROUND_MAX_RANGE_M`]. Only the first echo of a beam counts.
+pub fn select_ground(
+    scans: &[&LidarScan],
+    levelled_from_lidar: &DMat3,
+    t_z: f64,
+    tol: GroundTolerance,
+) -> Vec<DVec3> {
+    let slope = tol.angle_deg.to_radians().tan();
+    scans
+        .iter()
+        .flat_map(|s| s.points.iter())
+        .filter(|p| p.echo == 0 && p.range_m <= GROUND_MAX_RANGE_M)
+        .map(to_vec)
+        .filter(|p| ((*levelled_from_lidar * *p).z + t_z).abs() <= tol.abs_m + p.length() * slope)
+        .collect()
 }
