@@ -16,7 +16,11 @@
 //!
 //! `solve` reads only what a real rig records and never imports the simulator (`scene`, `sensors`).
 
+pub mod dataset;
+pub mod generate;
 pub mod geometry;
 pub mod scenario;
 pub mod scene;
+pub mod seeds;
+pub mod sensors;
 pub mod solve;
