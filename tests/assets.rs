@@ -11,7 +11,8 @@ fn committed_assets_match_the_generator() {
     let dims = LoadedScenario::load("paper").unwrap().scenario.targets;
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets");
     for (rel, bytes) in models::asset_files(&dims).unwrap() {
-        let committed = std::fs::read(root.join(&rel)).unwrap_or_else(|e| panic!("assets/{rel}: {e}"));
+        let committed =
+            std::fs::read(root.join(&rel)).unwrap_or_else(|e| panic!("assets/{rel}: {e}"));
         assert!(
             committed == bytes,
             "assets/{rel} is stale: run `cargo run -- assets --out assets` and commit the result"
@@ -49,16 +50,28 @@ fn a_foreign_y_up_gltf_loads_upright_as_clutter() {
         }
     }
     // No extras ⇒ the default NIR reflectivity.
-    assert_eq!(scene.materials[0].nir_reflectivity, gltf_io::DEFAULT_NIR_REFLECTIVITY);
+    assert_eq!(
+        scene.materials[0].nir_reflectivity,
+        gltf_io::DEFAULT_NIR_REFLECTIVITY
+    );
 
     // And a scenario may name it by path.
     let tmp = tempfile::tempdir().unwrap();
     std::fs::write(tmp.path().join("cube.gltf"), FOREIGN_CUBE).unwrap();
-    let mut src = String::from_utf8(std::fs::read(Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenarios/small.toml")).unwrap()).unwrap();
+    let mut src = String::from_utf8(
+        std::fs::read(Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenarios/small.toml"))
+            .unwrap(),
+    )
+    .unwrap();
     src = src.replacen("model = \"builtin:wall\"", "model = \"cube.gltf\"", 1);
     let path = tmp.path().join("s.toml");
     std::fs::write(&path, src).unwrap();
     let loaded = LoadedScenario::load(path.to_str().unwrap()).unwrap();
     let b = SceneBuilder::new(&loaded).unwrap();
-    assert!(b.frame(0).unwrap().objects.iter().any(|o| o.primitives.len() == 1 && o.primitives[0].indices.len() == 6));
+    assert!(b
+        .frame(0)
+        .unwrap()
+        .objects
+        .iter()
+        .any(|o| o.primitives.len() == 1 && o.primitives[0].indices.len() == 6));
 }

@@ -200,6 +200,7 @@ fn build_input(sc: &Scenario, frames: &[usize]) -> SolveInput {
     SolveInput {
         sensors,
         targets: sc.targets.clone(),
+        ground_height_m: sc.ground.height_m,
         frames,
     }
 }

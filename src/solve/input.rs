@@ -68,5 +68,7 @@ impl NominalSensor {
 pub struct SolveInput {
     pub sensors: Vec<NominalSensor>,
     pub targets: TargetDimensions,
+    /// Height of the ground plane in the vehicle frame (z), metres: the targets stand on it.
+    pub ground_height_m: f64,
     pub frames: Vec<FrameInput>,
 }

@@ -19,11 +19,13 @@ pub mod lidar_yaw;
 pub mod lines;
 pub mod lm;
 pub mod preprocess;
+pub mod recorded;
 
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
 
 pub use input::{FrameInput, LidarScan, LoggedTarget, NominalSensor, ScanPoint, SolveInput};
+pub use recorded::{solve_dataset_with, BoardDetector};
 
 use crate::geometry::{rot_z, RigidTransform};
 use crate::scenario::{SensorKind, TargetKind};
@@ -51,6 +53,8 @@ pub enum SolveError {
     MissingModel { sensor: String, kind: &'static str },
     #[error("the rig has no {0}")]
     NoSensor(&'static str),
+    #[error("dataset: {0}")]
+    Dataset(String),
 }
 
 /// Something the solve could not do or could not trust, by name.
@@ -244,6 +248,13 @@ fn item_seed(frame: usize, sensor: &str, target: u32) -> u64 {
     h
 }
 
+/// The nominal pose with heights measured from the ground plane (what the preprocessing's height filters use).
+fn above_ground(sensor: &NominalSensor, ground_height_m: f64) -> RigidTransform {
+    let mut t = sensor.vehicle_from_sensor();
+    t.translation.z -= ground_height_m;
+    t
+}
+
 fn is_for(t: &LoggedTarget, sensor: &str) -> bool {
     t.aimed_at.as_deref().is_none_or(|a| a == sensor)
 }
@@ -268,8 +279,9 @@ fn solve_tilt(
             sensor: sensor.name.clone(),
             kind: "lidar",
         })?;
-    let vehicle_from_lidar = sensor.vehicle_from_sensor();
-    let t_z = sensor.pose.translation_m[2];
+    let vehicle_from_lidar = above_ground(sensor, input.ground_height_m);
+    // Eq. 9's t_z: the lidar's height above the ground the targets stand on.
+    let t_z = vehicle_from_lidar.translation.z;
     let dims = &input.targets.triangle;
     let [roll0, pitch0, _] = sensor.pose.rotation_deg.map(f64::to_radians);
     let step = "lidar roll/pitch (target 1)".to_string();
@@ -593,7 +605,7 @@ fn solve_yaw(
             sensor: sensor.name.clone(),
             kind: "lidar",
         })?;
-    let vehicle_from_lidar = sensor.vehicle_from_sensor();
+    let vehicle_from_lidar = above_ground(sensor, input.ground_height_m);
     let levelled = lidar_tilt::levelled_from_lidar(roll, pitch);
     let mut rows = Vec::new();
     for frame in &input.frames {
@@ -706,7 +718,7 @@ fn solve_camera(
                 match preprocess::find_v(
                     scan,
                     model,
-                    &s.vehicle_from_sensor(),
+                    &above_ground(s, input.ground_height_m),
                     &levelled,
                     t.approx_position_m,
                     &input.targets.v_corner,
@@ -731,7 +743,11 @@ fn solve_camera(
             match apex {
                 Some(a) => {
                     views.push(BoardView {
-                        centre: DVec3::new(a.vehicle_xy[0], a.vehicle_xy[1], board.centre_height_m),
+                        centre: DVec3::new(
+                            a.vehicle_xy[0],
+                            a.vehicle_xy[1],
+                            input.ground_height_m + board.centre_height_m,
+                        ),
                         corners_px: corners,
                     });
                     apexes.push(a);

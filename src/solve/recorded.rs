@@ -1,0 +1,152 @@
+//! The thin layer from a recorded dataset (`crate::dataset::RecordedDataset`: nominal rig, capture log, PCD
+//! scans, camera PNGs) to the solver's [`SolveInput`]. It reads nothing the solver may not see: the PCD
+//! `target` field (simulator ground truth) is dropped here, and the manifest's ground truth is never read.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use super::input::{FrameInput, LidarScan, LoggedTarget, NominalSensor, ScanPoint, SolveInput};
+use super::{Calibration, Method, SolveError, Warning};
+use crate::dataset::{pcd::PcdPoint, RecordedDataset};
+use crate::scenario::{SensorKind, TargetKind};
+
+/// Finds a chessboard's inner corners (row-major) in a camera image — `solve::chessboard::detect` wrapped.
+pub trait BoardDetector {
+    fn detect(
+        &self,
+        image: &image::GrayImage,
+        inner_corners: [u32; 2],
+    ) -> Result<Option<Vec<[f64; 2]>>, String>;
+}
+
+fn scan_point(p: &PcdPoint) -> ScanPoint {
+    ScanPoint {
+        xyz: [p.x, p.y, p.z],
+        intensity: p.intensity,
+        layer: u32::from(p.layer),
+        echo: u32::from(p.echo),
+        azimuth_deg: p.azimuth_deg,
+        elevation_deg: p.elevation_deg,
+        range_m: p.range_m,
+    }
+}
+
+/// Read `dir` into a [`SolveInput`]. Frames whose board is not detected get no corners (and a warning later);
+/// an unreadable image or scan is a warning, not an error, so the solve goes on without it.
+pub fn load(
+    dir: &Path,
+    detector: Option<&dyn BoardDetector>,
+) -> Result<(SolveInput, Vec<Warning>), SolveError> {
+    let ds = RecordedDataset::open(dir).map_err(|e| SolveError::Dataset(e.to_string()))?;
+    let mut warnings = Vec::new();
+    let ground = ds.nominal.ground_height_m;
+    let sensors: Vec<NominalSensor> = ds
+        .nominal
+        .sensors
+        .iter()
+        .map(|s| NominalSensor {
+            name: s.name.clone(),
+            kind: s.kind,
+            pose: s.pose(),
+            lidar: s.lidar.clone(),
+            camera: s.camera.clone(),
+        })
+        .collect();
+    let frame_dirs: BTreeMap<usize, &Path> =
+        ds.frames.iter().map(|(i, p)| (*i, p.as_path())).collect();
+    let board = ds.nominal.targets.chessboard.inner_corners;
+    let mut frames = Vec::new();
+    for logged in &ds.capture_log.frames {
+        let Some(frame_dir) = frame_dirs.get(&logged.frame) else {
+            warnings.push(Warning::StepSkipped {
+                sensor: String::new(),
+                step: format!("frame {}", logged.frame),
+                reason: "logged but not recorded (no complete frame directory)".into(),
+            });
+            continue;
+        };
+        let mut scans = BTreeMap::new();
+        for s in sensors.iter().filter(|s| s.kind == SensorKind::Lidar) {
+            match ds.read_scan(frame_dir, &s.name) {
+                Ok(points) => {
+                    scans.insert(
+                        s.name.clone(),
+                        LidarScan {
+                            points: points.iter().map(scan_point).collect(),
+                        },
+                    );
+                }
+                Err(e) => warnings.push(Warning::StepSkipped {
+                    sensor: s.name.clone(),
+                    step: format!("frame {} scan", logged.frame),
+                    reason: e.to_string(),
+                }),
+            }
+        }
+        let has_board = logged.targets.iter().any(|t| t.chessboard_id.is_some());
+        let mut board_corners_px = None;
+        if has_board {
+            if let (Some(det), Some(cam)) = (
+                detector,
+                sensors.iter().find(|s| s.kind == SensorKind::Camera),
+            ) {
+                let path = frame_dir.join(format!("{}.png", cam.name));
+                match image::open(&path) {
+                    Ok(img) => match det.detect(&img.to_luma8(), board) {
+                        Ok(c) => board_corners_px = c,
+                        Err(e) => warnings.push(Warning::StepSkipped {
+                            sensor: cam.name.clone(),
+                            step: format!("frame {} chessboard detection", logged.frame),
+                            reason: e,
+                        }),
+                    },
+                    Err(e) => warnings.push(Warning::StepSkipped {
+                        sensor: cam.name.clone(),
+                        step: format!("frame {} image", logged.frame),
+                        reason: format!("{}: {e}", path.display()),
+                    }),
+                }
+            }
+        }
+        frames.push(FrameInput {
+            index: logged.frame,
+            targets: logged
+                .targets
+                .iter()
+                .filter(|t| t.kind != TargetKind::Chessboard)
+                .map(|t| LoggedTarget {
+                    id: t.id,
+                    kind: t.kind,
+                    approx_position_m: t.approx_position_m,
+                    aimed_at: t.aimed_at.clone(),
+                    carries_chessboard: t.chessboard_id.is_some(),
+                })
+                .collect(),
+            scans,
+            board_corners_px,
+        });
+    }
+    Ok((
+        SolveInput {
+            sensors,
+            targets: ds.nominal.targets.clone(),
+            ground_height_m: ground,
+            frames,
+        },
+        warnings,
+    ))
+}
+
+/// Solve a recorded dataset with `detector` finding the chessboards (without one the camera step is skipped,
+/// with a warning per board).
+pub fn solve_dataset_with(
+    dir: &Path,
+    method: Method,
+    detector: Option<&dyn BoardDetector>,
+) -> Result<Calibration, SolveError> {
+    let (input, mut warnings) = load(dir, detector)?;
+    let mut cal = super::solve(&input, method)?;
+    warnings.append(&mut cal.warnings);
+    cal.warnings = warnings;
+    Ok(cal)
+}
