@@ -19,8 +19,10 @@
 pub mod dataset;
 pub mod generate;
 pub mod geometry;
+pub mod pinhole;
 pub mod scenario;
 pub mod scene;
 pub mod seeds;
 pub mod sensors;
 pub mod solve;
+pub mod verify;
