@@ -156,7 +156,10 @@ impl PoseDeg {
     }
 
     pub fn is_finite(&self) -> bool {
-        self.translation_m.iter().chain(&self.rotation_deg).all(|v| v.is_finite())
+        self.translation_m
+            .iter()
+            .chain(&self.rotation_deg)
+            .all(|v| v.is_finite())
     }
 }
 

@@ -19,3 +19,4 @@
 pub mod geometry;
 pub mod scenario;
 pub mod scene;
+pub mod solve;

@@ -178,7 +178,10 @@ impl Validator {
 
     fn count(&mut self, field: &str, v: u32, lo: u32, hi: u32) {
         if v < lo || v > hi {
-            self.fail(field, format!("must be an integer in [{lo}, {hi}] (got {v})"));
+            self.fail(
+                field,
+                format!("must be an integer in [{lo}, {hi}] (got {v})"),
+            );
         }
     }
 
@@ -187,7 +190,12 @@ impl Validator {
             self.fail("name", "must not be empty");
         }
         self.finite("ground.height_m", &[s.ground.height_m]);
-        self.range("ground.nir_reflectivity", s.ground.nir_reflectivity, 0.0, 1.0);
+        self.range(
+            "ground.nir_reflectivity",
+            s.ground.nir_reflectivity,
+            0.0,
+            1.0,
+        );
         self.positive("ground.extent_m", s.ground.extent_m);
         if s.sensors.is_empty() {
             self.fail("sensors", "must list at least one sensor");
@@ -203,36 +211,57 @@ impl Validator {
             {
                 self.fail(
                     format!("{f}.name"),
-                    format!("must be non-empty ASCII letters, digits, `_` or `-` (got {:?})", sensor.name),
+                    format!(
+                        "must be non-empty ASCII letters, digits, `_` or `-` (got {:?})",
+                        sensor.name
+                    ),
                 );
             }
             if !names.insert(sensor.name.clone()) {
-                self.fail(format!("{f}.name"), format!("duplicates sensor name {:?}", sensor.name));
+                self.fail(
+                    format!("{f}.name"),
+                    format!("duplicates sensor name {:?}", sensor.name),
+                );
             }
             self.finite(&format!("{f}.translation_m"), &sensor.translation_m);
             self.finite(&format!("{f}.rotation_deg"), &sensor.rotation_deg);
             match sensor.kind {
                 SensorKind::Lidar => match &sensor.lidar {
                     Some(m) => self.check_lidar(&format!("{f}.lidar"), m),
-                    None => self.fail(format!("{f}.lidar"), "is required for a sensor of kind \"lidar\""),
+                    None => self.fail(
+                        format!("{f}.lidar"),
+                        "is required for a sensor of kind \"lidar\"",
+                    ),
                 },
                 SensorKind::Camera => match &sensor.camera {
                     Some(m) => self.check_camera(&format!("{f}.camera"), m),
-                    None => self.fail(format!("{f}.camera"), "is required for a sensor of kind \"camera\""),
+                    None => self.fail(
+                        format!("{f}.camera"),
+                        "is required for a sensor of kind \"camera\"",
+                    ),
                 },
             }
             if sensor.kind == SensorKind::Lidar && sensor.camera.is_some() {
-                self.fail(format!("{f}.camera"), "is given for a sensor of kind \"lidar\"");
+                self.fail(
+                    format!("{f}.camera"),
+                    "is given for a sensor of kind \"lidar\"",
+                );
             }
             if sensor.kind == SensorKind::Camera && sensor.lidar.is_some() {
-                self.fail(format!("{f}.lidar"), "is given for a sensor of kind \"camera\"");
+                self.fail(
+                    format!("{f}.lidar"),
+                    "is given for a sensor of kind \"camera\"",
+                );
             }
         }
         self.check_targets(&s.targets);
         for (i, c) in s.clutter.iter().enumerate() {
             let f = format!("clutter[{i}]");
             if c.model.trim().is_empty() {
-                self.fail(format!("{f}.model"), "must name a glTF file or a builtin model");
+                self.fail(
+                    format!("{f}.model"),
+                    "must name a glTF file or a builtin model",
+                );
             }
             self.finite(&format!("{f}.translation_m"), &c.translation_m);
             self.finite(&format!("{f}.rotation_deg"), &c.rotation_deg);
@@ -251,18 +280,27 @@ impl Validator {
                     self.fail(format!("{f}.id"), "must be ≥ 1 (0 means background)");
                 }
                 if !ids.insert(t.id) {
-                    self.fail(format!("{f}.id"), format!("duplicates target id {} in this frame", t.id));
+                    self.fail(
+                        format!("{f}.id"),
+                        format!("duplicates target id {} in this frame", t.id),
+                    );
                 }
                 self.finite(&format!("{f}.position_m"), &t.position_m);
                 self.finite(&format!("{f}.yaw_deg"), &[t.yaw_deg]);
                 if let Some(aim) = &t.aimed_at {
                     if !s.sensors.iter().any(|x| &x.name == aim) {
-                        self.fail(format!("{f}.aimed_at"), format!("names no sensor of the rig ({aim:?})"));
+                        self.fail(
+                            format!("{f}.aimed_at"),
+                            format!("names no sensor of the rig ({aim:?})"),
+                        );
                     }
                 }
                 if let Some(board) = &t.chessboard {
                     if t.kind != TargetKind::VCorner {
-                        self.fail(format!("{f}.chessboard"), "can only be carried by a v_corner target");
+                        self.fail(
+                            format!("{f}.chessboard"),
+                            "can only be carried by a v_corner target",
+                        );
                     }
                     if board.id == 0 || !ids.insert(board.id) {
                         self.fail(
@@ -278,36 +316,105 @@ impl Validator {
 
     fn check_lidar(&mut self, f: &str, m: &LidarModel) {
         if m.layers_elevation_deg.is_empty() {
-            self.fail(format!("{f}.layers_elevation_deg"), "must list at least one layer");
+            self.fail(
+                format!("{f}.layers_elevation_deg"),
+                "must list at least one layer",
+            );
         }
         for (i, e) in m.layers_elevation_deg.iter().enumerate() {
             self.range(&format!("{f}.layers_elevation_deg[{i}]"), *e, -45.0, 45.0);
         }
-        self.range(&format!("{f}.vertical_divergence_deg"), m.vertical_divergence_deg, 0.0, 10.0);
-        self.range(&format!("{f}.horizontal_divergence_deg"), m.horizontal_divergence_deg, 0.0, 10.0);
-        self.range(&format!("{f}.azimuth_min_deg"), m.azimuth_min_deg, -180.0, 180.0);
-        self.range(&format!("{f}.azimuth_max_deg"), m.azimuth_max_deg, -180.0, 180.0);
+        self.range(
+            &format!("{f}.vertical_divergence_deg"),
+            m.vertical_divergence_deg,
+            0.0,
+            10.0,
+        );
+        self.range(
+            &format!("{f}.horizontal_divergence_deg"),
+            m.horizontal_divergence_deg,
+            0.0,
+            10.0,
+        );
+        self.range(
+            &format!("{f}.azimuth_min_deg"),
+            m.azimuth_min_deg,
+            -180.0,
+            180.0,
+        );
+        self.range(
+            &format!("{f}.azimuth_max_deg"),
+            m.azimuth_max_deg,
+            -180.0,
+            180.0,
+        );
         if m.azimuth_max_deg <= m.azimuth_min_deg {
             self.fail(
                 format!("{f}.azimuth_max_deg"),
-                format!("must be greater than azimuth_min_deg ({} ≤ {})", m.azimuth_max_deg, m.azimuth_min_deg),
+                format!(
+                    "must be greater than azimuth_min_deg ({} ≤ {})",
+                    m.azimuth_max_deg, m.azimuth_min_deg
+                ),
             );
         }
-        self.range(&format!("{f}.azimuth_step_deg"), m.azimuth_step_deg, 0.005, 10.0);
-        self.count(&format!("{f}.sub_rays_horizontal"), m.sub_rays_horizontal, 1, 64);
-        self.count(&format!("{f}.sub_rays_vertical"), m.sub_rays_vertical, 1, 64);
+        self.range(
+            &format!("{f}.azimuth_step_deg"),
+            m.azimuth_step_deg,
+            0.005,
+            10.0,
+        );
+        self.count(
+            &format!("{f}.sub_rays_horizontal"),
+            m.sub_rays_horizontal,
+            1,
+            64,
+        );
+        self.count(
+            &format!("{f}.sub_rays_vertical"),
+            m.sub_rays_vertical,
+            1,
+            64,
+        );
         self.count(&format!("{f}.max_echoes"), m.max_echoes, 1, 8);
-        self.range(&format!("{f}.echo_separation_m"), m.echo_separation_m, 0.0, 100.0);
+        self.range(
+            &format!("{f}.echo_separation_m"),
+            m.echo_separation_m,
+            0.0,
+            100.0,
+        );
         self.range(&format!("{f}.min_range_m"), m.min_range_m, 0.0, 1000.0);
         self.positive(&format!("{f}.max_range_m"), m.max_range_m);
         if m.max_range_m <= m.min_range_m {
-            self.fail(format!("{f}.max_range_m"), "must be greater than min_range_m");
+            self.fail(
+                format!("{f}.max_range_m"),
+                "must be greater than min_range_m",
+            );
         }
-        self.range(&format!("{f}.range_noise_sigma_m"), m.range_noise_sigma_m, 0.0, 10.0);
-        self.range(&format!("{f}.range_quantization_m"), m.range_quantization_m, 0.0, 10.0);
-        self.range(&format!("{f}.detection_reflectivity"), m.detection_reflectivity, 0.0, 1.0);
+        self.range(
+            &format!("{f}.range_noise_sigma_m"),
+            m.range_noise_sigma_m,
+            0.0,
+            10.0,
+        );
+        self.range(
+            &format!("{f}.range_quantization_m"),
+            m.range_quantization_m,
+            0.0,
+            10.0,
+        );
+        self.range(
+            &format!("{f}.detection_reflectivity"),
+            m.detection_reflectivity,
+            0.0,
+            1.0,
+        );
         self.positive(&format!("{f}.detection_range_m"), m.detection_range_m);
-        self.range(&format!("{f}.dropout_probability"), m.dropout_probability, 0.0, 1.0);
+        self.range(
+            &format!("{f}.dropout_probability"),
+            m.dropout_probability,
+            0.0,
+            1.0,
+        );
     }
 
     fn check_camera(&mut self, f: &str, m: &CameraModel) {
@@ -318,25 +425,65 @@ impl Validator {
         self.positive(&format!("{f}.pixel_pitch_um[1]"), m.pixel_pitch_um[1]);
         self.finite(&format!("{f}.principal_point_px"), &m.principal_point_px);
         self.finite(&format!("{f}.distortion"), &m.distortion);
-        self.count(&format!("{f}.samples_per_pixel"), m.samples_per_pixel, 1, 4096);
+        self.count(
+            &format!("{f}.samples_per_pixel"),
+            m.samples_per_pixel,
+            1,
+            4096,
+        );
     }
 
     fn check_targets(&mut self, t: &TargetDimensions) {
         self.positive("targets.triangle.base_m", t.triangle.base_m);
         self.positive("targets.triangle.height_m", t.triangle.height_m);
-        self.range("targets.triangle.nir_reflectivity", t.triangle.nir_reflectivity, 0.0, 1.0);
+        self.range(
+            "targets.triangle.nir_reflectivity",
+            t.triangle.nir_reflectivity,
+            0.0,
+            1.0,
+        );
         self.positive("targets.v_corner.face_width_m", t.v_corner.face_width_m);
         self.positive("targets.v_corner.height_m", t.v_corner.height_m);
-        self.range("targets.v_corner.opening_deg", t.v_corner.opening_deg, 10.0, 170.0);
-        self.range("targets.v_corner.nir_reflectivity", t.v_corner.nir_reflectivity, 0.0, 1.0);
+        self.range(
+            "targets.v_corner.opening_deg",
+            t.v_corner.opening_deg,
+            10.0,
+            170.0,
+        );
+        self.range(
+            "targets.v_corner.nir_reflectivity",
+            t.v_corner.nir_reflectivity,
+            0.0,
+            1.0,
+        );
         let c = &t.chessboard;
-        self.count("targets.chessboard.inner_corners[0]", c.inner_corners[0], 2, 64);
-        self.count("targets.chessboard.inner_corners[1]", c.inner_corners[1], 2, 64);
+        self.count(
+            "targets.chessboard.inner_corners[0]",
+            c.inner_corners[0],
+            2,
+            64,
+        );
+        self.count(
+            "targets.chessboard.inner_corners[1]",
+            c.inner_corners[1],
+            2,
+            64,
+        );
         self.positive("targets.chessboard.square_m", c.square_m);
         self.range("targets.chessboard.margin_m", c.margin_m, 0.0, 10.0);
         self.positive("targets.chessboard.centre_height_m", c.centre_height_m);
-        self.range("targets.chessboard.nir_reflectivity_white", c.nir_reflectivity_white, 0.0, 1.0);
-        self.range("targets.chessboard.nir_reflectivity_black", c.nir_reflectivity_black, 0.0, 1.0);
+        self.range(
+            "targets.chessboard.nir_reflectivity_white",
+            c.nir_reflectivity_white,
+            0.0,
+            1.0,
+        );
+        self.range(
+            "targets.chessboard.nir_reflectivity_black",
+            c.nir_reflectivity_black,
+            0.0,
+            1.0,
+        );
     }
 
     fn finish(self) -> Result<(), ScenarioError> {
@@ -394,7 +541,9 @@ mod tests {
         let src = paper_with(|v| {
             v["sensors"][1]["rotation_deg"][0] = toml::Value::Float(f64::NAN);
         });
-        let err = Scenario::from_toml_str(&src, "x.toml").unwrap_err().to_string();
+        let err = Scenario::from_toml_str(&src, "x.toml")
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("sensors[1].rotation_deg[0]"), "{err}");
         assert!(err.contains("x.toml"), "{err}");
     }
@@ -407,7 +556,9 @@ mod tests {
                 .unwrap()
                 .insert("sub_rays_horizontal".into(), toml::Value::Integer(-3));
         });
-        let err = Scenario::from_toml_str(&src, "x.toml").unwrap_err().to_string();
+        let err = Scenario::from_toml_str(&src, "x.toml")
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("sub_rays_horizontal"), "{err}");
     }
 
@@ -419,7 +570,9 @@ mod tests {
                 .unwrap()
                 .insert("sub_rays_vertical".into(), toml::Value::Integer(0));
         });
-        let err = Scenario::from_toml_str(&src, "x.toml").unwrap_err().to_string();
+        let err = Scenario::from_toml_str(&src, "x.toml")
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("sensors[0].lidar.sub_rays_vertical"), "{err}");
     }
 
@@ -431,7 +584,9 @@ mod tests {
                 .unwrap()
                 .insert("heigth_m".into(), toml::Value::Float(0.0));
         });
-        let err = Scenario::from_toml_str(&src, "x.toml").unwrap_err().to_string();
+        let err = Scenario::from_toml_str(&src, "x.toml")
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("heigth_m"), "{err}");
     }
 

@@ -135,9 +135,11 @@ impl SensorSpec {
         let n = self.nominal.clone().unwrap_or_default();
         PoseDeg {
             translation_m: n.translation_m.unwrap_or(self.translation_m),
-            rotation_deg: n
-                .rotation_deg
-                .unwrap_or([0.0, 0.0, (self.rotation_deg[2] / 5.0).round() * 5.0]),
+            rotation_deg: n.rotation_deg.unwrap_or([
+                0.0,
+                0.0,
+                (self.rotation_deg[2] / 5.0).round() * 5.0,
+            ]),
         }
     }
 
@@ -218,7 +220,9 @@ impl Default for LidarModel {
 impl LidarModel {
     /// Number of beams per layer: `azimuth_min_deg + k·azimuth_step_deg` for k in 0..n, up to `azimuth_max_deg`.
     pub fn beams_per_layer(&self) -> usize {
-        ((self.azimuth_max_deg - self.azimuth_min_deg) / self.azimuth_step_deg + 1e-9).floor() as usize + 1
+        ((self.azimuth_max_deg - self.azimuth_min_deg) / self.azimuth_step_deg + 1e-9).floor()
+            as usize
+            + 1
     }
 
     /// Azimuth of beam `k` in degrees.

@@ -85,11 +85,18 @@ impl Scene {
                 let world: Vec<Vec3> = prim
                     .positions
                     .iter()
-                    .map(|p| t.transform_point(DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64)).as_vec3())
+                    .map(|p| {
+                        t.transform_point(DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64))
+                            .as_vec3()
+                    })
                     .collect();
                 for tri in prim.indices.chunks_exact(3) {
                     out.push(WorldTriangle {
-                        vertices: [world[tri[0] as usize], world[tri[1] as usize], world[tri[2] as usize]],
+                        vertices: [
+                            world[tri[0] as usize],
+                            world[tri[1] as usize],
+                            world[tri[2] as usize],
+                        ],
                         material: prim.material as u32,
                         target_id: obj.target_id,
                     });
@@ -111,10 +118,11 @@ impl Scene {
         let tex_base = self.textures.len();
         let mat_base = self.materials.len();
         self.textures.extend(other.textures);
-        self.materials.extend(other.materials.into_iter().map(|mut m| {
-            m.base_color_texture = m.base_color_texture.map(|t| t + tex_base);
-            m
-        }));
+        self.materials
+            .extend(other.materials.into_iter().map(|mut m| {
+                m.base_color_texture = m.base_color_texture.map(|t| t + tex_base);
+                m
+            }));
         for mut obj in other.objects {
             obj.vehicle_from_object = vehicle_from_model * obj.vehicle_from_object;
             obj.target_id = target_id;
