@@ -345,3 +345,61 @@ pub(super) fn refine_corner(
         exponent: p[EXPONENT],
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn analytic_gradient_matches_finite_differences() {
+        let p = Vector::from([10.3, 7.8, 0.4, 2.1, 0.3, 0.25, 0.55, 0.6]);
+        for (x, y) in [
+            (10.0, 8.0),
+            (11.0, 7.0),
+            (8.0, 9.0),
+            (12.0, 10.0),
+            (9.0, 6.0),
+        ] {
+            let (_, g) = model(&p, x, y);
+            for k in 0..N_PARAMS {
+                let h = 1e-6;
+                let (mut a, mut b) = (p, p);
+                a[k] += h;
+                b[k] -= h;
+                let numeric = (model(&a, x, y).0 - model(&b, x, y).0) / (2.0 * h);
+                assert!(
+                    (numeric - g[k]).abs() < 1e-4 * (1.0 + numeric.abs()),
+                    "param {k} at ({x}, {y}): {numeric} vs {}",
+                    g[k]
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn edge_is_the_pixel_average_of_a_blurred_step() {
+        // Brute-force average of Φ(n·x/σ) over the pixel square vs the closed form.
+        for (phi, d, sigma) in [
+            (0.0, 0.2, 0.5),
+            (0.7, -0.3, 0.3),
+            (1.2, 0.05, 0.1),
+            (2.5, 0.6, 1.0),
+        ] {
+            let (s, c) = f64::sin_cos(phi);
+            let n = 400;
+            let mut sum = 0.0;
+            for i in 0..n {
+                for j in 0..n {
+                    let (x, y) = (
+                        (i as f64 + 0.5) / n as f64 - 0.5,
+                        (j as f64 + 0.5) / n as f64 - 0.5,
+                    );
+                    sum += cdf((d + c * x + s * y) / sigma);
+                }
+            }
+            let brute = sum / (n * n) as f64;
+            let exact = edge(d, 0.5 * c.abs(), 0.5 * s.abs(), sigma)[0];
+            assert!((brute - exact).abs() < 1e-4, "φ {phi}: {brute} vs {exact}");
+        }
+    }
+}

@@ -94,7 +94,7 @@ impl SynthPose {
 /// gamma, 8-bit quantisation.
 #[derive(Debug, Clone, Copy)]
 pub struct SynthOptions {
-    /// Supersamples per pixel side for pixels an edge crosses (16 ⇒ 256 samples).
+    /// Supersampling of pixels an edge crosses: at least `supersample²` samples ([`fibonacci_lattice`]).
     pub supersample: u32,
     /// Linear reflectances.
     pub black: f64,
@@ -212,7 +212,7 @@ pub fn render(
     let board_from_pixel = h.inverse();
     let (w, ht) = (camera.width as usize, camera.height as usize);
     let mut linear = vec![0.0f64; w * ht];
-    let n = opts.supersample.max(1);
+    let pattern = fibonacci_lattice(opts.supersample.max(1) as usize);
     let classify = |u: f64, v: f64| -> Option<(i32, i32)> {
         let q = board_from_pixel * DVec3::new(u, v, 1.0);
         // The plane point must lie in front of the camera: w of the forward map has the sign of depth.
@@ -233,15 +233,11 @@ pub fn render(
                 corners[0].map_or(opts.background, |c| reflectance(board, opts, c))
             } else {
                 let mut sum = 0.0;
-                for sy in 0..n {
-                    for sx in 0..n {
-                        let su = u - 0.5 + (sx as f64 + 0.5) / n as f64;
-                        let sv = v - 0.5 + (sy as f64 + 0.5) / n as f64;
-                        sum += classify(su, sv)
-                            .map_or(opts.background, |c| reflectance(board, opts, c));
-                    }
+                for &(du, dv) in &pattern {
+                    sum += classify(u - 0.5 + du, v - 0.5 + dv)
+                        .map_or(opts.background, |c| reflectance(board, opts, c));
                 }
-                sum / (n * n) as f64
+                sum / pattern.len() as f64
             };
             linear[y * w + x] = value;
         }
@@ -271,6 +267,25 @@ pub fn render(
         corners_px,
         centre_px: apply(&h, [0.0, 0.0]),
     }
+}
+
+/// Sample offsets in the unit pixel: the Fibonacci lattice with the smallest Fibonacci number `N ≥ n²`
+/// points (`N = 377` for n = 16). All `N` samples have distinct u and distinct v, so an axis-aligned edge is
+/// resolved to 1/N px (a plain n × n grid quantises it to 1/n), and edges at any angle are integrated with
+/// the lattice's low discrepancy.
+pub fn fibonacci_lattice(n: usize) -> Vec<(f64, f64)> {
+    let (mut prev, mut count) = (1usize, 1usize);
+    while count < n * n {
+        (prev, count) = (count, prev + count);
+    }
+    (0..count)
+        .map(|i| {
+            (
+                (i as f64 + 0.5) / count as f64,
+                (((i * prev) % count) as f64 + 0.5) / count as f64,
+            )
+        })
+        .collect()
 }
 
 /// Separable Gaussian blur with clamped borders.
