@@ -318,7 +318,7 @@ pub(super) fn refine_corner(
         }
     }
     let shift = (p[0] - start[0]).hypot(p[1] - start[1]);
-    if !(shift <= MAX_SHIFT_PX) || !p.iter().all(|v| v.is_finite()) {
+    if shift.is_nan() || shift > MAX_SHIFT_PX || !p.iter().all(|v| v.is_finite()) {
         return None;
     }
     // Covariance of the corner from the weighted fit.
