@@ -105,6 +105,8 @@ pub struct SynthOptions {
     /// Full-well capacity in electrons at linear value 1.0, and read noise σ in electrons; `None` = no noise.
     pub noise: Option<(f64, f64)>,
     pub seed: u64,
+    /// Random grey rectangles in the background (T- and L-junctions, edges, look-alike blobs).
+    pub clutter: u32,
     /// Encoding gamma: stored value = linear^(1/gamma) (1 = linear).
     pub gamma: f64,
 }
@@ -120,6 +122,7 @@ impl SynthOptions {
             blur_sigma_px: 0.0,
             noise: None,
             seed: 0,
+            clutter: 0,
             gamma: 1.0,
         }
     }
@@ -186,19 +189,20 @@ fn cell_of(board: &SynthBoard, p: [f64; 2]) -> (i32, i32) {
     )
 }
 
-fn reflectance(board: &SynthBoard, opts: &SynthOptions, cell: (i32, i32)) -> f64 {
+/// Reflectance of a board cell; `None` off the board.
+fn reflectance(board: &SynthBoard, opts: &SynthOptions, cell: (i32, i32)) -> Option<f64> {
     let [nc, nr] = board.inner_corners;
     let outside = |c: i32, n: u32| c == -2 || c == n as i32 + 3;
     let margin = |c: i32, n: u32| c == -1 || c == n as i32 + 2;
-    if outside(cell.0, nc) || outside(cell.1, nr) {
-        opts.background
+    Some(if outside(cell.0, nc) || outside(cell.1, nr) {
+        return None;
     } else if margin(cell.0, nc) || margin(cell.1, nr) {
         opts.white
     } else if (cell.0 + cell.1) % 2 == 0 {
         opts.black
     } else {
         opts.white
-    }
+    })
 }
 
 /// Renders the board; pixels behind the camera see the background.
@@ -213,6 +217,16 @@ pub fn render(
     let (w, ht) = (camera.width as usize, camera.height as usize);
     let mut linear = vec![0.0f64; w * ht];
     let pattern = fibonacci_lattice(opts.supersample.max(1) as usize);
+    // Pixel-aligned clutter rectangles `(x0, y0, x1, y1, reflectance)` behind the board.
+    let mut clutter_rng = rand_chacha::ChaCha8Rng::seed_from_u64(opts.seed ^ 0x5eed);
+    let clutter: Vec<(usize, usize, usize, usize, f64)> = (0..opts.clutter)
+        .map(|_| {
+            use rand::Rng;
+            let (x0, y0) = (clutter_rng.gen_range(0..w), clutter_rng.gen_range(0..ht));
+            let (cw, ch) = (clutter_rng.gen_range(8..160), clutter_rng.gen_range(8..120));
+            (x0, y0, x0 + cw, y0 + ch, clutter_rng.gen_range(0.03..0.95))
+        })
+        .collect();
     let classify = |u: f64, v: f64| -> Option<(i32, i32)> {
         let q = board_from_pixel * DVec3::new(u, v, 1.0);
         // The plane point must lie in front of the camera: w of the forward map has the sign of depth.
@@ -229,13 +243,21 @@ pub fn render(
                 classify(u - 0.5, v + 0.5),
                 classify(u + 0.5, v + 0.5),
             ];
-            let value = if corners.iter().all(|c| c.is_some() && *c == corners[0]) {
-                corners[0].map_or(opts.background, |c| reflectance(board, opts, c))
+            let bg = clutter
+                .iter()
+                .rev()
+                .find(|r| r.0 <= x && x < r.2 && r.1 <= y && y < r.3)
+                .map_or(opts.background, |r| r.4);
+            let at =
+                |c: Option<(i32, i32)>| c.and_then(|c| reflectance(board, opts, c)).unwrap_or(bg);
+            // Cells are convex, and so is the half of the image that sees the plane's front: a pixel whose
+            // four corners agree lies wholly in one.
+            let value = if corners.iter().all(|c| *c == corners[0]) {
+                at(corners[0])
             } else {
                 let mut sum = 0.0;
                 for &(du, dv) in &pattern {
-                    sum += classify(u - 0.5 + du, v - 0.5 + dv)
-                        .map_or(opts.background, |c| reflectance(board, opts, c));
+                    sum += at(classify(u - 0.5 + du, v - 0.5 + dv));
                 }
                 sum / pattern.len() as f64
             };

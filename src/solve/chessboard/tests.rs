@@ -220,3 +220,27 @@ fn bad_arguments_are_errors_not_panics() {
         Err(ChessboardError::ImageTooSmall(8, 8))
     );
 }
+
+#[test]
+fn cluttered_background_does_not_confuse_the_grid() {
+    for (seed, slant, distance) in [
+        (11, 0.0, 5.0),
+        (12, 30.0, 9.0),
+        (13, -20.0, 13.0),
+        (14, 40.0, 7.0),
+    ] {
+        let opts = SynthOptions {
+            clutter: 60,
+            ..SynthOptions::noisy(seed)
+        };
+        let f = frame(distance, [0.3, -0.1], slant, 2.0, &opts);
+        let (mean, _) = errors(&detect_ok(&f), &f.corners_px);
+        assert!(mean < 0.04, "seed {seed}: mean {mean:.4}");
+        let empty = frame(-5.0, [0.0, 0.0], 0.0, 0.0, &opts);
+        assert_eq!(
+            detect(&empty.image, [7, 5]).unwrap(),
+            None,
+            "seed {seed}: a board in clutter alone"
+        );
+    }
+}
