@@ -22,7 +22,9 @@ import cv2
 import numpy as np
 
 REPEATS = 5
-FLAGS = cv2.CALIB_CB_ACCURACY | cv2.CALIB_CB_NORMALIZE_IMAGE
+# CALIB_CB_NORMALIZE_IMAGE (histogram equalisation) costs SB accuracy (0.2 px mean on the ideal set),
+# so OpenCV's best is ACCURACY alone.
+FLAGS = cv2.CALIB_CB_ACCURACY
 
 
 def orderings(corners, cols, rows):
