@@ -9,7 +9,7 @@ use super::plane::Plane;
 /// Smoothing of the saddle response, px (squares down to ~4 px wide on a 45° slanted far board).
 pub(super) const SADDLE_SIGMA_PX: f64 = 1.0;
 /// Smoothing of the image the ring test samples, px.
-const RING_SIGMA_PX: f64 = 0.7;
+pub(super) const RING_SIGMA_PX: f64 = 0.7;
 /// Ring radius, px: inside the smallest square, outside the corner's blur.
 const RING_RADIUS_PX: f64 = 2.0;
 const RING_SAMPLES: usize = 32;
@@ -31,14 +31,14 @@ pub(super) struct Candidate {
     pub response: f64,
 }
 
-/// Saddle candidates inside `plane`.
-pub(super) fn find(plane: &Plane) -> Vec<Candidate> {
-    let (w, h) = (plane.width, plane.height);
+/// Saddle candidates in `smooth` (the image blurred by [`SADDLE_SIGMA_PX`]), confirmed on `ring_image`
+/// (blurred by [`RING_SIGMA_PX`]).
+pub(super) fn find(smooth: &Plane, ring_image: &Plane) -> Vec<Candidate> {
+    let (w, h) = (smooth.width, smooth.height);
     if w < 8 || h < 8 {
         return Vec::new();
     }
-    let smooth = plane.blurred(SADDLE_SIGMA_PX);
-    let ring_image = plane.blurred(RING_SIGMA_PX);
+    let plane = smooth;
     let mut response = vec![0.0f32; w * h];
     let mut max_response = 0.0f32;
     for y in 1..h - 1 {
@@ -100,7 +100,7 @@ pub(super) fn find(plane: &Plane) -> Vec<Candidate> {
                 plane.x0 as f64 + x as f64 + ox.clamp(-0.5, 0.5),
                 plane.y0 as f64 + y as f64 + oy.clamp(-0.5, 0.5),
             ];
-            if let Some(dirs) = ring_edges(&ring_image, pos) {
+            if let Some(dirs) = ring_edges(ring_image, pos) {
                 out.push(Candidate {
                     pos,
                     dirs,

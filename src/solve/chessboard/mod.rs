@@ -35,6 +35,8 @@ use plane::Plane;
 const BORDER_MARGIN_PX: f64 = 2.0;
 /// Extra pixels around the region of interest so that corners on its edge keep their whole window.
 const ROI_PADDING_PX: f64 = 8.0;
+/// A search window (after clipping to the image) narrower than this cannot hold a board, px.
+const MIN_SEARCH_PX: usize = 16;
 /// Corners fitted with a free gamma to estimate the image's gamma.
 const GAMMA_PROBE_CORNERS: usize = 12;
 
@@ -171,12 +173,15 @@ pub fn detect_with(
         (window[3] + ROI_PADDING_PX).ceil() as i64,
     );
     let (cols, rows) = (cols as usize, rows as usize);
-    let cands = candidates::find(&plane);
+    if plane.width < MIN_SEARCH_PX || plane.height < MIN_SEARCH_PX {
+        return Ok(None);
+    }
+    let smooth = plane.blurred(candidates::SADDLE_SIGMA_PX);
+    let cands = candidates::find(&smooth, &plane.blurred(candidates::RING_SIGMA_PX));
     if cands.len() < cols * rows {
         return Ok(None);
     }
-    let ring_image = plane.blurred(candidates::SADDLE_SIGMA_PX);
-    let Some(initial) = grid::assemble(&cands, cols, rows, &ring_image) else {
+    let Some(initial) = grid::assemble(&cands, cols, rows, &smooth) else {
         return Ok(None);
     };
     let inside = |p: &[f64; 2]| {

@@ -84,25 +84,32 @@ impl Plane {
             .collect();
         let norm: f32 = kernel.iter().sum();
         kernel.iter_mut().for_each(|k| *k /= norm);
-        let (w, h) = (self.width as isize, self.height as isize);
+        let (w, h) = (self.width, self.height);
+        let r = radius as usize;
         let mut tmp = vec![0.0f32; self.data.len()];
+        // Horizontal: each row padded by clamping, then a plain convolution.
+        let mut padded = vec![0.0f32; w + 2 * r];
         for y in 0..h {
-            let row = &self.data[(y * w) as usize..((y + 1) * w) as usize];
-            for x in 0..w {
-                let mut acc = 0.0;
-                for (k, wk) in kernel.iter().enumerate() {
-                    let xx = (x + k as isize - radius).clamp(0, w - 1);
-                    acc += wk * row[xx as usize];
-                }
-                tmp[(y * w + x) as usize] = acc;
+            let row = &self.data[y * w..(y + 1) * w];
+            for (i, p) in padded.iter_mut().enumerate() {
+                *p = row[i.saturating_sub(r).min(w - 1)];
+            }
+            let dst = &mut tmp[y * w..(y + 1) * w];
+            for (x, d) in dst.iter_mut().enumerate() {
+                *d = kernel
+                    .iter()
+                    .zip(&padded[x..x + 2 * r + 1])
+                    .map(|(k, p)| k * p)
+                    .sum();
             }
         }
+        // Vertical: whole rows at a time (vectorises).
         let mut out = vec![0.0f32; self.data.len()];
         for y in 0..h {
+            let dst = &mut out[y * w..(y + 1) * w];
             for (k, wk) in kernel.iter().enumerate() {
-                let yy = (y + k as isize - radius).clamp(0, h - 1);
-                let src = &tmp[(yy * w) as usize..((yy + 1) * w) as usize];
-                let dst = &mut out[(y * w) as usize..((y + 1) * w) as usize];
+                let yy = (y + k).saturating_sub(r).min(h - 1);
+                let src = &tmp[yy * w..(yy + 1) * w];
                 for (d, s) in dst.iter_mut().zip(src) {
                     *d += wk * s;
                 }

@@ -53,6 +53,7 @@ const MIN_SIGMA_PX: f64 = 0.05;
 const MAX_SIGMA_PX: f64 = 3.0;
 const INITIAL_SIGMA_PX: f64 = 0.6;
 const MAX_ITERATIONS: usize = 30;
+const MAX_DAMPING_TRIES: usize = 10;
 /// Convergence: corner step below this, px.
 const STEP_TOL_PX: f64 = 1e-5;
 /// A fit whose corner moves further than this from its start has failed, px.
@@ -82,15 +83,32 @@ fn pdf(t: f64) -> f64 {
     INV_SQRT_2PI * (-0.5 * t * t).exp()
 }
 
+/// `Φ(t)` given `φ(t)`: Abramowitz & Stegun 26.2.17 (absolute error < 7.5e-8, i.e. < 2e-5 grey levels), which
+/// reuses the density's exponential.
 #[inline]
-fn cdf(t: f64) -> f64 {
-    0.5 * libm::erfc(-t * std::f64::consts::FRAC_1_SQRT_2)
+fn cdf_from_pdf(t: f64, pdf: f64) -> f64 {
+    const P: f64 = 0.231_641_9;
+    const B: [f64; 5] = [
+        0.319_381_530,
+        -0.356_563_782,
+        1.781_477_937,
+        -1.821_255_978,
+        1.330_274_429,
+    ];
+    let k = 1.0 / (1.0 + P * t.abs());
+    let tail = pdf * k * (B[0] + k * (B[1] + k * (B[2] + k * (B[3] + k * B[4]))));
+    if t >= 0.0 {
+        1.0 - tail
+    } else {
+        tail
+    }
 }
 
 /// `(Φ₁, Φ₂)` — first and second antiderivatives of the normal CDF — and `Φ` at `t`.
 #[inline]
 fn antiderivatives(t: f64) -> (f64, f64, f64) {
-    let (p, c) = (pdf(t), cdf(t));
+    let p = pdf(t);
+    let c = cdf_from_pdf(t, p);
     let phi1 = t * c + p;
     let phi2 = 0.5 * ((t * t + 1.0) * c + t * p);
     (c, phi1, phi2)
@@ -181,13 +199,6 @@ fn model(p: &Vector, x: f64, y: f64) -> (f64, Vector) {
     (value, grad)
 }
 
-fn cost(p: &Vector, pixels: &[Pixel]) -> f64 {
-    pixels
-        .iter()
-        .map(|px| px.weight * (px.value - model(p, px.x, px.y).0).powi(2))
-        .sum()
-}
-
 /// `s₁·s₂` of the model (the sector pattern, in [−1, 1]).
 fn pattern(p: &Vector, x: f64, y: f64) -> f64 {
     let mut prod = 1.0;
@@ -266,12 +277,14 @@ pub(super) fn refine_corner(
     let normal_equations = |p: &Vector| {
         let mut jtj = Mat::zeros();
         let mut jtr = Vector::zeros();
-        let mut sum_sq = 0.0;
+        let (mut weighted, mut sum_sq) = (0.0, 0.0);
         for px in &pixels {
             let (m, g) = model(p, px.x, px.y);
+            let r = px.value - m;
             jtj += px.weight * g * g.transpose();
-            jtr += px.weight * (px.value - m) * g;
-            sum_sq += (px.value - m).powi(2);
+            jtr += px.weight * r * g;
+            weighted += px.weight * r * r;
+            sum_sq += r * r;
         }
         if fixed_exponent {
             for k in 0..N_PARAMS {
@@ -281,15 +294,16 @@ pub(super) fn refine_corner(
             jtj[(EXPONENT, EXPONENT)] = 1.0;
             jtr[EXPONENT] = 0.0;
         }
-        (jtj, jtr, sum_sq)
+        (jtj, jtr, weighted, sum_sq)
     };
-    let mut current = cost(&p, &pixels);
+    // Each evaluation gives the cost and the normal equations together; an accepted trial's are reused.
+    let mut state = normal_equations(&p);
     let mut lambda = 1e-3;
     for _ in 0..MAX_ITERATIONS {
-        let (jtj, jtr, _) = normal_equations(&p);
+        let (jtj, jtr, current, _) = state;
         let mut accepted = false;
         let mut step_len = 0.0;
-        for _ in 0..10 {
+        for _ in 0..MAX_DAMPING_TRIES {
             let mut damped = jtj;
             for k in 0..N_PARAMS {
                 damped[(k, k)] += lambda * jtj[(k, k)].max(1e-9);
@@ -302,11 +316,11 @@ pub(super) fn refine_corner(
             let mut trial = p + delta;
             trial[6] = trial[6].clamp(MIN_SIGMA_PX, MAX_SIGMA_PX);
             trial[EXPONENT] = trial[EXPONENT].clamp(MIN_EXPONENT, MAX_EXPONENT);
-            let c = cost(&trial, &pixels);
-            if c <= current {
+            let trial_state = normal_equations(&trial);
+            if trial_state.2 <= current {
                 step_len = delta[0].hypot(delta[1]);
                 p = trial;
-                current = c;
+                state = trial_state;
                 lambda = (lambda * 0.3).max(1e-9);
                 accepted = true;
                 break;
@@ -317,12 +331,12 @@ pub(super) fn refine_corner(
             break;
         }
     }
+    let (jtj, _, current, sum_sq) = state;
     let shift = (p[0] - start[0]).hypot(p[1] - start[1]);
     if shift.is_nan() || shift > MAX_SHIFT_PX || !p.iter().all(|v| v.is_finite()) {
         return None;
     }
     // Covariance of the corner from the weighted fit.
-    let (jtj, _, sum_sq) = normal_equations(&p);
     let dof = (pixels.len() - N_PARAMS) as f64;
     let noise_var =
         current / pixels.iter().map(|px| px.weight).sum::<f64>() * pixels.len() as f64 / dof;
@@ -367,12 +381,29 @@ mod tests {
                 a[k] += h;
                 b[k] -= h;
                 let numeric = (model(&a, x, y).0 - model(&b, x, y).0) / (2.0 * h);
+                // Φ is a 7.5e-8 approximation whose slope is not exactly φ: allow 2e-3 relative (a
+                // wrong term would be off by O(1)).
                 assert!(
-                    (numeric - g[k]).abs() < 1e-4 * (1.0 + numeric.abs()),
+                    (numeric - g[k]).abs() < 2e-3 * (1.0 + numeric.abs()),
                     "param {k} at ({x}, {y}): {numeric} vs {}",
                     g[k]
                 );
             }
+        }
+    }
+
+    #[test]
+    fn normal_cdf_is_accurate() {
+        // Simpson integration of the density from −12.
+        for t in [-6.0, -3.1, -1.0, -0.2, 0.0, 0.4, 1.7, 4.0] {
+            let n = 20_000;
+            let h = (t + 12.0) / n as f64;
+            let mut sum = pdf(-12.0) + pdf(t);
+            for i in 1..n {
+                sum += pdf(-12.0 + i as f64 * h) * if i % 2 == 1 { 4.0 } else { 2.0 };
+            }
+            let reference = sum * h / 3.0;
+            assert!((cdf_from_pdf(t, pdf(t)) - reference).abs() < 1e-7, "Φ({t})");
         }
     }
 
@@ -394,7 +425,8 @@ mod tests {
                         (i as f64 + 0.5) / n as f64 - 0.5,
                         (j as f64 + 0.5) / n as f64 - 0.5,
                     );
-                    sum += cdf((d + c * x + s * y) / sigma);
+                    let t = (d + c * x + s * y) / sigma;
+                    sum += cdf_from_pdf(t, pdf(t));
                 }
             }
             let brute = sum / (n * n) as f64;

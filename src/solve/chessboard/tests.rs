@@ -186,6 +186,11 @@ fn region_of_interest_hint_finds_the_same_board_and_nothing_elsewhere() {
         size_px: [200.0, 150.0],
     };
     assert_eq!(detect_with_hint(&f.image, [7, 5], elsewhere).unwrap(), None);
+    let outside = RoiHint {
+        centre_px: [-500.0, 2000.0],
+        size_px: [100.0, 100.0],
+    };
+    assert_eq!(detect_with_hint(&f.image, [7, 5], outside).unwrap(), None);
     // The centre is the homography image of the grid centre.
     assert!((full.centre_px[0] - f.centre_px[0]).hypot(full.centre_px[1] - f.centre_px[1]) < 0.05);
     assert!(full.homography_rms_px < 0.05, "{}", full.homography_rms_px);
