@@ -1,1 +1,233 @@
-fn main() {}
+//! The `rigcal` command line. Library errors carry the file and field; this binary adds context and
+//! decides exit codes: 0 success, 1 `verify` outside tolerance, 2 bad input or failure.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::{Context, Result};
+use clap::{Parser, Subcommand};
+
+use rigcal::generate::{generate, GenerateOptions};
+use rigcal::scenario::{LoadedScenario, PRESETS};
+use rigcal::verify;
+
+#[derive(Parser)]
+#[command(
+    name = "rigcal",
+    version,
+    about = "Calibrate a two-lidar + CCD-camera vehicle rig, and prove it"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Generate a labelled synthetic dataset from a scenario (a preset name or a TOML file).
+    Generate {
+        /// Preset name (`paper`, `small`) or path to a scenario TOML file.
+        #[arg(long, default_value = "paper")]
+        scenario: String,
+        /// Output directory.
+        #[arg(long)]
+        out: PathBuf,
+        /// Seed of every random stream (noise, fixed patterns, capture log).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// No noise, one ray per beam, no quantisation, no dropouts: the floor for verification.
+        #[arg(long)]
+        ideal: bool,
+        /// Replace a dataset already at `--out`.
+        #[arg(long)]
+        overwrite: bool,
+        /// Do not draw a progress bar.
+        #[arg(long)]
+        quiet: bool,
+        /// Simulate only these sensors (comma-separated names); the manifest still describes the whole rig.
+        #[arg(long, value_delimiter = ',')]
+        sensors: Option<Vec<String>>,
+    },
+    /// Compare a calibration with the dataset's ground truth; exit 0 within tolerances, 1 outside, 2 on bad input.
+    Verify {
+        /// Dataset directory.
+        dataset: PathBuf,
+        /// Calibration to verify [default: DATASET/calibration.json].
+        #[arg(long)]
+        calibration: Option<PathBuf>,
+        /// Where report.json, report.md and the pictures go [default: DATASET/verify].
+        #[arg(long)]
+        out: Option<PathBuf>,
+        #[command(flatten)]
+        tolerances: ToleranceArgs,
+    },
+    /// Write the bundled glTF assets (targets at the `paper` dimensions, clutter) into a directory.
+    Assets {
+        #[arg(long, default_value = "assets")]
+        out: PathBuf,
+    },
+    /// Print a preset scenario as TOML (a starting point for your own).
+    Scenario {
+        /// Preset name.
+        name: String,
+    },
+}
+
+#[derive(clap::Args)]
+struct ToleranceArgs {
+    /// Per-axis rotation tolerance of every sensor, degrees.
+    #[arg(long, default_value_t = verify::DEFAULT_ROTATION_TOLERANCE_DEG)]
+    rotation_tol_deg: f64,
+    /// Translation tolerance of every sensor, metres.
+    #[arg(long, default_value_t = verify::DEFAULT_TRANSLATION_TOLERANCE_M)]
+    translation_tol_m: f64,
+    /// Focal-length tolerance, percent.
+    #[arg(long, default_value_t = verify::DEFAULT_FOCAL_TOLERANCE_PCT)]
+    focal_tol_pct: f64,
+    /// RMS reprojection tolerance of the ground-truth corners, pixels.
+    #[arg(long, default_value_t = verify::DEFAULT_REPROJECTION_TOLERANCE_PX)]
+    reprojection_tol_px: f64,
+}
+
+impl ToleranceArgs {
+    fn tolerances(&self) -> verify::Tolerances {
+        verify::Tolerances {
+            rotation_deg: self.rotation_tol_deg,
+            translation_m: self.translation_tol_m,
+            focal_pct: self.focal_tol_pct,
+            reprojection_rms_px: self.reprojection_tol_px,
+        }
+    }
+}
+
+/// Runs verify, writes report.json / report.md, prints the table; returns whether it passed.
+fn run_verify(
+    dataset: &Path,
+    calibration: &Path,
+    out: &Path,
+    tolerances: &verify::Tolerances,
+) -> Result<bool> {
+    let report = verify::verify(dataset, calibration, tolerances, out).with_context(|| {
+        format!(
+            "verifying {} against {}",
+            calibration.display(),
+            dataset.display()
+        )
+    })?;
+    let md = verify::to_markdown(&report);
+    rigcal::dataset::write_atomic(
+        &out.join("report.json"),
+        &rigcal::dataset::to_json_bytes(&report),
+    )?;
+    rigcal::dataset::write_atomic(&out.join("report.md"), md.as_bytes())?;
+    let table: String = md
+        .lines()
+        .take_while(|l| !l.starts_with("## Pictures"))
+        .filter(|l| !l.starts_with("![") && !l.starts_with("# rigcal verify"))
+        .collect::<Vec<_>>()
+        .join("\n");
+    println!("{}", table.trim());
+    println!("\nreport: {}", out.join("report.md").display());
+    for p in &report.pictures {
+        println!("picture: {}", p.display());
+    }
+    Ok(report.passed() || !report.has_ground_truth)
+}
+
+fn run(cli: Cli) -> Result<ExitCode> {
+    match cli.command {
+        Command::Generate {
+            scenario,
+            out,
+            seed,
+            ideal,
+            overwrite,
+            quiet,
+            sensors,
+        } => {
+            let loaded = LoadedScenario::load(&scenario)?;
+            let opts = GenerateOptions {
+                seed,
+                ideal,
+                overwrite,
+                progress: !quiet,
+                sensors,
+            };
+            let summary = generate(&loaded, &out, &opts)
+                .with_context(|| format!("generating {}", out.display()))?;
+            if !quiet {
+                let returns: Vec<String> = summary
+                    .lidar_returns
+                    .iter()
+                    .map(|(k, v)| format!("{k}: {v} returns"))
+                    .collect();
+                eprintln!(
+                    "wrote {} frames of `{}` to {} ({})",
+                    summary.frames,
+                    loaded.scenario.name,
+                    summary.out.display(),
+                    returns.join(", ")
+                );
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Verify {
+            dataset,
+            calibration,
+            out,
+            tolerances,
+        } => {
+            let calibration = calibration.unwrap_or_else(|| dataset.join("calibration.json"));
+            let out = out.unwrap_or_else(|| dataset.join("verify"));
+            let passed = run_verify(&dataset, &calibration, &out, &tolerances.tolerances())?;
+            Ok(if passed {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::from(1)
+            })
+        }
+        Command::Assets { out } => {
+            let dims = LoadedScenario::load("paper")?.scenario.targets;
+            for (rel, bytes) in rigcal::scene::models::asset_files(&dims)? {
+                let path = out.join(&rel);
+                if let Some(dir) = path.parent() {
+                    std::fs::create_dir_all(dir)
+                        .with_context(|| format!("creating {}", dir.display()))?;
+                }
+                rigcal::dataset::write_atomic(&path, &bytes)?;
+                println!("{}", path.display());
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Scenario { name } => {
+            let src = PRESETS
+                .iter()
+                .find(|(n, _)| *n == name)
+                .map(|(_, s)| *s)
+                .with_context(|| {
+                    format!(
+                        "no preset named {name:?} (presets: {})",
+                        PRESETS.iter().map(|p| p.0).collect::<Vec<_>>().join(", ")
+                    )
+                })?;
+            print!("{src}");
+            Ok(ExitCode::SUCCESS)
+        }
+    }
+}
+
+fn main() -> ExitCode {
+    // Mesa's Vulkan loader complains on every start when this is unset (headless CI, containers); give it
+    // the temporary directory before any thread exists.
+    if std::env::var_os("XDG_RUNTIME_DIR").is_none() {
+        std::env::set_var("XDG_RUNTIME_DIR", std::env::temp_dir());
+    }
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}

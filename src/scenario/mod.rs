@@ -431,6 +431,9 @@ impl Validator {
             1,
             4096,
         );
+        if let Err((field, message)) = m.ccd.check() {
+            self.fail(format!("{f}.ccd.{field}"), message);
+        }
     }
 
     fn check_targets(&mut self, t: &TargetDimensions) {

@@ -3,6 +3,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::geometry::{PoseDeg, RigidTransform};
+pub use crate::sensors::camera::ccd::CcdModel;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -259,6 +260,9 @@ pub struct CameraModel {
     pub distortion: [f64; 5],
     /// Supersamples per pixel, area-integrated like a CCD pixel.
     pub samples_per_pixel: u32,
+    /// The CCD sensor (noise, fixed patterns, smear, gamma, …); docs/camera.md.
+    #[serde(default)]
+    pub ccd: CcdModel,
 }
 
 impl Default for CameraModel {
@@ -272,6 +276,7 @@ impl Default for CameraModel {
             principal_point_px: [359.5, 287.5],
             distortion: [0.0; 5],
             samples_per_pixel: 64,
+            ccd: CcdModel::default(),
         }
     }
 }
