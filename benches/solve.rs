@@ -8,10 +8,13 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use rigcal::dataset::read_manifest;
-use rigcal::solve::{solve, solve_dataset_with, recorded, Calibration, Method};
+use rigcal::solve::{recorded, solve, solve_dataset_with, Calibration, Method, SubPixelDetector};
 
 fn main() {
-    let args: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with("--")).collect();
+    let args: Vec<String> = std::env::args()
+        .skip(1)
+        .filter(|a| !a.starts_with("--"))
+        .collect();
     let dir = PathBuf::from(args.first().map_or("datasets/paper", String::as_str));
     let repeats: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(5);
     if !dir.join("manifest.json").exists() {
@@ -19,7 +22,7 @@ fn main() {
         return;
     }
     let t = Instant::now();
-    let (input, _) = match recorded::load(&dir, None) {
+    let (input, _) = match recorded::load(&dir, Some(&SubPixelDetector)) {
         Ok(x) => x,
         Err(e) => {
             println!("cannot read {}: {e}", dir.display());
@@ -27,7 +30,12 @@ fn main() {
         }
     };
     let load_s = t.elapsed().as_secs_f64();
-    println!("dataset {}: {} frames, load {:.1} ms", dir.display(), input.frames.len(), 1e3 * load_s);
+    println!(
+        "dataset {}: {} frames, load + corner detection {:.1} ms",
+        dir.display(),
+        input.frames.len(),
+        1e3 * load_s
+    );
     let truth = read_manifest(&dir).ok().and_then(|m| m.ground_truth);
     let mut times = Vec::new();
     for method in [Method::Paper, Method::Exact] {
@@ -49,17 +57,24 @@ fn main() {
     }
     println!("ratio exact/paper: {:.2}", times[1] / times[0]);
     let t = Instant::now();
-    let _ = solve_dataset_with(&dir, Method::Exact, None);
-    println!("end to end (read + exact solve): {:.1} ms", 1e3 * t.elapsed().as_secs_f64());
+    let _ = solve_dataset_with(&dir, Method::Exact, Some(&SubPixelDetector));
+    println!(
+        "end to end (read, detect, exact solve): {:.1} ms",
+        1e3 * t.elapsed().as_secs_f64()
+    );
 }
 
 fn print_errors(cal: &Calibration, truth: Option<&rigcal::dataset::GroundTruthRig>) {
     for s in &cal.sensors {
         let line = match truth.and_then(|t| t.sensors.iter().find(|x| x.name == s.name)) {
             Some(t) => {
-                let e: Vec<String> = (0..3).map(|k| format!("{:+.4}", s.rotation_deg[k] - t.rotation_deg[k])).collect();
+                let e: Vec<String> = (0..3)
+                    .map(|k| format!("{:+.4}", s.rotation_deg[k] - t.rotation_deg[k]))
+                    .collect();
                 let f = match (s.focal_mm, t.camera.as_ref()) {
-                    (Some(f), Some(c)) => format!(", focal {:+.3} %", 100.0 * (f / c.focal_mm - 1.0)),
+                    (Some(f), Some(c)) => {
+                        format!(", focal {:+.3} %", 100.0 * (f / c.focal_mm - 1.0))
+                    }
                     _ => String::new(),
                 };
                 format!("error roll/pitch/yaw [{}]°{f}", e.join(", "))
@@ -69,6 +84,9 @@ fn print_errors(cal: &Calibration, truth: Option<&rigcal::dataset::GroundTruthRi
         println!("  {}: {line}", s.name);
     }
     for w in &cal.warnings {
-        println!("  warning: {}", serde_json::to_string(w).unwrap_or_default());
+        println!(
+            "  warning: {}",
+            serde_json::to_string(w).unwrap_or_default()
+        );
     }
 }

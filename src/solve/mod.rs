@@ -13,6 +13,7 @@
 //! targets end up in [`Calibration::warnings`], and the solve goes on without what is missing.
 
 pub mod camera;
+pub mod chessboard;
 pub mod input;
 pub mod lidar_tilt;
 pub mod lidar_yaw;
@@ -25,7 +26,7 @@ use glam::DVec3;
 use serde::{Deserialize, Serialize};
 
 pub use input::{FrameInput, LidarScan, LoggedTarget, NominalSensor, ScanPoint, SolveInput};
-pub use recorded::{solve_dataset_with, BoardDetector};
+pub use recorded::{solve_dataset, solve_dataset_with, BoardDetector, SubPixelDetector};
 
 use crate::geometry::{rot_z, RigidTransform};
 use crate::scenario::{SensorKind, TargetKind};

@@ -150,3 +150,23 @@ pub fn solve_dataset_with(
     cal.warnings = warnings;
     Ok(cal)
 }
+
+/// The sub-pixel chessboard detector of [`super::chessboard`].
+pub struct SubPixelDetector;
+
+impl BoardDetector for SubPixelDetector {
+    fn detect(
+        &self,
+        image: &image::GrayImage,
+        inner_corners: [u32; 2],
+    ) -> Result<Option<Vec<[f64; 2]>>, String> {
+        super::chessboard::detect(image, inner_corners)
+            .map(|b| b.map(|b| b.corners_px))
+            .map_err(|e| e.to_string())
+    }
+}
+
+/// Calibrate the rig from the recorded dataset in `dir` (boards found by [`SubPixelDetector`]).
+pub fn solve_dataset(dir: &Path, method: Method) -> Result<Calibration, SolveError> {
+    solve_dataset_with(dir, method, Some(&SubPixelDetector))
+}
