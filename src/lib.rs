@@ -24,4 +24,5 @@ pub mod scenario;
 pub mod scene;
 pub mod seeds;
 pub mod sensors;
+pub mod solve;
 pub mod verify;
