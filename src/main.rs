@@ -9,7 +9,7 @@ use clap::{Parser, Subcommand};
 
 use rigcal::generate::{generate, GenerateOptions};
 use rigcal::scenario::{LoadedScenario, PRESETS};
-use rigcal::verify;
+use rigcal::{solve, verify};
 
 #[derive(Parser)]
 #[command(
@@ -48,6 +48,35 @@ enum Command {
         #[arg(long, value_delimiter = ',')]
         sensors: Option<Vec<String>>,
     },
+    /// Calibrate from the data alone (scans, images, nominal rig, capture log) and write calibration.json.
+    Solve {
+        /// Dataset directory.
+        dataset: PathBuf,
+        /// Output file [default: DATASET/calibration.json].
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// `paper`: the equations as printed (with ERRATA's corrections); `exact`: the true target geometry.
+        #[arg(long, value_enum, default_value_t = MethodArg::Exact)]
+        method: MethodArg,
+    },
+    /// The whole chain on the `paper` preset: generate → solve → verify, into `datasets/`.
+    Demo {
+        /// Scenario preset or TOML file.
+        #[arg(long, default_value = "paper")]
+        scenario: String,
+        /// Where the dataset goes [default: datasets/demo-SCENARIO].
+        #[arg(long)]
+        out: Option<PathBuf>,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Noise-free data (the floor for verification).
+        #[arg(long)]
+        ideal: bool,
+        #[arg(long, value_enum, default_value_t = MethodArg::Exact)]
+        method: MethodArg,
+        #[command(flatten)]
+        tolerances: ToleranceArgs,
+    },
     /// Compare a calibration with the dataset's ground truth; exit 0 within tolerances, 1 outside, 2 on bad input.
     Verify {
         /// Dataset directory.
@@ -71,6 +100,50 @@ enum Command {
         /// Preset name.
         name: String,
     },
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum MethodArg {
+    Paper,
+    Exact,
+}
+
+impl From<MethodArg> for solve::Method {
+    fn from(m: MethodArg) -> Self {
+        match m {
+            MethodArg::Paper => solve::Method::Paper,
+            MethodArg::Exact => solve::Method::Exact,
+        }
+    }
+}
+
+/// Solves `dataset` and writes the calibration to `out`; prints a summary.
+fn run_solve(dataset: &Path, out: &Path, method: MethodArg) -> Result<()> {
+    let spinner = indicatif::ProgressBar::new_spinner();
+    spinner.set_message(format!("solving {}", dataset.display()));
+    spinner.enable_steady_tick(std::time::Duration::from_millis(120));
+    let cal = solve::solve_dataset(dataset, method.into());
+    spinner.finish_and_clear();
+    let cal = cal.with_context(|| format!("solving {}", dataset.display()))?;
+    rigcal::dataset::write_atomic(out, &rigcal::dataset::to_json_bytes(&cal))?;
+    println!("| sensor | roll (°) | pitch (°) | yaw (°) | focal (mm) |\n|---|---|---|---|---|");
+    for s in &cal.sensors {
+        println!(
+            "| {} | {:.4} | {:.4} | {:.4} | {} |",
+            s.name,
+            s.rotation_deg[0],
+            s.rotation_deg[1],
+            s.rotation_deg[2],
+            s.focal_mm
+                .map(|f| format!("{f:.4}"))
+                .unwrap_or_else(|| "—".into())
+        );
+    }
+    for w in &cal.warnings {
+        println!("warning: {}", serde_json::to_string(w).unwrap_or_default());
+    }
+    println!("calibration: {}", out.display());
+    Ok(())
 }
 
 #[derive(clap::Args)]
@@ -170,6 +243,57 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 );
             }
             Ok(ExitCode::SUCCESS)
+        }
+        Command::Solve {
+            dataset,
+            out,
+            method,
+        } => {
+            let out = out.unwrap_or_else(|| dataset.join("calibration.json"));
+            run_solve(&dataset, &out, method)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Demo {
+            scenario,
+            out,
+            seed,
+            ideal,
+            method,
+            tolerances,
+        } => {
+            let loaded = LoadedScenario::load(&scenario)?;
+            let out = out.unwrap_or_else(|| {
+                PathBuf::from("datasets").join(format!("demo-{}", loaded.scenario.name))
+            });
+            let opts = GenerateOptions {
+                seed,
+                ideal,
+                overwrite: true,
+                progress: true,
+                sensors: None,
+            };
+            eprintln!(
+                "1/3 generate `{}` → {}",
+                loaded.scenario.name,
+                out.display()
+            );
+            generate(&loaded, &out, &opts)
+                .with_context(|| format!("generating {}", out.display()))?;
+            eprintln!("2/3 solve");
+            let calibration = out.join("calibration.json");
+            run_solve(&out, &calibration, method)?;
+            eprintln!("3/3 verify");
+            let passed = run_verify(
+                &out,
+                &calibration,
+                &out.join("verify"),
+                &tolerances.tolerances(),
+            )?;
+            Ok(if passed {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::from(1)
+            })
         }
         Command::Verify {
             dataset,
