@@ -2,7 +2,7 @@
 //! camera looking at the `paper` chessboard turned by 0°, 5°, 10°, 15°, 25° and 45°, and their labels.
 //!
 //! ```text
-//! cargo run --example camera_corners -- OUT_DIR [SAMPLES_PER_PIXEL [PSF_SIGMA_PX]]
+//! cargo run --example camera_corners -- OUT_DIR [SAMPLES_PER_PIXEL [PSF_SIGMA_PX [K1]]]
 //! python3 bench/opencv_corners.py OUT_DIR
 //! ```
 
@@ -24,7 +24,7 @@ fn main() -> anyhow::Result<()> {
     let mut args = std::env::args().skip(1);
     let out = PathBuf::from(
         args.next()
-            .context("usage: camera_corners OUT_DIR [SAMPLES_PER_PIXEL [PSF_SIGMA_PX]]")?,
+            .context("usage: camera_corners OUT_DIR [SAMPLES_PER_PIXEL [PSF_SIGMA_PX [K1]]]")?,
     );
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     let loaded = LoadedScenario::load("paper")?;
@@ -41,6 +41,11 @@ fn main() -> anyhow::Result<()> {
     }
     if let Some(psf) = args.next() {
         model.ccd.psf_sigma_px = psf.parse().context("PSF_SIGMA_PX must be a number")?;
+    }
+    if let Some(k1) = args.next() {
+        // Radial distortion k1 (k2 = −k1/4), to check that labels follow the distorted pixels.
+        let k1: f64 = k1.parse().context("K1 must be a number")?;
+        model.distortion = [k1, -k1 / 4.0, 0.0, 0.0, 0.0];
     }
     let vehicle_from_camera = spec.vehicle_from_sensor();
     let board = scenario.targets.chessboard.clone();

@@ -1483,6 +1483,12 @@ mod tests {
     }
 
     #[test]
+    fn renderer_can_be_shared_across_threads() {
+        fn assert_send_sync<T: Send + Sync>() {}
+        assert_send_sync::<Renderer>();
+    }
+
+    #[test]
     fn sample_pattern_is_stratified_in_cells_rows_and_columns() {
         let s = sample_offsets(64);
         assert_eq!(s.len(), 64);
