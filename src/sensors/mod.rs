@@ -1,4 +1,4 @@
-//! Sensor simulators: they read a [`crate::scene::Scene`] and produce what a real sensor records.
+//! Sensor simulators: each turns a [`crate::scene::Scene`] into what the real sensor would record.
 
 pub mod camera;
 pub mod lidar;
