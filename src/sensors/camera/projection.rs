@@ -201,6 +201,25 @@ mod tests {
     }
 
     #[test]
+    fn labels_agree_with_the_solvers_pinhole() {
+        // The simulator's labels and `crate::pinhole` (solver, verifier) must be the same projection.
+        let mut m = paper_camera();
+        m.distortion = [-0.2, 0.05, 0.001, -0.002, 0.01];
+        let intr = crate::pinhole::Intrinsics::from_model(&m);
+        let cam = RigidTransform::from_rpy(DVec3::new(1.9, 0.1, 1.55), 0.017, 0.019, 0.0174);
+        for i in 0..50 {
+            let t = i as f64;
+            let p = DVec3::new(4.0 + 0.3 * t, (t * 0.7).sin() * 2.0, 0.5 + (t * 1.3).cos());
+            let a = project(&m, &cam, p).unwrap();
+            let b = intr.project_vehicle(&cam, p).unwrap();
+            assert!(
+                (a[0] - b[0]).abs() < 1e-9 && (a[1] - b[1]).abs() < 1e-9,
+                "{a:?} vs {b:?}"
+            );
+        }
+    }
+
+    #[test]
     fn in_image_spans_half_pixel_borders() {
         let m = paper_camera();
         assert!(in_image(&m, [-0.5, -0.5]) && in_image(&m, [719.5, 575.5]));
