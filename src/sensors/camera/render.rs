@@ -686,7 +686,8 @@ impl Renderer {
         );
         let sun_in_vehicle = DVec3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
         let sun = (optical_from_vehicle.rotation * sun_in_vehicle).normalize();
-        let (light_from_optical, texel_m) = shadow_projection(&geometry.vertices, sun);
+        let (light_from_optical, texel_m) =
+            shadow_projection(&geometry.vertices, &geometry.casts_shadow, sun);
         let light_cols = light_from_optical.to_cols_array_2d();
 
         let base = PassUniform {
@@ -1309,7 +1310,13 @@ pub(crate) struct SceneGeometry {
     vertices: Vec<Vertex>,
     indices: Vec<u32>,
     draws: Vec<Draw>,
+    /// Per vertex: whether its object can cast a shadow (it rises above the lowest surface of the scene).
+    casts_shadow: Vec<bool>,
 }
+
+/// An object that rises less than this above the lowest vertex of the scene (the ground) casts no shadow and
+/// does not size the shadow map.
+const SHADOW_CASTER_MIN_HEIGHT_M: f64 = 0.01;
 
 impl SceneGeometry {
     pub fn build(
@@ -1319,7 +1326,27 @@ impl SceneGeometry {
         let mut vertices = Vec::new();
         let mut indices = Vec::new();
         let mut draws = Vec::new();
-        for obj in &scene.objects {
+        let mut casts_shadow = Vec::new();
+        let heights: Vec<(f64, f64)> = scene
+            .objects
+            .iter()
+            .map(|obj| {
+                obj.primitives
+                    .iter()
+                    .flat_map(|p| &p.positions)
+                    .map(|p| {
+                        (obj.vehicle_from_object
+                            * DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64))
+                        .z
+                    })
+                    .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), z| {
+                        (lo.min(z), hi.max(z))
+                    })
+            })
+            .collect();
+        let lowest = heights.iter().map(|h| h.0).fold(f64::INFINITY, f64::min);
+        for (obj, &(_, top)) in scene.objects.iter().zip(&heights) {
+            let caster = top > lowest + SHADOW_CASTER_MIN_HEIGHT_M;
             let optical_from_object = optical_from_vehicle.then(&obj.vehicle_from_object);
             let rot: DMat3 = optical_from_object.rotation;
             for (pi, prim) in obj.primitives.iter().enumerate() {
@@ -1364,6 +1391,7 @@ impl SceneGeometry {
                     acc.into_iter().map(|n| n.normalize_or_zero()).collect()
                 };
                 let surface = draws.len() as u32 + 1;
+                casts_shadow.extend(std::iter::repeat_n(caster, nv));
                 for i in 0..nv {
                     let uv = prim.uvs.get(i).copied().unwrap_or([0.0, 0.0]);
                     vertices.push(Vertex {
@@ -1390,13 +1418,16 @@ impl SceneGeometry {
             vertices,
             indices,
             draws,
+            casts_shadow,
         })
     }
 }
 
-/// The orthographic sun view fitted around the camera, as a column-major matrix `light_from_optical`
-/// (xy in [-1, 1], z in [0, 1], 0 nearest the sun) and the size of one shadow texel in metres.
-fn shadow_projection(vertices: &[Vertex], sun: DVec3) -> (Mat4, f64) {
+/// The orthographic sun view, as a column-major matrix `light_from_optical` (xy in [-1, 1], z in [0, 1],
+/// 0 nearest the sun) and the size of one shadow texel in metres. Its footprint is fitted to the shadow
+/// casters within [`SHADOW_RADIUS_M`] of the camera (their shadows fall inside it, since the view is along the
+/// sun); its depth range covers every vertex.
+fn shadow_projection(vertices: &[Vertex], casts_shadow: &[bool], sun: DVec3) -> (Mat4, f64) {
     let forward = -sun;
     let helper = if forward.z.abs() < 0.9 {
         DVec3::Z
@@ -1409,12 +1440,12 @@ fn shadow_projection(vertices: &[Vertex], sun: DVec3) -> (Mat4, f64) {
     let mut hi = DVec3::splat(f64::NEG_INFINITY);
     let mut zlo = f64::INFINITY;
     let mut zhi = f64::NEG_INFINITY;
-    for v in vertices {
+    for (v, &caster) in vertices.iter().zip(casts_shadow) {
         let p = Vec3::from_array(v.position).as_dvec3();
         let l = DVec3::new(p.dot(right), p.dot(up), p.dot(forward));
         zlo = zlo.min(l.z);
         zhi = zhi.max(l.z);
-        if p.length() <= SHADOW_RADIUS_M {
+        if caster && p.length() <= SHADOW_RADIUS_M {
             lo = lo.min(l);
             hi = hi.max(l);
         }
