@@ -10,6 +10,19 @@ use glam::DVec3;
 use crate::geometry::{RigidTransform, BODY_FROM_OPTICAL};
 use crate::scenario::CameraModel;
 
+/// Points nearer than this in front of the optical centre (metres along the optical axis) do not project.
+pub const MIN_PROJECTION_DEPTH_M: f64 = 1e-3;
+
+/// Newton iterations used to invert the distortion (converges to < 1e-12 for realistic lenses).
+const UNDISTORT_ITERATIONS: usize = 20;
+
+/// `optical_from_vehicle` for a camera whose body pose is `vehicle_from_camera`.
+pub fn optical_from_vehicle(vehicle_from_camera: &RigidTransform) -> RigidTransform {
+    vehicle_from_camera
+        .then(&RigidTransform::new(BODY_FROM_OPTICAL, DVec3::ZERO))
+        .inverse()
+}
+
 /// Intrinsics in pixels.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Intrinsics {
@@ -46,13 +59,51 @@ impl Intrinsics {
         )
     }
 
-    /// Projects a point given in the camera *optical* frame; `None` behind the camera.
+    /// Inverse of [`Self::distort`] by Newton's method with a numerical Jacobian.
+    pub fn undistort(&self, xd: f64, yd: f64) -> (f64, f64) {
+        if self.distortion == [0.0; 5] {
+            return (xd, yd);
+        }
+        const H: f64 = 1e-7;
+        let (mut x, mut y) = (xd, yd);
+        for _ in 0..UNDISTORT_ITERATIONS {
+            let (fx, fy) = self.distort(x, y);
+            let (ex, ey) = (fx - xd, fy - yd);
+            if ex.hypot(ey) < 1e-14 {
+                break;
+            }
+            let (ax, ay) = self.distort(x + H, y);
+            let (bx, by) = self.distort(x, y + H);
+            let (j00, j10, j01, j11) = ((ax - fx) / H, (ay - fy) / H, (bx - fx) / H, (by - fy) / H);
+            let det = j00 * j11 - j01 * j10;
+            if det.abs() < 1e-12 {
+                break;
+            }
+            x -= (ex * j11 - j01 * ey) / det;
+            y -= (j00 * ey - ex * j10) / det;
+        }
+        (x, y)
+    }
+
+    /// Pixel of normalised (distorted) coordinates.
+    pub fn pixel_from_normalised(&self, xd: f64, yd: f64) -> [f64; 2] {
+        [self.fx * xd + self.cx, self.fy * yd + self.cy]
+    }
+
+    /// Distorted normalised coordinates of a pixel.
+    pub fn normalised_from_pixel(&self, uv: [f64; 2]) -> (f64, f64) {
+        ((uv[0] - self.cx) / self.fx, (uv[1] - self.cy) / self.fy)
+    }
+
+    /// Projects a point given in the camera *optical* frame; `None` behind (or within
+    /// [`MIN_PROJECTION_DEPTH_M`] of) the optical centre.
     pub fn project_optical(&self, p: DVec3) -> Option<[f64; 2]> {
-        if p.z <= 1e-9 {
+        // Written so that NaN depths do not project either.
+        if p.z.partial_cmp(&MIN_PROJECTION_DEPTH_M) != Some(std::cmp::Ordering::Greater) {
             return None;
         }
         let (x, y) = self.distort(p.x / p.z, p.y / p.z);
-        Some([self.fx * x + self.cx, self.fy * y + self.cy])
+        Some(self.pixel_from_normalised(x, y))
     }
 
     /// Projects a point given in the camera *body* frame (x fwd, y left, z up).

@@ -1,95 +1,48 @@
-//! The pinhole camera of the paper (eq. 16–18) with optional Brown–Conrady distortion.
+//! The pinhole camera of the paper (eq. 22–24) with optional Brown–Conrady distortion, on a [`CameraModel`].
 //!
-//! A point in the camera optical frame `(x, y, z)` (x right, y down, z forward) has normalised image
-//! coordinates `(x/z, y/z)`; distortion maps them to `(x_d, y_d)`; the pixel is
-//! `u = f/dy · x_d + u0`, `v = f/dz · y_d + v0` (u right, v down, (0, 0) = centre of the top-left pixel).
+//! Thin wrappers over [`crate::pinhole`], the one implementation the simulator's labels, the solver and the
+//! verifier share: a point in the optical frame `(x, y, z)` has normalised coordinates `(x/z, y/z)`, distortion
+//! maps them to `(x_d, y_d)`, and `u = f/dy · x_d + u0`, `v = f/dz · y_d + v0`.
 
 use glam::{DVec2, DVec3};
 
-use crate::geometry::{RigidTransform, BODY_FROM_OPTICAL};
+use crate::geometry::RigidTransform;
+use crate::pinhole::Intrinsics;
 use crate::scenario::CameraModel;
 
-/// Points nearer than this in front of the optical centre (metres along the optical axis) do not project.
-pub const MIN_PROJECTION_DEPTH_M: f64 = 1e-3;
+pub use crate::pinhole::{optical_from_vehicle, MIN_PROJECTION_DEPTH_M};
 
-/// Newton iterations used to invert the distortion (converges to < 1e-12 for realistic lenses).
-const UNDISTORT_ITERATIONS: usize = 20;
-
-/// `optical_from_vehicle` for a camera whose body pose is `vehicle_from_camera`.
-pub fn optical_from_vehicle(vehicle_from_camera: &RigidTransform) -> RigidTransform {
-    let vehicle_from_optical =
-        vehicle_from_camera.then(&RigidTransform::new(BODY_FROM_OPTICAL, DVec3::ZERO));
-    vehicle_from_optical.inverse()
-}
-
-/// Whether every distortion coefficient is zero.
+/// Whether any distortion coefficient is non-zero.
 pub fn has_distortion(model: &CameraModel) -> bool {
     model.distortion.iter().any(|&k| k != 0.0)
 }
 
-/// Brown–Conrady: `[k1, k2, p1, p2, k3]` applied to normalised coordinates (OpenCV's convention).
+/// Brown–Conrady `[k1, k2, p1, p2, k3]` applied to normalised coordinates (OpenCV's convention).
 pub fn distort(model: &CameraModel, xn: DVec2) -> DVec2 {
-    let [k1, k2, p1, p2, k3] = model.distortion;
-    let (x, y) = (xn.x, xn.y);
-    let r2 = x * x + y * y;
-    let radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
-    DVec2::new(
-        x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x),
-        y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y,
-    )
+    let (x, y) = Intrinsics::from_model(model).distort(xn.x, xn.y);
+    DVec2::new(x, y)
 }
 
-/// Inverse of [`distort`] by Newton's method with a numerical Jacobian.
+/// Inverse of [`distort`].
 pub fn undistort(model: &CameraModel, xd: DVec2) -> DVec2 {
-    if !has_distortion(model) {
-        return xd;
-    }
-    let mut x = xd;
-    const H: f64 = 1e-7;
-    for _ in 0..UNDISTORT_ITERATIONS {
-        let f = distort(model, x) - xd;
-        if f.length() < 1e-14 {
-            break;
-        }
-        let jx = (distort(model, x + DVec2::new(H, 0.0)) - distort(model, x)) / H;
-        let jy = (distort(model, x + DVec2::new(0.0, H)) - distort(model, x)) / H;
-        let det = jx.x * jy.y - jy.x * jx.y;
-        if det.abs() < 1e-12 {
-            break;
-        }
-        let dx = (f.x * jy.y - jy.x * f.y) / det;
-        let dy = (jx.x * f.y - f.x * jx.y) / det;
-        x -= DVec2::new(dx, dy);
-    }
-    x
+    let (x, y) = Intrinsics::from_model(model).undistort(xd.x, xd.y);
+    DVec2::new(x, y)
 }
 
 /// Pixel of normalised (distorted) coordinates.
 pub fn pixel_from_normalised(model: &CameraModel, xd: DVec2) -> [f64; 2] {
-    [
-        model.fx_px() * xd.x + model.principal_point_px[0],
-        model.fy_px() * xd.y + model.principal_point_px[1],
-    ]
+    Intrinsics::from_model(model).pixel_from_normalised(xd.x, xd.y)
 }
 
 /// Distorted normalised coordinates of a pixel.
 pub fn normalised_from_pixel(model: &CameraModel, uv: [f64; 2]) -> DVec2 {
-    DVec2::new(
-        (uv[0] - model.principal_point_px[0]) / model.fx_px(),
-        (uv[1] - model.principal_point_px[1]) / model.fy_px(),
-    )
+    let (x, y) = Intrinsics::from_model(model).normalised_from_pixel(uv);
+    DVec2::new(x, y)
 }
 
 /// Projects a point of the camera optical frame; `None` behind (or within 1 mm of) the optical centre.
 pub fn project_optical(model: &CameraModel, point_in_optical: DVec3) -> Option<[f64; 2]> {
-    if point_in_optical.z.is_nan() || point_in_optical.z <= MIN_PROJECTION_DEPTH_M {
-        return None;
-    }
-    let xn = DVec2::new(
-        point_in_optical.x / point_in_optical.z,
-        point_in_optical.y / point_in_optical.z,
-    );
-    Some(pixel_from_normalised(model, distort(model, xn)))
+    Intrinsics::from_model(model).project_optical(point_in_optical)
 }
 
 /// The pixel `[u, v]` (distortion applied) at which the camera mounted at `vehicle_from_camera` (body frame
@@ -100,10 +53,7 @@ pub fn project(
     vehicle_from_camera: &RigidTransform,
     point_in_vehicle: DVec3,
 ) -> Option<[f64; 2]> {
-    project_optical(
-        model,
-        optical_from_vehicle(vehicle_from_camera) * point_in_vehicle,
-    )
+    Intrinsics::from_model(model).project_vehicle(vehicle_from_camera, point_in_vehicle)
 }
 
 /// Whether a pixel coordinate lies on the sensor, `[-0.5, W - 0.5] × [-0.5, H - 0.5]`.
@@ -198,25 +148,6 @@ mod tests {
         // On the axis nothing moves.
         let c = project(&m, &RigidTransform::IDENTITY, DVec3::new(5.0, 0.0, 0.0)).unwrap();
         assert!((c[0] - 359.5).abs() < EPS_PX && (c[1] - 287.5).abs() < EPS_PX);
-    }
-
-    #[test]
-    fn labels_agree_with_the_solvers_pinhole() {
-        // The simulator's labels and `crate::pinhole` (solver, verifier) must be the same projection.
-        let mut m = paper_camera();
-        m.distortion = [-0.2, 0.05, 0.001, -0.002, 0.01];
-        let intr = crate::pinhole::Intrinsics::from_model(&m);
-        let cam = RigidTransform::from_rpy(DVec3::new(1.9, 0.1, 1.55), 0.017, 0.019, 0.0174);
-        for i in 0..50 {
-            let t = i as f64;
-            let p = DVec3::new(4.0 + 0.3 * t, (t * 0.7).sin() * 2.0, 0.5 + (t * 1.3).cos());
-            let a = project(&m, &cam, p).unwrap();
-            let b = intr.project_vehicle(&cam, p).unwrap();
-            assert!(
-                (a[0] - b[0]).abs() < 1e-9 && (a[1] - b[1]).abs() < 1e-9,
-                "{a:?} vs {b:?}"
-            );
-        }
     }
 
     #[test]
