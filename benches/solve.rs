@@ -50,7 +50,16 @@ fn main() {
         times.push(best);
         println!("{method:?}: solve {:.2} ms (best of {repeats})", 1e3 * best);
         match cal {
-            Some(Ok(c)) => print_errors(&c, truth.as_ref()),
+            Some(Ok(c)) => {
+                print_errors(&c, truth.as_ref());
+                // `SOLVE_BENCH_OUT=DIR` keeps each method's calibration.json for inspection.
+                if let Ok(out) = std::env::var("SOLVE_BENCH_OUT") {
+                    let path = PathBuf::from(out)
+                        .join(format!("calibration_{method:?}.json").to_lowercase());
+                    let _ =
+                        std::fs::write(&path, serde_json::to_vec_pretty(&c).unwrap_or_default());
+                }
+            }
             Some(Err(e)) => println!("  failed: {e}"),
             None => {}
         }

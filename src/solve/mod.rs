@@ -386,7 +386,9 @@ fn solve_tilt(
         - bearings.iter().copied().fold(f64::MAX, f64::min);
     if method == Method::Exact {
         // The model stands the triangles on the ground plane z = 0; the ground returns around the rig must lie on
-        // the same plane. Selected with the target-only tilt, then again, tighter, with the joint one.
+        // the same plane. Selected with the target-only tilt, then again, tighter, with the joint one — only
+        // where the beam is narrow enough for its echo to mark the ground under its centre ray (pencil beams;
+        // a real 0.8° beam at 2–3° depression does not qualify, and step 1 then rests on target 1 alone).
         let scans: Vec<&LidarScan> = input
             .frames
             .iter()
@@ -405,7 +407,7 @@ fn solve_tilt(
                 report.roll_deg.to_radians(),
                 report.pitch_deg.to_radians(),
             );
-            let ground = preprocess::select_ground(&scans, &levelled, t_z, tolerance);
+            let ground = preprocess::select_ground(&scans, model, &levelled, t_z, tolerance);
             if ground.len() < preprocess::MIN_GROUND_POINTS {
                 break;
             }

@@ -502,20 +502,42 @@ pub const GROUND_MAX_RANGE_M: f64 = 30.0;
 /// Fewer ground returns than this and the ground plane is left out.
 pub const MIN_GROUND_POINTS: usize = 20;
 
-/// Ground returns of `scans` (lidar frame): within `tol` of `z* = −t_z` in the levelled frame and within
-/// [`GROUND_MAX_RANGE_M`]. Only the first echo of a beam counts.
+/// A ground return is used only when the beam meets the ground at least this many beam divergences steep: at
+/// grazing incidence a divergent beam's footprint spans metres of range and its echo range is not the centre
+/// ray's (the plane would be biased). A pencil beam (one sub-ray, as `--ideal` simulates) always qualifies.
+pub const GROUND_MIN_DEPRESSION_PER_DIVERGENCE: f64 = 10.0;
+
+/// The beam's effective vertical divergence, radians (0 for a pencil beam).
+pub fn effective_vertical_divergence(model: &LidarModel) -> f64 {
+    if model.sub_rays_vertical <= 1 {
+        0.0
+    } else {
+        model.vertical_divergence_deg.to_radians()
+    }
+}
+
+/// Ground returns of `scans` (lidar frame): within `tol` of `z* = −t_z` in the levelled frame, within
+/// [`GROUND_MAX_RANGE_M`] and steep enough for the beam ([`GROUND_MIN_DEPRESSION_PER_DIVERGENCE`]). Only the
+/// first echo of a beam counts.
 pub fn select_ground(
     scans: &[&LidarScan],
+    model: &LidarModel,
     levelled_from_lidar: &DMat3,
     t_z: f64,
     tol: GroundTolerance,
 ) -> Vec<DVec3> {
     let slope = tol.angle_deg.to_radians().tan();
+    let min_depression =
+        GROUND_MIN_DEPRESSION_PER_DIVERGENCE * effective_vertical_divergence(model);
     scans
         .iter()
         .flat_map(|s| s.points.iter())
         .filter(|p| p.echo == 0 && p.range_m <= GROUND_MAX_RANGE_M)
         .map(to_vec)
-        .filter(|p| ((*levelled_from_lidar * *p).z + t_z).abs() <= tol.abs_m + p.length() * slope)
+        .filter(|p| {
+            let q = *levelled_from_lidar * *p;
+            let depression = (-q.z / p.length().max(1e-9)).clamp(-1.0, 1.0).asin();
+            (q.z + t_z).abs() <= tol.abs_m + p.length() * slope && depression >= min_depression
+        })
         .collect()
 }
