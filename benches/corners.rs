@@ -4,7 +4,8 @@
 //! `cargo bench --bench corners` renders the image set into `bench/out/` (PNG + `truth.json`), times
 //! `rigcal::solve::chessboard::detect` on every image, runs `python3 bench/opencv_detector.py` on the same
 //! files (skipped with a note when Python or OpenCV is missing) and prints, per image set and slant, both
-//! detectors' mean corner error, detection count and time per image, and the ratios.
+//! detectors' mean corner error, detection count and time per image, and the ratios. With
+//! `RIGCAL_BENCH_DATASET=DIR` the labelled camera frames of a generated dataset are added as set `dataset`.
 //!
 //! Sets: `ideal` — exact area-integrated 16×16-supersampled renders, linear, 8-bit, no blur or noise;
 //! `ccd` — PSF σ 0.5 px, shot + read noise, gamma 2.2. Boards 4–15 m away (squares ≈ 6–23 px), the
@@ -25,6 +26,70 @@ const SLANTS_DEG: [f64; 4] = [0.0, 10.0, 25.0, 45.0];
 const DISTANCES_M: [f64; 6] = [4.0, 6.0, 8.0, 10.0, 12.5, 15.0];
 const TIMING_REPEATS: usize = 5;
 const OUT_DIR: &str = "bench/out";
+/// Set this to a dataset folder (`rigcal generate …`) to add its labelled camera frames as set `dataset`
+/// (one row, all slants).
+const DATASET_ENV: &str = "RIGCAL_BENCH_DATASET";
+/// The slant column of rows that mix slants.
+const ALL_SLANTS: f64 = -1.0;
+
+/// Adds every frame of a generated dataset that has chessboard labels: truth from `labels.json`.
+fn bench_dataset(
+    dir: &Path,
+    truth: &mut Vec<Value>,
+    ours: &mut Vec<Value>,
+) -> Result<(), Box<dyn std::error::Error>> {
+    let mut frames: Vec<_> = std::fs::read_dir(dir.join("frames"))?
+        .filter_map(|e| e.ok())
+        .map(|e| e.path())
+        .collect();
+    frames.sort();
+    for frame in frames {
+        let Ok(text) = std::fs::read_to_string(frame.join("labels.json")) else {
+            continue;
+        };
+        let labels: Value = serde_json::from_str(&text)?;
+        let Some(targets) = labels["targets"].as_array() else {
+            continue;
+        };
+        for target in targets {
+            let Some(cam) = target["cameras"]["camera"].as_object() else {
+                continue;
+            };
+            let (Some(corners), Some(grid)) = (cam.get("corners_px"), cam.get("grid")) else {
+                continue;
+            };
+            let corners: Vec<[f64; 2]> = serde_json::from_value(corners.clone())?;
+            let grid: [u32; 2] = serde_json::from_value(grid.clone())?;
+            let png = frame.join("camera.png");
+            let image = image::open(&png)?.to_luma8();
+            let mut best = f64::INFINITY;
+            let mut result = None;
+            for _ in 0..TIMING_REPEATS {
+                let t = Instant::now();
+                let r = detect(&image, grid)?;
+                best = best.min(t.elapsed().as_secs_f64());
+                result = r;
+            }
+            let err = result.as_ref().map(|b| {
+                b.corners_px
+                    .iter()
+                    .zip(&corners)
+                    .map(|(a, t)| (a[0] - t[0]).hypot(a[1] - t[1]))
+                    .sum::<f64>()
+                    / corners.len() as f64
+            });
+            let file = png.canonicalize()?.to_string_lossy().into_owned();
+            ours.push(
+                json!({ "file": file, "found": err.is_some(), "mean_err_px": err, "time_s": best }),
+            );
+            truth.push(json!({
+                "file": file, "set": "dataset", "slant_deg": ALL_SLANTS,
+                "inner_corners": grid, "corners_px": corners,
+            }));
+        }
+    }
+    Ok(())
+}
 
 struct Row {
     found: usize,
@@ -89,6 +154,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             }
         }
     }
+    if let Ok(dir) = std::env::var(DATASET_ENV) {
+        bench_dataset(Path::new(&dir), &mut truth, &mut ours)?;
+    }
     std::fs::write(
         out.join("truth.json"),
         serde_json::to_string_pretty(&Value::Array(truth.clone()))?,
@@ -135,7 +203,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         row
     };
     println!(
-        "{:6} {:>5} | {:>9} {:>6} {:>8} | {:>9} {:>6} {:>8} | {:>9} {:>9}",
+        "{:7} {:>5} | {:>9} {:>6} {:>8} | {:>9} {:>6} {:>8} | {:>9} {:>9}",
         "set",
         "slant",
         "rigcal px",
@@ -147,13 +215,29 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "err ratio",
         "time ratio"
     );
-    for set in ["ideal", "ccd"] {
-        for &slant in &SLANTS_DEG {
+    let mut groups: Vec<(String, f64)> = Vec::new();
+    for t in &truth {
+        let key = (
+            t["set"].as_str().unwrap_or("").to_string(),
+            t["slant_deg"].as_f64().unwrap_or(f64::NAN),
+        );
+        if !groups.contains(&key) {
+            groups.push(key);
+        }
+    }
+    for (set, slant) in &groups {
+        let (set, slant) = (set.as_str(), *slant);
+        {
             let a = summarise(&ours, set, slant);
             let a_err = a.err_sum / a.err_n.max(1) as f64;
             let a_ms = 1e3 * a.time_s / a.total as f64;
+            let slant_label = if slant == ALL_SLANTS {
+                "all".to_string()
+            } else {
+                format!("{slant}°")
+            };
             let mut line = format!(
-                "{set:6} {slant:>4}° | {a_err:>9.4} {:>6} {a_ms:>8.2} |",
+                "{set:7} {slant_label:>5} | {a_err:>9.4} {:>6} {a_ms:>8.2} |",
                 format!("{}/{}", a.found, a.total)
             );
             if let Some(cv) = &opencv {
