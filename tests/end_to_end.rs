@@ -71,6 +71,11 @@ fn ideal_small_dataset_calibrates_within_the_issue_4_targets() {
     );
     assert!(cam["focal_error_pct"].as_f64().unwrap().abs() < 0.2);
     assert!(r["reprojection"]["rms_px"].as_f64().unwrap() < 0.1);
+    // The detector finds every labelled board, to a few hundredths of a pixel of the labels.
+    let det = &r["detector"];
+    assert_eq!(det["boards_detected"], det["boards_labelled"]);
+    assert!(det["boards_labelled"].as_u64().unwrap() >= 3);
+    assert!(det["mean_px"].as_f64().unwrap() < 0.02, "detector {det}");
     // The pictures exist and are PNGs.
     for p in r["pictures"].as_array().unwrap() {
         let img = image::open(p.as_str().unwrap()).unwrap();

@@ -125,6 +125,101 @@ impl PixelStats {
     }
 }
 
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+pub struct DetectorStats {
+    pub boards_labelled: usize,
+    pub boards_detected: usize,
+    pub mean_px: f64,
+    pub rms_px: f64,
+    pub max_px: f64,
+}
+
+/// The detector's error on every labelled board of `camera` (image `<camera>.png` beside the labels).
+fn detector_stats(frames: &[FrameData], camera: &str) -> Option<DetectorStats> {
+    let mut stats = DetectorStats::default();
+    let mut errors = Vec::new();
+    for f in frames {
+        let Ok(img) = image::open(f.dir.join(format!("{camera}.png"))) else {
+            continue;
+        };
+        let img = img.to_luma8();
+        for t in f
+            .labels
+            .targets
+            .iter()
+            .filter(|t| t.kind == TargetKind::Chessboard)
+        {
+            let Some(label) = t.cameras.get(camera) else {
+                continue;
+            };
+            let Ok(label) =
+                serde_json::from_value::<crate::sensors::camera::ChessboardLabel>(label.clone())
+            else {
+                continue;
+            };
+            if !label.visible.iter().all(|&v| v) {
+                continue;
+            }
+            let truth: Vec<[f64; 2]> = label.corners_px.iter().flatten().copied().collect();
+            let (lo, hi) = truth
+                .iter()
+                .fold(([f64::MAX; 2], [f64::MIN; 2]), |(lo, hi), p| {
+                    (
+                        [lo[0].min(p[0]), lo[1].min(p[1])],
+                        [hi[0].max(p[0]), hi[1].max(p[1])],
+                    )
+                });
+            stats.boards_labelled += 1;
+            let hint = crate::solve::chessboard::RoiHint {
+                centre_px: [(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0],
+                size_px: [(hi[0] - lo[0]) * 1.6 + 20.0, (hi[1] - lo[1]) * 1.6 + 20.0],
+            };
+            let Ok(Some(found)) =
+                crate::solve::chessboard::detect_with_hint(&img, label.grid, hint)
+            else {
+                continue;
+            };
+            if found.corners_px.len() != truth.len() {
+                continue;
+            }
+            stats.boards_detected += 1;
+            // The board is symmetric under a half turn: compare in whichever order matches.
+            let dist =
+                |a: &[f64; 2], b: &[f64; 2]| ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt();
+            let direct: Vec<f64> = found
+                .corners_px
+                .iter()
+                .zip(&truth)
+                .map(|(a, b)| dist(a, b))
+                .collect();
+            let flipped: Vec<f64> = found
+                .corners_px
+                .iter()
+                .rev()
+                .zip(&truth)
+                .map(|(a, b)| dist(a, b))
+                .collect();
+            errors.extend(
+                if direct.iter().sum::<f64>() <= flipped.iter().sum::<f64>() {
+                    direct
+                } else {
+                    flipped
+                },
+            );
+        }
+    }
+    if stats.boards_labelled == 0 {
+        return None;
+    }
+    if !errors.is_empty() {
+        let p = PixelStats::from_errors(&errors);
+        stats.mean_px = errors.iter().sum::<f64>() / errors.len() as f64;
+        stats.rms_px = p.rms_px;
+        stats.max_px = p.max_px;
+    }
+    Some(stats)
+}
+
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct VerifyReport {
     pub dataset: PathBuf,
@@ -135,6 +230,9 @@ pub struct VerifyReport {
     /// Ground-truth chessboard corners projected with the estimated vs the true camera.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub reprojection: Option<PixelStats>,
+    /// The solver's chessboard detector on each `camera.png` against the labels' `corners_px` (visible corners).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub detector: Option<DetectorStats>,
     /// Every lidar's target returns projected into the camera with the estimated vs the true calibration.
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub lidar_to_camera: BTreeMap<String, PixelStats>,
@@ -189,6 +287,7 @@ pub fn verify(
         tolerances: tolerances.clone(),
         sensors: Vec::new(),
         reprojection: None,
+        detector: None,
         lidar_to_camera: BTreeMap::new(),
         calibration_warnings: calibration.warnings.clone(),
         violations: Vec::new(),
@@ -308,6 +407,7 @@ pub fn verify(
             }
             report.reprojection = Some(stats);
         }
+        report.detector = detector_stats(&frames, &cam_truth.name);
         for lidar_truth in truth.sensors.iter().filter(|s| s.kind == SensorKind::Lidar) {
             let Some(lidar_est) = calibration
                 .sensors
@@ -561,6 +661,12 @@ pub fn to_markdown(r: &VerifyReport) -> String {
         s.push_str(&format!(
             "\nGround-truth corners, estimated vs true camera: **{:.3} px RMS**, {:.3} px max over {} corners.\n",
             p.rms_px, p.max_px, p.count
+        ));
+    }
+    if let Some(d) = &r.detector {
+        s.push_str(&format!(
+            "\nChessboard detector vs `corners_px`: {} of {} boards found, {:.4} px mean, {:.4} px RMS, {:.4} px max.\n",
+            d.boards_detected, d.boards_labelled, d.mean_px, d.rms_px, d.max_px
         ));
     }
     for (name, p) in &r.lidar_to_camera {
