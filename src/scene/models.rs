@@ -210,14 +210,12 @@ pub fn chessboard_target(c: &ChessboardTarget) -> Scene {
 /// A deterministic asphalt-like texture (value noise), tiled every 2 m on the ground.
 fn asphalt_texture() -> Texture {
     const N: u32 = 128;
+    // A SplitMix64 stream.
     let mut state = 0x9E37_79B9_7F4A_7C15u64;
     let mut next = move || {
-        // SplitMix64.
+        let v = crate::seeds::mix64(state);
         state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = state;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
+        v
     };
     let mut rgba8 = Vec::with_capacity((N * N * 4) as usize);
     for _ in 0..N * N {

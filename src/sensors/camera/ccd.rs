@@ -173,13 +173,7 @@ pub struct CameraImage {
     pub pixels: Vec<u8>,
 }
 
-/// SplitMix64 finaliser: a well-mixed 64-bit hash step.
-pub fn mix64(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
+pub use crate::seeds::mix64;
 
 /// Hash of a sequence of words (order-sensitive).
 pub fn hash_words(words: &[u64]) -> u64 {

@@ -178,13 +178,8 @@ pub fn rays_per_scan(model: &LidarModel) -> usize {
         * model.sub_rays_vertical as usize
 }
 
-/// SplitMix64's output function (Steele, Lea & Flood 2014): a bijective 64-bit mix.
-pub fn splitmix64(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
+/// SplitMix64's finaliser (the crate's one mixing function, [`crate::seeds::mix64`]).
+pub use crate::seeds::mix64 as splitmix64;
 
 /// The seed of beam `(layer, beam)`'s generator: `splitmix64(splitmix64(seed) ^ (layer << 32 | beam))`.
 pub fn beam_seed(seed: u64, layer: u8, beam: u32) -> u64 {
