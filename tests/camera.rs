@@ -2,25 +2,13 @@
 //! rasteriser, shadows and textures, occlusion-aware corner labels, file outputs, determinism, and the
 //! no-adapter error. Without an adapter they fail with the install hint, unless `RIGCAL_SKIP_GPU_TESTS=1`.
 
-use std::sync::OnceLock;
-
+mod common;
+use common::renderer;
 use glam::DVec3;
 use rigcal::geometry::RigidTransform;
 use rigcal::scenario::{CameraModel, Lighting};
 use rigcal::scene::{Material, Primitive, Scene, SceneObject};
 use rigcal::sensors::camera::{self, testscene, Renderer};
-
-fn renderer() -> Option<&'static Renderer> {
-    static R: OnceLock<Result<Renderer, String>> = OnceLock::new();
-    match R.get_or_init(|| Renderer::new().map_err(|e| e.to_string())) {
-        Ok(r) => Some(r),
-        Err(e) if std::env::var_os("RIGCAL_SKIP_GPU_TESTS").is_some() => {
-            eprintln!("skipping (RIGCAL_SKIP_GPU_TESTS): {e}");
-            None
-        }
-        Err(e) => panic!("{e}"),
-    }
-}
 
 /// The paper camera's field of view on a `w × h` sensor.
 fn small_camera(w: u32, h: u32, samples: u32) -> CameraModel {

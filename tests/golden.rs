@@ -7,14 +7,15 @@
 //! * Regenerate every golden: `RIGCAL_UPDATE_GOLDEN=1 cargo test --test golden`.
 //! * Without a Vulkan adapter the tests fail with the install hint, unless `RIGCAL_SKIP_GPU_TESTS=1`.
 
+mod common;
+use common::renderer;
 use std::path::{Path, PathBuf};
-use std::sync::OnceLock;
 
 use glam::DVec3;
 use rigcal::geometry::RigidTransform;
 use rigcal::scenario::{CameraModel, Lighting};
 use rigcal::scene::Scene;
-use rigcal::sensors::camera::{self, testscene, CameraImage, Renderer};
+use rigcal::sensors::camera::{self, testscene, CameraImage};
 
 /// Camera pose of the `paper` preset.
 fn paper_camera_pose() -> RigidTransform {
@@ -57,18 +58,6 @@ fn board_scene(slant_deg: f64, distance_m: f64) -> Scene {
         4,
     );
     scene
-}
-
-fn renderer() -> Option<&'static Renderer> {
-    static R: OnceLock<Result<Renderer, String>> = OnceLock::new();
-    match R.get_or_init(|| Renderer::new().map_err(|e| e.to_string())) {
-        Ok(r) => Some(r),
-        Err(e) if std::env::var_os("RIGCAL_SKIP_GPU_TESTS").is_some() => {
-            eprintln!("skipping (RIGCAL_SKIP_GPU_TESTS): {e}");
-            None
-        }
-        Err(e) => panic!("{e}"),
-    }
 }
 
 fn golden_dir() -> PathBuf {
