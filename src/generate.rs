@@ -144,9 +144,12 @@ fn prepare_output(out: &Path, overwrite: bool) -> Result<Prepared, GenerateError
         let has_dataset =
             out.join(dataset::MANIFEST_FILE).exists() || out.join(dataset::FRAMES_DIR).exists();
         if has_dataset && !overwrite {
-            return Err(err(
-                "already holds a dataset (pass --overwrite to replace it)".into(),
-            ));
+            let what = if out.join(dataset::MANIFEST_FILE).exists() {
+                "already holds a dataset"
+            } else {
+                "holds an incomplete dataset (no manifest.json: an interrupted run?)"
+            };
+            return Err(err(format!("{what}; pass --overwrite to replace it")));
         }
         if has_dataset {
             let frames = out.join(dataset::FRAMES_DIR);
