@@ -503,37 +503,47 @@ fn v_apex_found_at_every_placement_with_the_true_tilt() {
             let nominal = input.sensors.iter().find(|s| s.name == lidar).unwrap();
             let [r, p, _] = spec.rotation_deg.map(f64::to_radians);
             let levelled = rigcal::solve::lidar_tilt::levelled_from_lidar(r, p);
-            let v = rigcal::solve::preprocess::find_v(
-                &f.scans[lidar],
-                nominal.lidar.as_ref().unwrap(),
-                &nominal.vehicle_from_sensor(),
-                &levelled,
-                t.approx_position_m,
-                &sc.targets.v_corner,
-                3,
-            );
-            let truth = sc.frames[f.index]
-                .targets
-                .iter()
-                .find(|x| x.id == t.id)
-                .unwrap()
-                .position_m;
-            let yaw = spec.rotation_deg[2].to_radians();
-            let rel = DVec3::new(
-                truth[0] - spec.translation_m[0],
-                truth[1] - spec.translation_m[1],
-                0.0,
-            );
-            let expect = rigcal::geometry::rot_z(-yaw) * rel;
-            let v = v.unwrap_or_else(|e| panic!("frame {} {lidar}: {e}", f.index));
-            let err = ((v.apex_levelled[0] - expect.x).powi(2)
-                + (v.apex_levelled[1] - expect.y).powi(2))
-            .sqrt();
-            println!(
-                "frame {} {lidar}: apex error {err:.5} m, opening {:.3}°",
-                f.index, v.opening_deg
-            );
-            assert!(err < 0.005, "frame {} {lidar}: apex error {err}", f.index);
+            for fit in [
+                rigcal::solve::preprocess::VFit::TwoLines,
+                rigcal::solve::preprocess::VFit::Template,
+            ] {
+                let v = rigcal::solve::preprocess::find_v(
+                    &f.scans[lidar],
+                    nominal.lidar.as_ref().unwrap(),
+                    &nominal.vehicle_from_sensor(),
+                    &levelled,
+                    t.approx_position_m,
+                    &sc.targets.v_corner,
+                    3,
+                    fit,
+                );
+                let truth = sc.frames[f.index]
+                    .targets
+                    .iter()
+                    .find(|x| x.id == t.id)
+                    .unwrap()
+                    .position_m;
+                let yaw = spec.rotation_deg[2].to_radians();
+                let rel = DVec3::new(
+                    truth[0] - spec.translation_m[0],
+                    truth[1] - spec.translation_m[1],
+                    0.0,
+                );
+                let expect = rigcal::geometry::rot_z(-yaw) * rel;
+                let v = v.unwrap_or_else(|e| panic!("frame {} {lidar}: {e}", f.index));
+                let err = ((v.apex_levelled[0] - expect.x).powi(2)
+                    + (v.apex_levelled[1] - expect.y).powi(2))
+                .sqrt();
+                println!(
+                    "frame {} {lidar} {fit:?}: apex error {err:.5} m, opening {:.3}°",
+                    f.index, v.opening_deg
+                );
+                assert!(
+                    err < 0.005,
+                    "frame {} {lidar} {fit:?}: apex error {err}",
+                    f.index
+                );
+            }
         }
     }
 }

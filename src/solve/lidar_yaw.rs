@@ -8,6 +8,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::v_template::VTemplateFit;
+
 /// Eq. 16 in degrees: the bearing of the apex in the levelled frame.
 pub fn eq16_bearing_deg(x_c: f64, y_c: f64) -> f64 {
     y_c.atan2(x_c).to_degrees()
@@ -22,6 +24,10 @@ pub struct YawPlacement {
     pub apex_levelled_m: [f64; 2],
     /// ψ of eq. 16, degrees (the paper's sign).
     pub psi_deg: f64,
+    /// ψ of the two face lines' intersection (equals `psi_deg` unless the template was fitted), degrees.
+    pub two_line_psi_deg: f64,
+    /// The V template fit (exact method).
+    pub template: Option<VTemplateFit>,
     pub face_rms_m: [f64; 2],
     pub opening_deg: f64,
 }

@@ -21,6 +21,7 @@ pub mod lines;
 pub mod lm;
 pub mod preprocess;
 pub mod recorded;
+pub mod v_template;
 
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
@@ -599,6 +600,7 @@ fn solve_yaw(
     sensor: &NominalSensor,
     roll: f64,
     pitch: f64,
+    method: Method,
     warnings: &mut Vec<Warning>,
 ) -> Result<Option<YawReport>, SolveError> {
     let model = sensor
@@ -610,6 +612,11 @@ fn solve_yaw(
         })?;
     let vehicle_from_lidar = above_ground(sensor, input.ground_height_m);
     let levelled = lidar_tilt::levelled_from_lidar(roll, pitch);
+    // Exact: the V template of known geometry; paper: the two regression lines' intersection.
+    let fit = match method {
+        Method::Paper => preprocess::VFit::TwoLines,
+        Method::Exact => preprocess::VFit::Template,
+    };
     let mut rows = Vec::new();
     for frame in &input.frames {
         let Some(scan) = frame.scans.get(&sensor.name) else {
@@ -629,12 +636,18 @@ fn solve_yaw(
                 t.approx_position_m,
                 &input.targets.v_corner,
                 seed,
+                fit,
             ) {
                 Ok(v) => rows.push(YawPlacement {
                     frame: frame.index,
                     target_id: t.id,
                     apex_levelled_m: v.apex_levelled,
                     psi_deg: lidar_yaw::eq16_bearing_deg(v.apex_levelled[0], v.apex_levelled[1]),
+                    two_line_psi_deg: lidar_yaw::eq16_bearing_deg(
+                        v.two_line_apex_levelled[0],
+                        v.two_line_apex_levelled[1],
+                    ),
+                    template: v.template,
                     face_rms_m: v.face_rms_m,
                     opening_deg: v.opening_deg,
                 }),
@@ -726,6 +739,7 @@ fn solve_camera(
                     t.approx_position_m,
                     &input.targets.v_corner,
                     seed,
+                    preprocess::VFit::TwoLines,
                 ) {
                     Ok(v) => {
                         // Eq. 19/21: levelled → vehicle is Rz(yaw) plus the known translation.
@@ -952,7 +966,7 @@ pub fn solve(input: &SolveInput, method: Method) -> Result<Calibration, SolveErr
             pitch = t.pitch_deg.to_radians();
             lidar_tilt.push(t);
         }
-        if let Some(y) = solve_yaw(input, s, roll, pitch, &mut warnings)? {
+        if let Some(y) = solve_yaw(input, s, roll, pitch, method, &mut warnings)? {
             yaw = y.yaw_deg.to_radians();
             lidar_yaw.push(y);
         }

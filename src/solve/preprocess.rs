@@ -13,6 +13,7 @@ use serde::{Deserialize, Serialize};
 
 use super::input::{LidarScan, ScanPoint};
 use super::lines::{closest_on_line_to_ray, fit_line2, fit_line3, intersect, ransac_line2, Ransac};
+use super::v_template::{fit_v_template, heading_from_lines, VTemplateFit};
 use crate::geometry::{beam_direction, rot_z, RigidTransform};
 use crate::scenario::{LidarModel, TriangleTarget, VCornerTarget};
 
@@ -96,16 +97,24 @@ pub struct TriangleObservation {
 /// Target 2 in one scan, in the levelled frame (eq. 16's p_c*).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct VObservation {
+    /// The apex used: the template's with [`VFit::Template`], else the two lines' intersection.
     pub apex_levelled: [f64; 2],
+    /// The two face lines' intersection (the paper's p_c*).
+    pub two_line_apex_levelled: [f64; 2],
+    pub template: Option<VTemplateFit>,
     pub face_rms_m: [f64; 2],
     pub face_points: [usize; 2],
     pub opening_deg: f64,
 }
 
-fn inlier_band(model: &LidarModel) -> f64 {
+/// Range-noise σ, noise and quantisation combined.
+fn range_sigma(model: &LidarModel) -> f64 {
     let q = model.range_quantization_m;
-    let sigma = (model.range_noise_sigma_m.powi(2) + q * q / 12.0).sqrt();
-    INLIER_SIGMAS * sigma + INLIER_FLOOR_M
+    (model.range_noise_sigma_m.powi(2) + q * q / 12.0).sqrt()
+}
+
+fn inlier_band(model: &LidarModel) -> f64 {
+    INLIER_SIGMAS * range_sigma(model) + INLIER_FLOOR_M
 }
 
 fn to_vec(p: &ScanPoint) -> DVec3 {
@@ -369,8 +378,19 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
+/// How target 2's apex is found.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum VFit {
+    /// The two face lines' intersection (the paper's eq. 16 input).
+    TwoLines,
+    /// The rigid template of known opening and face width, started from the two lines (see `v_template`).
+    Template,
+}
+
 /// Target 2 from one scan: both faces' lines in the levelled frame `levelled_from_lidar` (eq. 8 with the
-/// step-1 roll and pitch) and their intersection, the apex p_c* of eq. 16.
+/// step-1 roll and pitch) and their intersection, the apex p_c* of eq. 16; with [`VFit::Template`] the apex
+/// of the V template fitted to every layer's returns, started from there.
+#[allow(clippy::too_many_arguments)]
 pub fn find_v(
     scan: &LidarScan,
     model: &LidarModel,
@@ -379,6 +399,7 @@ pub fn find_v(
     approx_xy: [f64; 2],
     dims: &VCornerTarget,
     seed: u64,
+    fit: VFit,
 ) -> Result<VObservation, NotFound> {
     let radius = dims.face_width_m + SEARCH_MARGIN_M;
     // Heights from the levelled frame (step 1 done): ground returns beyond ~10 m would otherwise pass as faces.
@@ -472,8 +493,22 @@ pub fn find_v(
         return Err(NotFound::FacesNotAtOpening { angle_deg });
     }
     let apex = intersect(&first, &second).ok_or(NotFound::NoTwoFaces)?;
+    let template = match fit {
+        VFit::TwoLines => None,
+        VFit::Template => {
+            let heading = heading_from_lines(&first, &second, apex).ok_or(NotFound::NoTwoFaces)?;
+            Some(
+                fit_v_template(&xy, dims, apex, heading, band, range_sigma(model))
+                    .ok_or(NotFound::NoTwoFaces)?,
+            )
+        }
+    };
     Ok(VObservation {
-        apex_levelled: apex.to_array(),
+        apex_levelled: template
+            .as_ref()
+            .map_or(apex.to_array(), |t| t.apex_levelled),
+        two_line_apex_levelled: apex.to_array(),
+        template,
         face_rms_m: [first.rms, second.rms],
         face_points: [first.count, second.count],
         opening_deg: angle_deg,
