@@ -265,6 +265,8 @@ fn intrinsics_with(model: &SensorRecord, fx: Option<f64>, fy: Option<f64>) -> Op
 struct FrameData {
     dir: PathBuf,
     labels: FrameLabels,
+    /// Each lidar's scan, read once (a lidar without a readable scan in this frame is absent).
+    scans: BTreeMap<String, Vec<pcd::PcdPoint>>,
 }
 
 /// Verifies `calibration` against the ground truth of `dataset_dir`, writing pictures into `out_dir`.
@@ -300,7 +302,18 @@ pub fn verify(
         .into_iter()
         .map(|(_, dir)| {
             let labels = dataset::read_json(&dir.join(dataset::LABELS_FILE))?;
-            Ok(FrameData { dir, labels })
+            let scans = truth
+                .sensors
+                .iter()
+                .filter(|s| s.kind == SensorKind::Lidar)
+                .filter_map(|s| {
+                    Some((
+                        s.name.clone(),
+                        pcd::read(&dir.join(format!("{}.pcd", s.name))).ok()?,
+                    ))
+                })
+                .collect();
+            Ok(FrameData { dir, labels, scans })
         })
         .collect::<Result<_, DatasetError>>()?;
 
@@ -422,7 +435,7 @@ pub fn verify(
             );
             let mut errs = Vec::new();
             for f in &frames {
-                let Ok(points) = pcd::read(&f.dir.join(format!("{}.pcd", lidar_truth.name))) else {
+                let Some(points) = f.scans.get(&lidar_truth.name) else {
                     continue;
                 };
                 for p in points.iter().filter(|p| p.target != 0) {
@@ -544,10 +557,10 @@ mod pictures {
                         draw::line(&mut img, to_px(a), to_px(b), [0, 160, 0]);
                     }
                 }
-                let Ok(points) = pcd::read(&f.dir.join(format!("{}.pcd", nominal.name))) else {
+                let Some(points) = f.scans.get(&nominal.name) else {
                     continue;
                 };
-                for p in &points {
+                for p in points {
                     let q = DVec3::new(p.x, p.y, p.z);
                     let (bx, by) = to_px(before.transform_point(q));
                     draw::disc(&mut img, bx, by, 1.2, [220, 40, 40]);
@@ -601,10 +614,10 @@ mod pictures {
                     continue;
                 };
                 let vehicle_from_lidar = est.vehicle_from_sensor();
-                let Ok(points) = pcd::read(&f.dir.join(format!("{}.pcd", lidar.name))) else {
+                let Some(points) = f.scans.get(&lidar.name) else {
                     continue;
                 };
-                for p in &points {
+                for p in points {
                     let q = vehicle_from_lidar.transform_point(DVec3::new(p.x, p.y, p.z));
                     if let Some([u, v]) = k_est.project_vehicle(&pose, q) {
                         draw::disc(&mut img, u, v, 1.5, draw::ramp((p.range_m - 3.0) / 20.0));
