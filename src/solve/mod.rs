@@ -116,6 +116,31 @@ pub struct SensorCalibration {
     pub fx_px: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub fy_px: Option<f64>,
+    /// Camera principal point `[cx, cy]`, pixels (when the method estimates it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub principal_point_px: Option<[f64; 2]>,
+    /// Camera Brown–Conrady `[k1, k2, p1, p2, k3]` (when the method estimates it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub distortion: Option<[f64; 5]>,
+    /// 1σ of every estimated parameter (when the method estimates it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub uncertainty: Option<SensorUncertainty>,
+}
+
+/// 1σ of a sensor's estimated parameters, in the units of the estimate (metres, degrees, pixels). A parameter the
+/// method held fixed is `None` (or 0 inside an array).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct SensorUncertainty {
+    pub translation_m: [f64; 3],
+    pub rotation_deg: [f64; 3],
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fx_px: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fy_px: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub principal_point_px: Option<[f64; 2]>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub distortion: Option<[f64; 5]>,
 }
 
 /// One target-1 placement in step 1 (Tables 1–2).
@@ -979,6 +1004,9 @@ pub fn solve(input: &SolveInput, method: Method) -> Result<Calibration, SolveErr
             focal_mm: None,
             fx_px: None,
             fy_px: None,
+            principal_point_px: None,
+            distortion: None,
+            uncertainty: None,
         });
         calibrated_lidars.push((s.clone(), rpy));
     }
@@ -1009,6 +1037,9 @@ pub fn solve(input: &SolveInput, method: Method) -> Result<Calibration, SolveErr
             fy_px: focal
                 .zip(model)
                 .map(|(f, m)| f * 1000.0 / m.pixel_pitch_um[1]),
+            principal_point_px: None,
+            distortion: None,
+            uncertainty: None,
         });
         if camera.is_none() {
             camera = report;

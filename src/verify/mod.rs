@@ -2,7 +2,8 @@
 //! failing once (like rerun's `rrd verify`), and draws the paper's pictures (fig. 21–23).
 //!
 //! Reads `calibration.json` through [`CalibrationFile`] — only `sensors[].{name, translation_m, rotation_deg,
-//! fx_px, fy_px}` — so a calibration made by any tool in that shape can be verified.
+//! fx_px, fy_px, principal_point_px, distortion}` (the last four optional: what is absent is taken from the
+//! camera model) — so a calibration made by any tool in that shape can be verified.
 
 pub mod draw;
 
@@ -80,6 +81,10 @@ pub struct CalibratedSensor {
     pub fx_px: Option<f64>,
     #[serde(default)]
     pub fy_px: Option<f64>,
+    #[serde(default)]
+    pub principal_point_px: Option<[f64; 2]>,
+    #[serde(default)]
+    pub distortion: Option<[f64; 5]>,
 }
 
 impl CalibratedSensor {
@@ -252,12 +257,20 @@ fn wrap_deg(a: f64) -> f64 {
     (a + 180.0).rem_euclid(360.0) - 180.0
 }
 
-fn intrinsics_with(model: &SensorRecord, fx: Option<f64>, fy: Option<f64>) -> Option<Intrinsics> {
+/// The camera model's intrinsics with whatever the calibration estimated in their place.
+fn intrinsics_with(model: &SensorRecord, est: &CalibratedSensor) -> Option<Intrinsics> {
     let cam = model.camera.as_ref()?;
     let mut k = Intrinsics::from_model(cam);
-    if let (Some(fx), Some(fy)) = (fx, fy) {
+    if let (Some(fx), Some(fy)) = (est.fx_px, est.fy_px) {
         k.fx = fx;
         k.fy = fy;
+    }
+    if let Some([cx, cy]) = est.principal_point_px {
+        k.cx = cx;
+        k.cy = cy;
+    }
+    if let Some(d) = est.distortion {
+        k.distortion = d;
     }
     Some(k)
 }
@@ -385,8 +398,8 @@ pub fn verify(
             continue;
         };
         let (Some(k_true), Some(k_est)) = (
-            intrinsics_with(cam_truth, None, None),
-            intrinsics_with(cam_truth, est.fx_px, est.fy_px),
+            cam_truth.camera.as_ref().map(Intrinsics::from_model),
+            intrinsics_with(cam_truth, est),
         ) else {
             continue;
         };
