@@ -251,7 +251,30 @@ pub struct Calibration {
     pub lidar_tilt: Vec<TiltReport>,
     pub lidar_yaw: Vec<YawReport>,
     pub camera: Option<CameraReport>,
+    /// The joint refinement (`--method joint`): its residuals by kind of evidence.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub joint: Option<JointReport>,
     pub warnings: Vec<Warning>,
+}
+
+/// The joint refinement's summary.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct JointReport {
+    pub lm: Option<LmSummary>,
+    /// Residuals after the refinement, one row per kind of evidence (e.g. "chessboard corners", px).
+    pub residuals: Vec<ResidualGroup>,
+}
+
+/// RMS of one kind of residual.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ResidualGroup {
+    /// What the residuals measure, e.g. `"chessboard corners"`, `"lidar_left target faces"`.
+    pub group: String,
+    pub count: usize,
+    pub rms: f64,
+    pub max_abs: f64,
+    /// `"px"` or `"m"`.
+    pub unit: String,
 }
 
 impl Calibration {
@@ -1051,6 +1074,7 @@ pub fn solve(input: &SolveInput, method: Method) -> Result<Calibration, SolveErr
         lidar_tilt,
         lidar_yaw,
         camera,
+        joint: None,
         warnings,
     })
 }
