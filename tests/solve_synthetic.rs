@@ -547,3 +547,59 @@ fn v_apex_found_at_every_placement_with_the_true_tilt() {
         }
     }
 }
+
+/// A chord cut short — the first returns of one layer missing, as when a run is split by dropped edge returns —
+/// is rejected as an outlier, and roll/pitch stay where the other chords put them.
+#[test]
+fn a_shortened_chord_is_rejected_and_does_not_tilt_the_solution() {
+    let sc = paper();
+    let all: Vec<usize> = (0..sc.frames.len()).collect();
+    let clean = solve::solve(&build_input(&sc, &all), Method::Exact).unwrap();
+    let mut input = build_input(&sc, &all);
+    let sensor = "lidar_left";
+    let spec = sc.sensors.iter().find(|s| s.name == sensor).unwrap();
+    let vehicle_from_lidar = spec.vehicle_from_sensor();
+    let target = &sc.frames[0].targets[0];
+    assert_eq!(target.aimed_at.as_deref(), Some(sensor));
+    let centre = DVec3::new(target.position_m[0], target.position_m[1], 0.0);
+    let layer = 2;
+    let scan = input.frames[0].scans.get_mut(sensor).unwrap();
+    let mut on_target: Vec<usize> = (0..scan.points.len())
+        .filter(|&i| {
+            let p = &scan.points[i];
+            let v = vehicle_from_lidar.transform_point(DVec3::from_array(p.xyz));
+            p.layer == layer && v.z > 0.05 && (v - centre).truncate().length() < 1.2
+        })
+        .collect();
+    on_target.sort_by(|&a, &b| {
+        scan.points[a]
+            .azimuth_deg
+            .total_cmp(&scan.points[b].azimuth_deg)
+    });
+    assert!(on_target.len() > 12, "{} returns", on_target.len());
+    let cut: Vec<usize> = on_target[..6].to_vec();
+    let mut k = 0;
+    scan.points.retain(|_| {
+        let keep = !cut.contains(&k);
+        k += 1;
+        keep
+    });
+    let cal = solve::solve(&input, Method::Exact).unwrap();
+    let tilt = cal.lidar_tilt.iter().find(|t| t.sensor == sensor).unwrap();
+    let placement = tilt.placements.iter().find(|p| p.frame == 0).unwrap();
+    assert_eq!(placement.rejected_layers, vec![layer], "{placement:?}");
+    let (e, e0) = (errors(&sc, &cal, sensor), errors(&sc, &clean, sensor));
+    for k in 0..2 {
+        assert!((e[k] - e0[k]).abs() < 0.01, "{e:?} vs clean {e0:?}");
+    }
+    // And on the clean scans nothing is rejected.
+    let clean_tilt = clean
+        .lidar_tilt
+        .iter()
+        .find(|t| t.sensor == sensor)
+        .unwrap();
+    assert!(clean_tilt
+        .placements
+        .iter()
+        .all(|p| p.rejected_layers.is_empty()));
+}

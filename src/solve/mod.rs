@@ -159,7 +159,19 @@ pub struct TiltPlacement {
     pub levelled_pose: Option<[f64; 3]>,
     /// This placement's residuals in the joint solve (paper: f1–f3 of Table 1; exact: RMS of its rows), metres.
     pub residuals_m: Vec<f64>,
+    /// Exact: layers whose chord ends disagreed with the others beyond [`CHORD_OUTLIER_SIGMAS`] and were left
+    /// out of the final solve (a shortened or widened chord: dropped edge returns, a mixed echo).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub rejected_layers: Vec<u32>,
 }
+
+/// A chord whose ends' along-base residual exceeds this many robust σ (1.4826·MAD over all chords of the lidar)
+/// is an outlier.
+pub const CHORD_OUTLIER_SIGMAS: f64 = 3.5;
+/// Floor of that σ: chord ends are quantised by the azimuth step, so agreement better than 1 cm is luck.
+pub const CHORD_OUTLIER_FLOOR_M: f64 = 0.01;
+/// Rounds of reject-and-refit.
+pub const CHORD_OUTLIER_ROUNDS: usize = 3;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PaperPlacement {
@@ -170,6 +182,15 @@ pub struct PaperPlacement {
     pub z_star_a_m: f64,
     /// The paper's Table 2 row: (p_a, p_b) of this placement solved alone.
     pub pair: Option<PairSolve>,
+}
+
+/// How each method finds target 2's apex (steps 2 and 3): exact fits the V template of known geometry, the
+/// paper intersects the two regression lines.
+fn v_fit(method: Method) -> preprocess::VFit {
+    match method {
+        Method::Paper => preprocess::VFit::TwoLines,
+        Method::Exact => preprocess::VFit::Template,
+    }
 }
 
 /// Step 1 for one lidar.
@@ -546,6 +567,7 @@ fn tilt_paper(
             }),
             levelled_pose: None,
             residuals_m: Vec::new(),
+            rejected_layers: Vec::new(),
         });
     }
     if points.is_empty() {
@@ -578,33 +600,77 @@ fn tilt_exact(
     pitch0: f64,
     ground: Vec<DVec3>,
 ) -> Option<TiltReport> {
-    let placements: Vec<Vec<ExactChord>> = found
+    // keep[i][k]: chord k of placement i takes part.
+    let mut keep: Vec<Vec<bool>> = found
         .iter()
-        .map(|f| {
-            f.obs
-                .chords
-                .iter()
-                .map(|c| ExactChord {
-                    edge_a: v3(c.edge_a),
-                    edge_b: v3(c.edge_b),
-                    interior: c.interior.iter().map(|p| v3(*p)).collect(),
-                })
-                .collect()
-        })
+        .map(|f| vec![true; f.obs.chords.len()])
         .collect();
-    let model = ExactTiltModel {
-        placements,
+    let build = |keep: &[Vec<bool>], ground: Vec<DVec3>| ExactTiltModel {
+        placements: found
+            .iter()
+            .zip(keep)
+            .map(|(f, k)| {
+                f.obs
+                    .chords
+                    .iter()
+                    .zip(k)
+                    .filter(|(_, &k)| k)
+                    .map(|(c, _)| ExactChord {
+                        edge_a: v3(c.edge_a),
+                        edge_b: v3(c.edge_b),
+                        interior: c.interior.iter().map(|p| v3(*p)).collect(),
+                    })
+                    .collect()
+            })
+            .collect(),
         base_m: dims.base_m,
         height_m: dims.height_m,
         t_z,
         ground,
     };
+    let mut model = build(&keep, ground.clone());
+    let mut out = lm::solve(&model, model.initial(roll0, pitch0));
+    // Reject chords whose ends disagree with the rest (robust σ from the median), refit, repeat.
+    for _ in 0..CHORD_OUTLIER_ROUNDS {
+        let mut along = Vec::new(); // (placement, chord, |residual|)
+        let mut row = 0;
+        for (i, k) in keep.iter().enumerate() {
+            for (c, chord) in found[i].obs.chords.iter().enumerate() {
+                if !k[c] {
+                    continue;
+                }
+                // Rows per chord: edge_a (plane, along), edge_b (plane, along), interior planes.
+                let (ra, rb) = (out.residuals[row + 1], out.residuals[row + 3]);
+                along.push((i, c, (0.5 * (ra * ra + rb * rb)).sqrt()));
+                row += 4 + chord.interior.len();
+            }
+        }
+        let mut mags: Vec<f64> = along.iter().map(|a| a.2).collect();
+        mags.sort_by(f64::total_cmp);
+        let sigma =
+            (1.4826 * mags.get(mags.len() / 2).copied().unwrap_or(0.0)).max(CHORD_OUTLIER_FLOOR_M);
+        let mut changed = false;
+        for &(i, c, r) in &along {
+            // Every placement keeps at least one chord.
+            if r > CHORD_OUTLIER_SIGMAS * sigma && keep[i].iter().filter(|&&k| k).count() > 1 {
+                keep[i][c] = false;
+                changed = true;
+            }
+        }
+        if !changed {
+            break;
+        }
+        model = build(&keep, ground.clone());
+        // Same unknowns (every placement keeps a chord): start from the last solution.
+        let x = out.x.clone();
+        out = lm::solve(&model, x);
+    }
     let ground_points = model.ground.len();
-    let out = lm::solve(&model, model.initial(roll0, pitch0));
     let mut rows = Vec::new();
     let mut offset = 0;
     for (i, f) in found.iter().enumerate() {
-        let n: usize = f.obs.chords.iter().map(|c| 4 + c.interior.len()).sum();
+        let used = f.obs.chords.iter().zip(&keep[i]).filter(|(_, &k)| k);
+        let n: usize = used.clone().map(|(c, _)| 4 + c.interior.len()).sum();
         let part = out.residuals.rows(offset, n);
         offset += n;
         let pa = f.obs.chords.first().map_or(DVec3::X, |c| v3(c.edge_a));
@@ -612,7 +678,7 @@ fn tilt_exact(
             frame: f.frame,
             target_id: f.target_id,
             bearing_deg: pa.y.atan2(pa.x).to_degrees(),
-            layers: f.obs.chords.iter().map(|c| c.layer).collect(),
+            layers: used.map(|(c, _)| c.layer).collect(),
             paper: None,
             levelled_pose: Some([
                 out.x[2 + 3 * i],
@@ -620,6 +686,14 @@ fn tilt_exact(
                 out.x[4 + 3 * i].to_degrees(),
             ]),
             residuals_m: vec![(part.norm_squared() / n.max(1) as f64).sqrt()],
+            rejected_layers: f
+                .obs
+                .chords
+                .iter()
+                .zip(&keep[i])
+                .filter(|(_, &k)| !k)
+                .map(|(c, _)| c.layer)
+                .collect(),
         });
     }
     Some(TiltReport {
@@ -660,11 +734,7 @@ fn solve_yaw(
         })?;
     let vehicle_from_lidar = above_ground(sensor, input.ground_height_m);
     let levelled = lidar_tilt::levelled_from_lidar(roll, pitch);
-    // Exact: the V template of known geometry; paper: the two regression lines' intersection.
-    let fit = match method {
-        Method::Paper => preprocess::VFit::TwoLines,
-        Method::Exact => preprocess::VFit::Template,
-    };
+    let fit = v_fit(method);
     let mut rows = Vec::new();
     for frame in &input.frames {
         let Some(scan) = frame.scans.get(&sensor.name) else {
@@ -787,7 +857,7 @@ fn solve_camera(
                     t.approx_position_m,
                     &input.targets.v_corner,
                     seed,
-                    preprocess::VFit::TwoLines,
+                    v_fit(method),
                 ) {
                     Ok(v) => {
                         // Eq. 19/21: levelled → vehicle is Rz(yaw) plus the known translation.

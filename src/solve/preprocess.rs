@@ -22,6 +22,9 @@ use crate::scenario::{LidarModel, TriangleTarget, VCornerTarget};
 pub const SEARCH_MARGIN_M: f64 = 1.5;
 /// Adjacent returns of one scan line whose ranges differ by more than this are different objects.
 pub const RANGE_JUMP_M: f64 = 0.35;
+/// Beams this far apart (in azimuth steps) still belong to one run: a single dropped return (a dropout, a
+/// too-weak echo) must not split a target's chord in two and shorten it.
+pub const MAX_BEAM_GAP: i64 = 2;
 /// A scan line needs this many returns on a target to count.
 pub const MIN_POINTS_PER_LAYER: usize = 4;
 /// Target 1 needs this many scan lines across it.
@@ -157,7 +160,8 @@ fn beam_index(model: &LidarModel, azimuth_deg: f64) -> i64 {
 }
 
 /// Split one scan line's returns into runs of adjacent beams without range jumps; every echo is a node, two
-/// nodes join when their beams are adjacent (or equal) and their ranges within [`RANGE_JUMP_M`].
+/// nodes join when their beams are at most [`MAX_BEAM_GAP`] steps apart (one missing return bridged) and their
+/// ranges within [`RANGE_JUMP_M`].
 fn segments(model: &LidarModel, pts: &[ScanPoint]) -> Vec<Vec<ScanPoint>> {
     let n = pts.len();
     let mut parent: Vec<usize> = (0..n).collect();
@@ -182,7 +186,7 @@ fn segments(model: &LidarModel, pts: &[ScanPoint]) -> Vec<Vec<ScanPoint>> {
     order.sort_by_key(|&i| beams[i]);
     for (oi, &i) in order.iter().enumerate() {
         for &j in &order[oi + 1..] {
-            if beams[j] - beams[i] > 1 {
+            if beams[j] - beams[i] > MAX_BEAM_GAP {
                 break;
             }
             if beams[j] != beams[i] && (pts[i].range_m - pts[j].range_m).abs() < RANGE_JUMP_M {
@@ -575,4 +579,48 @@ pub fn select_ground(
             (q.z + t_z).abs() <= tol.abs_m + p.length() * slope && depression >= min_depression
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn point(model: &LidarModel, beam: i64, range_m: f64) -> ScanPoint {
+        let azimuth_deg = model.azimuth_min_deg + beam as f64 * model.azimuth_step_deg;
+        ScanPoint {
+            xyz: [range_m, 0.0, 0.0],
+            intensity: 0.2,
+            layer: 0,
+            echo: 0,
+            azimuth_deg,
+            elevation_deg: 0.0,
+            range_m,
+        }
+    }
+
+    fn runs(model: &LidarModel, beams: &[(i64, f64)]) -> Vec<usize> {
+        let pts: Vec<ScanPoint> = beams.iter().map(|&(b, r)| point(model, b, r)).collect();
+        let mut lens: Vec<usize> = segments(model, &pts).iter().map(Vec::len).collect();
+        lens.sort_unstable();
+        lens
+    }
+
+    #[test]
+    fn one_dropped_return_does_not_split_a_run_but_two_or_a_range_jump_do() {
+        let model = LidarModel::default();
+        let line = |skip: &[i64]| -> Vec<(i64, f64)> {
+            (10..20)
+                .filter(|b| !skip.contains(b))
+                .map(|b| (b, 7.0 + 0.1 * b as f64))
+                .collect()
+        };
+        assert_eq!(runs(&model, &line(&[])), vec![10]);
+        assert_eq!(runs(&model, &line(&[14])), vec![9]);
+        assert_eq!(runs(&model, &line(&[14, 15])), vec![4, 4]);
+        let mut jump = line(&[]);
+        for p in jump.iter_mut().skip(6) {
+            p.1 += 1.0;
+        }
+        assert_eq!(runs(&model, &jump), vec![4, 6]);
+    }
 }
