@@ -55,7 +55,9 @@ enum Command {
         /// Output file [default: DATASET/calibration.json].
         #[arg(long)]
         out: Option<PathBuf>,
-        /// `paper`: the equations as printed (with ERRATA's corrections); `exact`: the true target geometry.
+        /// `paper`: the equations as printed (with ERRATA's corrections); `exact`: the true target geometry;
+        /// `joint`: exact, then every sensor's 6-DoF pose, the camera intrinsics and every placement refined
+        /// together, with 1σ of each parameter.
         #[arg(long, value_enum, default_value_t = MethodArg::Exact)]
         method: MethodArg,
     },
@@ -106,6 +108,7 @@ enum Command {
 enum MethodArg {
     Paper,
     Exact,
+    Joint,
 }
 
 impl From<MethodArg> for solve::Method {
@@ -113,6 +116,7 @@ impl From<MethodArg> for solve::Method {
         match m {
             MethodArg::Paper => solve::Method::Paper,
             MethodArg::Exact => solve::Method::Exact,
+            MethodArg::Joint => solve::Method::Joint,
         }
     }
 }

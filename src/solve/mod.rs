@@ -15,6 +15,7 @@
 pub mod camera;
 pub mod chessboard;
 pub mod input;
+pub mod joint;
 pub mod lidar_tilt;
 pub mod lidar_yaw;
 pub mod lines;
@@ -47,6 +48,9 @@ pub enum Method {
     /// The true target geometry.
     #[default]
     Exact,
+    /// The exact pipeline, then one robust least-squares problem over every sensor's 6-DoF pose, the camera
+    /// intrinsics and every placement ([`joint`]), with 1σ of every parameter.
+    Joint,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -93,6 +97,15 @@ pub enum Warning {
         step: String,
         found: usize,
         needed: usize,
+    },
+    /// The joint refinement's 1σ of a parameter is above its threshold, or the parameter dominates a near-null
+    /// direction of the information matrix: the data does not fix it.
+    Unobservable {
+        sensor: String,
+        parameter: String,
+        sigma: f64,
+        unit: String,
+        hint: String,
     },
     /// The step did not run; the sensor keeps its nominal value for what it would have solved.
     StepSkipped {
@@ -390,7 +403,9 @@ fn solve_tilt(
     let solve_once = |found: &[Found], ground: Vec<DVec3>, warnings: &mut Vec<Warning>| match method
     {
         Method::Paper => tilt_paper(sensor, found, dims, t_z, warnings),
-        Method::Exact => tilt_exact(sensor, found, dims, t_z, roll0, pitch0, ground),
+        Method::Exact | Method::Joint => {
+            tilt_exact(sensor, found, dims, t_z, roll0, pitch0, ground)
+        }
     };
     let first_report = solve_once(&first, Vec::new(), &mut Vec::new());
     let found = match &first_report {
@@ -433,7 +448,7 @@ fn solve_tilt(
     let bearings: Vec<f64> = report.placements.iter().map(|p| p.bearing_deg).collect();
     let spread = bearings.iter().copied().fold(f64::MIN, f64::max)
         - bearings.iter().copied().fold(f64::MAX, f64::min);
-    if method == Method::Exact {
+    if method != Method::Paper {
         // The model stands the triangles on the ground plane z = 0; the ground returns around the rig must lie on
         // the same plane. Selected with the target-only tilt, then again, tighter, with the joint one — only
         // where the beam is narrow enough for its echo to mark the ground under its centre ray (pencil beams;
@@ -663,7 +678,7 @@ fn solve_yaw(
     // Exact: the V template of known geometry; paper: the two regression lines' intersection.
     let fit = match method {
         Method::Paper => preprocess::VFit::TwoLines,
-        Method::Exact => preprocess::VFit::Template,
+        Method::Exact | Method::Joint => preprocess::VFit::Template,
     };
     let mut rows = Vec::new();
     for frame in &input.frames {
@@ -906,7 +921,7 @@ fn solve_camera(
                 / views.len() as f64;
             (rpy, f, out.summary, None)
         }
-        Method::Exact => {
+        Method::Exact | Method::Joint => {
             let jm = JointModel {
                 intr,
                 board: board.clone(),
@@ -1000,8 +1015,26 @@ fn combinations3(n: usize) -> Vec<Vec<usize>> {
     out
 }
 
-/// Run steps 1–4 on `input`.
+/// Run steps 1–4 on `input` (and, for [`Method::Joint`], the joint refinement with default options).
 pub fn solve(input: &SolveInput, method: Method) -> Result<Calibration, SolveError> {
+    match method {
+        Method::Joint => solve_joint(input, &joint::JointOptions::default()),
+        m => solve_steps(input, m),
+    }
+}
+
+/// The exact pipeline, then [`joint::refine`] with `opts`.
+pub fn solve_joint(
+    input: &SolveInput,
+    opts: &joint::JointOptions,
+) -> Result<Calibration, SolveError> {
+    let mut cal = solve_steps(input, Method::Exact)?;
+    joint::refine(input, &mut cal, opts);
+    cal.method = Method::Joint;
+    Ok(cal)
+}
+
+fn solve_steps(input: &SolveInput, method: Method) -> Result<Calibration, SolveError> {
     let mut warnings = Vec::new();
     let mut lidar_tilt = Vec::new();
     let mut lidar_yaw = Vec::new();

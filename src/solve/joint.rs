@@ -1,0 +1,1455 @@
+//! `--method joint`: one nonlinear least-squares problem over the whole rig, started from the exact pipeline.
+//!
+//! Unknowns: every lidar's and the camera's 6-DoF `vehicle_from_sensor` (`[tx, ty, tz, roll, pitch, yaw]`), the
+//! camera intrinsics `fx, fy, cx, cy` (+ Brown–Conrady `k1 k2 p1 p2 k3` when switched on), and each target
+//! placement's pose on the ground `[x, y, yaw]` (a board-carrying V also has the board's own yaw). The facts that
+//! tie it together: every target stands on the ground plane `z = ground_height_m`; the chessboard's centre is
+//! directly above its V's apex at `targets.chessboard.centre_height_m` (scene::build), which ties the camera to
+//! the lidars.
+//!
+//! Evidence, each residual divided by its group's noise σ (metres for lidar, pixels for corners):
+//! * every detected chessboard corner of every frame, reprojected (px);
+//! * lidar returns on the target faces, point-to-plane against the true geometry (the triangle's plane, each V
+//!   face's plane: together the V's faces fix its apex edge), all layers and echoes, associated by position
+//!   with the exact pipeline's result (inside the face, away from its edges);
+//! * target 1's chord ends (the preprocessing's sub-step edges) against the triangle's slanted edges;
+//! * ground returns the preprocessing selects (pencil beams only) against `z = ground`.
+//!
+//! Gauge and priors (the data cannot fix the rig's translation in the vehicle frame nor the vehicle's heading):
+//! nominal translations, σ [`TRANSLATION_PRIOR_SIGMA_M`] per axis (the paper measures them); the apex of every
+//! straight-ahead V aimed at a lidar lies on the line through that lidar parallel to the vehicle x axis
+//! (fig. 14), σ [`APEX_LINE_PRIOR_SIGMA_M`]; the principal point at the nominal model's value, σ
+//! [`PRINCIPAL_POINT_PRIOR_SIGMA_PX`] (sensor centring); distortion (when estimated) at nominal, σ
+//! [`DISTORTION_PRIOR_SIGMA`]. Nothing is taken from ground truth.
+//!
+//! Robust loss: Huber by iteratively reweighted least squares — [`IRLS_ROUNDS`] rounds; before each round
+//! every evidence group's σ is re-estimated as 1.4826·median|r| (floored, [`SIGMA_FLOORS`]) and a row with
+//! `|r| > 1.345·σ` gets the weight `1.345·σ/|r|`.
+//!
+//! Solver: Levenberg–Marquardt on the normal equations built from sparse rows (each row touches at most 19 of
+//! ~80–100 unknowns), a dense Cholesky of the small `n × n` system ([`LinearSolver::Sparse`]); the dense
+//! alternative feeds the full Jacobian to the `levenberg-marquardt` crate ([`LinearSolver::Dense`]).
+//! `cargo bench --bench joint -- DATASET` times both on the same problem.
+//!
+//! Uncertainty: `C = s²·(JᵀWJ)⁻¹`, `s² = SSR/(m − n)`; its diagonal gives every parameter's 1σ. A parameter
+//! whose 1σ (with `s² ≥ 1`, so noise-free data cannot hide a weak direction) is above its threshold, or a
+//! near-null direction of the normalised information matrix, gives [`Warning::Unobservable`].
+
+use std::collections::BTreeMap;
+
+use glam::{DMat3, DVec3};
+use nalgebra::{DMatrix, DVector};
+
+use super::camera::{board_right, canonical_corners, corner_offset};
+use super::lidar_tilt::{d_rot_x, d_rot_y, d_rot_z, levelled_from_lidar};
+use super::lm::{self, LmSummary, Model};
+use super::{
+    above_ground, item_seed, preprocess, Calibration, JointReport, ResidualGroup,
+    SensorUncertainty, SolveInput, Warning,
+};
+use crate::geometry::{rot_x, rot_y, rot_z, RigidTransform, BODY_FROM_OPTICAL};
+use crate::scenario::{CameraModel, LidarModel, SensorKind, TargetDimensions, TargetKind};
+
+/// 1σ of each nominal (measured) sensor translation, per axis, metres.
+pub const TRANSLATION_PRIOR_SIGMA_M: f64 = 0.01;
+/// 1σ of a straight-ahead V apex's lateral offset from its lidar's x-parallel line (a taped placement), metres.
+pub const APEX_LINE_PRIOR_SIGMA_M: f64 = 0.005;
+/// 1σ of the principal point about the nominal model's value, pixels.
+pub const PRINCIPAL_POINT_PRIOR_SIGMA_PX: f64 = 10.0;
+/// 1σ of `[k1, k2, p1, p2, k3]` about nominal when distortion is estimated.
+pub const DISTORTION_PRIOR_SIGMA: [f64; 5] = [0.5, 0.5, 0.01, 0.01, 0.5];
+/// Huber threshold in units of the group's σ.
+pub const HUBER_K: f64 = 1.345;
+/// Robust rounds (σ re-estimation + Huber weights, then a full LM solve).
+pub const IRLS_ROUNDS: usize = 4;
+/// σ floors per kind of evidence `[faces m, edges m, ground m, corners px]`: noise-free data has σ → 0.
+pub const SIGMA_FLOORS: [f64; 4] = [0.001, 0.001, 0.001, 0.005];
+/// Starting σ of the corners before the first re-estimation, pixels.
+pub const CORNER_SIGMA_START_PX: f64 = 0.1;
+/// A return belongs to a face when it is within this many range σ of its plane (and at least the minimum).
+pub const FACE_BAND_SIGMAS: f64 = 3.0;
+pub const FACE_BAND_MIN_M: f64 = 0.03;
+/// Returns this close to a face's edges (apex, outer edge, top, ground) are left out (mixed footprints).
+pub const FACE_EDGE_MARGIN_M: f64 = 0.05;
+/// At most this many ground returns per lidar (every k-th of those selected).
+pub const MAX_GROUND_POINTS: usize = 1500;
+/// LM on the normal equations: iterations and the relative cost change that ends them.
+pub const LM_MAX_ITERATIONS: usize = 200;
+pub const LM_RELATIVE_COST_TOLERANCE: f64 = 1e-13;
+/// Warning thresholds on 1σ.
+pub const WARN_ROTATION_SIGMA_DEG: f64 = 0.05;
+pub const WARN_TRANSLATION_SIGMA_M: f64 = 0.02;
+pub const WARN_FOCAL_SIGMA_REL: f64 = 5e-4;
+pub const WARN_PRINCIPAL_POINT_SIGMA_PX: f64 = 2.0;
+/// Eigenvalues of the unit-diagonal information matrix below this are near-null directions.
+pub const NEAR_SINGULAR_EIGENVALUE: f64 = 1e-9;
+
+/// How the normal equations are solved.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum LinearSolver {
+    /// Rows kept sparse, `JᵀWJ` accumulated row by row, LM on the `n × n` system.
+    #[default]
+    Sparse,
+    /// The full dense Jacobian handed to the `levenberg-marquardt` crate (QR per iteration).
+    Dense,
+}
+
+/// Options of the joint refinement.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct JointOptions {
+    /// Estimate Brown–Conrady distortion: `None` = when the nominal camera model has a nonzero one.
+    pub distortion: Option<bool>,
+    pub translation_prior_sigma_m: f64,
+    pub apex_line_prior_sigma_m: f64,
+    pub solver: LinearSolver,
+}
+
+impl Default for JointOptions {
+    fn default() -> Self {
+        Self {
+            distortion: None,
+            translation_prior_sigma_m: TRANSLATION_PRIOR_SIGMA_M,
+            apex_line_prior_sigma_m: APEX_LINE_PRIOR_SIGMA_M,
+            solver: LinearSolver::Sparse,
+        }
+    }
+}
+
+/// Kinds of evidence (index into [`SIGMA_FLOORS`] for the re-estimated ones).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Kind {
+    Faces,
+    Edges,
+    Ground,
+    Corners,
+    Prior,
+}
+
+#[derive(Debug, Clone)]
+struct Group {
+    name: String,
+    unit: &'static str,
+    kind: Kind,
+    sigma: f64,
+}
+
+/// One observation (one or two rows).
+#[derive(Debug, Clone)]
+enum Obs {
+    /// A return (lidar frame) on a vertical face through the placement's reference point with local normal.
+    Face {
+        lidar: usize,
+        placement: usize,
+        normal_local: DVec3,
+        p: DVec3,
+    },
+    /// A chord end (lidar frame) on the triangle's slanted edge on side `sign` (+1: the −x edge).
+    Edge {
+        lidar: usize,
+        placement: usize,
+        p: DVec3,
+        sign: f64,
+    },
+    Ground {
+        lidar: usize,
+        p: DVec3,
+    },
+    /// A chessboard corner at board offset `(right, up)` seen at `px`: two rows (u, v).
+    Corner {
+        placement: usize,
+        offset: (f64, f64),
+        px: [f64; 2],
+    },
+    /// `x[index] − value`, divided by `sigma`.
+    Prior {
+        index: usize,
+        value: f64,
+        sigma: f64,
+    },
+    /// `y(placement) − ty(lidar)`, divided by `sigma`.
+    ApexLine {
+        placement: usize,
+        lidar: usize,
+        sigma: f64,
+    },
+}
+
+#[derive(Debug, Clone)]
+struct Entry {
+    obs: Obs,
+    group: usize,
+}
+
+#[derive(Debug, Clone)]
+struct LidarParams {
+    name: String,
+    offset: usize,
+}
+
+#[derive(Debug, Clone)]
+struct CameraParams {
+    name: String,
+    offset: usize,
+    distortion: bool,
+    model: CameraModel,
+}
+
+#[derive(Debug, Clone)]
+struct PlacementParams {
+    frame: usize,
+    target_id: u32,
+    kind: TargetKind,
+    offset: usize,
+    board: bool,
+}
+
+/// The assembled problem: parameter layout, observations, groups and per-row robust weights.
+#[derive(Debug, Clone)]
+pub struct JointProblem {
+    lidars: Vec<LidarParams>,
+    camera: Option<CameraParams>,
+    placements: Vec<PlacementParams>,
+    entries: Vec<Entry>,
+    groups: Vec<Group>,
+    weights: Vec<f64>,
+    rows: usize,
+    n: usize,
+    ground_z: f64,
+    targets: TargetDimensions,
+    /// Starting values.
+    pub x0: DVector<f64>,
+}
+
+/// `R = Rz·Ry·Rx` and its derivatives by roll, pitch, yaw.
+fn rotation_and_derivatives(rpy: [f64; 3]) -> (DMat3, [DMat3; 3]) {
+    let (rx, ry, rz) = (rot_x(rpy[0]), rot_y(rpy[1]), rot_z(rpy[2]));
+    (
+        rz * ry * rx,
+        [
+            rz * ry * d_rot_x(rpy[0]),
+            rz * d_rot_y(rpy[1]) * rx,
+            d_rot_z(rpy[2]) * ry * rx,
+        ],
+    )
+}
+
+/// Brown–Conrady pixel of an optical-frame point with intrinsics `k = [fx, fy, cx, cy, k1, k2, p1, p2, k3]`:
+/// the pixel, `∂(u, v)/∂o` and `∂(u, v)/∂k`.
+fn project(k: &[f64; 9], o: DVec3) -> ([f64; 2], [DVec3; 2], [[f64; 9]; 2]) {
+    let [fx, fy, cx, cy, k1, k2, p1, p2, k3] = *k;
+    let iz = 1.0 / o.z;
+    let (x, y) = (o.x * iz, o.y * iz);
+    let r2 = x * x + y * y;
+    let radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
+    let d_radial = k1 + 2.0 * k2 * r2 + 3.0 * k3 * r2 * r2;
+    let xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x);
+    let yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y;
+    let dxd_dx = radial + 2.0 * x * x * d_radial + 2.0 * p1 * y + 6.0 * p2 * x;
+    let dxd_dy = 2.0 * x * y * d_radial + 2.0 * p1 * x + 2.0 * p2 * y;
+    let dyd_dx = 2.0 * x * y * d_radial + 2.0 * p1 * x + 2.0 * p2 * y;
+    let dyd_dy = radial + 2.0 * y * y * d_radial + 6.0 * p1 * y + 2.0 * p2 * x;
+    let dx_do = DVec3::new(iz, 0.0, -x * iz);
+    let dy_do = DVec3::new(0.0, iz, -y * iz);
+    let du_do = fx * (dxd_dx * dx_do + dxd_dy * dy_do);
+    let dv_do = fy * (dyd_dx * dx_do + dyd_dy * dy_do);
+    let du_dk = [
+        xd,
+        0.0,
+        1.0,
+        0.0,
+        fx * x * r2,
+        fx * x * r2 * r2,
+        fx * 2.0 * x * y,
+        fx * (r2 + 2.0 * x * x),
+        fx * x * r2 * r2 * r2,
+    ];
+    let dv_dk = [
+        0.0,
+        yd,
+        0.0,
+        1.0,
+        fy * y * r2,
+        fy * y * r2 * r2,
+        fy * (r2 + 2.0 * y * y),
+        fy * 2.0 * x * y,
+        fy * y * r2 * r2 * r2,
+    ];
+    ([fx * xd + cx, fy * yd + cy], [du_do, dv_do], [du_dk, dv_dk])
+}
+
+fn v3(x: &DVector<f64>, o: usize) -> DVec3 {
+    DVec3::new(x[o], x[o + 1], x[o + 2])
+}
+
+impl JointProblem {
+    /// Number of unknowns.
+    pub fn parameter_count(&self) -> usize {
+        self.n
+    }
+
+    /// Number of residual rows.
+    pub fn residual_count(&self) -> usize {
+        self.rows
+    }
+
+    fn entry_rows(e: &Entry) -> usize {
+        match e.obs {
+            Obs::Corner { .. } => 2,
+            _ => 1,
+        }
+    }
+
+    fn intrinsics(&self, x: &DVector<f64>) -> Option<[f64; 9]> {
+        let c = self.camera.as_ref()?;
+        let o = c.offset + 6;
+        let mut k = [x[o], x[o + 1], x[o + 2], x[o + 3], 0.0, 0.0, 0.0, 0.0, 0.0];
+        if c.distortion {
+            k[4..9].copy_from_slice(&[x[o + 4], x[o + 5], x[o + 6], x[o + 7], x[o + 8]]);
+        }
+        Some(k)
+    }
+
+    /// Raw (unscaled) rows of one observation: `f(value, gradient)`.
+    fn eval(&self, x: &DVector<f64>, obs: &Obs, f: &mut impl FnMut(f64, &[(usize, f64)])) {
+        let g = self.ground_z;
+        let lidar_q = |l: usize, p: DVec3| {
+            let o = self.lidars[l].offset;
+            let (r, dr) = rotation_and_derivatives([x[o + 3], x[o + 4], x[o + 5]]);
+            (o, r * p + v3(x, o), dr.map(|d| d * p))
+        };
+        match *obs {
+            Obs::Face {
+                lidar,
+                placement,
+                normal_local,
+                p,
+            } => {
+                let (o, q, dq) = lidar_q(lidar, p);
+                let pj = self.placements[placement].offset;
+                let psi = x[pj + 2];
+                let n = rot_z(psi) * normal_local;
+                let dn = d_rot_z(psi) * normal_local;
+                let u = q - DVec3::new(x[pj], x[pj + 1], g);
+                f(
+                    n.dot(u),
+                    &[
+                        (o, n.x),
+                        (o + 1, n.y),
+                        (o + 2, n.z),
+                        (o + 3, n.dot(dq[0])),
+                        (o + 4, n.dot(dq[1])),
+                        (o + 5, n.dot(dq[2])),
+                        (pj, -n.x),
+                        (pj + 1, -n.y),
+                        (pj + 2, dn.dot(u)),
+                    ],
+                );
+            }
+            Obs::Edge {
+                lidar,
+                placement,
+                p,
+                sign,
+            } => {
+                let (o, q, dq) = lidar_q(lidar, p);
+                let pj = self.placements[placement].offset;
+                let psi = x[pj + 2];
+                let d = rot_z(psi) * DVec3::X;
+                let dd = d_rot_z(psi) * DVec3::X;
+                let tri = &self.targets.triangle;
+                let (half, slope) = (0.5 * tri.base_m, 0.5 * tri.base_m / tri.height_m);
+                let u = q - DVec3::new(x[pj], x[pj + 1], g);
+                let a = d - DVec3::Z * (sign * slope);
+                f(
+                    u.dot(d) + sign * (half - slope * u.z),
+                    &[
+                        (o, a.x),
+                        (o + 1, a.y),
+                        (o + 2, a.z),
+                        (o + 3, a.dot(dq[0])),
+                        (o + 4, a.dot(dq[1])),
+                        (o + 5, a.dot(dq[2])),
+                        (pj, -a.x),
+                        (pj + 1, -a.y),
+                        (pj + 2, u.dot(dd)),
+                    ],
+                );
+            }
+            Obs::Ground { lidar, p } => {
+                let (o, q, dq) = lidar_q(lidar, p);
+                f(
+                    q.z - g,
+                    &[
+                        (o + 2, 1.0),
+                        (o + 3, dq[0].z),
+                        (o + 4, dq[1].z),
+                        (o + 5, dq[2].z),
+                    ],
+                );
+            }
+            Obs::Corner {
+                placement,
+                offset: (a, b),
+                px,
+            } => {
+                let (Some(cam), Some(k)) = (self.camera.as_ref(), self.intrinsics(x)) else {
+                    return;
+                };
+                let pj = self.placements[placement].offset;
+                let gamma = x[pj + 3];
+                let right = board_right(gamma);
+                let d_right = DVec3::new(-gamma.cos(), -gamma.sin(), 0.0);
+                let q = DVec3::new(
+                    x[pj],
+                    x[pj + 1],
+                    g + self.targets.chessboard.centre_height_m,
+                ) + right * a
+                    + DVec3::Z * b;
+                let co = cam.offset;
+                let tc = v3(x, co);
+                let (rc, drc) = rotation_and_derivatives([x[co + 3], x[co + 4], x[co + 5]]);
+                let bt = BODY_FROM_OPTICAL.transpose();
+                let w = q - tc;
+                let o = bt * rc.transpose() * w;
+                let (uv, duv_do, duv_dk) = project(&k, o);
+                let nk = if cam.distortion { 9 } else { 4 };
+                for axis in 0..2 {
+                    // ∂/∂q = Rc·B·∂/∂o.
+                    let dq = rc * (BODY_FROM_OPTICAL * duv_do[axis]);
+                    let mut grad = Vec::with_capacity(19);
+                    grad.extend([(co, -dq.x), (co + 1, -dq.y), (co + 2, -dq.z)]);
+                    for (m, dr) in drc.iter().enumerate() {
+                        grad.push((co + 3 + m, duv_do[axis].dot(bt * dr.transpose() * w)));
+                    }
+                    for (m, dk) in duv_dk[axis].iter().take(nk).enumerate() {
+                        grad.push((co + 6 + m, *dk));
+                    }
+                    grad.extend([(pj, dq.x), (pj + 1, dq.y), (pj + 3, dq.dot(d_right * a))]);
+                    f(uv[axis] - px[axis], &grad);
+                }
+            }
+            Obs::Prior {
+                index,
+                value,
+                sigma,
+            } => f((x[index] - value) / sigma, &[(index, 1.0 / sigma)]),
+            Obs::ApexLine {
+                placement,
+                lidar,
+                sigma,
+            } => {
+                let pj = self.placements[placement].offset;
+                let o = self.lidars[lidar].offset;
+                f(
+                    (x[pj + 1] - x[o + 1]) / sigma,
+                    &[(pj + 1, 1.0 / sigma), (o + 1, -1.0 / sigma)],
+                );
+            }
+        }
+    }
+
+    /// Every scaled row: `f(row, group, raw value, scale, gradient)` with `scale = √w/σ`.
+    fn visit(&self, x: &DVector<f64>, mut f: impl FnMut(usize, usize, f64, f64, &[(usize, f64)])) {
+        let mut row = 0;
+        for e in &self.entries {
+            let sigma = self.groups[e.group].sigma;
+            self.eval(x, &e.obs, &mut |v, grad| {
+                let scale = self.weights[row].sqrt() / sigma;
+                f(row, e.group, v, scale, grad);
+                row += 1;
+            });
+        }
+    }
+
+    /// Raw residuals (group units), row by row.
+    fn raw_residuals(&self, x: &DVector<f64>) -> Vec<(usize, f64)> {
+        let mut out = Vec::with_capacity(self.rows);
+        self.visit(x, |_, g, v, _, _| out.push((g, v)));
+        out
+    }
+
+    /// `½‖r‖²` of the scaled rows.
+    fn cost(&self, x: &DVector<f64>) -> f64 {
+        let mut c = 0.0;
+        self.visit(x, |_, _, v, s, _| c += 0.5 * (v * s).powi(2));
+        c
+    }
+
+    /// `JᵀJ`, `Jᵀr` and `½‖r‖²` of the scaled rows, accumulated sparsely.
+    fn normal_equations(&self, x: &DVector<f64>) -> (DMatrix<f64>, DVector<f64>, f64) {
+        let n = self.n;
+        let mut h = DMatrix::zeros(n, n);
+        let mut g = DVector::zeros(n);
+        let mut c = 0.0;
+        self.visit(x, |_, _, v, s, grad| {
+            let r = v * s;
+            c += 0.5 * r * r;
+            for &(i, di) in grad {
+                let di = di * s;
+                g[i] += di * r;
+                for &(k, dk) in grad {
+                    h[(i, k)] += di * dk * s;
+                }
+            }
+        });
+        (h, g, c)
+    }
+
+    /// Levenberg–Marquardt on the normal equations (see the module docs).
+    fn solve_sparse(&self, x0: DVector<f64>) -> (DVector<f64>, LmSummary) {
+        let mut x = x0;
+        let (mut h, mut g, mut c) = self.normal_equations(&x);
+        let mut lambda = 1e-4;
+        let mut evaluations = 1;
+        let mut termination = "iteration limit".to_string();
+        let mut converged = false;
+        for _ in 0..LM_MAX_ITERATIONS {
+            let mut a = h.clone();
+            for i in 0..self.n {
+                a[(i, i)] += lambda * h[(i, i)].max(1e-12);
+            }
+            let Some(chol) = a.cholesky() else {
+                lambda *= 10.0;
+                continue;
+            };
+            let dx = chol.solve(&(-&g));
+            let xn = &x + &dx;
+            let cn = self.cost(&xn);
+            evaluations += 1;
+            if cn.is_finite() && cn <= c {
+                let rel = (c - cn) / c.max(f64::MIN_POSITIVE);
+                x = xn;
+                (h, g, c) = self.normal_equations(&x);
+                evaluations += 1;
+                lambda = (lambda * 0.3).max(1e-15);
+                if rel < LM_RELATIVE_COST_TOLERANCE {
+                    termination = "relative cost change below tolerance".into();
+                    converged = true;
+                    break;
+                }
+            } else {
+                lambda *= 10.0;
+                if lambda > 1e16 {
+                    termination = "no descent step".into();
+                    converged = g.norm() < 1e-8 * (1.0 + c);
+                    break;
+                }
+            }
+        }
+        let summary = self.summary(&x, termination, converged, evaluations);
+        (x, summary)
+    }
+
+    fn summary(
+        &self,
+        x: &DVector<f64>,
+        termination: String,
+        converged: bool,
+        evaluations: usize,
+    ) -> LmSummary {
+        let cost = self.cost(x);
+        let m = self.rows;
+        LmSummary {
+            termination,
+            converged,
+            evaluations,
+            cost,
+            rms_residual: if m > 0 {
+                (2.0 * cost / m as f64).sqrt()
+            } else {
+                0.0
+            },
+            residual_count: m,
+            parameter_count: self.n,
+            condition_number: lm::condition_number(&Model::jacobian(self, x)),
+        }
+    }
+
+    /// The same problem through the `levenberg-marquardt` crate with a dense Jacobian.
+    fn solve_dense(&self, x0: DVector<f64>) -> (DVector<f64>, LmSummary) {
+        let out = lm::solve(self, x0);
+        let s = self.summary(
+            &out.x,
+            out.summary.termination.clone(),
+            out.summary.converged,
+            out.summary.evaluations,
+        );
+        (out.x, s)
+    }
+
+    /// Solve from `x0` with `solver`, the weights and σ as they stand.
+    pub fn solve_with(&self, x0: DVector<f64>, solver: LinearSolver) -> (DVector<f64>, LmSummary) {
+        match solver {
+            LinearSolver::Sparse => self.solve_sparse(x0),
+            LinearSolver::Dense => self.solve_dense(x0),
+        }
+    }
+
+    /// Re-estimate each evidence group's σ (1.4826·median|r|, floored) and set the Huber weights.
+    fn reweight(&mut self, x: &DVector<f64>) {
+        let raw = self.raw_residuals(x);
+        let mut by_group: BTreeMap<usize, Vec<f64>> = BTreeMap::new();
+        for &(g, v) in &raw {
+            by_group.entry(g).or_default().push(v.abs());
+        }
+        for (g, mut v) in by_group {
+            let grp = &mut self.groups[g];
+            let floor = match grp.kind {
+                Kind::Faces => SIGMA_FLOORS[0],
+                Kind::Edges => SIGMA_FLOORS[1],
+                Kind::Ground => SIGMA_FLOORS[2],
+                Kind::Corners => SIGMA_FLOORS[3],
+                Kind::Prior => continue,
+            };
+            v.sort_by(f64::total_cmp);
+            grp.sigma = (1.4826 * v[v.len() / 2]).max(floor);
+        }
+        for (row, &(g, v)) in raw.iter().enumerate() {
+            let grp = &self.groups[g];
+            let z = (v / grp.sigma).abs();
+            self.weights[row] = if grp.kind == Kind::Prior || z <= HUBER_K {
+                1.0
+            } else {
+                HUBER_K / z
+            };
+        }
+    }
+}
+
+impl Model for JointProblem {
+    fn residuals(&self, x: &DVector<f64>) -> DVector<f64> {
+        let mut r = DVector::zeros(self.rows);
+        self.visit(x, |row, _, v, s, _| r[row] = v * s);
+        r
+    }
+
+    fn jacobian(&self, x: &DVector<f64>) -> DMatrix<f64> {
+        let mut j = DMatrix::zeros(self.rows, self.n);
+        self.visit(x, |row, _, _, s, grad| {
+            for &(i, d) in grad {
+                j[(row, i)] += d * s;
+            }
+        });
+        j
+    }
+}
+
+/// Range σ of a lidar (noise and quantisation combined).
+fn range_sigma(model: &LidarModel) -> f64 {
+    let q = model.range_quantization_m;
+    (model.range_noise_sigma_m.powi(2) + q * q / 12.0).sqrt()
+}
+
+/// Normal of each V face in the target's local frame (faces run from the apex along local −x ± half opening).
+fn v_face_normals(dims: &TargetDimensions) -> [(DVec3, DVec3); 2] {
+    let half = (0.5 * dims.v_corner.opening_deg).to_radians();
+    let (s, c) = half.sin_cos();
+    [
+        (DVec3::new(-c, s, 0.0), DVec3::new(s, c, 0.0)),
+        (DVec3::new(-c, -s, 0.0), DVec3::new(s, -c, 0.0)),
+    ]
+}
+
+struct Builder {
+    x: Vec<f64>,
+    entries: Vec<Entry>,
+    groups: Vec<Group>,
+    group_ids: BTreeMap<String, usize>,
+}
+
+impl Builder {
+    fn group(&mut self, name: String, unit: &'static str, kind: Kind, sigma: f64) -> usize {
+        if let Some(&g) = self.group_ids.get(&name) {
+            return g;
+        }
+        self.groups.push(Group {
+            name: name.clone(),
+            unit,
+            kind,
+            sigma,
+        });
+        self.group_ids.insert(name, self.groups.len() - 1);
+        self.groups.len() - 1
+    }
+
+    fn push(&mut self, obs: Obs, group: usize) {
+        self.entries.push(Entry { obs, group });
+    }
+
+    fn alloc(&mut self, values: &[f64]) -> usize {
+        let o = self.x.len();
+        self.x.extend_from_slice(values);
+        o
+    }
+}
+
+/// A lidar as the joint problem starts it.
+struct LidarStart {
+    index: usize,
+    name: String,
+    model: LidarModel,
+    /// Full vehicle frame (ground at `ground_height_m`).
+    vehicle_from_lidar: RigidTransform,
+}
+
+/// Build the joint problem from the exact pipeline's result `cal`. `None` when there is nothing to refine.
+pub fn build(
+    input: &SolveInput,
+    cal: &Calibration,
+    opts: &JointOptions,
+) -> Option<(JointProblem, Vec<Warning>)> {
+    let warnings = Vec::new();
+    let mut b = Builder {
+        x: Vec::new(),
+        entries: Vec::new(),
+        groups: Vec::new(),
+        group_ids: BTreeMap::new(),
+    };
+    let g = input.ground_height_m;
+    let mut lidars = Vec::new();
+    let mut starts = Vec::new();
+    for s in input.sensors.iter().filter(|s| s.kind == SensorKind::Lidar) {
+        let (Some(model), Some(c)) = (s.lidar.as_ref(), cal.sensor(&s.name)) else {
+            continue;
+        };
+        let rpy = c.rotation_deg.map(f64::to_radians);
+        let t = s.pose.translation_m;
+        let offset = b.alloc(&[t[0], t[1], t[2], rpy[0], rpy[1], rpy[2]]);
+        starts.push(LidarStart {
+            index: lidars.len(),
+            name: s.name.clone(),
+            model: model.clone(),
+            vehicle_from_lidar: RigidTransform::from_rpy(
+                DVec3::from_array(t),
+                rpy[0],
+                rpy[1],
+                rpy[2],
+            ),
+        });
+        lidars.push(LidarParams {
+            name: s.name.clone(),
+            offset,
+        });
+    }
+    if lidars.is_empty() {
+        return None;
+    }
+    // The camera, when its step ran.
+    let mut camera = None;
+    if let Some(report) = cal.camera.as_ref() {
+        let nominal = input.sensors.iter().find(|s| s.name == report.sensor);
+        if let (Some(ns), Some(c)) = (nominal, cal.sensor(&report.sensor)) {
+            if let (Some(model), Some(fx), Some(fy)) = (ns.camera.as_ref(), c.fx_px, c.fy_px) {
+                let distortion = opts
+                    .distortion
+                    .unwrap_or(model.distortion.iter().any(|k| *k != 0.0));
+                let rpy = c.rotation_deg.map(f64::to_radians);
+                let t = ns.pose.translation_m;
+                let pp = model.principal_point_px;
+                let mut v = vec![
+                    t[0], t[1], t[2], rpy[0], rpy[1], rpy[2], fx, fy, pp[0], pp[1],
+                ];
+                if distortion {
+                    v.extend_from_slice(&model.distortion);
+                }
+                let offset = b.alloc(&v);
+                camera = Some(CameraParams {
+                    name: report.sensor.clone(),
+                    offset,
+                    distortion,
+                    model: model.clone(),
+                });
+            }
+        }
+    }
+    let dims = input.targets.clone();
+    let face_normals = v_face_normals(&dims);
+    let mut placements: Vec<PlacementParams> = Vec::new();
+    for frame in &input.frames {
+        for t in &frame.targets {
+            // Lidars that see it, the one it is aimed at first.
+            let mut order: Vec<&LidarStart> = starts.iter().collect();
+            order.sort_by_key(|s| t.aimed_at.as_deref() != Some(s.name.as_str()));
+            let mut start: Option<[f64; 3]> = None;
+            let mut edges: Vec<(usize, DVec3)> = Vec::new();
+            for s in &order {
+                let Some(scan) = frame.scans.get(&s.name) else {
+                    continue;
+                };
+                let Some(ns) = input.sensors.iter().find(|n| n.name == s.name) else {
+                    continue;
+                };
+                let mut above = above_ground(ns, g);
+                above.rotation = s.vehicle_from_lidar.rotation;
+                let seed = item_seed(frame.index, &s.name, t.id);
+                match t.kind {
+                    TargetKind::Triangle => {
+                        let Ok(obs) = preprocess::find_triangle(
+                            scan,
+                            &s.model,
+                            &above,
+                            t.approx_position_m,
+                            &dims.triangle,
+                            preprocess::GROUND_CLEARANCE_LEVELLED_M,
+                            seed,
+                        ) else {
+                            continue;
+                        };
+                        if start.is_none() {
+                            let best = obs.chords.iter().max_by(|a, c| {
+                                DVec3::from_array(a.edge_a)
+                                    .distance(DVec3::from_array(a.edge_b))
+                                    .total_cmp(
+                                        &DVec3::from_array(c.edge_a)
+                                            .distance(DVec3::from_array(c.edge_b)),
+                                    )
+                            });
+                            if let Some(c) = best {
+                                let qa = s
+                                    .vehicle_from_lidar
+                                    .transform_point(DVec3::from_array(c.edge_a));
+                                let qb = s
+                                    .vehicle_from_lidar
+                                    .transform_point(DVec3::from_array(c.edge_b));
+                                let m = 0.5 * (qa + qb);
+                                let d = qb - qa;
+                                start = Some([m.x, m.y, d.y.atan2(d.x)]);
+                            }
+                        }
+                        for c in &obs.chords {
+                            edges.push((s.index, DVec3::from_array(c.edge_a)));
+                            edges.push((s.index, DVec3::from_array(c.edge_b)));
+                        }
+                    }
+                    TargetKind::VCorner => {
+                        let levelled = {
+                            let [r, p, _] = s.vehicle_from_lidar.rpy();
+                            levelled_from_lidar(r, p)
+                        };
+                        let Ok(v) = preprocess::find_v(
+                            scan,
+                            &s.model,
+                            &above,
+                            &levelled,
+                            t.approx_position_m,
+                            &dims.v_corner,
+                            seed,
+                            preprocess::VFit::Template,
+                        ) else {
+                            continue;
+                        };
+                        if start.is_none() {
+                            let yaw = s.vehicle_from_lidar.rpy()[2];
+                            let p = rot_z(yaw)
+                                * DVec3::new(v.apex_levelled[0], v.apex_levelled[1], 0.0)
+                                + s.vehicle_from_lidar.translation;
+                            let heading = v.template.as_ref().map_or_else(
+                                || (s.vehicle_from_lidar.translation - p).truncate().to_angle(),
+                                |tf| tf.heading_deg.to_radians() + yaw,
+                            );
+                            start = Some([p.x, p.y, heading]);
+                        }
+                    }
+                    TargetKind::Chessboard => {}
+                }
+            }
+            let Some(pose) = start else {
+                continue;
+            };
+            let index = placements.len();
+            let corners = match (&camera, &frame.board_corners_px) {
+                (Some(_), Some(c)) if t.carries_chessboard && t.kind == TargetKind::VCorner => {
+                    canonical_corners(&dims.chessboard, c)
+                }
+                _ => None,
+            };
+            let board = corners.is_some();
+            let mut v = pose.to_vec();
+            if board {
+                let heading = cal
+                    .camera
+                    .as_ref()
+                    .and_then(|r| {
+                        r.placements
+                            .iter()
+                            .find(|p| p.frame == frame.index && p.target_id == t.id)
+                    })
+                    .and_then(|p| p.board_heading_deg)
+                    .map(f64::to_radians);
+                let cam_xy = camera
+                    .as_ref()
+                    .and_then(|c| input.sensors.iter().find(|s| s.name == c.name))
+                    .map_or([0.0, 0.0], |s| {
+                        [s.pose.translation_m[0], s.pose.translation_m[1]]
+                    });
+                v.push(heading.unwrap_or((cam_xy[1] - pose[1]).atan2(cam_xy[0] - pose[0])));
+            }
+            let offset = b.alloc(&v);
+            placements.push(PlacementParams {
+                frame: frame.index,
+                target_id: t.id,
+                kind: t.kind,
+                offset,
+                board,
+            });
+            // Face returns of every lidar, by position against the started pose.
+            let (c0, s0) = (DVec3::new(pose[0], pose[1], g), pose[2]);
+            let to_local = rot_z(-s0);
+            for s in &starts {
+                let Some(scan) = frame.scans.get(&s.name) else {
+                    continue;
+                };
+                let band = (FACE_BAND_SIGMAS * range_sigma(&s.model)).max(FACE_BAND_MIN_M);
+                let group = b.group(
+                    format!("{} target faces", s.name),
+                    "m",
+                    Kind::Faces,
+                    range_sigma(&s.model).max(SIGMA_FLOORS[0]),
+                );
+                let reach = dims.triangle.base_m.max(dims.v_corner.face_width_m) + 0.5;
+                for p in &scan.points {
+                    let pl = DVec3::from_array(p.xyz);
+                    let q = s.vehicle_from_lidar.transform_point(pl);
+                    if (q - c0).truncate().length() > reach {
+                        continue;
+                    }
+                    let l = to_local * (q - c0);
+                    let m = FACE_EDGE_MARGIN_M;
+                    let face = match t.kind {
+                        TargetKind::Triangle => {
+                            let tri = &dims.triangle;
+                            let inside = l.z > preprocess::GROUND_CLEARANCE_LEVELLED_M
+                                && l.x.abs() < 0.5 * tri.base_m * (1.0 - l.z / tri.height_m) - m;
+                            (inside && l.y.abs() < band).then_some(DVec3::Y)
+                        }
+                        TargetKind::VCorner => {
+                            let vd = &dims.v_corner;
+                            if l.z < preprocess::GROUND_CLEARANCE_LEVELLED_M
+                                || l.z > vd.height_m - m
+                            {
+                                continue;
+                            }
+                            let near: Vec<DVec3> = face_normals
+                                .iter()
+                                .filter(|(dir, nrm)| {
+                                    let along = l.dot(*dir);
+                                    l.dot(*nrm).abs() < band
+                                        && along > m
+                                        && along < vd.face_width_m - m
+                                })
+                                .map(|(_, nrm)| *nrm)
+                                .collect();
+                            // Near both planes: the apex zone.
+                            (near.len() == 1).then(|| near[0])
+                        }
+                        TargetKind::Chessboard => None,
+                    };
+                    if let Some(normal_local) = face {
+                        b.push(
+                            Obs::Face {
+                                lidar: s.index,
+                                placement: index,
+                                normal_local,
+                                p: pl,
+                            },
+                            group,
+                        );
+                    }
+                }
+            }
+            for (l, p) in edges {
+                let s = &starts[l];
+                let q = s.vehicle_from_lidar.transform_point(p);
+                let along = (to_local * (q - c0)).x;
+                let step = s.model.azimuth_step_deg.to_radians() * p.length();
+                let group = b.group(
+                    format!("{} triangle edges", s.name),
+                    "m",
+                    Kind::Edges,
+                    (0.5 * step).max(SIGMA_FLOORS[1]),
+                );
+                b.push(
+                    Obs::Edge {
+                        lidar: l,
+                        placement: index,
+                        p,
+                        sign: if along < 0.0 { 1.0 } else { -1.0 },
+                    },
+                    group,
+                );
+            }
+            if let Some(c) = corners {
+                let group = b.group(
+                    "chessboard corners".into(),
+                    "px",
+                    Kind::Corners,
+                    CORNER_SIGMA_START_PX,
+                );
+                let cols = dims.chessboard.inner_corners[0];
+                for (k, px) in c.iter().enumerate() {
+                    let off = corner_offset(&dims.chessboard, k as u32 % cols, k as u32 / cols);
+                    b.push(
+                        Obs::Corner {
+                            placement: index,
+                            offset: off,
+                            px: *px,
+                        },
+                        group,
+                    );
+                }
+            }
+            // The straight-ahead V of fig. 14: its apex on the lidar's x-parallel line.
+            if t.kind == TargetKind::VCorner && !t.carries_chessboard {
+                if let Some(l) = starts
+                    .iter()
+                    .find(|s| t.aimed_at.as_deref() == Some(s.name.as_str()))
+                {
+                    let group = b.group(
+                        "apex on the lidar's x-parallel line (prior)".into(),
+                        "σ",
+                        Kind::Prior,
+                        1.0,
+                    );
+                    b.push(
+                        Obs::ApexLine {
+                            placement: index,
+                            lidar: l.index,
+                            sigma: opts.apex_line_prior_sigma_m,
+                        },
+                        group,
+                    );
+                }
+            }
+        }
+    }
+    // Ground returns.
+    for s in &starts {
+        let scans: Vec<&super::LidarScan> = input
+            .frames
+            .iter()
+            .filter_map(|f| f.scans.get(&s.name))
+            .collect();
+        let [r, p, _] = s.vehicle_from_lidar.rpy();
+        let t_z = s.vehicle_from_lidar.translation.z - g;
+        let ground = preprocess::select_ground(
+            &scans,
+            &s.model,
+            &levelled_from_lidar(r, p),
+            t_z,
+            preprocess::GROUND_SELECT_TIGHT,
+        );
+        if ground.len() < preprocess::MIN_GROUND_POINTS {
+            continue;
+        }
+        let stride = ground.len().div_ceil(MAX_GROUND_POINTS);
+        let group = b.group(
+            format!("{} ground", s.name),
+            "m",
+            Kind::Ground,
+            range_sigma(&s.model).max(SIGMA_FLOORS[2]),
+        );
+        for q in ground.into_iter().step_by(stride) {
+            b.push(
+                Obs::Ground {
+                    lidar: s.index,
+                    p: q,
+                },
+                group,
+            );
+        }
+    }
+    // Priors: translations, principal point, distortion.
+    let tgroup = b.group("nominal translations (prior)".into(), "σ", Kind::Prior, 1.0);
+    let mut translation_priors = Vec::new();
+    for l in &lidars {
+        if let Some(ns) = input.sensors.iter().find(|s| s.name == l.name) {
+            translation_priors.push((l.offset, ns.pose.translation_m));
+        }
+    }
+    if let Some(c) = &camera {
+        if let Some(ns) = input.sensors.iter().find(|s| s.name == c.name) {
+            translation_priors.push((c.offset, ns.pose.translation_m));
+        }
+    }
+    for (o, t) in translation_priors {
+        for (k, v) in t.iter().enumerate() {
+            b.push(
+                Obs::Prior {
+                    index: o + k,
+                    value: *v,
+                    sigma: opts.translation_prior_sigma_m,
+                },
+                tgroup,
+            );
+        }
+    }
+    if let Some(c) = &camera {
+        let ig = b.group("nominal intrinsics (prior)".into(), "σ", Kind::Prior, 1.0);
+        for k in 0..2 {
+            b.push(
+                Obs::Prior {
+                    index: c.offset + 8 + k,
+                    value: c.model.principal_point_px[k],
+                    sigma: PRINCIPAL_POINT_PRIOR_SIGMA_PX,
+                },
+                ig,
+            );
+        }
+        if c.distortion {
+            for (k, (value, sigma)) in c
+                .model
+                .distortion
+                .iter()
+                .zip(DISTORTION_PRIOR_SIGMA)
+                .enumerate()
+            {
+                b.push(
+                    Obs::Prior {
+                        index: c.offset + 10 + k,
+                        value: *value,
+                        sigma,
+                    },
+                    ig,
+                );
+            }
+        }
+    }
+    let rows: usize = b.entries.iter().map(JointProblem::entry_rows).sum();
+    let n = b.x.len();
+    Some((
+        JointProblem {
+            lidars,
+            camera,
+            placements,
+            entries: b.entries,
+            groups: b.groups,
+            weights: vec![1.0; rows],
+            rows,
+            n,
+            ground_z: g,
+            targets: dims,
+            x0: DVector::from_vec(b.x),
+        },
+        warnings,
+    ))
+}
+
+/// What one parameter is, for reports and warnings.
+struct ParamInfo {
+    sensor: String,
+    parameter: &'static str,
+    /// Multiply the internal value (and σ) by this for the reported unit.
+    to_unit: f64,
+    unit: &'static str,
+    threshold: Option<f64>,
+}
+
+impl JointProblem {
+    fn param_info(&self, i: usize, x: &DVector<f64>) -> ParamInfo {
+        const POSE: [&str; 6] = ["x", "y", "z", "roll", "pitch", "yaw"];
+        let pose_info = |sensor: &str, k: usize| ParamInfo {
+            sensor: sensor.to_string(),
+            parameter: POSE[k],
+            to_unit: if k < 3 { 1.0 } else { 1f64.to_degrees() },
+            unit: if k < 3 { "m" } else { "°" },
+            threshold: Some(if k < 3 {
+                WARN_TRANSLATION_SIGMA_M
+            } else {
+                WARN_ROTATION_SIGMA_DEG
+            }),
+        };
+        for l in &self.lidars {
+            if (l.offset..l.offset + 6).contains(&i) {
+                return pose_info(&l.name, i - l.offset);
+            }
+        }
+        if let Some(c) = &self.camera {
+            let k = i.wrapping_sub(c.offset);
+            if k < 6 {
+                return pose_info(&c.name, k);
+            }
+            const INTR: [&str; 9] = ["fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3"];
+            if k < 15 {
+                let threshold = match k {
+                    6 | 7 => Some(WARN_FOCAL_SIGMA_REL * x[i].abs()),
+                    8 | 9 => Some(WARN_PRINCIPAL_POINT_SIGMA_PX),
+                    _ => None,
+                };
+                return ParamInfo {
+                    sensor: c.name.clone(),
+                    parameter: INTR[k - 6],
+                    to_unit: 1.0,
+                    unit: if k < 10 { "px" } else { "" },
+                    threshold,
+                };
+            }
+        }
+        let p = self
+            .placements
+            .iter()
+            .find(|p| (p.offset..p.offset + 3 + usize::from(p.board)).contains(&i));
+        const PL: [&str; 4] = ["x", "y", "yaw", "board yaw"];
+        ParamInfo {
+            sensor: p.map_or_else(String::new, |p| {
+                format!("frame {} target {} ({:?})", p.frame, p.target_id, p.kind)
+            }),
+            parameter: p.map_or("?", |p| PL[i - p.offset]),
+            to_unit: p.map_or(1.0, |p| {
+                if i - p.offset >= 2 {
+                    1f64.to_degrees()
+                } else {
+                    1.0
+                }
+            }),
+            unit: p.map_or("", |p| if i - p.offset >= 2 { "°" } else { "m" }),
+            threshold: None,
+        }
+    }
+
+    fn hint(&self, info: &ParamInfo, bearings: &BTreeMap<String, Vec<f64>>) -> String {
+        let is_lidar = self.lidars.iter().any(|l| l.name == info.sensor);
+        let is_camera = self.camera.as_ref().is_some_and(|c| c.name == info.sensor);
+        match info.parameter {
+            "roll" | "pitch" if is_lidar => {
+                let b = bearings.get(&info.sensor).cloned().unwrap_or_default();
+                let mean = b.iter().sum::<f64>() / b.len().max(1) as f64;
+                format!(
+                    "{} of {} unobservable: its target-1 placements are at bearings {:?}° (lidar frame); add a placement \
+                     at a bearing ≥ 20° away from {mean:.0}°, or ground returns",
+                    info.parameter,
+                    info.sensor,
+                    b.iter().map(|v| v.round()).collect::<Vec<_>>()
+                )
+            }
+            "yaw" if is_lidar => format!(
+                "yaw of {} unobservable: add a target-2 placement straight ahead of it (apex on the line through the \
+                 lidar parallel to the vehicle x axis), or a placement seen by it and another lidar",
+                info.sensor
+            ),
+            _ if is_camera => format!(
+                "{} of {} unobservable: add chessboard views at other positions across the image and at other \
+                 board yaws (and distances)",
+                info.parameter, info.sensor
+            ),
+            _ if is_lidar => format!(
+                "{} of {} unobservable from the data: it rests on its prior; measure it",
+                info.parameter, info.sensor
+            ),
+            _ => format!(
+                "{} of {} unobservable: check the placement's returns",
+                info.parameter, info.sensor
+            ),
+        }
+    }
+}
+
+/// Result of [`refine_problem`].
+pub struct JointOutcome {
+    pub x: DVector<f64>,
+    pub summary: LmSummary,
+    /// 1σ of every parameter (internal units: metres, radians, pixels).
+    pub sigma: DVector<f64>,
+    pub residual_groups: Vec<ResidualGroup>,
+    pub warnings: Vec<Warning>,
+}
+
+/// Run the robust rounds on `problem` and compute the covariance.
+pub fn refine_problem(problem: &mut JointProblem, solver: LinearSolver) -> JointOutcome {
+    let mut x = problem.x0.clone();
+    let mut summary = None;
+    for _ in 0..IRLS_ROUNDS {
+        problem.reweight(&x);
+        let (xn, s) = problem.solve_with(x, solver);
+        x = xn;
+        summary = Some(s);
+    }
+    let summary = summary.unwrap_or_else(|| problem.summary(&x, "no rounds".into(), false, 0));
+    let (h, _, cost) = problem.normal_equations(&x);
+    let dof = problem.rows.saturating_sub(problem.n).max(1);
+    let s2 = 2.0 * cost / dof as f64;
+    let n = problem.n;
+    let inv = h
+        .clone()
+        .cholesky()
+        .map(|c| c.inverse())
+        .or_else(|| h.clone().pseudo_inverse(1e-300).ok())
+        .unwrap_or_else(|| DMatrix::from_element(n, n, f64::INFINITY));
+    let sigma = DVector::from_iterator(n, (0..n).map(|i| (s2 * inv[(i, i)]).max(0.0).sqrt()));
+    let warn_scale = s2.max(1.0);
+    let mut warnings = Vec::new();
+    let bearings = problem.triangle_bearings(&x);
+    let mut warned = std::collections::BTreeSet::new();
+    for i in 0..n {
+        let info = problem.param_info(i, &x);
+        let Some(threshold) = info.threshold else {
+            continue;
+        };
+        let sd = (warn_scale * inv[(i, i)]).max(0.0).sqrt() * info.to_unit;
+        if sd > threshold || sd.is_nan() {
+            warned.insert(i);
+            warnings.push(Warning::Unobservable {
+                sensor: info.sensor.clone(),
+                parameter: info.parameter.to_string(),
+                sigma: sd,
+                unit: info.unit.to_string(),
+                hint: problem.hint(&info, &bearings),
+            });
+        }
+    }
+    // Near-null directions of the unit-diagonal information matrix.
+    let d: Vec<f64> = (0..n)
+        .map(|i| 1.0 / h[(i, i)].max(f64::MIN_POSITIVE).sqrt())
+        .collect();
+    let hn = DMatrix::from_fn(n, n, |r, c| h[(r, c)] * d[r] * d[c]);
+    let eig = hn.symmetric_eigen();
+    for (k, &l) in eig.eigenvalues.iter().enumerate() {
+        if l >= NEAR_SINGULAR_EIGENVALUE {
+            continue;
+        }
+        let v = eig.eigenvectors.column(k);
+        let i = (0..n)
+            .max_by(|&a, &b| v[a].abs().total_cmp(&v[b].abs()))
+            .unwrap_or(0);
+        if warned.insert(i) {
+            let info = problem.param_info(i, &x);
+            let sd = (warn_scale * inv[(i, i)]).max(0.0).sqrt() * info.to_unit;
+            warnings.push(Warning::Unobservable {
+                sensor: info.sensor.clone(),
+                parameter: info.parameter.to_string(),
+                sigma: sd,
+                unit: info.unit.to_string(),
+                hint: problem.hint(&info, &bearings),
+            });
+        }
+    }
+    let residual_groups = problem.residual_groups(&x);
+    JointOutcome {
+        x,
+        summary,
+        sigma,
+        residual_groups,
+        warnings,
+    }
+}
+
+impl JointProblem {
+    /// Bearing (lidar frame, degrees) of every triangle placement each lidar has edges on.
+    fn triangle_bearings(&self, x: &DVector<f64>) -> BTreeMap<String, Vec<f64>> {
+        let mut out: BTreeMap<String, Vec<f64>> = BTreeMap::new();
+        let mut seen = std::collections::BTreeSet::new();
+        for e in &self.entries {
+            if let Obs::Edge {
+                lidar, placement, ..
+            } = e.obs
+            {
+                if !seen.insert((lidar, placement)) {
+                    continue;
+                }
+                let l = &self.lidars[lidar];
+                let o = l.offset;
+                let r = rotation_and_derivatives([x[o + 3], x[o + 4], x[o + 5]]).0;
+                let pj = self.placements[placement].offset;
+                let d = r.transpose() * (DVec3::new(x[pj], x[pj + 1], self.ground_z) - v3(x, o));
+                out.entry(l.name.clone())
+                    .or_default()
+                    .push(d.y.atan2(d.x).to_degrees());
+            }
+        }
+        out
+    }
+
+    fn residual_groups(&self, x: &DVector<f64>) -> Vec<ResidualGroup> {
+        let raw = self.raw_residuals(x);
+        self.groups
+            .iter()
+            .enumerate()
+            .filter_map(|(g, grp)| {
+                let v: Vec<f64> = raw
+                    .iter()
+                    .filter(|(k, _)| *k == g)
+                    .map(|(_, v)| *v)
+                    .collect();
+                (!v.is_empty()).then(|| ResidualGroup {
+                    group: grp.name.clone(),
+                    count: v.len(),
+                    rms: (v.iter().map(|r| r * r).sum::<f64>() / v.len() as f64).sqrt(),
+                    max_abs: v.iter().fold(0.0, |m: f64, r| m.max(r.abs())),
+                    unit: grp.unit.to_string(),
+                })
+            })
+            .collect()
+    }
+}
+
+/// Refine the exact pipeline's `cal` in place (see the module docs); warnings go into `cal.warnings`.
+pub fn refine(input: &SolveInput, cal: &mut Calibration, opts: &JointOptions) {
+    let Some((mut problem, mut warnings)) = build(input, cal, opts) else {
+        cal.warnings.push(Warning::StepSkipped {
+            sensor: String::new(),
+            step: "joint refinement".into(),
+            reason: "no calibrated lidar".into(),
+        });
+        return;
+    };
+    let out = refine_problem(&mut problem, opts.solver);
+    let x = &out.x;
+    let sig = &out.sigma;
+    let deg = 1f64.to_degrees();
+    for l in &problem.lidars {
+        let Some(s) = cal.sensors.iter_mut().find(|s| s.name == l.name) else {
+            continue;
+        };
+        let o = l.offset;
+        s.translation_m = [x[o], x[o + 1], x[o + 2]];
+        s.rotation_deg = [x[o + 3] * deg, x[o + 4] * deg, x[o + 5] * deg];
+        s.uncertainty = Some(SensorUncertainty {
+            translation_m: [sig[o], sig[o + 1], sig[o + 2]],
+            rotation_deg: [sig[o + 3] * deg, sig[o + 4] * deg, sig[o + 5] * deg],
+            ..Default::default()
+        });
+    }
+    if let Some(c) = &problem.camera {
+        if let Some(s) = cal.sensors.iter_mut().find(|s| s.name == c.name) {
+            let o = c.offset;
+            s.translation_m = [x[o], x[o + 1], x[o + 2]];
+            s.rotation_deg = [x[o + 3] * deg, x[o + 4] * deg, x[o + 5] * deg];
+            s.fx_px = Some(x[o + 6]);
+            s.fy_px = Some(x[o + 7]);
+            s.focal_mm = Some(x[o + 6] * c.model.pixel_pitch_um[0] / 1000.0);
+            s.principal_point_px = Some([x[o + 8], x[o + 9]]);
+            let dist: Option<[f64; 5]> = c
+                .distortion
+                .then(|| [x[o + 10], x[o + 11], x[o + 12], x[o + 13], x[o + 14]]);
+            s.distortion = dist;
+            s.uncertainty = Some(SensorUncertainty {
+                translation_m: [sig[o], sig[o + 1], sig[o + 2]],
+                rotation_deg: [sig[o + 3] * deg, sig[o + 4] * deg, sig[o + 5] * deg],
+                fx_px: Some(sig[o + 6]),
+                fy_px: Some(sig[o + 7]),
+                principal_point_px: Some([sig[o + 8], sig[o + 9]]),
+                distortion: c.distortion.then(|| {
+                    [
+                        sig[o + 10],
+                        sig[o + 11],
+                        sig[o + 12],
+                        sig[o + 13],
+                        sig[o + 14],
+                    ]
+                }),
+            });
+        }
+    }
+    if !out.summary.converged {
+        warnings.push(Warning::NotConverged {
+            sensor: String::new(),
+            step: "joint refinement".into(),
+            termination: out.summary.termination.clone(),
+        });
+    }
+    warnings.extend(out.warnings);
+    cal.warnings.extend(warnings);
+    cal.joint = Some(JointReport {
+        lm: Some(out.summary),
+        residuals: out.residual_groups,
+    });
+}
