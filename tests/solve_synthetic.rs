@@ -547,3 +547,271 @@ fn v_apex_found_at_every_placement_with_the_true_tilt() {
         }
     }
 }
+
+// ---- `--method joint` (issue 5) ----
+
+/// Per-sensor translation error (m) and, for the camera, fx / fy relative errors.
+fn translation_error(sc: &Scenario, cal: &Calibration, name: &str) -> f64 {
+    let truth = sc.sensors.iter().find(|s| s.name == name).unwrap();
+    let got = cal.sensor(name).unwrap();
+    DVec3::from_array(got.translation_m).distance(DVec3::from_array(truth.translation_m))
+}
+
+/// Total rotation error (angle of `R_est⁻¹·R_true`), degrees.
+fn total_rotation_error(sc: &Scenario, cal: &Calibration, name: &str) -> f64 {
+    let truth = sc.sensors.iter().find(|s| s.name == name).unwrap();
+    let got = cal.sensor(name).unwrap();
+    let pose = |r: [f64; 3]| {
+        let r = r.map(f64::to_radians);
+        RigidTransform::from_rpy(DVec3::ZERO, r[0], r[1], r[2]).rotation
+    };
+    let d = pose(got.rotation_deg).transpose() * pose(truth.rotation_deg);
+    (((d.x_axis.x + d.y_axis.y + d.z_axis.z - 1.0) / 2.0).clamp(-1.0, 1.0))
+        .acos()
+        .to_degrees()
+}
+
+/// Ground-truth corners projected with the estimated camera (pose, fx, fy, principal point, distortion) vs the
+/// true camera, RMS px.
+fn gt_reprojection_rms_full(sc: &Scenario, cal: &Calibration) -> f64 {
+    let spec = sc
+        .sensors
+        .iter()
+        .find(|s| s.kind == SensorKind::Camera)
+        .unwrap();
+    let m = spec.camera.as_ref().unwrap();
+    let got = cal.sensor(&spec.name).unwrap();
+    let mut intr = rigcal::pinhole::Intrinsics::from_model(m);
+    intr.fx = got.fx_px.unwrap();
+    intr.fy = got.fy_px.unwrap();
+    if let Some(pp) = got.principal_point_px {
+        [intr.cx, intr.cy] = pp;
+    }
+    if let Some(d) = got.distortion {
+        intr.distortion = d;
+    }
+    let r = got.rotation_deg.map(f64::to_radians);
+    let pose = RigidTransform::from_rpy(DVec3::from_array(got.translation_m), r[0], r[1], r[2]);
+    let (mut ss, mut n) = (0.0, 0.0);
+    for f in 0..sc.frames.len() {
+        if let Some((corners, _)) = board_corners(sc, f) {
+            for p in corners {
+                let truth = project_true(sc, p);
+                let est = intr.project_vehicle(&pose, p).unwrap();
+                ss += (truth[0] - est[0]).powi(2) + (truth[1] - est[1]).powi(2);
+                n += 1.0;
+            }
+        }
+    }
+    (ss / n).sqrt()
+}
+
+/// Gaussian range noise (σ metres, along each beam) on every return and pixel noise (σ px) on every corner,
+/// seeded per frame; the nominal lidar model says σ. (The generated datasets: σ 3 cm + 4 cm quantisation;
+/// the detector is good to ~0.01 px.)
+fn with_noise(
+    sc: &Scenario,
+    mut input: SolveInput,
+    seed: u64,
+    range_sigma: f64,
+    px_sigma: f64,
+) -> SolveInput {
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, Normal};
+    let _ = sc;
+    for s in &mut input.sensors {
+        if let Some(l) = s.lidar.as_mut() {
+            l.range_noise_sigma_m = range_sigma;
+        }
+    }
+    for f in &mut input.frames {
+        let mut rng =
+            rand_chacha::ChaCha8Rng::seed_from_u64(seed.wrapping_mul(1000) + f.index as u64);
+        let range = Normal::new(0.0, range_sigma).unwrap();
+        let px = Normal::new(0.0, px_sigma).unwrap();
+        for scan in f.scans.values_mut() {
+            for p in &mut scan.points {
+                let dr = range.sample(&mut rng);
+                let k = (p.range_m + dr) / p.range_m;
+                p.xyz = p.xyz.map(|v| v * k);
+                p.range_m += dr;
+            }
+        }
+        if let Some(c) = f.board_corners_px.as_mut() {
+            for uv in c {
+                uv[0] += px.sample(&mut rng);
+                uv[1] += px.sample(&mut rng);
+            }
+        }
+    }
+    input
+}
+
+/// Drop the returns that hit the ground (a lidar whose beams never reach it, or a rig on rough ground).
+fn without_ground(sc: &Scenario, mut input: SolveInput) -> SolveInput {
+    for f in &mut input.frames {
+        for (name, scan) in f.scans.iter_mut() {
+            let t = sc
+                .sensors
+                .iter()
+                .find(|s| &s.name == name)
+                .unwrap()
+                .vehicle_from_sensor();
+            scan.points
+                .retain(|p| t.transform_point(DVec3::from_array(p.xyz)).z > 0.01);
+        }
+    }
+    input
+}
+
+#[test]
+fn joint_meets_the_issue_5_targets_on_ideal_scans() {
+    let sc = paper();
+    let all: Vec<usize> = (0..sc.frames.len()).collect();
+    let cal = solve::solve(&build_input(&sc, &all), Method::Joint).unwrap();
+    report(&sc, &cal);
+    assert_eq!(cal.method, Method::Joint);
+    for s in &sc.sensors {
+        let e = errors(&sc, &cal, &s.name);
+        assert!(
+            e.iter().all(|v| v.abs() < 0.005),
+            "{} rotation {e:?}",
+            s.name
+        );
+        let t = translation_error(&sc, &cal, &s.name);
+        assert!(t < 0.002, "{} translation {t}", s.name);
+        assert!(cal.sensor(&s.name).unwrap().uncertainty.is_some());
+    }
+    let cam = sc
+        .sensors
+        .iter()
+        .find(|s| s.kind == SensorKind::Camera)
+        .unwrap();
+    let m = cam.camera.as_ref().unwrap();
+    let got = cal.sensor(&cam.name).unwrap();
+    for (est, truth) in [
+        (got.fx_px.unwrap(), m.fx_px()),
+        (got.fy_px.unwrap(), m.fy_px()),
+    ] {
+        assert!((est / truth - 1.0).abs() < 5e-4, "focal {est} vs {truth}");
+    }
+    let rms = gt_reprojection_rms_full(&sc, &cal);
+    assert!(rms < 0.02, "GT corner reprojection {rms} px");
+    let joint = cal.joint.as_ref().unwrap();
+    assert!(joint.lm.as_ref().unwrap().converged);
+    let corners = joint
+        .residuals
+        .iter()
+        .find(|g| g.group == "chessboard corners")
+        .unwrap();
+    assert_eq!(corners.count, 2 * 35 * 5);
+    assert!(corners.rms < 0.01, "{corners:?}");
+    assert!(joint
+        .residuals
+        .iter()
+        .any(|g| g.group == "lidar_left target faces" && g.count > 100));
+    // Written and read back.
+    let back: Calibration = serde_json::from_str(&serde_json::to_string(&cal).unwrap()).unwrap();
+    assert_eq!(back, cal);
+}
+
+#[test]
+fn joint_is_never_worse_than_paper_on_noisy_scans() {
+    let sc = paper();
+    let all: Vec<usize> = (0..sc.frames.len()).collect();
+    let clean = build_input(&sc, &all);
+    for seed in 0..3 {
+        let input = with_noise(&sc, clean.clone(), seed, 0.03, 0.01);
+        let paper = solve::solve(&input, Method::Paper).unwrap();
+        let joint = solve::solve(&input, Method::Joint).unwrap();
+        for s in &sc.sensors {
+            let (p, j) = (
+                total_rotation_error(&sc, &paper, &s.name),
+                total_rotation_error(&sc, &joint, &s.name),
+            );
+            println!(
+                "seed {seed} {}: paper {p:.4}° joint {j:.4}° ({:?} vs {:?}, σ {:?})",
+                s.name,
+                errors(&sc, &paper, &s.name),
+                errors(&sc, &joint, &s.name),
+                joint.sensor(&s.name).unwrap().uncertainty
+            );
+            assert!(j <= p, "seed {seed} {}: joint {j}° vs paper {p}°", s.name);
+        }
+        let (p, j) = (
+            gt_reprojection_rms_full(&sc, &paper),
+            gt_reprojection_rms_full(&sc, &joint),
+        );
+        println!("seed {seed} reprojection: paper {p:.4} px joint {j:.4} px");
+        assert!(j <= p, "seed {seed}: reprojection joint {j} vs paper {p}");
+    }
+}
+
+#[test]
+fn degenerate_data_yields_named_unobservable_warnings() {
+    let sc = paper();
+    let unobservable = |cal: &Calibration| -> Vec<(String, String, String)> {
+        cal.warnings
+            .iter()
+            .filter_map(|w| match w {
+                Warning::Unobservable {
+                    sensor,
+                    parameter,
+                    hint,
+                    ..
+                } => Some((sensor.clone(), parameter.clone(), hint.clone())),
+                _ => None,
+            })
+            .collect()
+    };
+    // Every target-1 placement of a lidar at one bearing, no ground returns: its tilt about that line of sight
+    // rests on the few centimetres of layer spread on the vertical faces.
+    let input = without_ground(
+        &sc,
+        with_noise(
+            &sc,
+            build_input(&sc, &[0, 3, 4, 5, 6, 7, 8, 9, 10]),
+            7,
+            0.03,
+            0.05,
+        ),
+    );
+    let cal = solve::solve(&input, Method::Joint).unwrap();
+    let w = unobservable(&cal);
+    for lidar in ["lidar_left", "lidar_right"] {
+        let hit = w
+            .iter()
+            .find(|(s, p, _)| s == lidar && (p == "roll" || p == "pitch"))
+            .unwrap_or_else(|| panic!("{lidar}: {w:?}"));
+        assert!(
+            hit.2.contains(lidar) && hit.2.contains("add a placement"),
+            "{hit:?}"
+        );
+    }
+    // One chessboard view only.
+    let cal = solve::solve(
+        &with_noise(&sc, build_input(&sc, &[0, 1, 2, 3, 4, 5, 6]), 7, 0.03, 0.01),
+        Method::Joint,
+    )
+    .unwrap();
+    let w = unobservable(&cal);
+    assert!(
+        w.iter()
+            .any(|(s, _, h)| s == "camera" && h.contains("chessboard views")),
+        "{w:?}"
+    );
+    // The full data set at the same noise flags nothing of the camera.
+    let cal = solve::solve(
+        &with_noise(
+            &sc,
+            build_input(&sc, &(0..sc.frames.len()).collect::<Vec<_>>()),
+            7,
+            0.03,
+            0.05,
+        ),
+        Method::Joint,
+    )
+    .unwrap();
+    let w = unobservable(&cal);
+    assert!(!w.iter().any(|(s, _, _)| s == "camera"), "{w:?}");
+}

@@ -51,7 +51,7 @@ use crate::geometry::{rot_x, rot_y, rot_z, RigidTransform, BODY_FROM_OPTICAL};
 use crate::scenario::{CameraModel, LidarModel, SensorKind, TargetDimensions, TargetKind};
 
 /// 1σ of each nominal (measured) sensor translation, per axis, metres.
-pub const TRANSLATION_PRIOR_SIGMA_M: f64 = 0.01;
+pub const TRANSLATION_PRIOR_SIGMA_M: f64 = 0.002;
 /// 1σ of a straight-ahead V apex's lateral offset from its lidar's x-parallel line (a taped placement), metres.
 pub const APEX_LINE_PRIOR_SIGMA_M: f64 = 0.005;
 /// 1σ of the principal point about the nominal model's value, pixels.
@@ -1452,4 +1452,172 @@ pub fn refine(input: &SolveInput, cal: &mut Calibration, opts: &JointOptions) {
         lm: Some(out.summary),
         residuals: out.residual_groups,
     });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scenario::LoadedScenario;
+    use crate::solve::lm::Problem;
+    use levenberg_marquardt::differentiate_numerically;
+
+    /// A lidar, a camera with distortion, a triangle and a board-carrying V; one observation of every kind.
+    fn problem() -> JointProblem {
+        let targets = LoadedScenario::load("paper").unwrap().scenario.targets;
+        let faces = v_face_normals(&targets);
+        let lidars = vec![LidarParams {
+            name: "lidar".into(),
+            offset: 0,
+        }];
+        let camera = Some(CameraParams {
+            name: "camera".into(),
+            offset: 6,
+            distortion: true,
+            model: CameraModel::default(),
+        });
+        let placements = vec![
+            PlacementParams {
+                frame: 0,
+                target_id: 1,
+                kind: TargetKind::Triangle,
+                offset: 21,
+                board: false,
+            },
+            PlacementParams {
+                frame: 1,
+                target_id: 1,
+                kind: TargetKind::VCorner,
+                offset: 24,
+                board: true,
+            },
+        ];
+        let p = DVec3::new(6.0, 0.3, 0.2);
+        let obs = vec![
+            Obs::Face {
+                lidar: 0,
+                placement: 0,
+                normal_local: DVec3::Y,
+                p,
+            },
+            Obs::Face {
+                lidar: 0,
+                placement: 1,
+                normal_local: faces[1].1,
+                p: DVec3::new(4.0, -1.0, 0.1),
+            },
+            Obs::Edge {
+                lidar: 0,
+                placement: 0,
+                p,
+                sign: -1.0,
+            },
+            Obs::Ground {
+                lidar: 0,
+                p: DVec3::new(12.0, 1.0, -0.6),
+            },
+            Obs::Corner {
+                placement: 1,
+                offset: (0.2, -0.1),
+                px: [300.0, 250.0],
+            },
+            Obs::Prior {
+                index: 14,
+                value: 360.0,
+                sigma: 10.0,
+            },
+            Obs::ApexLine {
+                placement: 1,
+                lidar: 0,
+                sigma: 0.005,
+            },
+        ];
+        let groups = vec![Group {
+            name: "all".into(),
+            unit: "",
+            kind: Kind::Faces,
+            sigma: 0.01,
+        }];
+        let entries: Vec<Entry> = obs.into_iter().map(|obs| Entry { obs, group: 0 }).collect();
+        let rows = entries.iter().map(JointProblem::entry_rows).sum();
+        #[rustfmt::skip]
+        let x0 = DVector::from_vec(vec![
+            3.5, 0.8, 0.5, 0.01, 0.02, 0.7,
+            1.9, 0.05, 1.55, 0.017, 0.019, 0.017, 912.0, 972.0, 359.5, 287.5, -0.1, 0.05, 0.001, -0.002, 0.01,
+            8.7, 3.8, 0.8,
+            7.5, 0.1, 3.0, 3.1,
+        ]);
+        JointProblem {
+            lidars,
+            camera,
+            placements,
+            entries,
+            groups,
+            weights: vec![0.7; rows],
+            rows,
+            n: x0.len(),
+            ground_z: 0.0,
+            targets,
+            x0,
+        }
+    }
+
+    #[test]
+    fn analytic_jacobian_matches_finite_differences() {
+        let pr = problem();
+        let x = pr.x0.clone();
+        let mut p = Problem {
+            model: &pr,
+            x: x.clone(),
+        };
+        let num = differentiate_numerically(&mut p).unwrap();
+        let ana = Model::jacobian(&pr, &x);
+        assert_eq!(ana.nrows(), 8);
+        for r in 0..ana.nrows() {
+            let scale = ana.row(r).abs().max();
+            let err = (num.row(r) - ana.row(r)).abs().max();
+            assert!(
+                err <= 1e-6 * scale,
+                "row {r}: err {err} scale {scale}\n{}\n{}",
+                num.row(r),
+                ana.row(r)
+            );
+        }
+        // Every parameter block is touched by some row.
+        for c in 0..ana.ncols() {
+            assert!(ana.column(c).abs().max() > 0.0, "column {c} is empty");
+        }
+    }
+
+    #[test]
+    fn sparse_normal_equations_match_the_dense_jacobian() {
+        let pr = problem();
+        let x = pr.x0.clone();
+        let (h, g, c) = pr.normal_equations(&x);
+        let j = Model::jacobian(&pr, &x);
+        let r = Model::residuals(&pr, &x);
+        let jtj = j.transpose() * &j;
+        assert!((&h - &jtj).abs().max() <= 1e-9 * jtj.abs().max());
+        assert!((&g - j.transpose() * &r).abs().max() <= 1e-9 * g.abs().max());
+        assert!((c - 0.5 * r.norm_squared()).abs() <= 1e-12 * c);
+    }
+
+    #[test]
+    fn projection_without_distortion_is_the_pinhole() {
+        let k = [900.0, 960.0, 359.5, 287.5, 0.0, 0.0, 0.0, 0.0, 0.0];
+        let (uv, _, _) = project(&k, DVec3::new(0.5, -0.2, 5.0));
+        assert!((uv[0] - (359.5 + 90.0)).abs() < 1e-12 && (uv[1] - (287.5 - 38.4)).abs() < 1e-12);
+        let intr = crate::pinhole::Intrinsics {
+            fx: 900.0,
+            fy: 960.0,
+            cx: 359.5,
+            cy: 287.5,
+            distortion: [-0.2, 0.05, 0.001, -0.002, 0.01],
+        };
+        let mut kd = k;
+        kd[4..].copy_from_slice(&intr.distortion);
+        let o = DVec3::new(1.5, -1.0, 4.0);
+        let (uv, _, _) = project(&kd, o);
+        let want = intr.project_optical(o).unwrap();
+        assert!((uv[0] - want[0]).abs() < 1e-9 && (uv[1] - want[1]).abs() < 1e-9);
+    }
 }
