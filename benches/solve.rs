@@ -1,4 +1,4 @@
-//! Solve time of a recorded dataset, both methods, and — when the manifest carries a ground truth — the
+//! Solve time of a recorded dataset, every method (paper, exact, joint), and — when the manifest carries a ground truth — the
 //! errors of the result (read here only to report; the solver never sees it).
 //!
 //! `cargo bench --bench solve -- [DATASET_DIR] [REPEATS]` (default `datasets/paper`, 5 repeats). The ratio
@@ -38,7 +38,7 @@ fn main() {
     );
     let truth = read_manifest(&dir).ok().and_then(|m| m.ground_truth);
     let mut times = Vec::new();
-    for method in [Method::Paper, Method::Exact] {
+    for method in [Method::Paper, Method::Exact, Method::Joint] {
         let mut best = f64::INFINITY;
         let mut cal = None;
         for _ in 0..repeats.max(1) {
