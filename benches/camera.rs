@@ -52,7 +52,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         4,
     );
 
-    let renderer = Renderer::new()?;
+    let mut renderer = Renderer::new()?;
     println!("adapter: {}", renderer.adapter_description());
     println!(
         "camera {}×{}, {} samples/pixel, {} triangles",
@@ -99,6 +99,20 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         ratios.push(r / f);
     }
     let (floor_s, render_s, ratio) = (median(floors), median(renders), median(ratios));
+    // The same render with every pixel sampled (no edge mask), interleaved with the masked one.
+    let (mut full_ratios, mut full_times) = (Vec::new(), Vec::new());
+    for _ in 0..REPS {
+        renderer.set_edge_mask(false);
+        let start = Instant::now();
+        renderer.render(&scene, model, &scenario.lighting, &vehicle_from_camera)?;
+        let full = start.elapsed().as_secs_f64();
+        renderer.set_edge_mask(true);
+        let start = Instant::now();
+        renderer.render(&scene, model, &scenario.lighting, &vehicle_from_camera)?;
+        let masked = start.elapsed().as_secs_f64();
+        full_times.push(full);
+        full_ratios.push(full / masked);
+    }
     let one = rigcal::scenario::CameraModel {
         samples_per_pixel: 1,
         ..model.clone()
@@ -123,6 +137,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         1.0 / render_s
     );
     println!("  of which fixed (shadow map, upload, centre pass, read-back; = 1-sample render): {one_s:.3} s");
+    println!(
+        "every pixel sampled (no edge mask): {:8.3} s/frame, {:.2}× the masked render (median of {REPS} pairs)",
+        median(full_times),
+        median(full_ratios)
+    );
     println!("CCD model (CPU) : {:8.3} s/frame", ccd_s);
     println!("ratio render / floor = {ratio:.2} (median of {REPS} interleaved pairs; target ≤ 2)");
     println!(

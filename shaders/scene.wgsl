@@ -227,3 +227,48 @@ fn vs_fullscreen(@builtin(vertex_index) i: u32) -> @builtin(position) vec4<f32> 
 fn fs_background() -> @location(0) vec4<f32> {
     return vec4<f32>(pass_u.sky.y * pass_u.sky.z, 0.0, 0.0, 0.0);
 }
+
+// Edge mask. A pixel is interior when every pixel centre of its 3×3 neighbourhood shows its own surface (or all
+// show sky) and no feature edge (`fs_edge_line`: every surface boundary, silhouette and crease, drawn as
+// lines, so even a sliver thinner than a pixel that no centre sees is caught) touches that neighbourhood: then
+// every sub-pixel sample of it lands on that surface and takes its centre shade, so the sample passes would
+// add exactly the centre value. `fs_mask` writes the depth the sample passes start from — 1 (the near plane,
+// nothing passes Greater) at interior pixels, 0 (far) elsewhere — so they only rasterise edge pixels;
+// `fs_composite` then adds the centre value (or the sky) at the interior ones.
+@group(2) @binding(1) var edge_lines: texture_2d<f32>;
+
+@fragment
+fn fs_edge_line() -> @location(0) vec4<f32> {
+    return vec4<f32>(1.0, 0.0, 0.0, 0.0);
+}
+
+fn is_interior(px: vec2<i32>) -> bool {
+    let size = vec2<i32>(textureDimensions(centre));
+    let own = textureLoad(centre, px, 0).y;
+    for (var dy = -1; dy <= 1; dy = dy + 1) {
+        for (var dx = -1; dx <= 1; dx = dx + 1) {
+            let q = clamp(px + vec2<i32>(dx, dy), vec2<i32>(0), size - vec2<i32>(1));
+            if (textureLoad(centre, q, 0).y != own || textureLoad(edge_lines, q, 0).x != 0.0) {
+                return false;
+            }
+        }
+    }
+    return true;
+}
+
+@fragment
+fn fs_mask(@builtin(position) p: vec4<f32>) -> @builtin(frag_depth) f32 {
+    return select(0.0, 1.0, is_interior(vec2<i32>(p.xy)));
+}
+
+@fragment
+fn fs_composite(@builtin(position) p: vec4<f32>) -> @location(0) vec4<f32> {
+    let px = vec2<i32>(p.xy);
+    if (!is_interior(px)) {
+        discard;
+    }
+    let c = textureLoad(centre, px, 0);
+    // Surface ids start at 1; 0 is the sky.
+    let value = select(pass_u.sky.y, c.x, c.y != 0.0);
+    return vec4<f32>(value, 0.0, 0.0, 0.0);
+}

@@ -121,6 +121,73 @@ fn depth_and_target_id_match_the_geometry() {
 
 /// The box under the board shadows the ground on the side away from the sun, and the ground's texture
 /// modulates the ground.
+/// The edge mask (sample passes over edge pixels only) gives the image of sampling every pixel, to float
+/// rounding — including a pole thinner than a pixel, which no pixel centre sees and only its feature edges
+/// (drawn as lines) flag.
+#[test]
+fn edge_mask_matches_sampling_every_pixel_even_for_sub_pixel_features() {
+    let Some(_) = renderer() else { return };
+    let mut r = Renderer::new().unwrap();
+    let model = small_camera(160, 120, 16);
+    let mut scene = Scene::default();
+    testscene::add_ground(&mut scene, 0.0, 40.0, 0.3, Some(4), 1.0);
+    let board = testscene::paper_board();
+    let eye = DVec3::new(0.0, 0.0, 1.5);
+    let centre = DVec3::new(6.0, 0.4, 1.0);
+    testscene::add_chessboard(
+        &mut scene,
+        &board,
+        testscene::board_facing(eye, centre, 25f64.to_radians()),
+        3,
+    );
+    testscene::add_box(
+        &mut scene,
+        DVec3::new(5.0, -1.0, 0.3),
+        DVec3::new(0.2, 0.2, 0.3),
+        0.7,
+        4,
+    );
+    // fx ≈ 203 px here: 2 cm at 12 m is 0.34 px wide.
+    let (pole_y, pole_x) = (-0.6, 12.0);
+    testscene::add_box(
+        &mut scene,
+        DVec3::new(pole_x, pole_y, 1.5),
+        DVec3::new(0.01, 0.01, 1.5),
+        0.95,
+        5,
+    );
+    let lighting = Lighting {
+        sun_azimuth_deg: 150.0,
+        sun_elevation_deg: 35.0,
+        sun_irradiance: 1.0,
+        sky_irradiance: 0.3,
+    };
+    let cam = RigidTransform::from_rpy(eye, 0.0, 0.1, 0.0);
+    let masked = r.render(&scene, &model, &lighting, &cam).unwrap();
+    r.set_edge_mask(false);
+    let full = r.render(&scene, &model, &lighting, &cam).unwrap();
+    let worst = masked
+        .irradiance
+        .iter()
+        .zip(&full.irradiance)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0f32, f32::max);
+    assert!(worst < 1e-5, "masked vs full: {worst}");
+    // The pole shows: above the horizon, its column is brighter than the sky beside it.
+    let uv = camera::project(&model, &cam, DVec3::new(pole_x, pole_y, 2.8)).unwrap();
+    let (u, v) = (uv[0].round() as usize, uv[1].round() as usize);
+    let at = |u: usize| masked.irradiance[v * 160 + u];
+    let beside = at(u - 3).max(at(u + 3));
+    let pole = at(u - 1).max(at(u)).max(at(u + 1));
+    assert!(pole > beside + 0.02, "pole {pole} vs sky {beside}");
+    assert!(
+        masked.target_id[v * 160 + u - 1..=v * 160 + u + 1]
+            .iter()
+            .all(|&id| id != 5),
+        "the pole should be thinner than a pixel and miss every centre"
+    );
+}
+
 #[test]
 fn sun_casts_shadows_and_textures_show() {
     let Some(r) = renderer() else { return };

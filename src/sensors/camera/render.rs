@@ -142,11 +142,16 @@ pub struct Renderer {
     centre_pipeline: wgpu::RenderPipeline,
     sample_pipeline: wgpu::RenderPipeline,
     background_pipeline: wgpu::RenderPipeline,
+    mask_pipeline: wgpu::RenderPipeline,
+    edge_line_pipeline: wgpu::RenderPipeline,
+    composite_pipeline: wgpu::RenderPipeline,
     shadow_pipeline: wgpu::RenderPipeline,
     fill_pipeline: wgpu::RenderPipeline,
     base_sampler: wgpu::Sampler,
     shadow_sampler: wgpu::Sampler,
     white_texture: wgpu::TextureView,
+    /// Run the sample passes over edge pixels only (see `fs_mask`); off = every pixel, for checking.
+    edge_mask: bool,
 }
 
 /// The hint every "no GPU" error carries.
@@ -288,10 +293,10 @@ impl Renderer {
         };
         let centre_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("centre"),
-            entries: &[texture_entry(
-                0,
-                wgpu::TextureSampleType::Float { filterable: false },
-            )],
+            entries: &[
+                texture_entry(0, wgpu::TextureSampleType::Float { filterable: false }),
+                texture_entry(1, wgpu::TextureSampleType::Float { filterable: false }),
+            ],
         });
         let uniform_entry = |visibility| wgpu::BindGroupLayoutEntry {
             binding: 0,
@@ -484,6 +489,77 @@ impl Renderer {
             multiview_mask: None,
             cache: None,
         });
+        // The edge mask (see `fs_mask` in scene.wgsl): full-screen, depth only, written from the shader.
+        let mask_pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+            label: Some("edge mask"),
+            layout: Some(&sample_pl),
+            vertex: wgpu::VertexState {
+                module: &scene_module,
+                entry_point: Some("vs_fullscreen"),
+                compilation_options: Default::default(),
+                buffers: &[],
+            },
+            primitive: no_cull,
+            depth_stencil: depth_state(wgpu::CompareFunction::Always, true),
+            multisample: wgpu::MultisampleState::default(),
+            fragment: Some(wgpu::FragmentState {
+                module: &scene_module,
+                entry_point: Some("fs_mask"),
+                compilation_options: Default::default(),
+                targets: &[],
+            }),
+            multiview_mask: None,
+            cache: None,
+        });
+        let edge_line_pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+            label: Some("feature edges"),
+            layout: Some(&scene_pl),
+            vertex: wgpu::VertexState {
+                module: &scene_module,
+                entry_point: Some("vs_main"),
+                compilation_options: Default::default(),
+                buffers: &scene_buffers,
+            },
+            primitive: wgpu::PrimitiveState {
+                topology: wgpu::PrimitiveTopology::LineList,
+                ..Default::default()
+            },
+            depth_stencil: None,
+            multisample: wgpu::MultisampleState::default(),
+            fragment: Some(wgpu::FragmentState {
+                module: &scene_module,
+                entry_point: Some("fs_edge_line"),
+                compilation_options: Default::default(),
+                targets: &[Some(wgpu::ColorTargetState {
+                    format: ACCUM_FORMAT,
+                    blend: None,
+                    write_mask: wgpu::ColorWrites::RED,
+                })],
+            }),
+            multiview_mask: None,
+            cache: None,
+        });
+        let composite_pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+            label: Some("interior composite"),
+            layout: Some(&sample_pl),
+            vertex: wgpu::VertexState {
+                module: &scene_module,
+                entry_point: Some("vs_fullscreen"),
+                compilation_options: Default::default(),
+                buffers: &[],
+            },
+            primitive: no_cull,
+            depth_stencil: None,
+            multisample: wgpu::MultisampleState::default(),
+            fragment: Some(wgpu::FragmentState {
+                module: &scene_module,
+                entry_point: Some("fs_composite"),
+                compilation_options: Default::default(),
+                targets: &accum_target(Some(additive), wgpu::ColorWrites::RED),
+            }),
+            multiview_mask: None,
+            cache: None,
+        });
         let shadow_pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
             label: Some("shadow map"),
             layout: Some(&shadow_pl),
@@ -581,15 +657,27 @@ impl Renderer {
             centre_pipeline,
             sample_pipeline,
             background_pipeline,
+            mask_pipeline,
+            edge_line_pipeline,
+            composite_pipeline,
             shadow_pipeline,
             fill_pipeline,
             base_sampler,
             shadow_sampler,
             white_texture,
+            edge_mask: true,
         })
     }
 
     /// Name, driver and backend of the adapter in use.
+    /// With the edge mask on (the default) the sub-pixel sample passes rasterise only pixels near an edge (a
+    /// change of surface among the 3×3 pixel centres, or a feature edge drawn as a line); every other pixel
+    /// takes its centre value, which is what all its samples would add up to. Off: every pixel is sampled —
+    /// the same image to float rounding (tests/camera.rs checks it), slower.
+    pub fn set_edge_mask(&mut self, on: bool) {
+        self.edge_mask = on;
+    }
+
     pub fn adapter_description(&self) -> String {
         format!(
             "{} ({:?}, {:?}, driver {} {})",
@@ -854,6 +942,13 @@ impl Renderer {
             .collect();
         let default_group = material_groups.len() - 1;
 
+        let line_buffer = (!geometry.lines.is_empty() && !geometry.indices.is_empty()).then(|| {
+            device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some("feature edges"),
+                contents: bytemuck::cast_slice(&geometry.lines),
+                usage: wgpu::BufferUsages::INDEX,
+            })
+        });
         let (vertex_buffer, index_buffer) = if geometry.indices.is_empty() {
             (None, None)
         } else {
@@ -893,8 +988,24 @@ impl Renderer {
             cam.width,
             cam.height,
             DEPTH_FORMAT,
-            wgpu::TextureUsages::RENDER_ATTACHMENT,
+            wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_DST,
         );
+        let mask_depth = self.texture(
+            "edge mask",
+            cam.width,
+            cam.height,
+            DEPTH_FORMAT,
+            wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC,
+        );
+        let mask_view = mask_depth.create_view(&Default::default());
+        let edge_lines = self.texture(
+            "feature edges",
+            cam.width,
+            cam.height,
+            ACCUM_FORMAT,
+            wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::TEXTURE_BINDING,
+        );
+        let edge_lines_view = edge_lines.create_view(&Default::default());
         let accum_view = accum.create_view(&Default::default());
         let label_depth_view = label_depth.create_view(&Default::default());
         let label_id_view = label_id.create_view(&Default::default());
@@ -904,10 +1015,16 @@ impl Renderer {
         let centre_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("centre"),
             layout: &self.centre_layout,
-            entries: &[wgpu::BindGroupEntry {
-                binding: 0,
-                resource: wgpu::BindingResource::TextureView(&centre_shade_view),
-            }],
+            entries: &[
+                wgpu::BindGroupEntry {
+                    binding: 0,
+                    resource: wgpu::BindingResource::TextureView(&centre_shade_view),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 1,
+                    resource: wgpu::BindingResource::TextureView(&edge_lines_view),
+                },
+            ],
         });
 
         let mut encoder = device.create_command_encoder(&Default::default());
@@ -953,7 +1070,15 @@ impl Renderer {
                 }
             }
         };
-        // The centre pass first (uniform slot n: no offset), then the n sample passes.
+        // The centre pass first (uniform slot n: no offset), then the edge mask, then the n sample passes over
+        // the edge pixels only (each starts from the mask's depth), then the interior composite.
+        let full_screen = |pass: &mut wgpu::RenderPass<'_>, pipeline: &wgpu::RenderPipeline| {
+            pass.set_pipeline(pipeline);
+            pass.set_bind_group(0, &frame_group, &[(n * stride) as u32]);
+            pass.set_bind_group(1, &material_groups[default_group], &[]);
+            pass.set_bind_group(2, &centre_group, &[]);
+            pass.draw(0..3, 0..1);
+        };
         for k in std::iter::once(n).chain(0..n) {
             let dyn_offset = (k * stride) as u32;
             let is_centre = k == n;
@@ -966,6 +1091,14 @@ impl Renderer {
             } else {
                 vec![Some(color_attachment(&accum_view, k == 0))]
             };
+            let masked = self.edge_mask && !is_centre;
+            if masked {
+                encoder.copy_texture_to_texture(
+                    mask_depth.as_image_copy(),
+                    depth.as_image_copy(),
+                    depth.size(),
+                );
+            }
             {
                 let mut pre = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
                     label: Some("depth pre-pass"),
@@ -973,7 +1106,11 @@ impl Renderer {
                     depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
                         view: &depth_view,
                         depth_ops: Some(wgpu::Operations {
-                            load: wgpu::LoadOp::Clear(0.0),
+                            load: if masked {
+                                wgpu::LoadOp::Load
+                            } else {
+                                wgpu::LoadOp::Clear(0.0)
+                            },
                             store: wgpu::StoreOp::Store,
                         }),
                         stencil_ops: None,
@@ -1013,6 +1150,62 @@ impl Renderer {
                 pass.set_bind_group(1, &material_groups[default_group], &[]);
                 pass.draw(0..3, 0..1);
             }
+            drop(pass);
+            if is_centre && self.edge_mask {
+                if let (Some(vb), Some(lb)) = (&vertex_buffer, &line_buffer) {
+                    let mut lines = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+                        label: Some("feature edges"),
+                        color_attachments: &[Some(color_attachment(&edge_lines_view, true))],
+                        depth_stencil_attachment: None,
+                        timestamp_writes: None,
+                        occlusion_query_set: None,
+                        multiview_mask: None,
+                    });
+                    lines.set_pipeline(&self.edge_line_pipeline);
+                    lines.set_bind_group(0, &frame_group, &[(n * stride) as u32]);
+                    lines.set_bind_group(1, &material_groups[default_group], &[]);
+                    lines.set_vertex_buffer(0, vb.slice(..));
+                    lines.set_index_buffer(lb.slice(..), wgpu::IndexFormat::Uint32);
+                    lines.draw_indexed(0..geometry.lines.len() as u32, 0, 0..1);
+                } else {
+                    // Nothing to draw: clear the texture the mask reads.
+                    let _ = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+                        label: Some("feature edges (none)"),
+                        color_attachments: &[Some(color_attachment(&edge_lines_view, true))],
+                        depth_stencil_attachment: None,
+                        timestamp_writes: None,
+                        occlusion_query_set: None,
+                        multiview_mask: None,
+                    });
+                }
+                let mut mask = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+                    label: Some("edge mask"),
+                    color_attachments: &[],
+                    depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+                        view: &mask_view,
+                        depth_ops: Some(wgpu::Operations {
+                            load: wgpu::LoadOp::Clear(0.0),
+                            store: wgpu::StoreOp::Store,
+                        }),
+                        stencil_ops: None,
+                    }),
+                    timestamp_writes: None,
+                    occlusion_query_set: None,
+                    multiview_mask: None,
+                });
+                full_screen(&mut mask, &self.mask_pipeline);
+            }
+        }
+        if self.edge_mask {
+            let mut composite = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("interior composite"),
+                color_attachments: &[Some(color_attachment(&accum_view, false))],
+                depth_stencil_attachment: None,
+                timestamp_writes: None,
+                occlusion_query_set: None,
+                multiview_mask: None,
+            });
+            full_screen(&mut composite, &self.composite_pipeline);
         }
         let readbacks = [
             self.readback(&mut encoder, &accum, cam.width, cam.height),
@@ -1312,6 +1505,51 @@ pub(crate) struct SceneGeometry {
     draws: Vec<Draw>,
     /// Per vertex: whether its object can cast a shadow (it rises above the lowest surface of the scene).
     casts_shadow: Vec<bool>,
+    /// Line list (pairs into `vertices`) of every feature edge: see [`feature_edges`].
+    lines: Vec<u32>,
+}
+
+/// Two faces of one surface meeting at more than this angle make a crease (a feature edge).
+const CREASE_COS: f64 = 0.999_85; // 1°
+
+/// The edges of one primitive's triangles (`tris`, indices into `positions`) where what a pixel sees can
+/// change: a boundary (one triangle), a crease (faces more than 1° apart, or wound oppositely, as the two
+/// sides of a sheet) or a non-manifold edge — i.e. every
+/// edge except those inside a flat, welded or unwelded, tessellation. Vertices are matched by position.
+fn feature_edges(positions: &[DVec3], tris: &[u32]) -> Vec<[u32; 2]> {
+    use std::collections::BTreeMap;
+    type PositionKey = [i64; 3];
+    let key = |i: u32| -> PositionKey {
+        let p = positions[i as usize] * 1e6;
+        [p.x.round() as i64, p.y.round() as i64, p.z.round() as i64]
+    };
+    // Edge (ordered position keys) → (a vertex pair, face normals).
+    let mut edges: BTreeMap<(PositionKey, PositionKey), ([u32; 2], Vec<DVec3>)> = BTreeMap::new();
+    for t in tris.chunks_exact(3) {
+        let (a, b, c) = (
+            positions[t[0] as usize],
+            positions[t[1] as usize],
+            positions[t[2] as usize],
+        );
+        let n = (b - a).cross(c - a).normalize_or_zero();
+        for (i, j) in [(t[0], t[1]), (t[1], t[2]), (t[2], t[0])] {
+            let (ki, kj) = (key(i), key(j));
+            if ki == kj {
+                continue;
+            }
+            let k = if ki < kj { (ki, kj) } else { (kj, ki) };
+            edges
+                .entry(k)
+                .or_insert_with(|| ([i, j], Vec::new()))
+                .1
+                .push(n);
+        }
+    }
+    edges
+        .into_values()
+        .filter(|(_, normals)| normals.len() != 2 || normals[0].dot(normals[1]) < CREASE_COS)
+        .map(|(pair, _)| pair)
+        .collect()
 }
 
 /// An object that rises less than this above the lowest vertex of the scene (the ground) casts no shadow and
@@ -1327,6 +1565,7 @@ impl SceneGeometry {
         let mut indices = Vec::new();
         let mut draws = Vec::new();
         let mut casts_shadow = Vec::new();
+        let mut lines = Vec::new();
         let heights: Vec<(f64, f64)> = scene
             .objects
             .iter()
@@ -1404,6 +1643,11 @@ impl SceneGeometry {
                 }
                 let first = indices.len() as u32;
                 let count = (prim.indices.len() / 3 * 3) as u32;
+                lines.extend(
+                    feature_edges(&pos, &prim.indices[..count as usize])
+                        .into_iter()
+                        .flat_map(|[i, j]| [i + base, j + base]),
+                );
                 indices.extend(prim.indices[..count as usize].iter().map(|i| i + base));
                 if count > 0 {
                     draws.push(Draw {
@@ -1419,6 +1663,7 @@ impl SceneGeometry {
             indices,
             draws,
             casts_shadow,
+            lines,
         })
     }
 }
@@ -1511,6 +1756,38 @@ mod tests {
                 && SHADOW_WGSL.contains("fn vs_shadow")
                 && FILL_WGSL.contains("fn fs_fill")
         );
+    }
+
+    #[test]
+    fn feature_edges_are_boundaries_and_creases_not_the_inside_of_a_flat_tessellation() {
+        // A flat 2 × 2 grid of quads (8 triangles, unwelded: every triangle has its own vertices).
+        let mut pos = Vec::new();
+        let mut tris = Vec::new();
+        for (gx, gy) in [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)] {
+            let c = |dx: f64, dy: f64| DVec3::new(gx + dx, gy + dy, 0.0);
+            for t in [
+                [c(0.0, 0.0), c(1.0, 0.0), c(1.0, 1.0)],
+                [c(0.0, 0.0), c(1.0, 1.0), c(0.0, 1.0)],
+            ] {
+                let base = pos.len() as u32;
+                pos.extend(t);
+                tris.extend([base, base + 1, base + 2]);
+            }
+        }
+        // Only the 8 unit edges of the outline remain.
+        assert_eq!(feature_edges(&pos, &tris).len(), 8);
+        // Folding the second column up by 90° adds its 2 crease edges.
+        let folded: Vec<DVec3> = pos
+            .iter()
+            .map(|p| {
+                if p.x > 1.0 {
+                    DVec3::new(1.0, p.y, p.x - 1.0)
+                } else {
+                    *p
+                }
+            })
+            .collect();
+        assert_eq!(feature_edges(&folded, &tris).len(), 10);
     }
 
     #[test]
