@@ -17,6 +17,7 @@
 //! `solve` reads only what a real rig records and never imports the simulator (`scene`, `sensors`).
 
 pub mod dataset;
+pub mod export;
 pub mod generate;
 pub mod geometry;
 pub mod pinhole;
