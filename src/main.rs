@@ -90,6 +90,22 @@ enum Command {
         #[command(flatten)]
         tolerances: ToleranceArgs,
     },
+    /// Export a calibration for a vehicle stack: ROS 2 tf_static YAML, URDF, OpenCV and ROS camera_info YAML.
+    Export {
+        /// Dataset directory (its nominal rig gives the sensor kinds and the camera models).
+        dataset: PathBuf,
+        /// Calibration to export [default: DATASET/calibration.json].
+        #[arg(long)]
+        calibration: Option<PathBuf>,
+        /// Output directory [default: DATASET/export].
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Dataset tools.
+    Dataset {
+        #[command(subcommand)]
+        command: DatasetCommand,
+    },
     /// Write the bundled glTF assets (targets at the `paper` dimensions, clutter) into a directory.
     Assets {
         #[arg(long, default_value = "assets")]
@@ -99,6 +115,20 @@ enum Command {
     Scenario {
         /// Preset name.
         name: String,
+    },
+}
+
+#[derive(Subcommand)]
+enum DatasetCommand {
+    /// Copy a generated dataset as a real rig would have recorded it: no ground truth, scenario, labels,
+    /// EXR or glTF; scans without the simulator's `target` field (docs/real-rig.md).
+    StripTruth {
+        /// The generated dataset.
+        src: PathBuf,
+        /// Where the copy goes (must not exist, unless --overwrite).
+        dst: PathBuf,
+        #[arg(long)]
+        overwrite: bool,
     },
 }
 
@@ -309,6 +339,54 @@ fn run(cli: Cli) -> Result<ExitCode> {
             } else {
                 ExitCode::from(1)
             })
+        }
+        Command::Export {
+            dataset,
+            calibration,
+            out,
+        } => {
+            let calibration = calibration.unwrap_or_else(|| dataset.join("calibration.json"));
+            let out = out.unwrap_or_else(|| dataset.join("export"));
+            let rig =
+                rigcal::export::ExportRig::load(&calibration, &dataset).with_context(|| {
+                    format!(
+                        "exporting {} (rig of {})",
+                        calibration.display(),
+                        dataset.display()
+                    )
+                })?;
+            for p in rig.write_all(&out)? {
+                println!("{}", p.display());
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Dataset {
+            command:
+                DatasetCommand::StripTruth {
+                    src,
+                    dst,
+                    overwrite,
+                },
+        } => {
+            let s =
+                rigcal::dataset::strip::strip_truth(&src, &dst, overwrite).with_context(|| {
+                    format!(
+                        "stripping the ground truth of {} into {}",
+                        src.display(),
+                        dst.display()
+                    )
+                })?;
+            if !s.had_ground_truth {
+                eprintln!("note: {} had no ground truth already", src.display());
+            }
+            println!(
+                "wrote {} ({} frames, {} scans, {} images; no ground truth, scenario, labels, EXR or glTF)",
+                s.out.display(),
+                s.frames,
+                s.scans,
+                s.images
+            );
+            Ok(ExitCode::SUCCESS)
         }
         Command::Assets { out } => {
             let dims = LoadedScenario::load("paper")?.scenario.targets;

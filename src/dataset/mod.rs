@@ -15,6 +15,7 @@
 //! target dimensions, the capture log and the sensor files) — ground truth is not in its types.
 
 pub mod pcd;
+pub mod strip;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};

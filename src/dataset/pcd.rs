@@ -69,9 +69,24 @@ pub enum PcdError {
 
 /// Encodes points as a binary PCD v0.7 file.
 pub fn encode(points: &[PcdPoint]) -> Vec<u8> {
-    let names: Vec<&str> = LIDAR_FIELDS.iter().map(|f| f.0).collect();
-    let sizes: Vec<String> = LIDAR_FIELDS.iter().map(|f| f.1.to_string()).collect();
-    let types: Vec<String> = LIDAR_FIELDS.iter().map(|f| f.2.to_string()).collect();
+    encode_fields(points, true)
+}
+
+/// Encodes points as a binary PCD v0.7 file without the simulator's ground-truth `target` field: what a real
+/// lidar driver records (`rigcal dataset strip-truth`).
+pub fn encode_recorded(points: &[PcdPoint]) -> Vec<u8> {
+    encode_fields(points, false)
+}
+
+fn encode_fields(points: &[PcdPoint], with_target: bool) -> Vec<u8> {
+    let fields = if with_target {
+        &LIDAR_FIELDS[..]
+    } else {
+        &LIDAR_FIELDS[..LIDAR_FIELDS.len() - 1]
+    };
+    let names: Vec<&str> = fields.iter().map(|f| f.0).collect();
+    let sizes: Vec<String> = fields.iter().map(|f| f.1.to_string()).collect();
+    let types: Vec<String> = fields.iter().map(|f| f.2.to_string()).collect();
     let mut out = Vec::with_capacity(256 + points.len() * 36);
     let header = format!(
         "# .PCD v0.7 - Point Cloud Data file format (rigcal {})\nVERSION 0.7\nFIELDS {}\nSIZE {}\nTYPE {}\nCOUNT {}\nWIDTH {}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {}\nDATA binary\n",
@@ -79,7 +94,7 @@ pub fn encode(points: &[PcdPoint]) -> Vec<u8> {
         names.join(" "),
         sizes.join(" "),
         types.join(" "),
-        vec!["1"; LIDAR_FIELDS.len()].join(" "),
+        vec!["1"; fields.len()].join(" "),
         points.len(),
         points.len()
     );
@@ -94,7 +109,9 @@ pub fn encode(points: &[PcdPoint]) -> Vec<u8> {
         for v in [p.azimuth_deg, p.elevation_deg, p.range_m] {
             out.extend_from_slice(&(v as f32).to_le_bytes());
         }
-        out.extend_from_slice(&p.target.to_le_bytes());
+        if with_target {
+            out.extend_from_slice(&p.target.to_le_bytes());
+        }
     }
     out
 }
