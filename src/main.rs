@@ -1,5 +1,6 @@
 //! The `rigcal` command line. Library errors carry the file and field; this binary adds context and
-//! decides exit codes: 0 success, 1 `verify` outside tolerance, 2 bad input or failure.
+//! decides exit codes: 0 success, 1 `verify` outside tolerance, 2 bad input or failure. `verify` on a dataset
+//! without ground truth (a real recording) reports residuals only and exits 0 (docs/real-rig.md).
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -78,6 +79,7 @@ enum Command {
         tolerances: ToleranceArgs,
     },
     /// Compare a calibration with the dataset's ground truth; exit 0 within tolerances, 1 outside, 2 on bad input.
+    /// Without ground truth (a real recording): says so, reports residuals only, no verdict, exit 0.
     Verify {
         /// Dataset directory.
         dataset: PathBuf,

@@ -6,6 +6,7 @@
 //! camera model) — so a calibration made by any tool in that shape can be verified.
 
 pub mod draw;
+pub mod residuals;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -241,6 +242,12 @@ pub struct VerifyReport {
     /// Every lidar's target returns projected into the camera with the estimated vs the true calibration.
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub lidar_to_camera: BTreeMap<String, PixelStats>,
+    /// How well the calibrated rig explains the data (no ground truth needed; [`residuals`]).
+    #[serde(default)]
+    pub residuals: Vec<crate::solve::ResidualGroup>,
+    /// What of the residuals could not be computed, and why.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub residual_notes: Vec<String>,
     /// Warnings the calibration carried.
     pub calibration_warnings: Vec<serde_json::Value>,
     pub violations: Vec<String>,
@@ -304,10 +311,20 @@ pub fn verify(
         reprojection: None,
         detector: None,
         lidar_to_camera: BTreeMap::new(),
+        residuals: Vec::new(),
+        residual_notes: Vec::new(),
         calibration_warnings: calibration.warnings.clone(),
         violations: Vec::new(),
         pictures: Vec::new(),
     };
+    let (rows, notes) = residuals::residuals(
+        dataset_dir,
+        calibration_path,
+        &calibration,
+        &manifest.nominal,
+    );
+    report.residuals = rows;
+    report.residual_notes = notes;
     let Some(truth) = manifest.ground_truth.clone() else {
         return Ok(report);
     };
@@ -661,7 +678,9 @@ pub fn to_markdown(r: &VerifyReport) -> String {
         r.calibration.display()
     ));
     if !r.has_ground_truth {
-        s.push_str("**This dataset has no ground truth** (a real recording): nothing to compare with; see the calibration's residual tables.\n");
+        s.push_str(&format!("{NO_GROUND_TRUTH}\n"));
+        residuals_markdown(&mut s, r);
+        warnings_markdown(&mut s, r);
         return s;
     }
     s.push_str(&format!(
@@ -711,12 +730,8 @@ pub fn to_markdown(r: &VerifyReport) -> String {
             s.push_str(&format!("- {v}\n"));
         }
     }
-    if !r.calibration_warnings.is_empty() {
-        s.push_str("\n## Calibration warnings\n");
-        for w in &r.calibration_warnings {
-            s.push_str(&format!("- {w}\n"));
-        }
-    }
+    residuals_markdown(&mut s, r);
+    warnings_markdown(&mut s, r);
     if !r.pictures.is_empty() {
         s.push_str("\n## Pictures\nRed: returns with the nominal pose (before); blue: with the calibration (after); green: ground-truth target outlines. Camera overlays: returns coloured by range (blue near, red far).\n\n");
         for p in &r.pictures {
@@ -725,4 +740,37 @@ pub fn to_markdown(r: &VerifyReport) -> String {
         }
     }
     s
+}
+
+/// What verify says, first, of a dataset without ground truth.
+pub const NO_GROUND_TRUTH: &str = "**No ground truth: this dataset is a real recording (its manifest has no \
+`ground_truth`), so the calibration's errors cannot be measured and there is no PASS/FAIL verdict.** \
+Below are its residuals only: how well the calibrated rig explains the recorded scans and images.";
+
+fn residuals_markdown(s: &mut String, r: &VerifyReport) {
+    if r.residuals.is_empty() && r.residual_notes.is_empty() {
+        return;
+    }
+    s.push_str("\n## Residuals\n");
+    if !r.residuals.is_empty() {
+        s.push_str("| what | count | RMS | max \\|·\\| | unit |\n|---|---|---|---|---|\n");
+        for g in &r.residuals {
+            s.push_str(&format!(
+                "| {} | {} | {:.4} | {:.4} | {} |\n",
+                g.group, g.count, g.rms, g.max_abs, g.unit
+            ));
+        }
+    }
+    for n in &r.residual_notes {
+        s.push_str(&format!("\nNote: {n}\n"));
+    }
+}
+
+fn warnings_markdown(s: &mut String, r: &VerifyReport) {
+    if !r.calibration_warnings.is_empty() {
+        s.push_str("\n## Calibration warnings\n");
+        for w in &r.calibration_warnings {
+            s.push_str(&format!("- {w}\n"));
+        }
+    }
 }

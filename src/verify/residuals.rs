@@ -1,0 +1,198 @@
+//! Residuals: how well the calibrated rig explains the recorded data. Unlike the errors of `verify`, they need
+//! no ground truth, so they are all a real recording can be checked with (docs/real-rig.md).
+//!
+//! Rows, each a [`ResidualGroup`] (count, RMS, max |·|, unit):
+//! * from `calibration.json` when it is rigcal's full format: step 1's target-1 residuals per lidar, step 2's
+//!   ψ about its mean and V-face fits, step 3's board centres and corners, and every group of the joint
+//!   refinement (`joint.residuals`) when present;
+//! * recomputed here from the images: each board placement the calibration fixed in space (the lidar's board
+//!   centre and the fitted board heading) is projected with the calibrated camera — the calibration's
+//!   intrinsics, or the camera model's where it has none — and compared with the corners detected again in
+//!   that frame's PNG.
+
+use std::path::Path;
+
+use glam::DVec3;
+
+use super::{intrinsics_with, CalibrationFile};
+use crate::dataset::{self, NominalRig};
+use crate::scenario::SensorKind;
+use crate::solve::{camera, chessboard, Calibration, ResidualGroup};
+
+pub const UNIT_M: &str = "m";
+pub const UNIT_PX: &str = "px";
+pub const UNIT_DEG: &str = "deg";
+
+/// A group from signed residuals (or distances).
+pub fn group(name: String, values: &[f64], unit: &str) -> Option<ResidualGroup> {
+    if values.is_empty() {
+        return None;
+    }
+    Some(ResidualGroup {
+        group: name,
+        count: values.len(),
+        rms: (values.iter().map(|v| v * v).sum::<f64>() / values.len() as f64).sqrt(),
+        max_abs: values.iter().fold(0.0, |m, v| m.max(v.abs())),
+        unit: unit.into(),
+    })
+}
+
+/// The residual rows of `calibration_path` on the dataset at `dataset_dir`, and notes on what could not be
+/// computed.
+pub fn residuals(
+    dataset_dir: &Path,
+    calibration_path: &Path,
+    calibration: &CalibrationFile,
+    nominal: &NominalRig,
+) -> (Vec<ResidualGroup>, Vec<String>) {
+    let mut rows = Vec::new();
+    let mut notes = Vec::new();
+    let full: Calibration = match dataset::read_json(calibration_path) {
+        Ok(c) => c,
+        Err(e) => {
+            notes.push(format!(
+                "the calibration is not rigcal's full calibration.json, so its step tables were not read ({e})"
+            ));
+            return (rows, notes);
+        }
+    };
+    for t in &full.lidar_tilt {
+        let r: Vec<f64> = t
+            .placements
+            .iter()
+            .flat_map(|p| p.residuals_m.iter().copied())
+            .collect();
+        rows.extend(group(
+            format!("{} step 1: target-1 placements", t.sensor),
+            &r,
+            UNIT_M,
+        ));
+    }
+    for y in &full.lidar_yaw {
+        let psi: Vec<f64> = y
+            .placements
+            .iter()
+            .map(|p| p.psi_deg - y.psi_mean_deg)
+            .collect();
+        rows.extend(group(
+            format!("{} step 2: target-2 ψ about its mean", y.sensor),
+            &psi,
+            UNIT_DEG,
+        ));
+        let faces: Vec<f64> = y
+            .placements
+            .iter()
+            .flat_map(|p| p.face_rms_m.iter().copied())
+            .collect();
+        rows.extend(group(
+            format!("{} step 2: target-2 face fits (per-face RMS)", y.sensor),
+            &faces,
+            UNIT_M,
+        ));
+    }
+    if let Some(c) = &full.camera {
+        let centres: Vec<f64> = c
+            .placements
+            .iter()
+            .map(|p| p.centre_residual_px[0].hypot(p.centre_residual_px[1]))
+            .collect();
+        rows.extend(group(
+            format!("{} step 3: board centres", c.sensor),
+            &centres,
+            UNIT_PX,
+        ));
+        let corners: Vec<f64> = c
+            .placements
+            .iter()
+            .filter_map(|p| p.corners_rms_px)
+            .collect();
+        rows.extend(group(
+            format!("{} step 3: board corners (per-board RMS)", c.sensor),
+            &corners,
+            UNIT_PX,
+        ));
+    }
+    if let Some(j) = &full.joint {
+        rows.extend(j.residuals.iter().map(|g| ResidualGroup {
+            group: format!("joint: {}", g.group),
+            ..g.clone()
+        }));
+    }
+    match detected_corners(dataset_dir, &full, calibration, nominal) {
+        Ok(Some(g)) => rows.push(g),
+        Ok(None) => notes.push(
+            "detected corners were not reprojected: no board placement with a fitted heading in the calibration \
+             (the `paper` method does not fit one)"
+                .into(),
+        ),
+        Err(e) => notes.push(format!("detected corners were not reprojected: {e}")),
+    }
+    (rows, notes)
+}
+
+/// Distances between the corners detected in each placement's image and the board (lidar centre + fitted
+/// heading) projected with the calibrated camera.
+fn detected_corners(
+    dataset_dir: &Path,
+    full: &Calibration,
+    calibration: &CalibrationFile,
+    nominal: &NominalRig,
+) -> Result<Option<ResidualGroup>, String> {
+    let Some(report) = &full.camera else {
+        return Ok(None);
+    };
+    let model = nominal
+        .sensors
+        .iter()
+        .find(|s| s.name == report.sensor && s.kind == SensorKind::Camera)
+        .ok_or_else(|| format!("camera {:?} is not in the nominal rig", report.sensor))?;
+    let est = calibration
+        .sensors
+        .iter()
+        .find(|s| s.name == report.sensor)
+        .ok_or_else(|| format!("camera {:?} is not in the calibration", report.sensor))?;
+    let k = intrinsics_with(model, est).ok_or("the camera has no model")?;
+    let pose = est.vehicle_from_sensor();
+    let board = &nominal.targets.chessboard;
+    let cols = board.inner_corners[0];
+    let mut distances = Vec::new();
+    let mut boards = 0;
+    for p in &report.placements {
+        let Some(heading_deg) = p.board_heading_deg else {
+            continue;
+        };
+        let png = dataset_dir
+            .join(dataset::FRAMES_DIR)
+            .join(dataset::frame_dir_name(p.frame))
+            .join(format!("{}.png", report.sensor));
+        let img = image::open(&png)
+            .map_err(|e| format!("{}: {e}", png.display()))?
+            .to_luma8();
+        let Some(found) = chessboard::detect(&img, board.inner_corners)
+            .map_err(|e| format!("{}: {e}", png.display()))?
+        else {
+            continue;
+        };
+        let Some(corners) = camera::canonical_corners(board, &found.corners_px) else {
+            continue;
+        };
+        let centre = DVec3::from_array(p.centre_vehicle_m);
+        let right = camera::board_right(heading_deg.to_radians());
+        for (i, px) in corners.iter().enumerate() {
+            let (a, b) = camera::corner_offset(board, i as u32 % cols, i as u32 / cols);
+            let corner = centre + right * a + DVec3::Z * b;
+            if let Some(q) = k.project_vehicle(&pose, corner) {
+                distances.push((q[0] - px[0]).hypot(q[1] - px[1]));
+            }
+        }
+        boards += 1;
+    }
+    Ok(group(
+        format!(
+            "{} detected corners vs the calibrated projection of the lidar-placed boards ({boards} boards)",
+            report.sensor
+        ),
+        &distances,
+        UNIT_PX,
+    ))
+}
