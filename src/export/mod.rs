@@ -402,22 +402,36 @@ pub fn urdf(rig: &ExportRig) -> String {
     let _ = writeln!(s, "  <link name=\"{}\"/>", xml_attr(BASE_FRAME));
     for t in rig.transforms() {
         let p = t.parent_from_child.translation;
+        // `+ 0.0` turns the −0.0 that asin gives for an exact 0 into 0.0.
         let (r, pi, y) = rpy_from_rotation(&t.parent_from_child.rotation);
+        let (r, pi, y) = (r + 0.0, pi + 0.0, y + 0.0);
         let _ = write!(
             s,
-            "  <link name=\"{child}\"/>\n  <joint name=\"{child}_joint\" type=\"fixed\">\n    <parent link=\"{parent}\"/>\n    <child link=\"{child}\"/>\n    <origin xyz=\"{} {} {}\" rpy=\"{} {} {}\"/>\n  </joint>\n",
+            "  <link name=\"{child}\"/>\n  <joint name=\"{joint}\" type=\"fixed\">\n    <parent link=\"{parent}\"/>\n    <child link=\"{child}\"/>\n    <origin xyz=\"{} {} {}\" rpy=\"{} {} {}\"/>\n  </joint>\n",
             fmt_f64(p.x),
             fmt_f64(p.y),
             fmt_f64(p.z),
             fmt_f64(r),
             fmt_f64(pi),
             fmt_f64(y),
+            joint = xml_attr(&joint_name(&t.child)),
             child = xml_attr(&t.child),
             parent = xml_attr(&t.parent),
         );
     }
     s.push_str("</robot>\n");
     s
+}
+
+/// `<sensor>_joint` for `<sensor>_link`, `<camera>_optical_joint` for `<camera>_optical_frame`.
+fn joint_name(child: &str) -> String {
+    if let Some(s) = child.strip_suffix("_link") {
+        format!("{s}_joint")
+    } else if let Some(s) = child.strip_suffix("_optical_frame") {
+        format!("{s}_optical_joint")
+    } else {
+        format!("{child}_joint")
+    }
 }
 
 fn opencv_matrix(s: &mut String, name: &str, rows: usize, cols: usize, data: &[f64]) {

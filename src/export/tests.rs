@@ -202,8 +202,10 @@ fn urdf_rpy_is_rz_ry_rx_and_reads_back_as_the_calibration() {
         ]
     );
     let mut joints = std::collections::BTreeMap::new();
+    let mut names = Vec::new();
     for j in robot.children().filter(|n| n.has_tag_name("joint")) {
         assert_eq!(j.attribute("type"), Some("fixed"));
+        names.push(j.attribute("name").unwrap().to_string());
         let child_of = |tag: &str| {
             j.children()
                 .find(|n| n.has_tag_name(tag))
@@ -222,6 +224,15 @@ fn urdf_rpy_is_rz_ry_rx_and_reads_back_as_the_calibration() {
         };
         joints.insert(child, (parent, nums("xyz"), nums("rpy")));
     }
+    assert_eq!(
+        names,
+        [
+            "lidar_left_joint",
+            "lidar_right_joint",
+            "camera_joint",
+            "camera_optical_joint"
+        ]
+    );
     for s in &calibration(true).sensors {
         let (parent, xyz, rpy) = &joints[&format!("{}_link", s.name)];
         assert_eq!(parent, BASE_FRAME);
@@ -243,11 +254,8 @@ fn urdf_rpy_is_rz_ry_rx_and_reads_back_as_the_calibration() {
     assert_eq!(parent, "camera_link");
     assert_eq!(xyz.as_slice(), [0.0; 3].as_slice());
     let half_pi = std::f64::consts::FRAC_PI_2;
-    assert!(
-        (rpy[0] + half_pi).abs() < 1e-15
-            && rpy[1].abs() < 1e-15
-            && (rpy[2] + half_pi).abs() < 1e-15
-    );
+    assert_eq!(rpy.as_slice(), [-half_pi, 0.0, -half_pi].as_slice());
+    assert!(text.contains("rpy=\"-1.5707963267948966 0.0 -1.5707963267948966\""));
 }
 
 #[test]
