@@ -138,6 +138,13 @@ fn stripped_dataset_solves_verifies_without_truth_and_exports() {
     let report = json(&real.join("verify/report.json"));
     assert_eq!(report["has_ground_truth"], false);
     assert!(report["sensors"].as_array().unwrap().is_empty());
+    // The lidar-on-camera pictures of the board frames, with the calibration.
+    let pictures = report["pictures"].as_array().unwrap();
+    assert_eq!(pictures.len(), 3, "{pictures:?}");
+    for p in pictures {
+        let img = image::open(p.as_str().unwrap()).unwrap();
+        assert_eq!((img.width(), img.height()), (720, 576));
+    }
     let corners = residual(&report, "detected corners");
     assert_eq!(corners["count"], 105);
     assert!(corners["rms"].as_f64().unwrap() < 0.1, "{corners}");

@@ -326,6 +326,7 @@ pub fn verify(
     report.residuals = rows;
     report.residual_notes = notes;
     let Some(truth) = manifest.ground_truth.clone() else {
+        report.pictures = overlays_without_truth(dataset_dir, &manifest, &calibration, out_dir)?;
         return Ok(report);
     };
     let frames: Vec<FrameData> = dataset::list_frames(dataset_dir)?
@@ -484,8 +485,17 @@ pub fn verify(
                     .insert(lidar_truth.name.clone(), PixelStats::from_errors(&errs));
             }
         }
+        let with_board: Vec<&FrameData> = frames
+            .iter()
+            .filter(|f| {
+                f.labels
+                    .targets
+                    .iter()
+                    .any(|t| t.kind == TargetKind::Chessboard)
+            })
+            .collect();
         report.pictures.extend(pictures::camera_overlays(
-            &frames,
+            &with_board,
             &truth.sensors,
             &calibration,
             cam_truth,
@@ -500,6 +510,69 @@ pub fn verify(
         out_dir,
     )?);
     Ok(report)
+}
+
+/// Without ground truth: every lidar's returns on each camera's image of every frame whose capture log has a
+/// board (fig. 23), with the calibration — the picture to judge a real rig's calibration by eye.
+fn overlays_without_truth(
+    dataset_dir: &Path,
+    manifest: &Manifest,
+    calibration: &CalibrationFile,
+    out_dir: &Path,
+) -> Result<Vec<PathBuf>, VerifyError> {
+    let log: dataset::CaptureLog =
+        dataset::read_json(&dataset_dir.join(dataset::CAPTURE_LOG_FILE))?;
+    let board_frames: std::collections::BTreeSet<usize> = log
+        .frames
+        .iter()
+        .filter(|f| f.targets.iter().any(|t| t.chessboard_id.is_some()))
+        .map(|f| f.frame)
+        .collect();
+    let sensors = &manifest.nominal.sensors;
+    let frames: Vec<FrameData> = dataset::list_frames(dataset_dir)?
+        .into_iter()
+        .filter(|(i, _)| board_frames.contains(i))
+        .map(|(frame, dir)| {
+            let scans = sensors
+                .iter()
+                .filter(|s| s.kind == SensorKind::Lidar)
+                .filter_map(|s| {
+                    Some((
+                        s.name.clone(),
+                        pcd::read(&dir.join(format!("{}.pcd", s.name))).ok()?,
+                    ))
+                })
+                .collect();
+            FrameData {
+                dir,
+                labels: FrameLabels {
+                    frame,
+                    seed: 0,
+                    targets: Vec::new(),
+                },
+                scans,
+            }
+        })
+        .collect();
+    let refs: Vec<&FrameData> = frames.iter().collect();
+    let mut out = Vec::new();
+    for cam in sensors.iter().filter(|s| s.kind == SensorKind::Camera) {
+        let Some(est) = calibration.sensors.iter().find(|s| s.name == cam.name) else {
+            continue;
+        };
+        let Some(k) = intrinsics_with(cam, est) else {
+            continue;
+        };
+        out.extend(pictures::camera_overlays(
+            &refs,
+            sensors,
+            calibration,
+            cam,
+            &k,
+            out_dir,
+        )?);
+    }
+    Ok(out)
 }
 
 mod pictures {
@@ -609,7 +682,7 @@ mod pictures {
     /// The paper's fig. 23: every lidar's returns projected into the camera image with the calibration,
     /// coloured by range, for each frame with a chessboard.
     pub fn camera_overlays(
-        frames: &[FrameData],
+        frames: &[&FrameData],
         truth: &[SensorRecord],
         calibration: &CalibrationFile,
         camera: &SensorRecord,
@@ -624,13 +697,8 @@ mod pictures {
         };
         let pose = est_cam.vehicle_from_sensor();
         let mut out = Vec::new();
-        for f in frames.iter().filter(|f| {
-            f.labels
-                .targets
-                .iter()
-                .any(|t| t.kind == TargetKind::Chessboard)
-        }) {
-            let png = f.dir.join("camera.png");
+        for f in frames {
+            let png = f.dir.join(format!("{}.png", camera.name));
             let mut img = match image::open(&png) {
                 Ok(i) => i.to_rgb8(),
                 Err(_) => {
@@ -681,6 +749,13 @@ pub fn to_markdown(r: &VerifyReport) -> String {
         s.push_str(&format!("{NO_GROUND_TRUTH}\n"));
         residuals_markdown(&mut s, r);
         warnings_markdown(&mut s, r);
+        if !r.pictures.is_empty() {
+            s.push_str("\n## Pictures\nEvery lidar's returns projected into the camera image with the calibration, coloured by range (blue near, red far): they should lie on the targets.\n\n");
+            for p in &r.pictures {
+                let name = p.file_name().and_then(|n| n.to_str()).unwrap_or("");
+                s.push_str(&format!("![{name}]({name})\n"));
+            }
+        }
         return s;
     }
     s.push_str(&format!(
