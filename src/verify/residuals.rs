@@ -196,3 +196,66 @@ fn detected_corners(
         UNIT_PX,
     ))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn nominal() -> NominalRig {
+        let loaded = crate::scenario::LoadedScenario::load("small").unwrap();
+        crate::generate::manifest_for(&loaded.scenario, &Default::default()).nominal
+    }
+
+    #[test]
+    fn group_is_rms_and_max_abs() {
+        let g = group("g".into(), &[3.0, -4.0], UNIT_M).unwrap();
+        assert_eq!((g.count, g.max_abs), (2, 4.0));
+        assert!((g.rms - 12.5f64.sqrt()).abs() < 1e-15);
+        assert!(group("g".into(), &[], UNIT_M).is_none());
+    }
+
+    #[test]
+    fn joint_groups_are_reported_and_a_foreign_calibration_gets_a_note() {
+        let dir = tempfile::tempdir().unwrap();
+        let cal = Calibration {
+            method: crate::solve::Method::Exact,
+            sensors: Vec::new(),
+            lidar_tilt: Vec::new(),
+            lidar_yaw: Vec::new(),
+            camera: None,
+            joint: Some(crate::solve::JointReport {
+                lm: None,
+                residuals: vec![ResidualGroup {
+                    group: "chessboard corners".into(),
+                    count: 70,
+                    rms: 0.12,
+                    max_abs: 0.4,
+                    unit: UNIT_PX.into(),
+                }],
+            }),
+            warnings: Vec::new(),
+        };
+        let path = dir.path().join("calibration.json");
+        std::fs::write(&path, dataset::to_json_bytes(&cal)).unwrap();
+        let file: CalibrationFile = dataset::read_json(&path).unwrap();
+        let (rows, notes) = residuals(dir.path(), &path, &file, &nominal());
+        assert_eq!(rows.len(), 1);
+        assert_eq!(rows[0].group, "joint: chessboard corners");
+        assert_eq!((rows[0].count, rows[0].rms), (70, 0.12));
+        // No camera step: nothing to reproject, and the report says so.
+        assert!(
+            notes.iter().any(|n| n.contains("not reprojected")),
+            "{notes:?}"
+        );
+
+        // A calibration in verify's minimal shape (another tool's) has no step tables.
+        std::fs::write(&path, r#"{"sensors": []}"#).unwrap();
+        let file: CalibrationFile = dataset::read_json(&path).unwrap();
+        let (rows, notes) = residuals(dir.path(), &path, &file, &nominal());
+        assert!(rows.is_empty());
+        assert!(
+            notes[0].contains("not rigcal's full calibration.json"),
+            "{notes:?}"
+        );
+    }
+}
