@@ -245,6 +245,9 @@ pub struct VerifyReport {
     /// How well the calibrated rig explains the data (no ground truth needed; [`residuals`]).
     #[serde(default)]
     pub residuals: Vec<crate::solve::ResidualGroup>,
+    /// The 1σ the calibration reports per sensor (when its method estimates them).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub uncertainty: BTreeMap<String, crate::solve::SensorUncertainty>,
     /// What of the residuals could not be computed, and why.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub residual_notes: Vec<String>,
@@ -312,6 +315,7 @@ pub fn verify(
         detector: None,
         lidar_to_camera: BTreeMap::new(),
         residuals: Vec::new(),
+        uncertainty: residuals::uncertainties(calibration_path),
         residual_notes: Vec::new(),
         calibration_warnings: calibration.warnings.clone(),
         violations: Vec::new(),
@@ -823,7 +827,7 @@ pub const NO_GROUND_TRUTH: &str = "**No ground truth: this dataset is a real rec
 Below are its residuals only: how well the calibrated rig explains the recorded scans and images.";
 
 fn residuals_markdown(s: &mut String, r: &VerifyReport) {
-    if r.residuals.is_empty() && r.residual_notes.is_empty() {
+    if r.residuals.is_empty() && r.residual_notes.is_empty() && r.uncertainty.is_empty() {
         return;
     }
     s.push_str("\n## Residuals\n");
@@ -838,6 +842,27 @@ fn residuals_markdown(s: &mut String, r: &VerifyReport) {
     }
     for n in &r.residual_notes {
         s.push_str(&format!("\nNote: {n}\n"));
+    }
+    if !r.uncertainty.is_empty() {
+        s.push_str("\n## Reported 1σ (the calibration's own estimate)\n| sensor | x, y, z (mm) | roll, pitch, yaw (°) | fx, fy (px) | cx, cy (px) |\n|---|---|---|---|---|\n");
+        let opt = |v: Option<f64>| v.map(|v| format!("{v:.3}")).unwrap_or_else(|| "—".into());
+        for (name, u) in &r.uncertainty {
+            let t = u.translation_m.map(|v| v * 1000.0);
+            s.push_str(&format!(
+                "| {name} | {:.2}, {:.2}, {:.2} | {:.4}, {:.4}, {:.4} | {}, {} | {} |\n",
+                t[0],
+                t[1],
+                t[2],
+                u.rotation_deg[0],
+                u.rotation_deg[1],
+                u.rotation_deg[2],
+                opt(u.fx_px),
+                opt(u.fy_px),
+                u.principal_point_px
+                    .map(|p| format!("{:.3}, {:.3}", p[0], p[1]))
+                    .unwrap_or_else(|| "—".into())
+            ));
+        }
     }
 }
 

@@ -10,6 +10,7 @@
 //!   intrinsics, or the camera model's where it has none — and compared with the corners detected again in
 //!   that frame's PNG.
 
+use std::collections::BTreeMap;
 use std::path::Path;
 
 use glam::DVec3;
@@ -17,7 +18,7 @@ use glam::DVec3;
 use super::{intrinsics_with, CalibrationFile};
 use crate::dataset::{self, NominalRig};
 use crate::scenario::SensorKind;
-use crate::solve::{camera, chessboard, Calibration, ResidualGroup};
+use crate::solve::{camera, chessboard, Calibration, ResidualGroup, SensorUncertainty};
 
 pub const UNIT_M: &str = "m";
 pub const UNIT_PX: &str = "px";
@@ -35,6 +36,18 @@ pub fn group(name: String, values: &[f64], unit: &str) -> Option<ResidualGroup> 
         max_abs: values.iter().fold(0.0, |m, v| m.max(v.abs())),
         unit: unit.into(),
     })
+}
+
+/// The 1σ the calibration reports per sensor (`sensors[].uncertainty`, when the method estimates it); empty
+/// for a calibration without them or not in rigcal's full format.
+pub fn uncertainties(calibration_path: &Path) -> BTreeMap<String, SensorUncertainty> {
+    let Ok(full) = dataset::read_json::<Calibration>(calibration_path) else {
+        return BTreeMap::new();
+    };
+    full.sensors
+        .into_iter()
+        .filter_map(|s| Some((s.name, s.uncertainty?)))
+        .collect()
 }
 
 /// The residual rows of `calibration_path` on the dataset at `dataset_dir`, and notes on what could not be
@@ -247,6 +260,29 @@ mod tests {
             notes.iter().any(|n| n.contains("not reprojected")),
             "{notes:?}"
         );
+
+        assert!(uncertainties(&path).is_empty());
+        let mut with_sigma = cal.clone();
+        with_sigma.sensors.push(crate::solve::SensorCalibration {
+            name: "camera".into(),
+            kind: SensorKind::Camera,
+            translation_m: [1.9, 0.0, 1.55],
+            rotation_deg: [1.0, 1.0, 1.0],
+            focal_mm: Some(6.08),
+            fx_px: Some(912.0),
+            fy_px: Some(972.8),
+            principal_point_px: Some([359.5, 287.5]),
+            distortion: None,
+            uncertainty: Some(SensorUncertainty {
+                rotation_deg: [0.001, 0.002, 0.003],
+                fx_px: Some(0.5),
+                ..Default::default()
+            }),
+        });
+        std::fs::write(&path, dataset::to_json_bytes(&with_sigma)).unwrap();
+        let u = uncertainties(&path);
+        assert_eq!(u["camera"].rotation_deg, [0.001, 0.002, 0.003]);
+        assert_eq!(u["camera"].fx_px, Some(0.5));
 
         // A calibration in verify's minimal shape (another tool's) has no step tables.
         std::fs::write(&path, r#"{"sensors": []}"#).unwrap();
