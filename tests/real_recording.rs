@@ -185,6 +185,66 @@ fn stripped_dataset_solves_verifies_without_truth_and_exports() {
     let urdf = std::fs::read_to_string(out.join("rig.urdf")).unwrap();
     assert!(roxmltree::Document::parse(&urdf).is_ok());
 
+    // The joint refinement: its residual groups and 1σ are reported, its principal point exported.
+    let joint = tmp.path().join("joint.json");
+    let j = joint.to_str().unwrap();
+    let o = rigcal(&["solve", r, "--method", "joint", "--out", j]);
+    assert!(o.status.success(), "{}", text(&o));
+    let vj = tmp.path().join("verify-joint");
+    let o = rigcal(&[
+        "verify",
+        r,
+        "--calibration",
+        j,
+        "--out",
+        vj.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    assert!(
+        String::from_utf8_lossy(&o.stdout).contains("Reported 1σ"),
+        "{}",
+        text(&o)
+    );
+    let report = json(&vj.join("report.json"));
+    assert!(
+        residual(&report, "joint: chessboard corners")["rms"]
+            .as_f64()
+            .unwrap()
+            < 0.1
+    );
+    assert!(
+        report["uncertainty"]["camera"]["rotation_deg"][0]
+            .as_f64()
+            .unwrap()
+            > 0.0
+    );
+    let out_joint = tmp.path().join("export-joint");
+    let o = rigcal(&[
+        "export",
+        r,
+        "--calibration",
+        j,
+        "--out",
+        out_joint.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let pp = json(&joint)["sensors"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["name"] == "camera")
+        .unwrap()["principal_point_px"]
+        .clone();
+    let info = yaml(&out_joint.join("camera.camera_info.yaml"));
+    assert_eq!(
+        float(&info["camera_matrix"]["data"][2]),
+        pp[0].as_f64().unwrap()
+    );
+    assert_eq!(
+        float(&info["camera_matrix"]["data"][5]),
+        pp[1].as_f64().unwrap()
+    );
+
     // Bad input is named by file and field.
     let mut m = manifest.clone();
     m["nominal"]["ground_height_m"] = serde_json::json!("zero");

@@ -5,10 +5,10 @@
 //! * from `calibration.json` when it is rigcal's full format: step 1's target-1 residuals per lidar, step 2's
 //!   ψ about its mean and V-face fits, step 3's board centres and corners, and every group of the joint
 //!   refinement (`joint.residuals`) when present;
-//! * recomputed here from the images: each board placement the calibration fixed in space (the lidar's board
-//!   centre and the fitted board heading) is projected with the calibrated camera — the calibration's
-//!   intrinsics, or the camera model's where it has none — and compared with the corners detected again in
-//!   that frame's PNG.
+//! * recomputed here from the images: each board placement of step 3 (the centre the lidar measured, the
+//!   fitted board heading) is projected with the calibrated camera — the calibration's intrinsics, or the
+//!   camera model's where it has none — and compared with the corners detected again in that frame's PNG. For
+//!   a joint calibration this is a lidar-to-camera cross-check independent of the joint's own board poses.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -202,7 +202,7 @@ fn detected_corners(
     }
     Ok(group(
         format!(
-            "{} detected corners vs the calibrated projection of the lidar-placed boards ({boards} boards)",
+            "{} detected corners vs the boards as the lidars placed them (step 3), through the calibrated camera ({boards} boards)",
             report.sensor
         ),
         &distances,
