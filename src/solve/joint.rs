@@ -9,9 +9,15 @@
 //!
 //! Evidence, each residual divided by its group's noise σ (metres for lidar, pixels for corners):
 //! * every detected chessboard corner of every frame, reprojected (px);
-//! * lidar returns on the target faces, point-to-plane against the true geometry (the triangle's plane, each V
-//!   face's plane: together the V's faces fix its apex edge), all layers and echoes, associated by position
-//!   with the exact pipeline's result (inside the face, away from its edges);
+//! * lidar returns on target 1, point-to-plane against its plane (inside the face, away from its edges), all
+//!   layers and echoes, associated by position with the exact pipeline's result;
+//! * lidar returns on a V (target 2), point-to-segment against the rigid V as the exact pipeline's template
+//!   ([`super::v_template`]) models it, in 3-D through the lidar's full pose: per return the signed
+//!   horizontal distance to the nearer face's plane, or in front of the apex the distance to the apex edge;
+//!   the apex zone included (the outer ends and the top are left out: mixed footprints, ends quantised by
+//!   the azimuth step). The apex zone matters: with plane distances alone (the two planes' intersection,
+//!   apex zone dropped) the apex of a V 10–14 m away came out 8–12 mm sideways on noisy data and the
+//!   lidars' yaw up to 0.05° off with it;
 //! * target 1's chord ends (the preprocessing's sub-step edges) against the triangle's slanted edges;
 //! * ground returns the preprocessing selects (pencil beams only) against `z = ground`.
 //!
@@ -69,7 +75,7 @@ pub const CORNER_SIGMA_START_PX: f64 = 0.1;
 /// A return belongs to a face when it is within this many range σ of its plane (and at least the minimum).
 pub const FACE_BAND_SIGMAS: f64 = 3.0;
 pub const FACE_BAND_MIN_M: f64 = 0.03;
-/// Returns this close to a face's edges (apex, outer edge, top, ground) are left out (mixed footprints).
+/// Returns this close to target 1's edges or a V's top are left out (mixed footprints).
 pub const FACE_EDGE_MARGIN_M: f64 = 0.05;
 /// At most this many ground returns per lidar (every k-th of those selected).
 pub const MAX_GROUND_POINTS: usize = 1500;
@@ -141,6 +147,14 @@ enum Obs {
         lidar: usize,
         placement: usize,
         normal_local: DVec3,
+        p: DVec3,
+    },
+    /// A return (lidar frame) on a V: its point-to-segment distance (the exact pipeline's template, in 3-D) —
+    /// the signed horizontal distance to the nearer face's plane, or in front of the apex the distance to
+    /// the apex edge.
+    VPoint {
+        lidar: usize,
+        placement: usize,
         p: DVec3,
     },
     /// A chord end (lidar frame) on the triangle's slanted edge on side `sign` (+1: the −x edge).
@@ -342,6 +356,62 @@ impl JointProblem {
                         (pj, -n.x),
                         (pj + 1, -n.y),
                         (pj + 2, dn.dot(u)),
+                    ],
+                );
+            }
+            Obs::VPoint {
+                lidar,
+                placement,
+                p,
+            } => {
+                let (o, q, dq) = lidar_q(lidar, p);
+                let pj = self.placements[placement].offset;
+                let psi = x[pj + 2];
+                let (rz, drz) = (rot_z(psi), d_rot_z(psi));
+                let u = q - DVec3::new(x[pj], x[pj + 1], g);
+                let faces = v_face_normals(&self.targets).map(|(dir, nrm)| {
+                    let n = rz * nrm;
+                    (u.dot(rz * dir), u.dot(n), n, u.dot(drz * nrm))
+                });
+                // In front of the apex (along neither face): the horizontal distance to the apex edge.
+                if faces.iter().all(|fc| fc.0 < 0.0) {
+                    let w = DVec3::new(u.x, u.y, 0.0);
+                    let dist = w.length();
+                    let a = w / dist.max(f64::MIN_POSITIVE);
+                    f(
+                        dist,
+                        &[
+                            (o, a.x),
+                            (o + 1, a.y),
+                            (o + 3, a.dot(dq[0])),
+                            (o + 4, a.dot(dq[1])),
+                            (o + 5, a.dot(dq[2])),
+                            (pj, -a.x),
+                            (pj + 1, -a.y),
+                        ],
+                    );
+                    return;
+                }
+                // Else the signed distance to the nearer face's plane among those it lies along.
+                let Some(&(_, perp, n, dpsi)) = faces
+                    .iter()
+                    .filter(|fc| fc.0 >= 0.0)
+                    .min_by(|a, b| a.1.abs().total_cmp(&b.1.abs()))
+                else {
+                    return;
+                };
+                f(
+                    perp,
+                    &[
+                        (o, n.x),
+                        (o + 1, n.y),
+                        (o + 2, n.z),
+                        (o + 3, n.dot(dq[0])),
+                        (o + 4, n.dot(dq[1])),
+                        (o + 5, n.dot(dq[2])),
+                        (pj, -n.x),
+                        (pj + 1, -n.y),
+                        (pj + 2, dpsi),
                     ],
                 );
             }
@@ -929,18 +999,26 @@ pub fn build(
                             {
                                 continue;
                             }
-                            let near: Vec<DVec3> = face_normals
+                            let dist = face_normals
                                 .iter()
-                                .filter(|(dir, nrm)| {
-                                    let along = l.dot(*dir);
-                                    l.dot(*nrm).abs() < band
-                                        && along > m
-                                        && along < vd.face_width_m - m
-                                })
-                                .map(|(_, nrm)| *nrm)
-                                .collect();
-                            // Near both planes: the apex zone.
-                            (near.len() == 1).then(|| near[0])
+                                .map(|(dir, nrm)| l.dot(*nrm).hypot((-l.dot(*dir)).max(0.0)))
+                                .fold(f64::INFINITY, f64::min);
+                            // Returns near a face's outer end (mixed footprints, the end quantised by
+                            // the azimuth step) are left out.
+                            let near_end = face_normals.iter().any(|(dir, nrm)| {
+                                l.dot(*nrm).abs() < band && l.dot(*dir) > vd.face_width_m - m
+                            });
+                            if dist < band && !near_end {
+                                b.push(
+                                    Obs::VPoint {
+                                        lidar: s.index,
+                                        placement: index,
+                                        p: pl,
+                                    },
+                                    group,
+                                );
+                            }
+                            None
                         }
                         TargetKind::Chessboard => None,
                     };
@@ -1505,6 +1583,17 @@ mod tests {
                 normal_local: faces[1].1,
                 p: DVec3::new(4.0, -1.0, 0.1),
             },
+            // On the V: in front of the apex, beside face 1.
+            Obs::VPoint {
+                lidar: 0,
+                placement: 1,
+                p: DVec3::new(2.5382, -3.0749, -0.2186),
+            },
+            Obs::VPoint {
+                lidar: 0,
+                placement: 1,
+                p: DVec3::new(2.9961, -3.1696, -0.0084),
+            },
             Obs::Edge {
                 lidar: 0,
                 placement: 0,
@@ -1571,7 +1660,11 @@ mod tests {
         };
         let num = differentiate_numerically(&mut p).unwrap();
         let ana = Model::jacobian(&pr, &x);
-        assert_eq!(ana.nrows(), 8);
+        assert_eq!(ana.nrows(), 10);
+        // The V returns: 8.5 cm from the apex edge in front of it, 3.5 cm behind face 1's plane.
+        let raw = pr.raw_residuals(&x);
+        assert!((raw[2].1 - 0.0854).abs() < 1e-3, "{raw:?}");
+        assert!((raw[3].1 + 0.0354).abs() < 1e-3, "{raw:?}");
         for r in 0..ana.nrows() {
             let scale = ana.row(r).abs().max();
             let err = (num.row(r) - ana.row(r)).abs().max();
