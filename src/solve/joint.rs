@@ -75,7 +75,7 @@ pub const CORNER_SIGMA_START_PX: f64 = 0.1;
 /// A return belongs to a face when it is within this many range σ of its plane (and at least the minimum).
 pub const FACE_BAND_SIGMAS: f64 = 3.0;
 pub const FACE_BAND_MIN_M: f64 = 0.03;
-/// Returns this close to target 1's edges or a V's top are left out (mixed footprints).
+/// Returns this close to target 1's edges, a V's top or its faces' outer ends are left out (mixed footprints).
 pub const FACE_EDGE_MARGIN_M: f64 = 0.05;
 /// At most this many ground returns per lidar (every k-th of those selected).
 pub const MAX_GROUND_POINTS: usize = 1500;
