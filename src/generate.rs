@@ -12,11 +12,11 @@ use crate::dataset::{
     GroundTruthRig, Manifest, NominalRig, SensorRecord, TargetLabel,
 };
 use crate::geometry::{PoseDeg, RigidTransform};
-use crate::scenario::{LoadedScenario, Scenario, SensorSpec, TargetKind};
+use crate::scenario::{CameraModel, Lighting, LoadedScenario, Scenario, SensorSpec, TargetKind};
 use crate::scene::build::{PlacedTarget, SceneBuilder, SceneError};
-use crate::scene::{gltf_io, models};
+use crate::scene::{gltf_io, models, Scene};
 use crate::seeds::{self, stream};
-use crate::sensors::camera::{self, CameraError, Renderer};
+use crate::sensors::camera::{self, CameraError, RenderedFrame, Renderer};
 use crate::sensors::lidar::{self, LidarReturn, SceneTracer};
 
 /// Stated accuracy of the capture log's target positions, metres (the operator's tape and eye).
@@ -59,6 +59,51 @@ impl GenerateOptions {
     }
 }
 
+/// Where a frame's linear camera irradiance comes from: the [`Renderer`] itself, or (in `rigcal stress`) a
+/// cache that renders each distinct (scene, camera geometry, samples) once and hands out the same frame again.
+pub trait CameraSource: Sync {
+    fn render(
+        &self,
+        scene: &Scene,
+        model: &CameraModel,
+        lighting: &Lighting,
+        vehicle_from_camera: &RigidTransform,
+    ) -> Result<std::sync::Arc<RenderedFrame>, CameraError>;
+}
+
+impl CameraSource for Renderer {
+    fn render(
+        &self,
+        scene: &Scene,
+        model: &CameraModel,
+        lighting: &Lighting,
+        vehicle_from_camera: &RigidTransform,
+    ) -> Result<std::sync::Arc<RenderedFrame>, CameraError> {
+        Renderer::render(self, scene, model, lighting, vehicle_from_camera).map(std::sync::Arc::new)
+    }
+}
+
+/// What [`generate_with`] changes against [`generate`]: the camera source and which derived files are written.
+#[derive(Clone, Copy)]
+pub struct GenerateHooks<'a> {
+    /// Renders the camera frames (`None`: a [`Renderer`] created for this run).
+    pub camera: Option<&'a dyn CameraSource>,
+    /// Write `camera.exr` (the linear irradiance) beside each frame.
+    pub write_exr: bool,
+    /// Write `scene.glb` beside each frame.
+    pub write_scene: bool,
+}
+
+impl Default for GenerateHooks<'_> {
+    fn default() -> Self {
+        Self {
+            camera: None,
+            write_exr: true,
+            write_scene: true,
+        }
+    }
+}
+
 #[derive(Debug, Clone)]
 pub struct GenerateSummary {
     pub out: PathBuf,
@@ -73,6 +118,17 @@ pub fn generate(
     loaded: &LoadedScenario,
     out: &Path,
     opts: &GenerateOptions,
+) -> Result<GenerateSummary, GenerateError> {
+    generate_with(loaded, out, opts, GenerateHooks::default())
+}
+
+/// [`generate`] with the camera frames from `hooks.camera` and optionally without the EXR / glTF files
+/// (what solve and verify do not read).
+pub fn generate_with(
+    loaded: &LoadedScenario,
+    out: &Path,
+    opts: &GenerateOptions,
+    hooks: GenerateHooks<'_>,
 ) -> Result<GenerateSummary, GenerateError> {
     if let Some(names) = &opts.sensors {
         for n in names {
@@ -96,17 +152,22 @@ pub fn generate(
     }
     let builder = SceneBuilder::new(loaded)?;
     // The GPU device is created once per run, and before anything is written (no adapter ⇒ a clear error).
-    let renderer = if loaded
+    let any_camera = loaded
         .scenario
         .cameras()
-        .any(|(s, _)| opts.simulates(&s.name))
-    {
+        .any(|(s, _)| opts.simulates(&s.name));
+    let own_renderer = if any_camera && hooks.camera.is_none() {
         Some(Renderer::new()?)
     } else {
         None
     };
+    let camera: Option<&dyn CameraSource> = match (hooks.camera, own_renderer.as_ref()) {
+        _ if !any_camera => None,
+        (Some(c), _) => Some(c),
+        (None, r) => r.map(|r| r as &dyn CameraSource),
+    };
     let prepared = prepare_output(out, opts.overwrite)?;
-    let result = generate_into(loaded, &builder, renderer.as_ref(), out, opts);
+    let result = generate_into(loaded, &builder, camera, out, opts, &hooks);
     if result.is_err() {
         prepared.cleanup(out);
     }
@@ -227,9 +288,10 @@ pub fn manifest_for(scenario: &Scenario, opts: &GenerateOptions) -> Manifest {
 fn generate_into(
     loaded: &LoadedScenario,
     builder: &SceneBuilder,
-    renderer: Option<&Renderer>,
+    renderer: Option<&dyn CameraSource>,
     out: &Path,
     opts: &GenerateOptions,
+    hooks: &GenerateHooks<'_>,
 ) -> Result<GenerateSummary, GenerateError> {
     let scenario = &loaded.scenario;
     let n = builder.frame_count();
@@ -250,7 +312,7 @@ fn generate_into(
     let mut totals: BTreeMap<String, usize> = BTreeMap::new();
     let mut capture = Vec::with_capacity(n);
     for frame in 0..n {
-        let stats = write_frame(loaded, builder, renderer, out, frame, opts)?;
+        let stats = write_frame(loaded, builder, renderer, out, frame, opts, hooks)?;
         for (k, v) in stats {
             *totals.entry(k).or_default() += v;
         }
@@ -388,10 +450,11 @@ fn target_label(scenario: &Scenario, t: &PlacedTarget) -> TargetLabel {
 fn write_frame(
     loaded: &LoadedScenario,
     builder: &SceneBuilder,
-    renderer: Option<&Renderer>,
+    renderer: Option<&dyn CameraSource>,
     out: &Path,
     frame: usize,
     opts: &GenerateOptions,
+    hooks: &GenerateHooks<'_>,
 ) -> Result<BTreeMap<String, usize>, GenerateError> {
     let scenario = &loaded.scenario;
     let scene = builder.frame(frame)?;
@@ -445,7 +508,9 @@ fn write_frame(
         let seed = seeds::derive(&[frame_seed, sensor_index as u64, stream::CAMERA]);
         let image = camera::expose(&rendered, model, &spec.name, seed, opts.ideal)?;
         camera::write_png(&tmp.join(format!("{}.png", spec.name)), &image)?;
-        camera::write_exr(&tmp.join(format!("{}.exr", spec.name)), &rendered)?;
+        if hooks.write_exr {
+            camera::write_exr(&tmp.join(format!("{}.exr", spec.name)), &rendered)?;
+        }
         let board = &scenario.targets.chessboard;
         for (label, t) in labels.iter_mut().zip(&placed) {
             if t.kind != TargetKind::Chessboard {
@@ -473,12 +538,14 @@ fn write_frame(
         }
     }
 
-    let glb = gltf_io::write_glb(&scene).map_err(|e| GenerateError::Frame {
-        frame,
-        message: e.to_string(),
-    })?;
-    let glb_path = tmp.join(dataset::SCENE_FILE);
-    std::fs::write(&glb_path, glb).map_err(|e| io(&glb_path, e))?;
+    if hooks.write_scene {
+        let glb = gltf_io::write_glb(&scene).map_err(|e| GenerateError::Frame {
+            frame,
+            message: e.to_string(),
+        })?;
+        let glb_path = tmp.join(dataset::SCENE_FILE);
+        std::fs::write(&glb_path, glb).map_err(|e| io(&glb_path, e))?;
+    }
     let frame_labels = FrameLabels {
         frame,
         seed: frame_seed,

@@ -25,4 +25,5 @@ pub mod scene;
 pub mod seeds;
 pub mod sensors;
 pub mod solve;
+pub mod stress;
 pub mod verify;

@@ -90,6 +90,42 @@ enum Command {
         #[command(flatten)]
         tolerances: ToleranceArgs,
     },
+    /// Sweep the conditions that break calibration: generate → solve → verify per grid point and seed, then
+    /// results.csv, a plot per sweep (SVG + PNG) and summary.md with the breaking points (docs/stress.md).
+    Stress {
+        /// Preset name (`paper`, `small`) or path to a scenario TOML file.
+        #[arg(long, default_value = "paper")]
+        scenario: String,
+        /// `PARAM=START:STOP:STEPS[:log]`, one parameter per sweep (repeatable); `--list` names the parameters.
+        #[arg(long = "sweep")]
+        sweeps: Vec<String>,
+        /// Built-in sweeps (repeatable): noise, reflectivity, camera, placement, or all.
+        #[arg(long = "preset")]
+        presets: Vec<String>,
+        /// Seeds per grid point (0..K).
+        #[arg(long, default_value_t = rigcal::stress::DEFAULT_SEEDS)]
+        seeds: u64,
+        /// Output directory; rerunning into it resumes [default: datasets/stress-PRESET].
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Keep every point's dataset, calibrations and verify reports under OUT/datasets/.
+        #[arg(long)]
+        keep: bool,
+        /// Points run at once [default: the number of CPUs].
+        #[arg(long)]
+        jobs: Option<usize>,
+        /// Do not draw a progress bar.
+        #[arg(long)]
+        quiet: bool,
+        /// Print the parameters and presets, and exit.
+        #[arg(long)]
+        list: bool,
+        /// Stop after this many points (a deliberate interruption, for testing resumption).
+        #[arg(long, hide = true)]
+        max_points: Option<usize>,
+        #[command(flatten)]
+        tolerances: ToleranceArgs,
+    },
     /// Write the bundled glTF assets (targets at the `paper` dimensions, clutter) into a directory.
     Assets {
         #[arg(long, default_value = "assets")]
@@ -207,6 +243,80 @@ fn run_verify(
     Ok(report.passed() || !report.has_ground_truth)
 }
 
+struct StressArgs {
+    scenario: String,
+    sweeps: Vec<String>,
+    presets: Vec<String>,
+    seeds: u64,
+    out: Option<PathBuf>,
+    keep: bool,
+    jobs: Option<usize>,
+    quiet: bool,
+    list: bool,
+    max_points: Option<usize>,
+    tolerances: verify::Tolerances,
+}
+
+fn run_stress(a: StressArgs) -> Result<ExitCode> {
+    use rigcal::stress;
+    if a.list {
+        println!("parameters (--sweep PARAM=START:STOP:STEPS[:log]):");
+        for p in stress::ALL_PARAMS {
+            let unit = if p.unit().is_empty() { "—" } else { p.unit() };
+            println!("  {:<22} [{unit}] {}", p.name(), p.description());
+        }
+        println!("presets (--preset NAME, or all):");
+        for p in stress::PRESETS {
+            println!("  {:<13} {}: {}", p.name, p.description, p.sweeps.join(" "));
+        }
+        return Ok(ExitCode::SUCCESS);
+    }
+    let loaded = LoadedScenario::load(&a.scenario)?;
+    let mut sweeps = stress::preset_sweeps(&a.presets)?;
+    for s in &a.sweeps {
+        sweeps.push(stress::Sweep::parse(s)?);
+    }
+    if a.seeds == 0 {
+        anyhow::bail!("--seeds must be at least 1");
+    }
+    let out = a.out.unwrap_or_else(|| {
+        let name = if a.presets.is_empty() {
+            "custom".to_string()
+        } else {
+            a.presets.join("-")
+        };
+        PathBuf::from("datasets").join(format!("stress-{name}"))
+    });
+    let mut opts = stress::StressOptions::new(loaded, sweeps, a.seeds, out.clone());
+    opts.keep = a.keep;
+    opts.progress = !a.quiet;
+    opts.tolerances = a.tolerances;
+    opts.max_points = a.max_points;
+    if let Some(j) = a.jobs {
+        opts.jobs = j.max(1);
+    }
+    let start = std::time::Instant::now();
+    let summary =
+        stress::run(&opts).with_context(|| format!("stress run into {}", out.display()))?;
+    eprintln!(
+        "{} of {} points run ({} done before), {} rows; camera frames rendered {} times, reused {} times; {:.1} s",
+        summary.points_run,
+        summary.points_total,
+        summary.points_skipped,
+        summary.rows,
+        summary.camera_renders,
+        summary.camera_reuses,
+        start.elapsed().as_secs_f64()
+    );
+    if !summary.complete {
+        eprintln!("incomplete: rerun the same command to finish the remaining points");
+    }
+    for f in &summary.files {
+        println!("{}", f.display());
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
 fn run(cli: Cli) -> Result<ExitCode> {
     match cli.command {
         Command::Generate {
@@ -310,6 +420,31 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 ExitCode::from(1)
             })
         }
+        Command::Stress {
+            scenario,
+            sweeps,
+            presets,
+            seeds,
+            out,
+            keep,
+            jobs,
+            quiet,
+            list,
+            max_points,
+            tolerances,
+        } => run_stress(StressArgs {
+            scenario,
+            sweeps,
+            presets,
+            seeds,
+            out,
+            keep,
+            jobs,
+            quiet,
+            list,
+            max_points,
+            tolerances: tolerances.tolerances(),
+        }),
         Command::Assets { out } => {
             let dims = LoadedScenario::load("paper")?.scenario.targets;
             for (rel, bytes) in rigcal::scene::models::asset_files(&dims)? {

@@ -1,0 +1,515 @@
+//! `rigcal stress`: where calibration breaks. For every grid point of every sweep and every seed: generate a
+//! dataset with that one parameter changed → solve it with each of [`STRESS_METHODS`] → verify against the
+//! ground truth; then `results.csv`, a plot per sweep (SVG and PNG) and `summary.md` naming each sweep's
+//! breaking point. docs/stress.md documents the parameters, the presets and the files.
+//!
+//! * **Cost.** The camera's linear irradiance of a frame is rendered once per distinct view ([`RenderCache`]):
+//!   lidar sweeps and CCD sweeps (noise, exposure, blur — applied after rendering) reuse it, and only geometry
+//!   sweeps render again. The lidar is traced anew per point (it is fast).
+//! * **Resumable.** Each finished (point, seed) is written atomically to `OUT/points/` with its rows; a rerun
+//!   skips those, so an interrupted run resumed ends with the same `results.csv` as an uninterrupted one (rows
+//!   are sorted by sweep, grid value, seed and method, never by completion order).
+//! * **No corpus left behind.** Each point's dataset lives in `OUT/.work/` and is removed once verified, unless
+//!   `keep` (then `OUT/datasets/`).
+
+pub mod cache;
+pub mod params;
+pub mod report;
+pub mod results;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::Mutex;
+
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+use crate::dataset;
+use crate::generate::{generate_with, CameraSource, GenerateHooks, GenerateOptions};
+use crate::scenario::LoadedScenario;
+use crate::sensors::camera::Renderer;
+use crate::solve::{self, Method};
+use crate::verify::{self, Tolerances};
+pub use cache::RenderCache;
+pub use params::{Param, Sweep, ALL_PARAMS};
+pub use results::{Row, Status};
+
+/// The methods every point is solved with, in CSV order.
+pub const STRESS_METHODS: &[Method] = &[Method::Paper, Method::Exact];
+
+/// Seeds of a run without `--seeds`.
+pub const DEFAULT_SEEDS: u64 = 3;
+
+pub const RESULTS_FILE: &str = "results.csv";
+pub const SUMMARY_FILE: &str = "summary.md";
+/// The run's fixed settings; a rerun into the same directory must match them.
+pub const RUN_FILE: &str = "stress.json";
+pub const POINTS_DIR: &str = "points";
+const WORK_DIR: &str = ".work";
+const KEPT_DIR: &str = "datasets";
+
+#[derive(Debug, Error)]
+pub enum StressError {
+    #[error("--sweep {param}: {message}")]
+    Sweep { param: String, message: String },
+    #[error("unknown preset {0:?} (presets: {presets})", presets = PRESETS.iter().map(|p| p.name).collect::<Vec<_>>().join(", "))]
+    UnknownPreset(String),
+    #[error("{path}: {message}")]
+    Output { path: PathBuf, message: String },
+    #[error(transparent)]
+    Dataset(#[from] dataset::DatasetError),
+    #[error(transparent)]
+    Camera(#[from] crate::sensors::camera::CameraError),
+    #[error("nothing to sweep: give --sweep PARAM=START:STOP:STEPS or --preset NAME")]
+    NoSweep,
+}
+
+/// A built-in set of sweeps (`rigcal stress --preset NAME`), sized for the `paper` scenario.
+pub struct Preset {
+    pub name: &'static str,
+    pub description: &'static str,
+    /// `PARAM=START:STOP:STEPS[:log]` each.
+    pub sweeps: &'static [&'static str],
+}
+
+pub const PRESETS: &[Preset] = &[
+    Preset {
+        name: "noise",
+        description: "lidar range noise and range quantisation",
+        sweeps: &["range_noise_m=0:0.1:6", "range_quantization_m=0:0.2:5"],
+    },
+    Preset {
+        name: "reflectivity",
+        description: "target NIR reflectivity down to black rubber, and lidar beam divergence",
+        sweeps: &[
+            "target_reflectivity=0.02:0.85:5:log",
+            "beam_divergence_deg=0.2:1.6:4",
+        ],
+    },
+    Preset {
+        name: "camera",
+        description: "CCD read noise, exposure from dark to saturated, PSF blur, uncalibrated lens distortion",
+        sweeps: &[
+            "read_noise_e=10:1000:4:log",
+            "exposure_ms=0.25:16:5:log",
+            "psf_sigma_px=0:3:4",
+            "lens_k1=-0.2:0.2:5",
+        ],
+    },
+    Preset {
+        name: "placement",
+        description: "chessboard slant, number of placements, V apex off the lidar's axis line",
+        sweeps: &[
+            "board_slant_deg=0:60:4",
+            "placements=1:5:5",
+            "v_apex_offset_m=0:0.05:6",
+        ],
+    },
+];
+
+/// The sweeps of presets `names` (`all` = every preset), in preset order.
+pub fn preset_sweeps(names: &[String]) -> Result<Vec<Sweep>, StressError> {
+    let mut out = Vec::new();
+    for n in names {
+        let chosen: Vec<&Preset> = if n == "all" {
+            PRESETS.iter().collect()
+        } else {
+            vec![PRESETS
+                .iter()
+                .find(|p| p.name == n)
+                .ok_or_else(|| StressError::UnknownPreset(n.clone()))?]
+        };
+        for p in chosen {
+            for s in p.sweeps {
+                out.push(Sweep::parse(s)?);
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// Everything one `rigcal stress` run needs.
+pub struct StressOptions {
+    pub scenario: LoadedScenario,
+    pub sweeps: Vec<Sweep>,
+    /// Seeds `0..seeds`.
+    pub seeds: u64,
+    pub out: PathBuf,
+    /// Keep every point's dataset (with calibrations and verify reports) under `OUT/datasets/`.
+    pub keep: bool,
+    /// Points run at once.
+    pub jobs: usize,
+    pub progress: bool,
+    pub tolerances: Tolerances,
+    pub methods: Vec<Method>,
+    /// Stop after this many points have been run (an interrupted run, for tests); `None`: run them all.
+    pub max_points: Option<usize>,
+}
+
+impl StressOptions {
+    pub fn new(scenario: LoadedScenario, sweeps: Vec<Sweep>, seeds: u64, out: PathBuf) -> Self {
+        Self {
+            scenario,
+            sweeps,
+            seeds,
+            out,
+            keep: false,
+            jobs: std::thread::available_parallelism().map_or(1, |n| n.get()),
+            progress: false,
+            tolerances: Tolerances::default(),
+            methods: STRESS_METHODS.to_vec(),
+            max_points: None,
+        }
+    }
+}
+
+/// What a run did.
+#[derive(Debug, Clone)]
+pub struct StressSummary {
+    pub points_total: usize,
+    /// Finished by an earlier run and skipped.
+    pub points_skipped: usize,
+    pub points_run: usize,
+    /// Every point of the grid has its rows (false after `max_points`).
+    pub complete: bool,
+    pub camera_renders: usize,
+    pub camera_reuses: usize,
+    pub rows: usize,
+    /// Files written: results.csv, plots, summary.md.
+    pub files: Vec<PathBuf>,
+}
+
+/// The settings a run's points depend on (besides their own parameter value and seed).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct RunSettings {
+    rigcal_version: String,
+    scenario: crate::scenario::Scenario,
+    methods: Vec<Method>,
+    tolerances: Tolerances,
+}
+
+/// One grid point and seed.
+#[derive(Debug, Clone, Copy)]
+struct Point {
+    param: Param,
+    value: f64,
+    seed: u64,
+}
+
+impl Point {
+    fn stem(&self) -> String {
+        format!("{}={}-seed{}", self.param.name(), self.value, self.seed)
+    }
+}
+
+/// A point file: the rows of one (point, seed), every method.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct PointFile {
+    param: Param,
+    value: f64,
+    seed: u64,
+    rows: Vec<Row>,
+}
+
+fn out_err(path: &Path, e: impl std::fmt::Display) -> StressError {
+    StressError::Output {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    }
+}
+
+/// Checks (or records) the run's settings in `OUT/stress.json`.
+fn check_settings(out: &Path, settings: &RunSettings) -> Result<(), StressError> {
+    let path = out.join(RUN_FILE);
+    if path.exists() {
+        let old: serde_json::Value = dataset::read_json(&path)?;
+        if serde_json::to_value(settings).ok().as_ref() != Some(&old) {
+            return Err(out_err(
+                &path,
+                "holds a stress run with another scenario, rigcal version, method list or tolerances; \
+                 pick another --out (or delete the directory) to start afresh",
+            ));
+        }
+        return Ok(());
+    }
+    dataset::write_atomic(&path, &dataset::to_json_bytes(settings))?;
+    Ok(())
+}
+
+/// Runs the sweeps (skipping what an earlier run into `opts.out` finished), then writes `results.csv`, the
+/// plots and `summary.md`.
+pub fn run(opts: &StressOptions) -> Result<StressSummary, StressError> {
+    if opts.sweeps.is_empty() {
+        return Err(StressError::NoSweep);
+    }
+    let base = &opts.scenario.scenario;
+    for (i, s) in opts.sweeps.iter().enumerate() {
+        if opts.sweeps[..i].iter().any(|o| o.param == s.param) {
+            return Err(StressError::Sweep {
+                param: s.param.name().into(),
+                message: "swept twice: give each parameter one --sweep".into(),
+            });
+        }
+    }
+    // Every grid value is applied (and so validated) before anything runs.
+    let mut points = Vec::new();
+    for sweep in &opts.sweeps {
+        for &value in &sweep.values {
+            sweep.param.apply(base, value)?;
+            for seed in 0..opts.seeds {
+                points.push(Point {
+                    param: sweep.param,
+                    value,
+                    seed,
+                });
+            }
+        }
+    }
+    let out = &opts.out;
+    std::fs::create_dir_all(out.join(POINTS_DIR)).map_err(|e| out_err(out, e))?;
+    check_settings(
+        out,
+        &RunSettings {
+            rigcal_version: env!("CARGO_PKG_VERSION").into(),
+            scenario: base.clone(),
+            methods: opts.methods.clone(),
+            tolerances: opts.tolerances.clone(),
+        },
+    )?;
+    // Leftovers of an interrupted run: half-written datasets.
+    let work = out.join(WORK_DIR);
+    if work.exists() {
+        std::fs::remove_dir_all(&work).map_err(|e| out_err(&work, e))?;
+    }
+    let point_path = |p: &Point| out.join(POINTS_DIR).join(format!("{}.json", p.stem()));
+    let done = |p: &Point| {
+        dataset::read_json::<PointFile>(&point_path(p))
+            .is_ok_and(|f| f.rows.len() == opts.methods.len())
+    };
+    let pending: Vec<Point> = points.iter().copied().filter(|p| !done(p)).collect();
+    let skipped = points.len() - pending.len();
+
+    let needs_camera = base.cameras().next().is_some() && !pending.is_empty();
+    let renderer = if needs_camera {
+        Some(Renderer::new()?)
+    } else {
+        None
+    };
+    let inner: Option<&dyn CameraSource> = renderer.as_ref().map(|r| r as &dyn CameraSource);
+    let cache = inner.map(RenderCache::new);
+
+    let bar = if opts.progress {
+        let b = indicatif::ProgressBar::new(pending.len() as u64);
+        b.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{prefix:>8} [{bar:40}] {pos}/{len} points {elapsed}<{eta} {msg}",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+            .progress_chars("=> "),
+        );
+        b.set_prefix("stress");
+        if skipped > 0 {
+            b.println(format!(
+                "{skipped} of {} points already done in {}",
+                points.len(),
+                out.display()
+            ));
+        }
+        b
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    let limit = opts.max_points.unwrap_or(usize::MAX).min(pending.len());
+    let next = AtomicUsize::new(0);
+    let ran = AtomicUsize::new(0);
+    let failed = AtomicBool::new(false);
+    let first_error: Mutex<Option<StressError>> = Mutex::new(None);
+    std::thread::scope(|scope| {
+        for _ in 0..opts.jobs.max(1) {
+            scope.spawn(|| loop {
+                if failed.load(Ordering::Relaxed) {
+                    return;
+                }
+                let i = next.fetch_add(1, Ordering::Relaxed);
+                if i >= limit {
+                    return;
+                }
+                let p = pending[i];
+                bar.set_message(p.stem());
+                let result = run_point(opts, &p, cache.as_ref().map(|c| c as &dyn CameraSource))
+                    .and_then(|rows| {
+                        let file = PointFile {
+                            param: p.param,
+                            value: p.value,
+                            seed: p.seed,
+                            rows,
+                        };
+                        dataset::write_atomic(&point_path(&p), &dataset::to_json_bytes(&file))
+                            .map_err(StressError::from)
+                    });
+                match result {
+                    Ok(()) => {
+                        ran.fetch_add(1, Ordering::Relaxed);
+                        bar.inc(1);
+                    }
+                    Err(e) => {
+                        failed.store(true, Ordering::Relaxed);
+                        let mut slot = first_error.lock().unwrap_or_else(|p| p.into_inner());
+                        slot.get_or_insert(e);
+                        return;
+                    }
+                }
+            });
+        }
+    });
+    bar.finish_and_clear();
+    if let Some(e) = first_error.into_inner().unwrap_or_else(|p| p.into_inner()) {
+        return Err(e);
+    }
+    if work.exists() {
+        std::fs::remove_dir_all(&work).map_err(|e| out_err(&work, e))?;
+    }
+
+    // Rows of this run's grid, in grid order (sweep, value, seed), methods in list order.
+    let mut rows = Vec::new();
+    let mut complete = true;
+    for p in &points {
+        match dataset::read_json::<PointFile>(&point_path(p)) {
+            Ok(f) if f.rows.len() == opts.methods.len() => rows.extend(f.rows),
+            _ => complete = false,
+        }
+    }
+    let mut files = Vec::new();
+    let columns = results::columns(base);
+    let csv_path = out.join(RESULTS_FILE);
+    dataset::write_atomic(&csv_path, results::to_csv(&columns, &rows).as_bytes())?;
+    files.push(csv_path);
+    files.extend(report::write(opts, &rows, complete)?);
+    Ok(StressSummary {
+        points_total: points.len(),
+        points_skipped: skipped,
+        points_run: ran.into_inner(),
+        complete,
+        camera_renders: cache.as_ref().map_or(0, |c| c.renders()),
+        camera_reuses: cache.as_ref().map_or(0, |c| c.hits()),
+        rows: rows.len(),
+        files,
+    })
+}
+
+/// Generate → solve (each method) → verify one point; its rows in method order.
+fn run_point(
+    opts: &StressOptions,
+    p: &Point,
+    camera: Option<&dyn CameraSource>,
+) -> Result<Vec<Row>, StressError> {
+    let base = if opts.keep { KEPT_DIR } else { WORK_DIR };
+    let dir = opts.out.join(base).join(p.stem());
+    if dir.exists() {
+        std::fs::remove_dir_all(&dir).map_err(|e| out_err(&dir, e))?;
+    }
+    let key = (p.param, p.value, p.seed);
+    let fail_all = |status: Status, message: String| {
+        opts.methods
+            .iter()
+            .map(|&m| Row::failed(p.param, p.value, p.seed, m, status, message.clone()))
+            .collect::<Vec<_>>()
+    };
+    let scenario = p.param.apply(&opts.scenario.scenario, p.value)?;
+    let loaded = LoadedScenario {
+        scenario,
+        origin: opts.scenario.origin.clone(),
+        base_dir: opts.scenario.base_dir.clone(),
+    };
+    let gen = GenerateOptions {
+        seed: p.seed,
+        overwrite: true,
+        ..Default::default()
+    };
+    let hooks = GenerateHooks {
+        camera,
+        write_exr: opts.keep,
+        write_scene: opts.keep,
+    };
+    if let Err(e) = generate_with(&loaded, &dir, &gen, hooks) {
+        return Ok(fail_all(Status::GenerateFailed, e.to_string()));
+    }
+    if p.param == Param::LensK1 {
+        forget_distortion(&dir)?;
+    }
+    let mut rows = Vec::with_capacity(opts.methods.len());
+    for &method in &opts.methods {
+        let name = results::method_name(method);
+        let cal = match solve::solve_dataset(&dir, method) {
+            Ok(c) => c,
+            Err(e) => {
+                rows.push(Row::failed(
+                    p.param,
+                    p.value,
+                    p.seed,
+                    method,
+                    Status::SolveFailed,
+                    e.to_string(),
+                ));
+                continue;
+            }
+        };
+        let cal_path = dir.join(format!("calibration-{name}.json"));
+        dataset::write_atomic(&cal_path, &dataset::to_json_bytes(&cal))?;
+        match verify::verify(
+            &dir,
+            &cal_path,
+            &opts.tolerances,
+            &dir.join(format!("verify-{name}")),
+        ) {
+            Ok(report) => rows.push(Row::measured(key, &cal, &report)),
+            Err(e) => rows.push(Row::failed(
+                p.param,
+                p.value,
+                p.seed,
+                method,
+                Status::VerifyFailed,
+                e.to_string(),
+            )),
+        }
+    }
+    if !opts.keep {
+        std::fs::remove_dir_all(&dir).map_err(|e| out_err(&dir, e))?;
+    }
+    Ok(rows)
+}
+
+/// The lens-distortion sweep: the true lens is distorted, the nominal camera handed to the solver is not.
+fn forget_distortion(dir: &Path) -> Result<(), StressError> {
+    let mut manifest = dataset::read_manifest(dir)?;
+    for s in &mut manifest.nominal.sensors {
+        if let Some(c) = s.camera.as_mut() {
+            c.distortion = [0.0; 5];
+        }
+    }
+    dataset::write_atomic(
+        &dir.join(dataset::MANIFEST_FILE),
+        &dataset::to_json_bytes(&manifest),
+    )?;
+    Ok(())
+}
+
+/// The grid values of each sweep with the rows that belong to them, for the report.
+pub(crate) fn rows_by_sweep<'a>(
+    sweeps: &'a [Sweep],
+    rows: &'a [Row],
+) -> Vec<(&'a Sweep, BTreeMap<usize, Vec<&'a Row>>)> {
+    sweeps
+        .iter()
+        .map(|s| {
+            let mut by_value: BTreeMap<usize, Vec<&Row>> = BTreeMap::new();
+            for r in rows.iter().filter(|r| r.param == s.param) {
+                if let Some(i) = s.values.iter().position(|&v| v == r.value) {
+                    by_value.entry(i).or_default().push(r);
+                }
+            }
+            (s, by_value)
+        })
+        .collect()
+}

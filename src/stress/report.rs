@@ -1,0 +1,624 @@
+//! The plots (one figure per sweep, SVG and PNG) and `summary.md` with each sweep's breaking points.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+use super::results::{self, Row, Status};
+use super::{rows_by_sweep, Param, StressError, StressOptions, Sweep, SUMMARY_FILE};
+use crate::dataset;
+use crate::solve::Method;
+use crate::verify::Tolerances;
+
+/// The font every plot's text is set in (DejaVu Sans, Bitstream Vera licence: assets/fonts/).
+const FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
+const FONT_FAMILY: &str = "sans-serif";
+const FIGURE_SIZE: (u32, u32) = (1200, 860);
+/// Errors below this are drawn on the floor of the log axis (an exact solve of noise-free data).
+const LOG_FLOOR: f64 = 1e-5;
+
+/// One quantity plotted and judged against a tolerance.
+pub struct Metric {
+    pub column: &'static str,
+    pub title: &'static str,
+    /// Short name for summary.md.
+    pub name: &'static str,
+    pub unit: &'static str,
+    pub tolerance: fn(&Tolerances) -> f64,
+}
+
+pub const METRICS: &[Metric] = &[
+    Metric {
+        column: results::LIDAR_ROT_MAX,
+        title: "lidar rotation error, worst axis (°)",
+        name: "lidar rotation error",
+        unit: "°",
+        tolerance: |t| t.rotation_deg,
+    },
+    Metric {
+        column: results::CAMERA_ROT_MAX,
+        title: "camera rotation error, worst axis (°)",
+        name: "camera rotation error",
+        unit: "°",
+        tolerance: |t| t.rotation_deg,
+    },
+    Metric {
+        column: results::FOCAL_ABS,
+        title: "|focal length error| (%)",
+        name: "focal error",
+        unit: " %",
+        tolerance: |t| t.focal_pct,
+    },
+    Metric {
+        column: results::REPROJECTION_RMS,
+        title: "corner reprojection RMS, estimated vs true camera (px)",
+        name: "reprojection RMS",
+        unit: " px",
+        tolerance: |t| t.reprojection_rms_px,
+    },
+];
+
+fn method_colour(m: Method) -> RGBColor {
+    match results::method_name(m).as_str() {
+        "paper" => RGBColor(214, 39, 40),
+        "exact" => RGBColor(31, 119, 180),
+        "joint" => RGBColor(44, 160, 44),
+        _ => RGBColor(148, 103, 189),
+    }
+}
+
+fn register_font() -> Result<(), StressError> {
+    static REGISTERED: OnceLock<bool> = OnceLock::new();
+    let ok = *REGISTERED.get_or_init(|| {
+        plotters::style::register_font(FONT_FAMILY, FontStyle::Normal, FONT).is_ok()
+    });
+    if ok {
+        Ok(())
+    } else {
+        Err(StressError::Output {
+            path: PathBuf::from("assets/fonts/DejaVuSans.ttf"),
+            message: "the bundled font does not parse".into(),
+        })
+    }
+}
+
+/// A metric's values over seeds at one grid value for one method; a row that did not get through (or did not
+/// measure the metric) counts as `+∞`.
+fn seed_values(rows: &[&Row], method: Method, column: &str) -> Vec<f64> {
+    rows.iter()
+        .filter(|r| r.method == method)
+        .map(|r| match (r.status, r.errors.get(column)) {
+            (Status::Ok, Some(v)) if v.is_finite() => *v,
+            _ => f64::INFINITY,
+        })
+        .collect()
+}
+
+fn median(v: &[f64]) -> f64 {
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    let n = s.len();
+    if n == 0 {
+        f64::NAN
+    } else if n % 2 == 1 {
+        s[n / 2]
+    } else {
+        (s[n / 2 - 1] + s[n / 2]) / 2.0
+    }
+}
+
+fn fmt_value(param: Param, v: f64) -> String {
+    let unit = param.unit();
+    let n = if param.integer() {
+        format!("{v:.0}")
+    } else {
+        let s = format!("{v:.4}");
+        let s = s.trim_end_matches('0').trim_end_matches('.').to_string();
+        if s == "-0" {
+            "0".into()
+        } else {
+            s
+        }
+    };
+    match unit {
+        "" => n,
+        "°" => format!("{n}°"),
+        u => format!("{n} {u}"),
+    }
+}
+
+fn fmt_error(v: f64, unit: &str) -> String {
+    if v.is_infinite() {
+        "failed".into()
+    } else if v.abs() >= 1.0 {
+        format!("{v:.2}{unit}")
+    } else {
+        format!("{v:.3}{unit}")
+    }
+}
+
+/// Where a pass/fail sequence over the grid changes, in words.
+fn breaking_text(sweep: &Sweep, fails: &[bool], tolerance: String) -> String {
+    let p = sweep.param;
+    let v = |i: usize| fmt_value(p, sweep.values[i]);
+    let sym = p.symbol();
+    let n = fails.len();
+    if n == 0 {
+        return "no data".into();
+    }
+    if fails.iter().all(|&f| !f) {
+        return format!(
+            "within {tolerance} over the whole sweep ({} … {})",
+            v(0),
+            v(n - 1)
+        );
+    }
+    if fails.iter().all(|&f| f) {
+        return format!(
+            "exceeds {tolerance} over the whole sweep ({} … {})",
+            v(0),
+            v(n - 1)
+        );
+    }
+    let first_fail = fails.iter().position(|&f| f).unwrap_or(0);
+    let last_fail = fails.iter().rposition(|&f| f).unwrap_or(0);
+    // Passes then fails from one value on.
+    if fails[first_fail..].iter().all(|&f| f) {
+        return format!(
+            "**exceeds {tolerance} from {sym} = {}** (within at {})",
+            v(first_fail),
+            v(first_fail - 1)
+        );
+    }
+    // Fails up to one value, passes after it.
+    if fails[..=last_fail].iter().all(|&f| f) {
+        return format!(
+            "**exceeds {tolerance} at {sym} ≤ {}** (within from {})",
+            v(last_fail),
+            v(last_fail + 1)
+        );
+    }
+    let list = |want: bool| {
+        (0..n)
+            .filter(|&i| fails[i] == want)
+            .map(v)
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    format!(
+        "**exceeds {tolerance} at {sym} = {}**; within at {}",
+        list(true),
+        list(false)
+    )
+}
+
+/// Writes every sweep's plot and summary.md; returns the files written.
+pub fn write(
+    opts: &StressOptions,
+    rows: &[Row],
+    complete: bool,
+) -> Result<Vec<PathBuf>, StressError> {
+    register_font()?;
+    let mut files = Vec::new();
+    let grouped = rows_by_sweep(&opts.sweeps, rows);
+    for (sweep, by_value) in &grouped {
+        files.extend(plot_sweep(opts, sweep, by_value)?);
+    }
+    let md = summary(opts, &grouped, complete);
+    let path = opts.out.join(SUMMARY_FILE);
+    dataset::write_atomic(&path, md.as_bytes())?;
+    files.push(path);
+    Ok(files)
+}
+
+fn summary(
+    opts: &StressOptions,
+    grouped: &[(&Sweep, BTreeMap<usize, Vec<&Row>>)],
+    complete: bool,
+) -> String {
+    let t = &opts.tolerances;
+    let mut s = String::new();
+    s.push_str(&format!(
+        "# rigcal stress: `{}`\n\nOne parameter changed at a time, every other at the scenario's value ({}); {} seed{} per \
+         grid point; methods {}. Breaking points are judged on the **worst seed** at each grid value (a solve that \
+         failed counts as outside). Tolerances: rotation {}° per axis, focal {} %, reprojection {} px RMS \
+         (`rigcal verify`'s defaults). Columns and parameters: docs/stress.md.\n\n",
+        opts.scenario.scenario.name,
+        opts.scenario.origin,
+        opts.seeds,
+        if opts.seeds == 1 { "" } else { "s" },
+        opts.methods
+            .iter()
+            .map(|&m| format!("`{}`", results::method_name(m)))
+            .collect::<Vec<_>>()
+            .join(", "),
+        t.rotation_deg,
+        t.focal_pct,
+        t.reprojection_rms_px
+    ));
+    if !complete {
+        s.push_str("**Incomplete run**: some grid points have no results yet; rerun the same command to finish.\n\n");
+    }
+    for (sweep, by_value) in grouped {
+        let p = sweep.param;
+        s.push_str(&format!(
+            "## {} (`{}`{})\n\n{}. Grid: {}.\n\n",
+            p.symbol(),
+            p.name(),
+            if p.unit().is_empty() {
+                String::new()
+            } else {
+                format!(", {}", p.unit())
+            },
+            p.description(),
+            sweep
+                .values
+                .iter()
+                .map(|&v| fmt_value(p, v))
+                .collect::<Vec<_>>()
+                .join(", ")
+        ));
+        for &m in &opts.methods {
+            s.push_str(&format!("- **{}**:", results::method_name(m)));
+            let mut parts = Vec::new();
+            for metric in METRICS {
+                let tol = (metric.tolerance)(t);
+                let worst: Vec<f64> = (0..sweep.values.len())
+                    .map(|i| {
+                        by_value
+                            .get(&i)
+                            .map(|r| seed_values(r, m, metric.column))
+                            .filter(|v| !v.is_empty())
+                            .map_or(f64::NAN, |v| v.iter().copied().fold(f64::MIN, f64::max))
+                    })
+                    .collect();
+                if worst.iter().all(|v| v.is_nan()) {
+                    continue;
+                }
+                let fails: Vec<bool> = worst.iter().map(|&v| v.is_nan() || v > tol).collect();
+                parts.push(format!(
+                    "{} {}",
+                    metric.name,
+                    breaking_text(sweep, &fails, format!("{}{}", tol, metric.unit))
+                ));
+            }
+            s.push_str(&format!(" {}.\n", parts.join("; ")));
+        }
+        // The medians, one row per grid value.
+        s.push_str("\n| ");
+        s.push_str(p.symbol());
+        for &m in &opts.methods {
+            for metric in METRICS {
+                s.push_str(&format!(" | {} {}", results::method_name(m), metric.name));
+            }
+            s.push_str(&format!(" | {} warnings", results::method_name(m)));
+        }
+        s.push_str(" |\n|---");
+        s.push_str(&"|---".repeat(opts.methods.len() * (METRICS.len() + 1)));
+        s.push_str("|\n");
+        for (i, &v) in sweep.values.iter().enumerate() {
+            let rows = by_value.get(&i).cloned().unwrap_or_default();
+            s.push_str(&format!("| {}", fmt_value(p, v)));
+            for &m in &opts.methods {
+                for metric in METRICS {
+                    let vals = seed_values(&rows, m, metric.column);
+                    s.push_str(&format!(
+                        " | {}",
+                        if vals.is_empty() {
+                            "—".into()
+                        } else {
+                            fmt_error(median(&vals), metric.unit)
+                        }
+                    ));
+                }
+                let mut warns: BTreeMap<&str, usize> = BTreeMap::new();
+                for r in rows.iter().filter(|r| r.method == m) {
+                    for (k, n) in &r.warnings {
+                        *warns.entry(k.as_str()).or_default() += n;
+                    }
+                }
+                s.push_str(&format!(
+                    " | {}",
+                    if warns.is_empty() {
+                        "—".into()
+                    } else {
+                        warns
+                            .iter()
+                            .map(|(k, n)| format!("{k} ×{n}"))
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    }
+                ));
+            }
+            s.push_str(" |\n");
+        }
+        s.push_str(&format!(
+            "\nMedians over seeds (warnings: totals over seeds). ![{0}]({0}.svg)\n\n",
+            p.name()
+        ));
+    }
+    s
+}
+
+fn draw_err<E: std::fmt::Debug>(path: &Path) -> impl Fn(E) -> StressError + '_ {
+    move |e| StressError::Output {
+        path: path.to_path_buf(),
+        message: format!("plot: {e:?}"),
+    }
+}
+
+/// `OUT/<param>.svg` and `OUT/<param>.png`.
+fn plot_sweep(
+    opts: &StressOptions,
+    sweep: &Sweep,
+    by_value: &BTreeMap<usize, Vec<&Row>>,
+) -> Result<Vec<PathBuf>, StressError> {
+    let svg_path = opts.out.join(format!("{}.svg", sweep.param.name()));
+    let png_path = opts.out.join(format!("{}.png", sweep.param.name()));
+    {
+        let mut svg = String::new();
+        {
+            let root = SVGBackend::with_string(&mut svg, FIGURE_SIZE).into_drawing_area();
+            draw_figure(&root, opts, sweep, by_value).map_err(draw_err(&svg_path))?;
+            root.present().map_err(draw_err(&svg_path))?;
+        }
+        dataset::write_atomic(&svg_path, svg.as_bytes())?;
+    }
+    let (w, h) = FIGURE_SIZE;
+    let mut buf = vec![0u8; (w * h * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, FIGURE_SIZE).into_drawing_area();
+        draw_figure(&root, opts, sweep, by_value).map_err(draw_err(&png_path))?;
+        root.present().map_err(draw_err(&png_path))?;
+    }
+    let img = image::RgbImage::from_raw(w, h, buf).ok_or_else(|| StressError::Output {
+        path: png_path.clone(),
+        message: "plot buffer does not match the figure size".into(),
+    })?;
+    let mut png = Vec::new();
+    img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+        .map_err(|e| StressError::Output {
+            path: png_path.clone(),
+            message: e.to_string(),
+        })?;
+    dataset::write_atomic(&png_path, &png)?;
+    Ok(vec![svg_path, png_path])
+}
+
+fn to_axis(v: f64, log: bool) -> f64 {
+    if log {
+        v.log10()
+    } else {
+        v
+    }
+}
+
+fn log_label(v: f64) -> String {
+    let x = 10f64.powf(v);
+    if (1e-3..1e4).contains(&x) {
+        let s = format!("{x:.4}");
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        format!("{x:.0e}")
+    }
+}
+
+/// A grid value on the plot's x axis and its seeds' log10 errors.
+type SeedPoint = (f64, Vec<f64>);
+
+type DrawResult<DB> = Result<(), DrawingAreaErrorKind<<DB as DrawingBackend>::ErrorType>>;
+
+fn draw_figure<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    opts: &StressOptions,
+    sweep: &Sweep,
+    by_value: &BTreeMap<usize, Vec<&Row>>,
+) -> DrawResult<DB> {
+    root.fill(&WHITE)?;
+    let p = sweep.param;
+    let title = format!(
+        "{} — {} ({}), {} seed{}: median line, band = seed min…max",
+        opts.scenario.scenario.name,
+        p.symbol(),
+        p.name(),
+        opts.seeds,
+        if opts.seeds == 1 { "" } else { "s" }
+    );
+    let root = root.titled(&title, (FONT_FAMILY, 22))?;
+    let panels = root.split_evenly((2, 2));
+    let xs: Vec<f64> = sweep
+        .values
+        .iter()
+        .map(|&v| to_axis(v, sweep.log))
+        .collect();
+    let (mut x0, mut x1) = (
+        xs.iter().copied().fold(f64::MAX, f64::min),
+        xs.iter().copied().fold(f64::MIN, f64::max),
+    );
+    if x1 - x0 < 1e-12 {
+        x0 -= 0.5;
+        x1 += 0.5;
+    }
+    let pad = (x1 - x0) * 0.03;
+    let x_desc = if p.unit().is_empty() {
+        p.name().to_string()
+    } else {
+        format!("{} ({})", p.name(), p.unit())
+    };
+    for (panel, metric) in panels.iter().zip(METRICS) {
+        let tol = (metric.tolerance)(&opts.tolerances);
+        // Per method: (x, seed values) for every grid value.
+        let series: Vec<(Method, Vec<SeedPoint>)> = opts
+            .methods
+            .iter()
+            .map(|&m| {
+                let pts = (0..sweep.values.len())
+                    .filter_map(|i| {
+                        let vals = seed_values(by_value.get(&i)?, m, metric.column);
+                        (!vals.is_empty()).then(|| {
+                            (
+                                xs[i],
+                                vals.iter().map(|v| v.max(LOG_FLOOR).log10()).collect(),
+                            )
+                        })
+                    })
+                    .collect();
+                (m, pts)
+            })
+            .collect();
+        let finite = series
+            .iter()
+            .flat_map(|(_, pts)| pts.iter().flat_map(|(_, v)| v.iter().copied()))
+            .filter(|v| v.is_finite());
+        let (lo, hi) = finite.fold((tol.log10(), tol.log10()), |(lo, hi), v| {
+            (lo.min(v), hi.max(v))
+        });
+        let (y0, y1) = ((lo - 0.3).floor(), (hi + 0.3).ceil());
+        let mut chart = ChartBuilder::on(panel)
+            .caption(metric.title, (FONT_FAMILY, 17))
+            .margin(10)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d((x0 - pad)..(x1 + pad), y0..y1)?;
+        let log_x = sweep.log;
+        let x_fmt = move |v: &f64| {
+            if log_x {
+                log_label(*v)
+            } else {
+                let s = format!("{v:.3}");
+                s.trim_end_matches('0').trim_end_matches('.').to_string()
+            }
+        };
+        chart
+            .configure_mesh()
+            .x_desc(x_desc.as_str())
+            .y_desc("log scale")
+            .x_label_formatter(&x_fmt)
+            .y_label_formatter(&|v| {
+                // Decades only (the mesh may put ticks between them).
+                if (v - v.round()).abs() < 1e-6 {
+                    log_label(v.round())
+                } else {
+                    String::new()
+                }
+            })
+            .label_style((FONT_FAMILY, 13))
+            .axis_desc_style((FONT_FAMILY, 14))
+            .light_line_style(RGBColor(235, 235, 235))
+            .draw()?;
+        for (m, pts) in &series {
+            let c = method_colour(*m);
+            let clamp = |v: f64| if v.is_finite() { v } else { y1 };
+            let band: Vec<(f64, f64)> = pts
+                .iter()
+                .map(|(x, v)| (*x, clamp(v.iter().copied().fold(f64::MAX, f64::min))))
+                .chain(
+                    pts.iter()
+                        .rev()
+                        .map(|(x, v)| (*x, clamp(v.iter().copied().fold(f64::MIN, f64::max)))),
+                )
+                .collect();
+            if pts.len() > 1 {
+                chart.draw_series(std::iter::once(Polygon::new(band, c.mix(0.18).filled())))?;
+            }
+            chart
+                .draw_series(LineSeries::new(
+                    pts.iter().map(|(x, v)| (*x, clamp(median(v)))),
+                    c.stroke_width(2),
+                ))?
+                .label(results::method_name(*m))
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2))
+                });
+            chart.draw_series(pts.iter().flat_map(|(x, v)| {
+                v.iter()
+                    .map(move |y| Circle::new((*x, clamp(*y)), 3, c.filled()))
+            }))?;
+        }
+        chart
+            .draw_series(DashedLineSeries::new(
+                vec![(x0 - pad, tol.log10()), (x1 + pad, tol.log10())],
+                8,
+                5,
+                BLACK.stroke_width(1),
+            ))?
+            .label(format!("tolerance {tol}{}", metric.unit))
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], BLACK));
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperLeft)
+            .label_font((FONT_FAMILY, 13))
+            .background_style(WHITE.mix(0.8))
+            .border_style(RGBColor(200, 200, 200))
+            .draw()?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sweep(values: &[f64]) -> Sweep {
+        Sweep {
+            param: Param::RangeNoiseM,
+            values: values.to_vec(),
+            log: false,
+        }
+    }
+
+    #[test]
+    fn breaking_points_read_the_way_the_curve_goes() {
+        let s = sweep(&[0.0, 0.02, 0.04, 0.06]);
+        let t = "0.05°".to_string();
+        assert_eq!(
+            breaking_text(&s, &[false, false, true, true], t.clone()),
+            "**exceeds 0.05° from range σ = 0.04 m** (within at 0.02 m)"
+        );
+        assert_eq!(
+            breaking_text(&s, &[true, false, false, false], t.clone()),
+            "**exceeds 0.05° at range σ ≤ 0 m** (within from 0.02 m)"
+        );
+        assert!(
+            breaking_text(&s, &[false; 4], t.clone()).starts_with("within 0.05° over the whole")
+        );
+        assert!(
+            breaking_text(&s, &[true; 4], t.clone()).starts_with("exceeds 0.05° over the whole")
+        );
+        assert_eq!(
+            breaking_text(&s, &[true, false, true, false], t),
+            "**exceeds 0.05° at range σ = 0 m, 0.04 m**; within at 0.02 m, 0.06 m"
+        );
+    }
+
+    #[test]
+    fn failed_rows_count_as_infinite_error() {
+        let ok = {
+            let mut r = Row::failed(
+                Param::RangeNoiseM,
+                0.0,
+                0,
+                Method::Paper,
+                Status::Ok,
+                String::new(),
+            );
+            r.errors.insert(results::LIDAR_ROT_MAX.into(), 0.01);
+            r
+        };
+        let bad = Row::failed(
+            Param::RangeNoiseM,
+            0.0,
+            1,
+            Method::Paper,
+            Status::SolveFailed,
+            "x".into(),
+        );
+        let v = seed_values(&[&ok, &bad], Method::Paper, results::LIDAR_ROT_MAX);
+        assert_eq!(v, vec![0.01, f64::INFINITY]);
+        assert_eq!(median(&[3.0, 1.0, 2.0]), 2.0);
+        assert_eq!(median(&[1.0, 2.0]), 1.5);
+    }
+}
