@@ -223,8 +223,8 @@ fn out_err(path: &Path, e: impl std::fmt::Display) -> StressError {
 fn check_settings(out: &Path, settings: &RunSettings) -> Result<(), StressError> {
     let path = out.join(RUN_FILE);
     if path.exists() {
-        let old: serde_json::Value = dataset::read_json(&path)?;
-        if serde_json::to_value(settings).ok().as_ref() != Some(&old) {
+        let old = std::fs::read(&path).map_err(|e| out_err(&path, e))?;
+        if old != dataset::to_json_bytes(settings) {
             return Err(out_err(
                 &path,
                 "holds a stress run with another scenario, rigcal version, method list or tolerances; \
