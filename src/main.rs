@@ -120,6 +120,10 @@ enum Command {
         /// Print the parameters and presets, and exit.
         #[arg(long)]
         list: bool,
+        /// What the parameters that are not swept are held at: `scenario` (as written) or `quiet` (every
+        /// sensor's noise off, so each sweep shows its parameter alone).
+        #[arg(long, value_enum, default_value_t = BaseArg::Scenario)]
+        base: BaseArg,
         /// Stop after this many points (a deliberate interruption, for testing resumption).
         #[arg(long, hide = true)]
         max_points: Option<usize>,
@@ -136,6 +140,12 @@ enum Command {
         /// Preset name.
         name: String,
     },
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum BaseArg {
+    Scenario,
+    Quiet,
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -253,6 +263,7 @@ struct StressArgs {
     jobs: Option<usize>,
     quiet: bool,
     list: bool,
+    base: rigcal::stress::Base,
     max_points: Option<usize>,
     tolerances: verify::Tolerances,
 }
@@ -292,6 +303,7 @@ fn run_stress(a: StressArgs) -> Result<ExitCode> {
     opts.progress = !a.quiet;
     opts.tolerances = a.tolerances;
     opts.max_points = a.max_points;
+    opts.base = a.base;
     if let Some(j) = a.jobs {
         opts.jobs = j.max(1);
     }
@@ -430,6 +442,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             jobs,
             quiet,
             list,
+            base,
             max_points,
             tolerances,
         } => run_stress(StressArgs {
@@ -442,6 +455,10 @@ fn run(cli: Cli) -> Result<ExitCode> {
             jobs,
             quiet,
             list,
+            base: match base {
+                BaseArg::Scenario => rigcal::stress::Base::Scenario,
+                BaseArg::Quiet => rigcal::stress::Base::Quiet,
+            },
             max_points,
             tolerances: tolerances.tolerances(),
         }),

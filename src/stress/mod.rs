@@ -32,7 +32,7 @@ use crate::sensors::camera::Renderer;
 use crate::solve::{self, Method};
 use crate::verify::{self, Tolerances};
 pub use cache::RenderCache;
-pub use params::{Param, Sweep, ALL_PARAMS};
+pub use params::{Base, Param, Sweep, ALL_PARAMS};
 pub use results::{Row, Status};
 
 /// The methods every point is solved with, in CSV order.
@@ -143,6 +143,8 @@ pub struct StressOptions {
     pub progress: bool,
     pub tolerances: Tolerances,
     pub methods: Vec<Method>,
+    /// What the parameters that are not swept are held at.
+    pub base: Base,
     /// Stop after this many points have been run (an interrupted run, for tests); `None`: run them all.
     pub max_points: Option<usize>,
 }
@@ -159,6 +161,7 @@ impl StressOptions {
             progress: false,
             tolerances: Tolerances::default(),
             methods: STRESS_METHODS.to_vec(),
+            base: Base::Scenario,
             max_points: None,
         }
     }
@@ -243,7 +246,7 @@ pub fn run(opts: &StressOptions) -> Result<StressSummary, StressError> {
     if opts.sweeps.is_empty() {
         return Err(StressError::NoSweep);
     }
-    let base = &opts.scenario.scenario;
+    let base = &opts.base.apply(&opts.scenario.scenario);
     for (i, s) in opts.sweeps.iter().enumerate() {
         if opts.sweeps[..i].iter().any(|o| o.param == s.param) {
             return Err(StressError::Sweep {
@@ -298,6 +301,11 @@ pub fn run(opts: &StressOptions) -> Result<StressSummary, StressError> {
     };
     let inner: Option<&dyn CameraSource> = renderer.as_ref().map(|r| r as &dyn CameraSource);
     let cache = inner.map(RenderCache::new);
+    let base_loaded = LoadedScenario {
+        scenario: base.clone(),
+        origin: opts.scenario.origin.clone(),
+        base_dir: opts.scenario.base_dir.clone(),
+    };
 
     let bar = if opts.progress {
         let b = indicatif::ProgressBar::new(pending.len() as u64);
@@ -337,17 +345,17 @@ pub fn run(opts: &StressOptions) -> Result<StressSummary, StressError> {
                 }
                 let p = pending[i];
                 bar.set_message(p.stem());
-                let result = run_point(opts, &p, cache.as_ref().map(|c| c as &dyn CameraSource))
-                    .and_then(|rows| {
-                        let file = PointFile {
-                            param: p.param,
-                            value: p.value,
-                            seed: p.seed,
-                            rows,
-                        };
-                        dataset::write_atomic(&point_path(&p), &dataset::to_json_bytes(&file))
-                            .map_err(StressError::from)
-                    });
+                let camera = cache.as_ref().map(|c| c as &dyn CameraSource);
+                let result = run_point(opts, &base_loaded, &p, camera).and_then(|rows| {
+                    let file = PointFile {
+                        param: p.param,
+                        value: p.value,
+                        seed: p.seed,
+                        rows,
+                    };
+                    dataset::write_atomic(&point_path(&p), &dataset::to_json_bytes(&file))
+                        .map_err(StressError::from)
+                });
                 match result {
                     Ok(()) => {
                         ran.fetch_add(1, Ordering::Relaxed);
@@ -401,11 +409,12 @@ pub fn run(opts: &StressOptions) -> Result<StressSummary, StressError> {
 /// Generate → solve (each method) → verify one point; its rows in method order.
 fn run_point(
     opts: &StressOptions,
+    base: &LoadedScenario,
     p: &Point,
     camera: Option<&dyn CameraSource>,
 ) -> Result<Vec<Row>, StressError> {
-    let base = if opts.keep { KEPT_DIR } else { WORK_DIR };
-    let dir = opts.out.join(base).join(p.stem());
+    let parent = if opts.keep { KEPT_DIR } else { WORK_DIR };
+    let dir = opts.out.join(parent).join(p.stem());
     if dir.exists() {
         std::fs::remove_dir_all(&dir).map_err(|e| out_err(&dir, e))?;
     }
@@ -416,11 +425,10 @@ fn run_point(
             .map(|&m| Row::failed(p.param, p.value, p.seed, m, status, message.clone()))
             .collect::<Vec<_>>()
     };
-    let scenario = p.param.apply(&opts.scenario.scenario, p.value)?;
     let loaded = LoadedScenario {
-        scenario,
-        origin: opts.scenario.origin.clone(),
-        base_dir: opts.scenario.base_dir.clone(),
+        scenario: p.param.apply(&base.scenario, p.value)?,
+        origin: base.origin.clone(),
+        base_dir: base.base_dir.clone(),
     };
     let gen = GenerateOptions {
         seed: p.seed,

@@ -236,6 +236,46 @@ impl Param {
     }
 }
 
+/// What every parameter that is not swept is held at.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Base {
+    /// The scenario as written (the `paper` preset: σ 3 cm, 4 cm range steps, a noisy CCD).
+    #[default]
+    Scenario,
+    /// The scenario's sensors with their noise off: no lidar range noise, range quantisation or random
+    /// dropouts; the CCD without temporal and fixed-pattern noise, dark signal, smear and PSF blur. The beam
+    /// footprint (sub-rays, divergence) and the detection threshold stay, so each sweep shows its parameter alone.
+    Quiet,
+}
+
+impl Base {
+    pub fn name(self) -> &'static str {
+        match self {
+            Base::Scenario => "scenario",
+            Base::Quiet => "quiet",
+        }
+    }
+
+    /// `scenario` held at this base.
+    pub fn apply(self, scenario: &Scenario) -> Scenario {
+        let mut s = scenario.clone();
+        if self == Base::Quiet {
+            for spec in &mut s.sensors {
+                if let Some(m) = spec.lidar.as_mut() {
+                    m.range_noise_sigma_m = 0.0;
+                    m.range_quantization_m = 0.0;
+                    m.dropout_probability = 0.0;
+                }
+                if let Some(c) = spec.camera.as_mut() {
+                    c.ccd = c.ccd.idealised();
+                }
+            }
+        }
+        s
+    }
+}
+
 /// The values of one sweep: `START:STOP:STEPS`, linearly spaced, or `START:STOP:STEPS:log`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Sweep {

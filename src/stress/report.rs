@@ -222,12 +222,18 @@ fn summary(
     let t = &opts.tolerances;
     let mut s = String::new();
     s.push_str(&format!(
-        "# rigcal stress: `{}`\n\nOne parameter changed at a time, every other at the scenario's value ({}); {} seed{} per \
+        "# rigcal stress: `{}`\n\nOne parameter changed at a time, every other at {}; {} seed{} per \
          grid point; methods {}. Breaking points are judged on the **worst seed** at each grid value (a solve that \
          failed counts as outside). Tolerances: rotation {}° per axis, focal {} %, reprojection {} px RMS \
          (`rigcal verify`'s defaults). Columns and parameters: docs/stress.md.\n\n",
         opts.scenario.scenario.name,
-        opts.scenario.origin,
+        match opts.base {
+            super::Base::Scenario => format!("the scenario's value ({})", opts.scenario.origin),
+            super::Base::Quiet => format!(
+                "the scenario's value ({}) with every sensor's noise off (`--base quiet`)",
+                opts.scenario.origin
+            ),
+        },
         opts.seeds,
         if opts.seeds == 1 { "" } else { "s" },
         opts.methods
@@ -420,8 +426,13 @@ fn draw_figure<DB: DrawingBackend>(
     root.fill(&WHITE)?;
     let p = sweep.param;
     let title = format!(
-        "{} — {} ({}), {} seed{}: median line, band = seed min…max",
+        "{}{} — {} ({}), {} seed{}: median line, band = seed min…max",
         opts.scenario.scenario.name,
+        if opts.base == super::Base::Quiet {
+            " (quiet base)"
+        } else {
+            ""
+        },
         p.symbol(),
         p.name(),
         opts.seeds,
