@@ -447,9 +447,10 @@ fn run_point(
         forget_distortion(&dir)?;
     }
     let mut rows = Vec::with_capacity(opts.methods.len());
+    let detector = SharedDetector::default();
     for &method in &opts.methods {
         let name = results::method_name(method);
-        let cal = match solve::solve_dataset(&dir, method) {
+        let cal = match solve::solve_dataset_with(&dir, method, Some(&detector)) {
             Ok(c) => c,
             Err(e) => {
                 rows.push(Row::failed(
@@ -486,6 +487,38 @@ fn run_point(
         std::fs::remove_dir_all(&dir).map_err(|e| out_err(&dir, e))?;
     }
     Ok(rows)
+}
+
+/// The solver's chessboard detector, run once per image of a point however many methods solve it.
+#[derive(Default)]
+struct SharedDetector {
+    found: Mutex<BTreeMap<u64, DetectorResult>>,
+}
+
+type DetectorResult = Result<Option<Vec<[f64; 2]>>, String>;
+
+impl solve::BoardDetector for SharedDetector {
+    fn detect(&self, image: &image::GrayImage, inner_corners: [u32; 2]) -> DetectorResult {
+        use std::hash::{Hash, Hasher};
+        let mut h = std::hash::DefaultHasher::new();
+        (image.width(), image.height(), inner_corners).hash(&mut h);
+        image.as_raw().hash(&mut h);
+        let key = h.finish();
+        if let Some(r) = self
+            .found
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .get(&key)
+        {
+            return r.clone();
+        }
+        let r = solve::SubPixelDetector.detect(image, inner_corners);
+        self.found
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .insert(key, r.clone());
+        r
+    }
 }
 
 /// The lens-distortion sweep: the true lens is distorted, the nominal camera handed to the solver is not.
