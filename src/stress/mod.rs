@@ -384,7 +384,12 @@ pub fn run(opts: &StressOptions) -> Result<StressSummary, StressError> {
     let mut complete = true;
     for p in &points {
         match dataset::read_json::<PointFile>(&point_path(p)) {
-            Ok(f) if f.rows.len() == opts.methods.len() => rows.extend(f.rows),
+            Ok(f) if f.rows.len() == opts.methods.len() => {
+                rows.extend(f.rows.into_iter().map(|mut r| {
+                    r.derive_metrics(base);
+                    r
+                }));
+            }
             _ => complete = false,
         }
     }

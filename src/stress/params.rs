@@ -76,7 +76,7 @@ impl Param {
             Param::ReadNoiseE => "e⁻",
             Param::ExposureMs => "ms",
             Param::PsfSigmaPx => "px",
-            Param::Placements => "per kind",
+            Param::Placements => "",
         }
     }
 
@@ -91,7 +91,7 @@ impl Param {
             Param::ExposureMs => "exposure",
             Param::PsfSigmaPx => "PSF σ",
             Param::BoardSlantDeg => "board slant",
-            Param::Placements => "placements",
+            Param::Placements => "placements per kind",
             Param::VApexOffsetM => "V apex offset",
             Param::LensK1 => "k1",
         }

@@ -16,7 +16,7 @@ use crate::verify::Tolerances;
 /// The font every plot's text is set in (DejaVu Sans, Bitstream Vera licence: assets/fonts/).
 const FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
 const FONT_FAMILY: &str = "sans-serif";
-const FIGURE_SIZE: (u32, u32) = (1200, 860);
+const FIGURE_SIZE: (u32, u32) = (1500, 860);
 /// Errors below this are drawn on the floor of the log axis (an exact solve of noise-free data).
 const LOG_FLOOR: f64 = 1e-5;
 
@@ -32,9 +32,16 @@ pub struct Metric {
 
 pub const METRICS: &[Metric] = &[
     Metric {
-        column: results::LIDAR_ROT_MAX,
-        title: "lidar rotation error, worst axis (°)",
-        name: "lidar rotation error",
+        column: results::LIDAR_TILT_MAX,
+        title: "lidar roll/pitch error, worst (°)",
+        name: "lidar roll/pitch error",
+        unit: "°",
+        tolerance: |t| t.rotation_deg,
+    },
+    Metric {
+        column: results::LIDAR_YAW_MAX,
+        title: "lidar yaw error, worst (°)",
+        name: "lidar yaw error",
         unit: "°",
         tolerance: |t| t.rotation_deg,
     },
@@ -385,7 +392,12 @@ fn plot_sweep(
         message: "plot buffer does not match the figure size".into(),
     })?;
     let mut png = Vec::new();
-    img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+    let encoder = image::codecs::png::PngEncoder::new_with_quality(
+        &mut png,
+        image::codecs::png::CompressionType::Best,
+        image::codecs::png::FilterType::Adaptive,
+    );
+    img.write_with_encoder(encoder)
         .map_err(|e| StressError::Output {
             path: png_path.clone(),
             message: e.to_string(),
@@ -439,7 +451,7 @@ fn draw_figure<DB: DrawingBackend>(
         if opts.seeds == 1 { "" } else { "s" }
     );
     let root = root.titled(&title, (FONT_FAMILY, 22))?;
-    let panels = root.split_evenly((2, 2));
+    let panels = root.split_evenly((2, 3));
     let xs: Vec<f64> = sweep
         .values
         .iter()
@@ -616,7 +628,7 @@ mod tests {
                 Status::Ok,
                 String::new(),
             );
-            r.errors.insert(results::LIDAR_ROT_MAX.into(), 0.01);
+            r.errors.insert(results::LIDAR_TILT_MAX.into(), 0.01);
             r
         };
         let bad = Row::failed(
@@ -627,7 +639,7 @@ mod tests {
             Status::SolveFailed,
             "x".into(),
         );
-        let v = seed_values(&[&ok, &bad], Method::Paper, results::LIDAR_ROT_MAX);
+        let v = seed_values(&[&ok, &bad], Method::Paper, results::LIDAR_TILT_MAX);
         assert_eq!(v, vec![0.01, f64::INFINITY]);
         assert_eq!(median(&[3.0, 1.0, 2.0]), 2.0);
         assert_eq!(median(&[1.0, 2.0]), 1.5);

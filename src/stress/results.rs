@@ -63,8 +63,10 @@ pub struct Row {
     pub message: String,
 }
 
-/// Worst per-axis rotation error over the lidars, degrees (plot and summary metric).
-pub const LIDAR_ROT_MAX: &str = "lidar_rot_err_max_deg";
+/// Worst |roll| or |pitch| error over the lidars (step 1), degrees (plot and summary metric).
+pub const LIDAR_TILT_MAX: &str = "lidar_tilt_err_max_deg";
+/// Worst |yaw| error over the lidars (step 2), degrees.
+pub const LIDAR_YAW_MAX: &str = "lidar_yaw_err_max_deg";
 /// Worst per-axis rotation error over the cameras, degrees.
 pub const CAMERA_ROT_MAX: &str = "camera_rot_err_max_deg";
 /// |focal error| of the camera, percent.
@@ -90,7 +92,8 @@ pub fn error_columns(scenario: &Scenario) -> Vec<String> {
         }
     }
     for name in [
-        LIDAR_ROT_MAX,
+        LIDAR_TILT_MAX,
+        LIDAR_YAW_MAX,
         CAMERA_ROT_MAX,
         FOCAL_ABS,
         REPROJECTION_RMS,
@@ -192,7 +195,6 @@ impl Row {
             *warnings.entry(warning_name(w)).or_insert(0) += 1;
         }
         let mut errors = BTreeMap::new();
-        let (mut lidar_max, mut camera_max) = (None::<f64>, None::<f64>);
         for s in &report.sensors {
             for (axis, e) in ["roll", "pitch", "yaw"].iter().zip(s.rotation_error_deg) {
                 errors.insert(format!("{}_{axis}_err_deg", s.name), e);
@@ -205,27 +207,9 @@ impl Row {
                 format!("{}_translation_err_m", s.name),
                 s.translation_error_m,
             );
-            let worst = s
-                .rotation_error_deg
-                .iter()
-                .fold(0.0f64, |m, e| m.max(e.abs()));
-            match s.kind {
-                SensorKind::Lidar => lidar_max = Some(lidar_max.unwrap_or(0.0).max(worst)),
-                SensorKind::Camera => {
-                    camera_max = Some(camera_max.unwrap_or(0.0).max(worst));
-                    if let Some(f) = s.focal_error_pct {
-                        errors.insert(format!("{}_focal_err_pct", s.name), f);
-                        let a = errors.get(FOCAL_ABS).copied().unwrap_or(0.0).max(f.abs());
-                        errors.insert(FOCAL_ABS.into(), a);
-                    }
-                }
+            if let Some(f) = s.focal_error_pct {
+                errors.insert(format!("{}_focal_err_pct", s.name), f);
             }
-        }
-        if let Some(v) = lidar_max {
-            errors.insert(LIDAR_ROT_MAX.into(), v);
-        }
-        if let Some(v) = camera_max {
-            errors.insert(CAMERA_ROT_MAX.into(), v);
         }
         if let Some(p) = &report.reprojection {
             errors.insert(REPROJECTION_RMS.into(), p.rms_px);
@@ -254,6 +238,45 @@ impl Row {
             errors,
             message: String::new(),
         }
+    }
+
+    /// Recomputes the rig-wide metrics (worst lidar tilt and yaw, worst camera axis, |focal error|) from the
+    /// per-sensor columns, so rows written by an earlier run get the metrics of this code.
+    pub fn derive_metrics(&mut self, scenario: &Scenario) {
+        let mut worst: BTreeMap<&str, f64> = BTreeMap::new();
+        let mut take = |key: &'static str, column: String, errors: &BTreeMap<String, f64>| {
+            if let Some(v) = errors.get(&column) {
+                let w = worst.entry(key).or_insert(0.0);
+                *w = w.max(v.abs());
+            }
+        };
+        for s in &scenario.sensors {
+            let axes: &[(&'static str, &str)] = match s.kind {
+                SensorKind::Lidar => &[
+                    (LIDAR_TILT_MAX, "roll"),
+                    (LIDAR_TILT_MAX, "pitch"),
+                    (LIDAR_YAW_MAX, "yaw"),
+                ],
+                SensorKind::Camera => &[
+                    (CAMERA_ROT_MAX, "roll"),
+                    (CAMERA_ROT_MAX, "pitch"),
+                    (CAMERA_ROT_MAX, "yaw"),
+                ],
+            };
+            for (key, axis) in axes {
+                take(key, format!("{}_{axis}_err_deg", s.name), &self.errors);
+            }
+            if s.kind == SensorKind::Camera {
+                take(FOCAL_ABS, format!("{}_focal_err_pct", s.name), &self.errors);
+            }
+        }
+        for key in [LIDAR_TILT_MAX, LIDAR_YAW_MAX, CAMERA_ROT_MAX, FOCAL_ABS] {
+            match worst.get(key) {
+                Some(v) => self.errors.insert(key.to_string(), *v),
+                None => self.errors.remove(key),
+            };
+        }
+        self.errors.remove("lidar_rot_err_max_deg");
     }
 
     /// The row's CSV fields, in the order of `columns`.
