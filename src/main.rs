@@ -1,5 +1,6 @@
 //! The `rigcal` command line. Library errors carry the file and field; this binary adds context and
-//! decides exit codes: 0 success, 1 `verify` outside tolerance, 2 bad input or failure.
+//! decides exit codes: 0 success, 1 `verify` outside tolerance, 2 bad input or failure. `verify` on a dataset
+//! without ground truth (a real recording) reports residuals only and exits 0 (docs/real-rig.md).
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -55,7 +56,9 @@ enum Command {
         /// Output file [default: DATASET/calibration.json].
         #[arg(long)]
         out: Option<PathBuf>,
-        /// `paper`: the equations as printed (with ERRATA's corrections); `exact`: the true target geometry.
+        /// `paper`: the equations as printed (with ERRATA's corrections); `exact`: the true target geometry;
+        /// `joint`: exact, then every sensor's 6-DoF pose, the camera intrinsics and every placement refined
+        /// together, with 1σ of each parameter.
         #[arg(long, value_enum, default_value_t = MethodArg::Exact)]
         method: MethodArg,
     },
@@ -78,6 +81,7 @@ enum Command {
         tolerances: ToleranceArgs,
     },
     /// Compare a calibration with the dataset's ground truth; exit 0 within tolerances, 1 outside, 2 on bad input.
+    /// Without ground truth (a real recording): says so, reports residuals only, no verdict, exit 0.
     Verify {
         /// Dataset directory.
         dataset: PathBuf,
@@ -130,6 +134,22 @@ enum Command {
         #[command(flatten)]
         tolerances: ToleranceArgs,
     },
+    /// Export a calibration for a vehicle stack: ROS 2 tf_static YAML, URDF, OpenCV and ROS camera_info YAML.
+    Export {
+        /// Dataset directory (its nominal rig gives the sensor kinds and the camera models).
+        dataset: PathBuf,
+        /// Calibration to export [default: DATASET/calibration.json].
+        #[arg(long)]
+        calibration: Option<PathBuf>,
+        /// Output directory [default: DATASET/export].
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Dataset tools.
+    Dataset {
+        #[command(subcommand)]
+        command: DatasetCommand,
+    },
     /// Write the bundled glTF assets (targets at the `paper` dimensions, clutter) into a directory.
     Assets {
         #[arg(long, default_value = "assets")]
@@ -139,6 +159,20 @@ enum Command {
     Scenario {
         /// Preset name.
         name: String,
+    },
+}
+
+#[derive(Subcommand)]
+enum DatasetCommand {
+    /// Copy a generated dataset as a real rig would have recorded it: no ground truth, scenario, labels,
+    /// EXR or glTF; scans without the simulator's `target` field (docs/real-rig.md).
+    StripTruth {
+        /// The generated dataset.
+        src: PathBuf,
+        /// Where the copy goes (must not exist, unless --overwrite).
+        dst: PathBuf,
+        #[arg(long)]
+        overwrite: bool,
     },
 }
 
@@ -152,6 +186,7 @@ enum BaseArg {
 enum MethodArg {
     Paper,
     Exact,
+    Joint,
 }
 
 impl From<MethodArg> for solve::Method {
@@ -159,6 +194,7 @@ impl From<MethodArg> for solve::Method {
         match m {
             MethodArg::Paper => solve::Method::Paper,
             MethodArg::Exact => solve::Method::Exact,
+            MethodArg::Joint => solve::Method::Joint,
         }
     }
 }
@@ -462,6 +498,54 @@ fn run(cli: Cli) -> Result<ExitCode> {
             max_points,
             tolerances: tolerances.tolerances(),
         }),
+        Command::Export {
+            dataset,
+            calibration,
+            out,
+        } => {
+            let calibration = calibration.unwrap_or_else(|| dataset.join("calibration.json"));
+            let out = out.unwrap_or_else(|| dataset.join("export"));
+            let rig =
+                rigcal::export::ExportRig::load(&calibration, &dataset).with_context(|| {
+                    format!(
+                        "exporting {} (rig of {})",
+                        calibration.display(),
+                        dataset.display()
+                    )
+                })?;
+            for p in rig.write_all(&out)? {
+                println!("{}", p.display());
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Dataset {
+            command:
+                DatasetCommand::StripTruth {
+                    src,
+                    dst,
+                    overwrite,
+                },
+        } => {
+            let s =
+                rigcal::dataset::strip::strip_truth(&src, &dst, overwrite).with_context(|| {
+                    format!(
+                        "stripping the ground truth of {} into {}",
+                        src.display(),
+                        dst.display()
+                    )
+                })?;
+            if !s.had_ground_truth {
+                eprintln!("note: {} had no ground truth already", src.display());
+            }
+            println!(
+                "wrote {} ({} frames, {} scans, {} images; no ground truth, scenario, labels, EXR or glTF)",
+                s.out.display(),
+                s.frames,
+                s.scans,
+                s.images
+            );
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Assets { out } => {
             let dims = LoadedScenario::load("paper")?.scenario.targets;
             for (rel, bytes) in rigcal::scene::models::asset_files(&dims)? {

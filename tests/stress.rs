@@ -85,8 +85,14 @@ fn a_tiny_sweep_writes_rows_plots_and_summary_and_resumes_to_the_same_csv() {
     let header: Vec<&str> = lines[0].split(',').collect();
     assert_eq!(&header[..4], &["param", "value", "seed", "method"]);
     let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
-    // 2 grid values × 2 seeds × 2 methods, in grid order whatever finished first.
-    assert_eq!(lines.len(), 1 + 8, "{csv}");
+    // 2 grid values × 2 seeds × every method, in grid order whatever finished first.
+    let methods: Vec<String> = rigcal::stress::STRESS_METHODS
+        .iter()
+        .map(|&m| rigcal::stress::results::method_name(m))
+        .collect();
+    assert!(methods.len() >= 2 && methods[..2] == ["paper", "exact"]);
+    let per_point = methods.len();
+    assert_eq!(lines.len(), 1 + 4 * per_point, "{csv}");
     let keys: Vec<(String, String, String)> = lines[1..]
         .iter()
         .map(|l| {
@@ -112,10 +118,11 @@ fn a_tiny_sweep_writes_rows_plots_and_summary_and_resumes_to_the_same_csv() {
     let expected: Vec<(String, String, String)> = ["0", "0.06"]
         .iter()
         .flat_map(|v| {
+            let methods = &methods;
             ["0", "1"].iter().flat_map(move |s| {
-                ["paper", "exact"]
+                methods
                     .iter()
-                    .map(move |m| (v.to_string(), s.to_string(), m.to_string()))
+                    .map(move |m| (v.to_string(), s.to_string(), m.clone()))
             })
         })
         .collect();
@@ -123,7 +130,9 @@ fn a_tiny_sweep_writes_rows_plots_and_summary_and_resumes_to_the_same_csv() {
     // The swept noise reached the data: the same seed and method differ between the two grid values.
     assert_ne!(
         lines[1].split(',').nth(col("lidar_left_roll_err_deg")),
-        lines[5].split(',').nth(col("lidar_left_roll_err_deg"))
+        lines[1 + 2 * per_point]
+            .split(',')
+            .nth(col("lidar_left_roll_err_deg"))
     );
 
     let png = image::open(full.join("range_noise_m.png")).unwrap();
@@ -145,7 +154,7 @@ fn a_tiny_sweep_writes_rows_plots_and_summary_and_resumes_to_the_same_csv() {
     let resumed = tmp.path().join("resumed");
     stress(&resumed, &["--jobs", "1", "--max-points", "1"]);
     let partial = std::fs::read_to_string(resumed.join("results.csv")).unwrap();
-    assert_eq!(partial.lines().count(), 1 + 2, "{partial}");
+    assert_eq!(partial.lines().count(), 1 + per_point, "{partial}");
     assert!(std::fs::read_to_string(resumed.join("summary.md"))
         .unwrap()
         .contains("Incomplete"));

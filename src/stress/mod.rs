@@ -36,7 +36,7 @@ pub use params::{Base, Param, Sweep, ALL_PARAMS};
 pub use results::{Row, Status};
 
 /// The methods every point is solved with, in CSV order.
-pub const STRESS_METHODS: &[Method] = &[Method::Paper, Method::Exact];
+pub const STRESS_METHODS: &[Method] = &[Method::Paper, Method::Exact, Method::Joint];
 
 /// Seeds of a run without `--seeds`.
 pub const DEFAULT_SEEDS: u64 = 3;
