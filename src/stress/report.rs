@@ -414,11 +414,17 @@ fn to_axis(v: f64, log: bool) -> f64 {
     }
 }
 
+/// The value at `v` on a log10 axis, to three significant digits.
 fn log_label(v: f64) -> String {
     let x = 10f64.powf(v);
     if (1e-3..1e4).contains(&x) {
-        let s = format!("{x:.4}");
-        s.trim_end_matches('0').trim_end_matches('.').to_string()
+        let decimals = (2 - x.log10().floor() as i32).max(0) as usize;
+        let s = format!("{x:.decimals$}");
+        if s.contains('.') {
+            s.trim_end_matches('0').trim_end_matches('.').to_string()
+        } else {
+            s
+        }
     } else {
         format!("{x:.0e}")
     }
@@ -615,6 +621,15 @@ mod tests {
             breaking_text(&s, &[true, false, true, false], t),
             "**exceeds 0.05° at range σ = 0 m, 0.04 m**; within at 0.02 m, 0.06 m"
         );
+    }
+
+    #[test]
+    fn log_axis_labels_have_three_significant_digits() {
+        assert_eq!(log_label(0.2_f64.log10()), "0.2");
+        assert_eq!(log_label(1.5849_f64.log10()), "1.58");
+        assert_eq!(log_label(15.8489_f64.log10()), "15.8");
+        assert_eq!(log_label(2.0), "100");
+        assert_eq!(log_label(-3.0), "0.001");
     }
 
     #[test]
