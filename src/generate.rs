@@ -7,6 +7,7 @@ use glam::DVec3;
 use rand::{Rng, SeedableRng};
 use thiserror::Error;
 
+use crate::dataset::shard::{self, Shard, ShardManifest};
 use crate::dataset::{
     self, pcd::PcdPoint, CaptureFrame, CaptureLog, CaptureTarget, DatasetError, FrameLabels,
     GroundTruthRig, Manifest, NominalRig, SensorRecord, TargetLabel,
@@ -49,6 +50,9 @@ pub struct GenerateOptions {
     pub progress: bool,
     /// Simulate only these sensors (all when `None`); the manifest still describes the whole rig.
     pub sensors: Option<Vec<String>>,
+    /// Write only this shard's frames, its capture log and `shard.json` instead of the whole dataset
+    /// (`rigcal dataset merge` joins the shards; docs/dataset.md).
+    pub shard: Option<Shard>,
 }
 
 impl GenerateOptions {
@@ -124,7 +128,11 @@ impl Prepared {
             let _ = std::fs::remove_dir_all(out);
         } else {
             let _ = std::fs::remove_dir_all(out.join(dataset::FRAMES_DIR));
-            for f in [dataset::MANIFEST_FILE, dataset::CAPTURE_LOG_FILE] {
+            for f in [
+                dataset::MANIFEST_FILE,
+                dataset::CAPTURE_LOG_FILE,
+                shard::SHARD_FILE,
+            ] {
                 let _ = std::fs::remove_file(out.join(f));
             }
         }
@@ -141,11 +149,14 @@ fn prepare_output(out: &Path, overwrite: bool) -> Result<Prepared, GenerateError
         if !out.is_dir() {
             return Err(err("exists and is not a directory".into()));
         }
-        let has_dataset =
-            out.join(dataset::MANIFEST_FILE).exists() || out.join(dataset::FRAMES_DIR).exists();
+        let has_dataset = out.join(dataset::MANIFEST_FILE).exists()
+            || out.join(shard::SHARD_FILE).exists()
+            || out.join(dataset::FRAMES_DIR).exists();
         if has_dataset && !overwrite {
             let what = if out.join(dataset::MANIFEST_FILE).exists() {
                 "already holds a dataset"
+            } else if out.join(shard::SHARD_FILE).exists() {
+                "already holds a dataset shard"
             } else {
                 "holds an incomplete dataset (no manifest.json: an interrupted run?)"
             };
@@ -156,7 +167,11 @@ fn prepare_output(out: &Path, overwrite: bool) -> Result<Prepared, GenerateError
             if frames.exists() {
                 std::fs::remove_dir_all(&frames).map_err(io)?;
             }
-            for f in [dataset::MANIFEST_FILE, dataset::CAPTURE_LOG_FILE] {
+            for f in [
+                dataset::MANIFEST_FILE,
+                dataset::CAPTURE_LOG_FILE,
+                shard::SHARD_FILE,
+            ] {
                 let p = out.join(f);
                 if p.exists() {
                     std::fs::remove_file(p).map_err(io)?;
@@ -232,7 +247,12 @@ fn generate_into(
     opts: &GenerateOptions,
 ) -> Result<GenerateSummary, GenerateError> {
     let scenario = &loaded.scenario;
-    let n = builder.frame_count();
+    let total = builder.frame_count();
+    let frames: Vec<usize> = match opts.shard {
+        Some(s) => s.frames(total),
+        None => (0..total).collect(),
+    };
+    let n = frames.len();
     let bar = if opts.progress {
         let b = indicatif::ProgressBar::new(n as u64);
         b.set_style(
@@ -249,7 +269,7 @@ fn generate_into(
     };
     let mut totals: BTreeMap<String, usize> = BTreeMap::new();
     let mut capture = Vec::with_capacity(n);
-    for frame in 0..n {
+    for &frame in &frames {
         let stats = write_frame(loaded, builder, renderer, out, frame, opts)?;
         for (k, v) in stats {
             *totals.entry(k).or_default() += v;
@@ -267,10 +287,29 @@ fn generate_into(
         &dataset::to_json_bytes(&log),
     )?;
     let manifest = manifest_for(scenario, opts);
-    dataset::write_atomic(
-        &out.join(dataset::MANIFEST_FILE),
-        &dataset::to_json_bytes(&manifest),
-    )?;
+    match opts.shard {
+        Some(s) => shard::write_shard_manifest(
+            out,
+            &ShardManifest {
+                format: shard::SHARD_FORMAT_NAME.into(),
+                format_version: shard::SHARD_FORMAT_VERSION,
+                shard_index: s.index,
+                shard_count: s.count,
+                frames,
+                simulated_sensors: scenario
+                    .sensors
+                    .iter()
+                    .filter(|x| opts.simulates(&x.name))
+                    .map(|x| x.name.clone())
+                    .collect(),
+                manifest,
+            },
+        )?,
+        None => dataset::write_atomic(
+            &out.join(dataset::MANIFEST_FILE),
+            &dataset::to_json_bytes(&manifest),
+        )?,
+    }
     Ok(GenerateSummary {
         out: out.to_path_buf(),
         frames: n,
@@ -407,7 +446,7 @@ fn write_frame(
         std::fs::remove_dir_all(&tmp).map_err(|e| io(&tmp, e))?;
     }
     std::fs::create_dir_all(&tmp).map_err(|e| io(&tmp, e))?;
-    let frame_seed = seeds::derive(&[opts.seed, frame as u64]);
+    let frame_seed = seeds::frame_seed(opts.seed, frame);
 
     let mut labels: Vec<TargetLabel> = placed.iter().map(|t| target_label(scenario, t)).collect();
     let tracer = SceneTracer::new(&scene);

@@ -47,7 +47,14 @@ enum Command {
         /// Simulate only these sensors (comma-separated names); the manifest still describes the whole rig.
         #[arg(long, value_delimiter = ',')]
         sensors: Option<Vec<String>>,
+        /// Write only shard I of N (0-based: frames f with f mod N = I) and a shard.json; join the shards
+        /// with `rigcal dataset merge` (docs/dataset.md).
+        #[arg(long, value_name = "I/N")]
+        shard: Option<rigcal::dataset::shard::Shard>,
     },
+    /// Dataset tools.
+    #[command(subcommand)]
+    Dataset(DatasetCommand),
     /// Calibrate from the data alone (scans, images, nominal rig, capture log) and write calibration.json.
     Solve {
         /// Dataset directory.
@@ -99,6 +106,19 @@ enum Command {
     Scenario {
         /// Preset name.
         name: String,
+    },
+}
+
+#[derive(Subcommand)]
+enum DatasetCommand {
+    /// Join the shards of `generate --shard I/N` (all N of them) into the dataset an unsharded run writes.
+    Merge {
+        /// The shard directories, in any order.
+        #[arg(required = true)]
+        shards: Vec<PathBuf>,
+        /// Output directory (must not exist, or be empty).
+        #[arg(long)]
+        out: PathBuf,
     },
 }
 
@@ -217,6 +237,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             overwrite,
             quiet,
             sensors,
+            shard,
         } => {
             let loaded = LoadedScenario::load(&scenario)?;
             let opts = GenerateOptions {
@@ -225,6 +246,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 overwrite,
                 progress: !quiet,
                 sensors,
+                shard,
             };
             let summary = generate(&loaded, &out, &opts)
                 .with_context(|| format!("generating {}", out.display()))?;
@@ -234,14 +256,26 @@ fn run(cli: Cli) -> Result<ExitCode> {
                     .iter()
                     .map(|(k, v)| format!("{k}: {v} returns"))
                     .collect();
+                let what = shard.map(|s| format!(" (shard {s})")).unwrap_or_default();
                 eprintln!(
-                    "wrote {} frames of `{}` to {} ({})",
+                    "wrote {} frames{what} of `{}` to {} ({})",
                     summary.frames,
                     loaded.scenario.name,
                     summary.out.display(),
                     returns.join(", ")
                 );
             }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Dataset(DatasetCommand::Merge { shards, out }) => {
+            let summary = rigcal::dataset::shard::merge(&shards, &out)
+                .with_context(|| format!("merging into {}", out.display()))?;
+            eprintln!(
+                "merged {} shards, {} frames, into {}",
+                summary.shards,
+                summary.frames,
+                summary.out.display()
+            );
             Ok(ExitCode::SUCCESS)
         }
         Command::Solve {
@@ -271,6 +305,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 overwrite: true,
                 progress: true,
                 sensors: None,
+                shard: None,
             };
             eprintln!(
                 "1/3 generate `{}` → {}",

@@ -15,6 +15,12 @@ pub fn derive(keys: &[u64]) -> u64 {
         .fold(0x5EED_CA1Bu64, |acc, &k| mix64(acc ^ mix64(k)))
 }
 
+/// The seed of global frame `frame` of a dataset generated with `seed` (recorded in its `labels.json`); every
+/// per-frame stream derives from it, so a frame's content does not depend on which shard or run made it.
+pub fn frame_seed(seed: u64, frame: usize) -> u64 {
+    derive(&[seed, frame as u64])
+}
+
 /// Stream tags for [`derive`], so two uses of the same indices never share a stream.
 pub mod stream {
     pub const LIDAR: u64 = 1;

@@ -15,6 +15,7 @@
 //! target dimensions, the capture log and the sensor files) — ground truth is not in its types.
 
 pub mod pcd;
+pub mod shard;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -237,6 +238,12 @@ struct RecordedManifest {
 impl RecordedDataset {
     pub fn open(dir: &Path) -> Result<Self, DatasetError> {
         let manifest_path = dir.join(MANIFEST_FILE);
+        if !manifest_path.exists() && dir.join(shard::SHARD_FILE).exists() {
+            return Err(DatasetError::Format {
+                path: dir.to_path_buf(),
+                message: format!("is one shard of a dataset (it has {}, no {MANIFEST_FILE}); join the shards with `rigcal dataset merge`", shard::SHARD_FILE),
+            });
+        }
         if !manifest_path.exists() {
             return Err(DatasetError::Format {
                 path: dir.to_path_buf(),

@@ -1,0 +1,551 @@
+//! Corpus scale-out (docs/dataset.md, "Sharding"): `rigcal generate --shard I/N` writes shard `I` of `N` — the
+//! frames whose global index `f` has `f mod N = I` — and [`merge`] joins a complete set of shards into the
+//! dataset an unsharded run writes, byte for byte.
+//!
+//! ```text
+//! SHARD/shard.json          written last: which shard, its frames, the merged dataset's manifest
+//! SHARD/capture_log.json    the capture log of this shard's frames only
+//! SHARD/frames/NNNNNN/      exactly as in the unsharded dataset (global frame ids)
+//! ```
+//!
+//! Every frame's content depends only on (scenario, seed, global frame index), never on which shard or thread
+//! made it ([`crate::seeds`]), so shards need no coordination: a Slurm array or a Kubernetes indexed Job runs
+//! `generate --shard $INDEX/N` on each node, and `rigcal dataset merge` checks that the shards belong together
+//! before it writes anything.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::fmt;
+use std::path::{Path, PathBuf};
+use std::str::FromStr;
+
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+use super::{
+    frame_dir_name, list_frames, read_json, to_json_bytes, write_atomic, CaptureLog, DatasetError,
+    Manifest, CAPTURE_LOG_FILE, FRAMES_DIR, LABELS_FILE, MANIFEST_FILE,
+};
+
+/// The shard manifest's file name; its presence marks a complete shard.
+pub const SHARD_FILE: &str = "shard.json";
+pub const SHARD_FORMAT_NAME: &str = "rigcal-dataset-shard";
+pub const SHARD_FORMAT_VERSION: u32 = 1;
+
+#[derive(Debug, Error)]
+pub enum ShardError {
+    /// A malformed `--shard` argument.
+    #[error("shard {spec:?}: {message}")]
+    Spec { spec: String, message: String },
+    /// Something wrong with one shard directory.
+    #[error("{path}: {message}")]
+    Shard { path: PathBuf, message: String },
+    /// The shards given do not form one complete set.
+    #[error("{0}")]
+    Set(String),
+    #[error("{path}: {message}")]
+    Output { path: PathBuf, message: String },
+    #[error(transparent)]
+    Dataset(#[from] DatasetError),
+}
+
+/// Shard `index` of `count` (0-based: `0/3`, `1/3`, `2/3`), as Slurm's `SLURM_ARRAY_TASK_ID` with
+/// `--array=0-(N-1)` and Kubernetes' `JOB_COMPLETION_INDEX` number them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct Shard {
+    pub index: usize,
+    pub count: usize,
+}
+
+impl Shard {
+    pub fn new(index: usize, count: usize) -> Result<Self, ShardError> {
+        let spec = || format!("{index}/{count}");
+        if count == 0 {
+            return Err(ShardError::Spec {
+                spec: spec(),
+                message: "the shard count N must be at least 1".into(),
+            });
+        }
+        if index >= count {
+            return Err(ShardError::Spec {
+                spec: spec(),
+                message: format!("the shard index must be in 0..{count} (0-based)"),
+            });
+        }
+        Ok(Self { index, count })
+    }
+
+    /// Whether global frame `frame` belongs to this shard.
+    pub fn contains(&self, frame: usize) -> bool {
+        frame % self.count == self.index
+    }
+
+    /// The global frame indices of this shard in a dataset of `frame_count` frames, ascending (strided, so
+    /// that every shard gets near and far placements alike).
+    pub fn frames(&self, frame_count: usize) -> Vec<usize> {
+        (self.index..frame_count).step_by(self.count).collect()
+    }
+}
+
+impl fmt::Display for Shard {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}/{}", self.index, self.count)
+    }
+}
+
+impl FromStr for Shard {
+    type Err = ShardError;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        let bad = |message: &str| ShardError::Spec {
+            spec: s.to_string(),
+            message: message.to_string(),
+        };
+        let (i, n) = s
+            .split_once('/')
+            .ok_or_else(|| bad("expected I/N, e.g. 0/3 (0-based index / shard count)"))?;
+        let i: usize = i
+            .trim()
+            .parse()
+            .map_err(|_| bad("the index I of I/N is not a non-negative integer"))?;
+        let n: usize = n
+            .trim()
+            .parse()
+            .map_err(|_| bad("the count N of I/N is not a positive integer"))?;
+        Self::new(i, n).map_err(|e| match e {
+            ShardError::Spec { message, .. } => bad(&message),
+            other => other,
+        })
+    }
+}
+
+/// `SHARD/shard.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ShardManifest {
+    /// `"rigcal-dataset-shard"`.
+    pub format: String,
+    pub format_version: u32,
+    pub shard_index: usize,
+    pub shard_count: usize,
+    /// Global indices of the frames in this shard, ascending.
+    pub frames: Vec<usize>,
+    /// The sensors simulated (`--sensors`, or all).
+    pub simulated_sensors: Vec<String>,
+    /// The manifest of the whole dataset, as the unsharded run writes it.
+    pub manifest: Manifest,
+}
+
+impl ShardManifest {
+    pub fn shard(&self) -> Shard {
+        Shard {
+            index: self.shard_index,
+            count: self.shard_count,
+        }
+    }
+}
+
+/// Writes `SHARD/shard.json` (call last: it marks the shard complete).
+pub fn write_shard_manifest(dir: &Path, shard: &ShardManifest) -> Result<(), DatasetError> {
+    write_atomic(&dir.join(SHARD_FILE), &to_json_bytes(shard))
+}
+
+/// What [`merge`] wrote.
+#[derive(Debug, Clone)]
+pub struct MergeSummary {
+    pub out: PathBuf,
+    pub shards: usize,
+    pub frames: usize,
+}
+
+/// One shard as read and checked by [`merge`].
+struct ReadShard {
+    dir: PathBuf,
+    meta: ShardManifest,
+    log: CaptureLog,
+    frame_dirs: Vec<(usize, PathBuf)>,
+}
+
+/// The two fields of `labels.json` that tie a frame to its dataset.
+#[derive(Deserialize)]
+struct LabelsHead {
+    frame: usize,
+    seed: u64,
+}
+
+fn shard_err(dir: &Path, message: impl Into<String>) -> ShardError {
+    ShardError::Shard {
+        path: dir.to_path_buf(),
+        message: message.into(),
+    }
+}
+
+fn read_shard(dir: &Path) -> Result<ReadShard, ShardError> {
+    let meta_path = dir.join(SHARD_FILE);
+    if !meta_path.exists() {
+        let message = if dir.join(MANIFEST_FILE).exists() {
+            "is a complete dataset, not a shard (it has manifest.json, no shard.json)".to_string()
+        } else if dir.is_dir() {
+            format!("is not a complete shard (no {SHARD_FILE}: an interrupted `rigcal generate --shard`?)")
+        } else {
+            "does not exist or is not a directory".to_string()
+        };
+        return Err(shard_err(dir, message));
+    }
+    let meta: ShardManifest = read_json(&meta_path)?;
+    if meta.format != SHARD_FORMAT_NAME || meta.format_version != SHARD_FORMAT_VERSION {
+        return Err(shard_err(
+            &meta_path,
+            format!(
+                "format {:?} version {}: this rigcal merges {SHARD_FORMAT_NAME:?} version {SHARD_FORMAT_VERSION}",
+                meta.format, meta.format_version
+            ),
+        ));
+    }
+    let shard = Shard::new(meta.shard_index, meta.shard_count)
+        .map_err(|e| shard_err(&meta_path, e.to_string()))?;
+    let expected = shard.frames(meta.manifest.frame_count);
+    if meta.frames != expected {
+        return Err(shard_err(
+            &meta_path,
+            format!(
+                "lists frames {:?}, but shard {shard} of a {}-frame dataset holds {:?}",
+                meta.frames, meta.manifest.frame_count, expected
+            ),
+        ));
+    }
+    let frame_dirs = list_frames(dir)?;
+    for (id, _) in &frame_dirs {
+        if !shard.contains(*id) || *id >= meta.manifest.frame_count {
+            return Err(shard_err(
+                dir,
+                format!(
+                    "holds frame {}, which is not one of shard {shard}'s frames",
+                    frame_dir_name(*id)
+                ),
+            ));
+        }
+    }
+    let on_disk: Vec<usize> = frame_dirs.iter().map(|(i, _)| *i).collect();
+    if on_disk != meta.frames {
+        let missing: Vec<String> = meta
+            .frames
+            .iter()
+            .filter(|f| !on_disk.contains(f))
+            .map(|f| frame_dir_name(*f))
+            .collect();
+        return Err(shard_err(
+            dir,
+            format!("frame directories missing: {}", missing.join(", ")),
+        ));
+    }
+    let log: CaptureLog = read_json(&dir.join(CAPTURE_LOG_FILE))?;
+    let logged: Vec<usize> = log.frames.iter().map(|f| f.frame).collect();
+    if logged != meta.frames {
+        return Err(shard_err(
+            &dir.join(CAPTURE_LOG_FILE),
+            format!(
+                "logs frames {logged:?}, but the shard holds {:?}",
+                meta.frames
+            ),
+        ));
+    }
+    for (id, fdir) in &frame_dirs {
+        let labels_path = fdir.join(LABELS_FILE);
+        let head: LabelsHead = read_json(&labels_path)?;
+        if head.frame != *id {
+            return Err(shard_err(
+                &labels_path,
+                format!(
+                    "is frame {}'s label, found in directory {}",
+                    head.frame,
+                    frame_dir_name(*id)
+                ),
+            ));
+        }
+        if let Some(seed) = meta.manifest.seed {
+            if head.seed != crate::seeds::frame_seed(seed, *id) {
+                return Err(shard_err(
+                    &labels_path,
+                    format!("was not generated with seed {seed} (the shard manifest's seed)"),
+                ));
+            }
+        }
+    }
+    Ok(ReadShard {
+        dir: dir.to_path_buf(),
+        meta,
+        log,
+        frame_dirs,
+    })
+}
+
+/// Names the first difference between two shards' dataset manifests.
+fn manifest_difference(a: &Manifest, b: &Manifest) -> String {
+    let scenario = |m: &Manifest| m.scenario.as_ref().map(|s| s.name.clone());
+    let seed = |m: &Manifest| m.seed.map_or_else(|| "none".to_string(), |s| s.to_string());
+    if a.seed != b.seed {
+        format!("seed {} vs {}", seed(a), seed(b))
+    } else if scenario(a) != scenario(b) {
+        format!("scenario {:?} vs {:?}", scenario(a), scenario(b))
+    } else if a.ideal != b.ideal {
+        format!("--ideal {} vs {}", a.ideal, b.ideal)
+    } else if a.frame_count != b.frame_count {
+        format!("{} vs {} frames", a.frame_count, b.frame_count)
+    } else if a.rigcal_version != b.rigcal_version {
+        format!("rigcal {} vs {}", a.rigcal_version, b.rigcal_version)
+    } else if a.scenario != b.scenario {
+        "scenarios of the same name with different contents".into()
+    } else {
+        "different manifests (nominal or ground-truth rig)".into()
+    }
+}
+
+/// Checks that `shards` are all shards of one run (same scenario, seed, options and shard count, every index
+/// present once) and that each is complete; then writes the joined dataset to `out`, which must not exist or
+/// be an empty directory. The result is byte for byte what an unsharded `generate` writes. Nothing is written
+/// before every check has passed, and on error nothing is left at `out`.
+pub fn merge(shards: &[PathBuf], out: &Path) -> Result<MergeSummary, ShardError> {
+    if shards.is_empty() {
+        return Err(ShardError::Set("no shard directories given".into()));
+    }
+    let out_err = |message: String| ShardError::Output {
+        path: out.to_path_buf(),
+        message,
+    };
+    if out.exists() {
+        let empty = out.is_dir()
+            && std::fs::read_dir(out)
+                .map_err(|e| out_err(e.to_string()))?
+                .next()
+                .is_none();
+        if !empty {
+            return Err(out_err(
+                "already exists and is not an empty directory; merge into a new directory".into(),
+            ));
+        }
+    }
+    let read: Vec<ReadShard> = shards
+        .iter()
+        .map(|d| read_shard(d))
+        .collect::<Result<_, _>>()?;
+    let first = &read[0];
+    for s in &read[1..] {
+        if s.meta.shard_count != first.meta.shard_count {
+            return Err(ShardError::Set(format!(
+                "{} is one of {} shards, {} one of {}: not the same split",
+                first.dir.display(),
+                first.meta.shard_count,
+                s.dir.display(),
+                s.meta.shard_count
+            )));
+        }
+        if s.meta.manifest != first.meta.manifest {
+            return Err(ShardError::Set(format!(
+                "{} and {} are shards of different datasets: {}",
+                first.dir.display(),
+                s.dir.display(),
+                manifest_difference(&first.meta.manifest, &s.meta.manifest)
+            )));
+        }
+        if s.meta.simulated_sensors != first.meta.simulated_sensors {
+            return Err(ShardError::Set(format!(
+                "{} simulated sensors [{}], {} [{}] (--sensors differs)",
+                first.dir.display(),
+                first.meta.simulated_sensors.join(", "),
+                s.dir.display(),
+                s.meta.simulated_sensors.join(", ")
+            )));
+        }
+        if s.log.position_tolerance_m != first.log.position_tolerance_m {
+            return Err(ShardError::Set(format!(
+                "{} and {} state different capture-log tolerances",
+                first.dir.display(),
+                s.dir.display()
+            )));
+        }
+    }
+    let count = first.meta.shard_count;
+    let mut by_index: BTreeMap<usize, &ReadShard> = BTreeMap::new();
+    for s in &read {
+        if let Some(other) = by_index.insert(s.meta.shard_index, s) {
+            return Err(ShardError::Set(format!(
+                "shard {} given twice: {} and {}",
+                s.meta.shard(),
+                other.dir.display(),
+                s.dir.display()
+            )));
+        }
+    }
+    let missing: Vec<String> = (0..count)
+        .filter(|i| !by_index.contains_key(i))
+        .map(|i| format!("{i}/{count}"))
+        .collect();
+    if !missing.is_empty() {
+        return Err(ShardError::Set(format!(
+            "shard{} {} missing (given: {})",
+            if missing.len() > 1 { "s" } else { "" },
+            missing.join(", "),
+            by_index
+                .values()
+                .map(|s| format!("{} = {}", s.meta.shard(), s.dir.display()))
+                .collect::<Vec<_>>()
+                .join(", ")
+        )));
+    }
+    // Every frame exactly once, and every frame directory holding the same files.
+    let mut owner: BTreeMap<usize, &ReadShard> = BTreeMap::new();
+    let mut file_set: Option<(BTreeSet<String>, PathBuf)> = None;
+    for s in by_index.values() {
+        for (id, fdir) in &s.frame_dirs {
+            if let Some(other) = owner.insert(*id, s) {
+                return Err(ShardError::Set(format!(
+                    "frame {} is in both {} and {}",
+                    frame_dir_name(*id),
+                    other.dir.display(),
+                    s.dir.display()
+                )));
+            }
+            let names = file_names(fdir)?;
+            match &file_set {
+                None => file_set = Some((names, fdir.clone())),
+                Some((expected, where_)) if *expected != names => {
+                    return Err(ShardError::Set(format!(
+                        "{} holds [{}] but {} holds [{}]",
+                        fdir.display(),
+                        names.iter().cloned().collect::<Vec<_>>().join(", "),
+                        where_.display(),
+                        expected.iter().cloned().collect::<Vec<_>>().join(", ")
+                    )));
+                }
+                Some(_) => {}
+            }
+        }
+    }
+    let frame_count = first.meta.manifest.frame_count;
+    if owner.len() != frame_count || owner.keys().copied().ne(0..frame_count) {
+        return Err(ShardError::Set(format!(
+            "the shards hold {} of the dataset's {frame_count} frames",
+            owner.len()
+        )));
+    }
+
+    // All checked: write into a temporary sibling and rename it into place.
+    let parent = out
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let name = out
+        .file_name()
+        .and_then(|n| n.to_str())
+        .ok_or_else(|| out_err("has no directory name".into()))?;
+    std::fs::create_dir_all(parent).map_err(|e| out_err(e.to_string()))?;
+    let tmp = parent.join(format!(".{name}.merge-{}", std::process::id()));
+    let result = write_merged(&tmp, &by_index, first, out);
+    if result.is_err() {
+        let _ = std::fs::remove_dir_all(&tmp);
+    }
+    result?;
+    Ok(MergeSummary {
+        out: out.to_path_buf(),
+        shards: count,
+        frames: frame_count,
+    })
+}
+
+fn file_names(dir: &Path) -> Result<BTreeSet<String>, ShardError> {
+    let rd = std::fs::read_dir(dir).map_err(|e| shard_err(dir, e.to_string()))?;
+    let mut names = BTreeSet::new();
+    for e in rd {
+        let e = e.map_err(|e| shard_err(dir, e.to_string()))?;
+        names.insert(e.file_name().to_string_lossy().into_owned());
+    }
+    Ok(names)
+}
+
+fn copy_dir(from: &Path, to: &Path) -> Result<(), ShardError> {
+    let io = |p: &Path, e: std::io::Error| ShardError::Output {
+        path: p.to_path_buf(),
+        message: e.to_string(),
+    };
+    std::fs::create_dir_all(to).map_err(|e| io(to, e))?;
+    for e in std::fs::read_dir(from).map_err(|e| io(from, e))? {
+        let e = e.map_err(|e| io(from, e))?;
+        let src = e.path();
+        let dst = to.join(e.file_name());
+        if e.file_type().map_err(|e| io(&src, e))?.is_dir() {
+            copy_dir(&src, &dst)?;
+        } else {
+            std::fs::copy(&src, &dst).map_err(|e| io(&dst, e))?;
+        }
+    }
+    Ok(())
+}
+
+fn write_merged(
+    tmp: &Path,
+    by_index: &BTreeMap<usize, &ReadShard>,
+    first: &ReadShard,
+    out: &Path,
+) -> Result<(), ShardError> {
+    let io = |p: &Path, e: std::io::Error| ShardError::Output {
+        path: p.to_path_buf(),
+        message: e.to_string(),
+    };
+    if tmp.exists() {
+        std::fs::remove_dir_all(tmp).map_err(|e| io(tmp, e))?;
+    }
+    let frames_dir = tmp.join(FRAMES_DIR);
+    std::fs::create_dir_all(&frames_dir).map_err(|e| io(&frames_dir, e))?;
+    let mut log_frames = Vec::with_capacity(first.meta.manifest.frame_count);
+    for s in by_index.values() {
+        for (id, fdir) in &s.frame_dirs {
+            copy_dir(fdir, &frames_dir.join(frame_dir_name(*id)))?;
+        }
+        log_frames.extend(s.log.frames.iter().cloned());
+    }
+    log_frames.sort_by_key(|f| f.frame);
+    let log = CaptureLog {
+        position_tolerance_m: first.log.position_tolerance_m,
+        frames: log_frames,
+    };
+    write_atomic(&tmp.join(CAPTURE_LOG_FILE), &to_json_bytes(&log))?;
+    write_atomic(
+        &tmp.join(MANIFEST_FILE),
+        &to_json_bytes(&first.meta.manifest),
+    )?;
+    if out.exists() {
+        // Checked empty before anything was read.
+        std::fs::remove_dir(out).map_err(|e| io(out, e))?;
+    }
+    std::fs::rename(tmp, out).map_err(|e| io(out, e))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shard_specs_parse_and_reject_nonsense() {
+        assert_eq!(
+            "1/3".parse::<Shard>().unwrap(),
+            Shard { index: 1, count: 3 }
+        );
+        assert_eq!("0/1".parse::<Shard>().unwrap().to_string(), "0/1");
+        for bad in ["3/3", "1", "a/3", "1/0", "-1/3", "1/3/4"] {
+            let e = bad.parse::<Shard>().unwrap_err().to_string();
+            assert!(e.contains(bad), "{bad}: {e}");
+        }
+    }
+
+    #[test]
+    fn shards_partition_the_frames() {
+        let n = 11;
+        let mut all: Vec<usize> = (0..3)
+            .flat_map(|i| Shard { index: i, count: 3 }.frames(n))
+            .collect();
+        all.sort();
+        assert_eq!(all, (0..n).collect::<Vec<_>>());
+        assert_eq!(Shard { index: 2, count: 3 }.frames(n), vec![2, 5, 8]);
+        assert!(Shard { index: 4, count: 5 }.frames(3).is_empty());
+    }
+}
