@@ -106,8 +106,12 @@ fn ggx_specular(n: vec3<f32>, v: vec3<f32>, l: vec3<f32>, f0: vec3<f32>, roughne
 // (π × radiance: a white Lambertian surface facing the sun reads sun + sky irradiance).
 fn shade(inp: VertexOut, lod: f32) -> f32 {
     var base = material.base_color.rgb;
+    // Sampled in uniform control flow (untextured materials bind a 1×1 white texture): lavapipe (Mesa 22.3)
+    // leaks ≈ 4 MB of host memory per frame for a textureSampleLevel inside a divergent branch
+    // (`cargo bench --bench corpus -- memory`).
+    let texel = textureSampleLevel(base_tex, base_sampler, inp.uv, lod).rgb;
     if (material.params.z > 0.5) {
-        base = base * textureSampleLevel(base_tex, base_sampler, inp.uv, lod).rgb;
+        base = base * texel;
     }
     let metallic = clamp(material.params.x, 0.0, 1.0);
     let roughness = clamp(material.params.y, 0.02, 1.0);
