@@ -17,7 +17,6 @@ MEMORY_FRAMES="${MEMORY_FRAMES:-1000}"
 MEMORY_SPP="${MEMORY_SPP:-1}"
 
 want() {
-  [ $# -eq 0 ] && return 0
   local w
   for w in "${SELECTED[@]}"; do [ "$w" = "$1" ] && return 0; done
   return 1
