@@ -1,5 +1,6 @@
 //! The `rigcal` command line. Library errors carry the file and field; this binary adds context and
-//! decides exit codes: 0 success, 1 `verify` outside tolerance, 2 bad input or failure.
+//! decides exit codes: 0 success, 1 `verify` outside tolerance, 2 bad input or failure. `verify` on a dataset
+//! without ground truth (a real recording) reports residuals only and exits 0 (docs/real-rig.md).
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -52,9 +53,6 @@ enum Command {
         #[arg(long, value_name = "I/N")]
         shard: Option<rigcal::dataset::shard::Shard>,
     },
-    /// Dataset tools.
-    #[command(subcommand)]
-    Dataset(DatasetCommand),
     /// Calibrate from the data alone (scans, images, nominal rig, capture log) and write calibration.json.
     Solve {
         /// Dataset directory.
@@ -87,6 +85,7 @@ enum Command {
         tolerances: ToleranceArgs,
     },
     /// Compare a calibration with the dataset's ground truth; exit 0 within tolerances, 1 outside, 2 on bad input.
+    /// Without ground truth (a real recording): says so, reports residuals only, no verdict, exit 0.
     Verify {
         /// Dataset directory.
         dataset: PathBuf,
@@ -98,6 +97,22 @@ enum Command {
         out: Option<PathBuf>,
         #[command(flatten)]
         tolerances: ToleranceArgs,
+    },
+    /// Export a calibration for a vehicle stack: ROS 2 tf_static YAML, URDF, OpenCV and ROS camera_info YAML.
+    Export {
+        /// Dataset directory (its nominal rig gives the sensor kinds and the camera models).
+        dataset: PathBuf,
+        /// Calibration to export [default: DATASET/calibration.json].
+        #[arg(long)]
+        calibration: Option<PathBuf>,
+        /// Output directory [default: DATASET/export].
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Dataset tools.
+    Dataset {
+        #[command(subcommand)]
+        command: DatasetCommand,
     },
     /// Write the bundled glTF assets (targets at the `paper` dimensions, clutter) into a directory.
     Assets {
@@ -121,6 +136,16 @@ enum DatasetCommand {
         /// Output directory (must not exist, or be empty).
         #[arg(long)]
         out: PathBuf,
+    },
+    /// Copy a generated dataset as a real rig would have recorded it: no ground truth, scenario, labels,
+    /// EXR or glTF; scans without the simulator's `target` field (docs/real-rig.md).
+    StripTruth {
+        /// The generated dataset.
+        src: PathBuf,
+        /// Where the copy goes (must not exist, unless --overwrite).
+        dst: PathBuf,
+        #[arg(long)]
+        overwrite: bool,
     },
 }
 
@@ -271,7 +296,9 @@ fn run(cli: Cli) -> Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
-        Command::Dataset(DatasetCommand::Merge { shards, out }) => {
+        Command::Dataset {
+            command: DatasetCommand::Merge { shards, out },
+        } => {
             let summary = rigcal::dataset::shard::merge(&shards, &out)
                 .with_context(|| format!("merging into {}", out.display()))?;
             eprintln!(
@@ -348,6 +375,54 @@ fn run(cli: Cli) -> Result<ExitCode> {
             } else {
                 ExitCode::from(1)
             })
+        }
+        Command::Export {
+            dataset,
+            calibration,
+            out,
+        } => {
+            let calibration = calibration.unwrap_or_else(|| dataset.join("calibration.json"));
+            let out = out.unwrap_or_else(|| dataset.join("export"));
+            let rig =
+                rigcal::export::ExportRig::load(&calibration, &dataset).with_context(|| {
+                    format!(
+                        "exporting {} (rig of {})",
+                        calibration.display(),
+                        dataset.display()
+                    )
+                })?;
+            for p in rig.write_all(&out)? {
+                println!("{}", p.display());
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Dataset {
+            command:
+                DatasetCommand::StripTruth {
+                    src,
+                    dst,
+                    overwrite,
+                },
+        } => {
+            let s =
+                rigcal::dataset::strip::strip_truth(&src, &dst, overwrite).with_context(|| {
+                    format!(
+                        "stripping the ground truth of {} into {}",
+                        src.display(),
+                        dst.display()
+                    )
+                })?;
+            if !s.had_ground_truth {
+                eprintln!("note: {} had no ground truth already", src.display());
+            }
+            println!(
+                "wrote {} ({} frames, {} scans, {} images; no ground truth, scenario, labels, EXR or glTF)",
+                s.out.display(),
+                s.frames,
+                s.scans,
+                s.images
+            );
+            Ok(ExitCode::SUCCESS)
         }
         Command::Assets { out } => {
             let dims = LoadedScenario::load("paper")?.scenario.targets;

@@ -16,6 +16,7 @@
 
 pub mod pcd;
 pub mod shard;
+pub mod strip;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};

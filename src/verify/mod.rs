@@ -6,6 +6,7 @@
 //! camera model) — so a calibration made by any tool in that shape can be verified.
 
 pub mod draw;
+pub mod residuals;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -241,6 +242,15 @@ pub struct VerifyReport {
     /// Every lidar's target returns projected into the camera with the estimated vs the true calibration.
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub lidar_to_camera: BTreeMap<String, PixelStats>,
+    /// How well the calibrated rig explains the data (no ground truth needed; [`residuals`]).
+    #[serde(default)]
+    pub residuals: Vec<crate::solve::ResidualGroup>,
+    /// The 1σ the calibration reports per sensor (when its method estimates them).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub uncertainty: BTreeMap<String, crate::solve::SensorUncertainty>,
+    /// What of the residuals could not be computed, and why.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub residual_notes: Vec<String>,
     /// Warnings the calibration carried.
     pub calibration_warnings: Vec<serde_json::Value>,
     pub violations: Vec<String>,
@@ -304,11 +314,23 @@ pub fn verify(
         reprojection: None,
         detector: None,
         lidar_to_camera: BTreeMap::new(),
+        residuals: Vec::new(),
+        uncertainty: residuals::uncertainties(calibration_path),
+        residual_notes: Vec::new(),
         calibration_warnings: calibration.warnings.clone(),
         violations: Vec::new(),
         pictures: Vec::new(),
     };
+    let (rows, notes) = residuals::residuals(
+        dataset_dir,
+        calibration_path,
+        &calibration,
+        &manifest.nominal,
+    );
+    report.residuals = rows;
+    report.residual_notes = notes;
     let Some(truth) = manifest.ground_truth.clone() else {
+        report.pictures = overlays_without_truth(dataset_dir, &manifest, &calibration, out_dir)?;
         return Ok(report);
     };
     let frames: Vec<FrameData> = dataset::list_frames(dataset_dir)?
@@ -467,8 +489,17 @@ pub fn verify(
                     .insert(lidar_truth.name.clone(), PixelStats::from_errors(&errs));
             }
         }
+        let with_board: Vec<&FrameData> = frames
+            .iter()
+            .filter(|f| {
+                f.labels
+                    .targets
+                    .iter()
+                    .any(|t| t.kind == TargetKind::Chessboard)
+            })
+            .collect();
         report.pictures.extend(pictures::camera_overlays(
-            &frames,
+            &with_board,
             &truth.sensors,
             &calibration,
             cam_truth,
@@ -483,6 +514,69 @@ pub fn verify(
         out_dir,
     )?);
     Ok(report)
+}
+
+/// Without ground truth: every lidar's returns on each camera's image of every frame whose capture log has a
+/// board (fig. 23), with the calibration — the picture to judge a real rig's calibration by eye.
+fn overlays_without_truth(
+    dataset_dir: &Path,
+    manifest: &Manifest,
+    calibration: &CalibrationFile,
+    out_dir: &Path,
+) -> Result<Vec<PathBuf>, VerifyError> {
+    let log: dataset::CaptureLog =
+        dataset::read_json(&dataset_dir.join(dataset::CAPTURE_LOG_FILE))?;
+    let board_frames: std::collections::BTreeSet<usize> = log
+        .frames
+        .iter()
+        .filter(|f| f.targets.iter().any(|t| t.chessboard_id.is_some()))
+        .map(|f| f.frame)
+        .collect();
+    let sensors = &manifest.nominal.sensors;
+    let frames: Vec<FrameData> = dataset::list_frames(dataset_dir)?
+        .into_iter()
+        .filter(|(i, _)| board_frames.contains(i))
+        .map(|(frame, dir)| {
+            let scans = sensors
+                .iter()
+                .filter(|s| s.kind == SensorKind::Lidar)
+                .filter_map(|s| {
+                    Some((
+                        s.name.clone(),
+                        pcd::read(&dir.join(format!("{}.pcd", s.name))).ok()?,
+                    ))
+                })
+                .collect();
+            FrameData {
+                dir,
+                labels: FrameLabels {
+                    frame,
+                    seed: 0,
+                    targets: Vec::new(),
+                },
+                scans,
+            }
+        })
+        .collect();
+    let refs: Vec<&FrameData> = frames.iter().collect();
+    let mut out = Vec::new();
+    for cam in sensors.iter().filter(|s| s.kind == SensorKind::Camera) {
+        let Some(est) = calibration.sensors.iter().find(|s| s.name == cam.name) else {
+            continue;
+        };
+        let Some(k) = intrinsics_with(cam, est) else {
+            continue;
+        };
+        out.extend(pictures::camera_overlays(
+            &refs,
+            sensors,
+            calibration,
+            cam,
+            &k,
+            out_dir,
+        )?);
+    }
+    Ok(out)
 }
 
 mod pictures {
@@ -592,7 +686,7 @@ mod pictures {
     /// The paper's fig. 23: every lidar's returns projected into the camera image with the calibration,
     /// coloured by range, for each frame with a chessboard.
     pub fn camera_overlays(
-        frames: &[FrameData],
+        frames: &[&FrameData],
         truth: &[SensorRecord],
         calibration: &CalibrationFile,
         camera: &SensorRecord,
@@ -607,13 +701,8 @@ mod pictures {
         };
         let pose = est_cam.vehicle_from_sensor();
         let mut out = Vec::new();
-        for f in frames.iter().filter(|f| {
-            f.labels
-                .targets
-                .iter()
-                .any(|t| t.kind == TargetKind::Chessboard)
-        }) {
-            let png = f.dir.join("camera.png");
+        for f in frames {
+            let png = f.dir.join(format!("{}.png", camera.name));
             let mut img = match image::open(&png) {
                 Ok(i) => i.to_rgb8(),
                 Err(_) => {
@@ -661,7 +750,16 @@ pub fn to_markdown(r: &VerifyReport) -> String {
         r.calibration.display()
     ));
     if !r.has_ground_truth {
-        s.push_str("**This dataset has no ground truth** (a real recording): nothing to compare with; see the calibration's residual tables.\n");
+        s.push_str(&format!("{NO_GROUND_TRUTH}\n"));
+        residuals_markdown(&mut s, r);
+        warnings_markdown(&mut s, r);
+        if !r.pictures.is_empty() {
+            s.push_str("\n## Pictures\nEvery lidar's returns projected into the camera image with the calibration, coloured by range (blue near, red far): they should lie on the targets.\n\n");
+            for p in &r.pictures {
+                let name = p.file_name().and_then(|n| n.to_str()).unwrap_or("");
+                s.push_str(&format!("![{name}]({name})\n"));
+            }
+        }
         return s;
     }
     s.push_str(&format!(
@@ -711,12 +809,8 @@ pub fn to_markdown(r: &VerifyReport) -> String {
             s.push_str(&format!("- {v}\n"));
         }
     }
-    if !r.calibration_warnings.is_empty() {
-        s.push_str("\n## Calibration warnings\n");
-        for w in &r.calibration_warnings {
-            s.push_str(&format!("- {w}\n"));
-        }
-    }
+    residuals_markdown(&mut s, r);
+    warnings_markdown(&mut s, r);
     if !r.pictures.is_empty() {
         s.push_str("\n## Pictures\nRed: returns with the nominal pose (before); blue: with the calibration (after); green: ground-truth target outlines. Camera overlays: returns coloured by range (blue near, red far).\n\n");
         for p in &r.pictures {
@@ -725,4 +819,58 @@ pub fn to_markdown(r: &VerifyReport) -> String {
         }
     }
     s
+}
+
+/// What verify says, first, of a dataset without ground truth.
+pub const NO_GROUND_TRUTH: &str = "**No ground truth: this dataset is a real recording (its manifest has no \
+`ground_truth`), so the calibration's errors cannot be measured and there is no PASS/FAIL verdict.** \
+Below are its residuals only: how well the calibrated rig explains the recorded scans and images.";
+
+fn residuals_markdown(s: &mut String, r: &VerifyReport) {
+    if r.residuals.is_empty() && r.residual_notes.is_empty() && r.uncertainty.is_empty() {
+        return;
+    }
+    s.push_str("\n## Residuals\n");
+    if !r.residuals.is_empty() {
+        s.push_str("| what | count | RMS | max \\|·\\| | unit |\n|---|---|---|---|---|\n");
+        for g in &r.residuals {
+            s.push_str(&format!(
+                "| {} | {} | {:.4} | {:.4} | {} |\n",
+                g.group, g.count, g.rms, g.max_abs, g.unit
+            ));
+        }
+    }
+    for n in &r.residual_notes {
+        s.push_str(&format!("\nNote: {n}\n"));
+    }
+    if !r.uncertainty.is_empty() {
+        s.push_str("\n## Reported 1σ (the calibration's own estimate)\n| sensor | x, y, z (mm) | roll, pitch, yaw (°) | fx, fy (px) | cx, cy (px) |\n|---|---|---|---|---|\n");
+        let opt = |v: Option<f64>| v.map(|v| format!("{v:.3}")).unwrap_or_else(|| "—".into());
+        for (name, u) in &r.uncertainty {
+            let t = u.translation_m.map(|v| v * 1000.0);
+            s.push_str(&format!(
+                "| {name} | {:.2}, {:.2}, {:.2} | {:.4}, {:.4}, {:.4} | {}, {} | {} |\n",
+                t[0],
+                t[1],
+                t[2],
+                u.rotation_deg[0],
+                u.rotation_deg[1],
+                u.rotation_deg[2],
+                opt(u.fx_px),
+                opt(u.fy_px),
+                u.principal_point_px
+                    .map(|p| format!("{:.3}, {:.3}", p[0], p[1]))
+                    .unwrap_or_else(|| "—".into())
+            ));
+        }
+    }
+}
+
+fn warnings_markdown(s: &mut String, r: &VerifyReport) {
+    if !r.calibration_warnings.is_empty() {
+        s.push_str("\n## Calibration warnings\n");
+        for w in &r.calibration_warnings {
+            s.push_str(&format!("- {w}\n"));
+        }
+    }
 }
