@@ -48,6 +48,10 @@ enum Command {
         /// Simulate only these sensors (comma-separated names); the manifest still describes the whole rig.
         #[arg(long, value_delimiter = ',')]
         sensors: Option<Vec<String>>,
+        /// Write only shard I of N (0-based: frames f with f mod N = I) and a shard.json; join the shards
+        /// with `rigcal dataset merge` (docs/dataset.md).
+        #[arg(long, value_name = "I/N")]
+        shard: Option<rigcal::dataset::shard::Shard>,
     },
     /// Calibrate from the data alone (scans, images, nominal rig, capture log) and write calibration.json.
     Solve {
@@ -164,6 +168,15 @@ enum Command {
 
 #[derive(Subcommand)]
 enum DatasetCommand {
+    /// Join the shards of `generate --shard I/N` (all N of them) into the dataset an unsharded run writes.
+    Merge {
+        /// The shard directories, in any order.
+        #[arg(required = true)]
+        shards: Vec<PathBuf>,
+        /// Output directory (must not exist, or be empty).
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Copy a generated dataset as a real rig would have recorded it: no ground truth, scenario, labels,
     /// EXR or glTF; scans without the simulator's `target` field (docs/real-rig.md).
     StripTruth {
@@ -375,6 +388,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             overwrite,
             quiet,
             sensors,
+            shard,
         } => {
             let loaded = LoadedScenario::load(&scenario)?;
             let opts = GenerateOptions {
@@ -383,6 +397,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 overwrite,
                 progress: !quiet,
                 sensors,
+                shard,
             };
             let summary = generate(&loaded, &out, &opts)
                 .with_context(|| format!("generating {}", out.display()))?;
@@ -392,14 +407,28 @@ fn run(cli: Cli) -> Result<ExitCode> {
                     .iter()
                     .map(|(k, v)| format!("{k}: {v} returns"))
                     .collect();
+                let what = shard.map(|s| format!(" (shard {s})")).unwrap_or_default();
                 eprintln!(
-                    "wrote {} frames of `{}` to {} ({})",
+                    "wrote {} frames{what} of `{}` to {} ({})",
                     summary.frames,
                     loaded.scenario.name,
                     summary.out.display(),
                     returns.join(", ")
                 );
             }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Dataset {
+            command: DatasetCommand::Merge { shards, out },
+        } => {
+            let summary = rigcal::dataset::shard::merge(&shards, &out)
+                .with_context(|| format!("merging into {}", out.display()))?;
+            eprintln!(
+                "merged {} shards, {} frames, into {}",
+                summary.shards,
+                summary.frames,
+                summary.out.display()
+            );
             Ok(ExitCode::SUCCESS)
         }
         Command::Solve {
@@ -429,6 +458,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 overwrite: true,
                 progress: true,
                 sensors: None,
+                shard: None,
             };
             eprintln!(
                 "1/3 generate `{}` → {}",
