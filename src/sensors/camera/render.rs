@@ -468,49 +468,57 @@ impl Renderer {
             ],
             depth_state(wgpu::CompareFunction::Equal, false),
         );
-        let background_pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-            label: Some("background"),
-            layout: Some(&scene_pl),
-            vertex: wgpu::VertexState {
-                module: &scene_module,
-                entry_point: Some("vs_fullscreen"),
-                compilation_options: Default::default(),
-                buffers: &[],
-            },
-            primitive: no_cull,
-            depth_stencil: depth_state(wgpu::CompareFunction::Equal, false),
-            multisample: wgpu::MultisampleState::default(),
-            fragment: Some(wgpu::FragmentState {
-                module: &scene_module,
-                entry_point: Some("fs_background"),
-                compilation_options: Default::default(),
-                targets: &accum_target(Some(additive), wgpu::ColorWrites::RED),
-            }),
-            multiview_mask: None,
-            cache: None,
-        });
-        // The edge mask (see `fs_mask` in scene.wgsl): full-screen, depth only, written from the shader.
-        let mask_pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-            label: Some("edge mask"),
-            layout: Some(&sample_pl),
-            vertex: wgpu::VertexState {
-                module: &scene_module,
-                entry_point: Some("vs_fullscreen"),
-                compilation_options: Default::default(),
-                buffers: &[],
-            },
-            primitive: no_cull,
-            depth_stencil: depth_state(wgpu::CompareFunction::Always, true),
-            multisample: wgpu::MultisampleState::default(),
-            fragment: Some(wgpu::FragmentState {
-                module: &scene_module,
-                entry_point: Some("fs_mask"),
-                compilation_options: Default::default(),
-                targets: &[],
-            }),
-            multiview_mask: None,
-            cache: None,
-        });
+        // One triangle over the whole target (`vs_fullscreen`), scene shader module.
+        let fullscreen_pipeline =
+            |label: &str,
+             layout: &wgpu::PipelineLayout,
+             fs: &str,
+             depth: Option<wgpu::DepthStencilState>,
+             targets: &[Option<wgpu::ColorTargetState>]| {
+                device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+                    label: Some(label),
+                    layout: Some(layout),
+                    vertex: wgpu::VertexState {
+                        module: &scene_module,
+                        entry_point: Some("vs_fullscreen"),
+                        compilation_options: Default::default(),
+                        buffers: &[],
+                    },
+                    primitive: no_cull,
+                    depth_stencil: depth,
+                    multisample: wgpu::MultisampleState::default(),
+                    fragment: Some(wgpu::FragmentState {
+                        module: &scene_module,
+                        entry_point: Some(fs),
+                        compilation_options: Default::default(),
+                        targets,
+                    }),
+                    multiview_mask: None,
+                    cache: None,
+                })
+            };
+        let background_pipeline = fullscreen_pipeline(
+            "background",
+            &scene_pl,
+            "fs_background",
+            depth_state(wgpu::CompareFunction::Equal, false),
+            &accum_target(Some(additive), wgpu::ColorWrites::RED),
+        );
+        // The edge mask (see `fs_mask` in scene.wgsl): depth only, written from the shader.
+        let mask_pipeline = fullscreen_pipeline(
+            "edge mask",
+            &sample_pl,
+            "fs_mask",
+            depth_state(wgpu::CompareFunction::Always, true),
+            &[],
+        );
+        let composite_pipeline = fullscreen_pipeline(
+            "interior composite",
+            &sample_pl,
+            "fs_composite",
+            None,
+            &accum_target(Some(additive), wgpu::ColorWrites::RED),
+        );
         let edge_line_pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
             label: Some("feature edges"),
             layout: Some(&scene_pl),
@@ -535,27 +543,6 @@ impl Renderer {
                     blend: None,
                     write_mask: wgpu::ColorWrites::RED,
                 })],
-            }),
-            multiview_mask: None,
-            cache: None,
-        });
-        let composite_pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-            label: Some("interior composite"),
-            layout: Some(&sample_pl),
-            vertex: wgpu::VertexState {
-                module: &scene_module,
-                entry_point: Some("vs_fullscreen"),
-                compilation_options: Default::default(),
-                buffers: &[],
-            },
-            primitive: no_cull,
-            depth_stencil: None,
-            multisample: wgpu::MultisampleState::default(),
-            fragment: Some(wgpu::FragmentState {
-                module: &scene_module,
-                entry_point: Some("fs_composite"),
-                compilation_options: Default::default(),
-                targets: &accum_target(Some(additive), wgpu::ColorWrites::RED),
             }),
             multiview_mask: None,
             cache: None,
