@@ -1,7 +1,9 @@
 //! Issue 2's checks on generated lidar data: geometry against an analytic intersection, the ground-truth
 //! pose, determinism across seeds and thread counts, and clear errors on bad input.
 
-use std::path::{Path, PathBuf};
+mod files;
+use files::files_under;
+use std::path::Path;
 use std::process::Command;
 
 use glam::DVec3;
@@ -183,23 +185,6 @@ fn noisy_points_land_on_the_target_planes_with_the_true_pose() {
     );
     // And with a wrong pose they do not: 1° of yaw moves points at 5–10 m by 9–17 cm.
     assert!(rms < 0.06, "rms {rms}");
-}
-
-fn files_under(dir: &Path) -> Vec<PathBuf> {
-    let mut out = Vec::new();
-    let mut stack = vec![dir.to_path_buf()];
-    while let Some(d) = stack.pop() {
-        for e in std::fs::read_dir(&d).unwrap() {
-            let p = e.unwrap().path();
-            if p.is_dir() {
-                stack.push(p);
-            } else {
-                out.push(p.strip_prefix(dir).unwrap().to_path_buf());
-            }
-        }
-    }
-    out.sort();
-    out
 }
 
 fn assert_same_tree(a: &Path, b: &Path) {

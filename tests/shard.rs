@@ -2,6 +2,8 @@
 //! `generate`, every file byte for byte (manifest and capture log included); and sets of shards that do not
 //! belong together are refused with a clear error, leaving nothing at the output.
 
+mod files;
+use files::files_under;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -41,23 +43,6 @@ fn merge(shards: &[&Path], out: &Path) -> Output {
         .arg(out)
         .output()
         .unwrap()
-}
-
-fn files_under(dir: &Path) -> Vec<PathBuf> {
-    let mut out = Vec::new();
-    let mut stack = vec![dir.to_path_buf()];
-    while let Some(d) = stack.pop() {
-        for e in std::fs::read_dir(&d).unwrap() {
-            let p = e.unwrap().path();
-            if p.is_dir() {
-                stack.push(p);
-            } else {
-                out.push(p.strip_prefix(dir).unwrap().to_path_buf());
-            }
-        }
-    }
-    out.sort();
-    out
 }
 
 /// The `small` preset with one camera sample per pixel (the camera files must merge byte for byte too, and
