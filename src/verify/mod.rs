@@ -292,6 +292,20 @@ struct FrameData {
     scans: BTreeMap<String, Vec<pcd::PcdPoint>>,
 }
 
+/// Each lidar's scan in the frame directory `dir` (a lidar whose scan cannot be read is left out).
+fn read_scans(dir: &Path, sensors: &[SensorRecord]) -> BTreeMap<String, Vec<pcd::PcdPoint>> {
+    sensors
+        .iter()
+        .filter(|s| s.kind == SensorKind::Lidar)
+        .filter_map(|s| {
+            Some((
+                s.name.clone(),
+                pcd::read(&dir.join(format!("{}.pcd", s.name))).ok()?,
+            ))
+        })
+        .collect()
+}
+
 /// Verifies `calibration` against the ground truth of `dataset_dir`, writing pictures into `out_dir`.
 pub fn verify(
     dataset_dir: &Path,
@@ -337,17 +351,7 @@ pub fn verify(
         .into_iter()
         .map(|(_, dir)| {
             let labels = dataset::read_json(&dir.join(dataset::LABELS_FILE))?;
-            let scans = truth
-                .sensors
-                .iter()
-                .filter(|s| s.kind == SensorKind::Lidar)
-                .filter_map(|s| {
-                    Some((
-                        s.name.clone(),
-                        pcd::read(&dir.join(format!("{}.pcd", s.name))).ok()?,
-                    ))
-                })
-                .collect();
+            let scans = read_scans(&dir, &truth.sensors);
             Ok(FrameData { dir, labels, scans })
         })
         .collect::<Result<_, DatasetError>>()?;
@@ -537,16 +541,7 @@ fn overlays_without_truth(
         .into_iter()
         .filter(|(i, _)| board_frames.contains(i))
         .map(|(frame, dir)| {
-            let scans = sensors
-                .iter()
-                .filter(|s| s.kind == SensorKind::Lidar)
-                .filter_map(|s| {
-                    Some((
-                        s.name.clone(),
-                        pcd::read(&dir.join(format!("{}.pcd", s.name))).ok()?,
-                    ))
-                })
-                .collect();
+            let scans = read_scans(&dir, sensors);
             FrameData {
                 dir,
                 labels: FrameLabels {
