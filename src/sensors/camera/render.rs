@@ -391,9 +391,12 @@ impl Renderer {
             cull_mode: None,
             ..Default::default()
         };
+        // A pipeline of the scene shader module. `vertex`: the entry point and its buffers (the scene's, or none
+        // for `vs_fullscreen`).
         let scene_pipeline = |label: &str,
                               layout: &wgpu::PipelineLayout,
-                              vs: &str,
+                              vertex: (&str, &[Option<wgpu::VertexBufferLayout>]),
+                              topology: wgpu::PrimitiveTopology,
                               fs: &str,
                               targets: &[Option<wgpu::ColorTargetState>],
                               depth: Option<wgpu::DepthStencilState>| {
@@ -402,11 +405,14 @@ impl Renderer {
                 layout: Some(layout),
                 vertex: wgpu::VertexState {
                     module: &scene_module,
-                    entry_point: Some(vs),
+                    entry_point: Some(vertex.0),
                     compilation_options: Default::default(),
-                    buffers: &scene_buffers,
+                    buffers: vertex.1,
                 },
-                primitive: no_cull,
+                primitive: wgpu::PrimitiveState {
+                    topology,
+                    ..no_cull
+                },
                 depth_stencil: depth,
                 multisample: wgpu::MultisampleState::default(),
                 fragment: Some(wgpu::FragmentState {
@@ -440,7 +446,8 @@ impl Renderer {
         let sample_pipeline = scene_pipeline(
             "sample",
             &sample_pl,
-            "vs_sample",
+            ("vs_sample", &scene_buffers),
+            wgpu::PrimitiveTopology::TriangleList,
             "fs_sample",
             &accum_target(Some(additive), wgpu::ColorWrites::RED),
             depth_state(wgpu::CompareFunction::Equal, false),
@@ -455,7 +462,8 @@ impl Renderer {
         let centre_pipeline = scene_pipeline(
             "centre",
             &scene_pl,
-            "vs_main",
+            ("vs_main", &scene_buffers),
+            wgpu::PrimitiveTopology::TriangleList,
             "fs_centre",
             &[
                 Some(wgpu::ColorTargetState {
@@ -468,34 +476,22 @@ impl Renderer {
             ],
             depth_state(wgpu::CompareFunction::Equal, false),
         );
-        // One triangle over the whole target (`vs_fullscreen`), scene shader module.
+        // One triangle over the whole target.
         let fullscreen_pipeline =
             |label: &str,
              layout: &wgpu::PipelineLayout,
              fs: &str,
              depth: Option<wgpu::DepthStencilState>,
              targets: &[Option<wgpu::ColorTargetState>]| {
-                device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-                    label: Some(label),
-                    layout: Some(layout),
-                    vertex: wgpu::VertexState {
-                        module: &scene_module,
-                        entry_point: Some("vs_fullscreen"),
-                        compilation_options: Default::default(),
-                        buffers: &[],
-                    },
-                    primitive: no_cull,
-                    depth_stencil: depth,
-                    multisample: wgpu::MultisampleState::default(),
-                    fragment: Some(wgpu::FragmentState {
-                        module: &scene_module,
-                        entry_point: Some(fs),
-                        compilation_options: Default::default(),
-                        targets,
-                    }),
-                    multiview_mask: None,
-                    cache: None,
-                })
+                scene_pipeline(
+                    label,
+                    layout,
+                    ("vs_fullscreen", &[]),
+                    wgpu::PrimitiveTopology::TriangleList,
+                    fs,
+                    targets,
+                    depth,
+                )
             };
         let background_pipeline = fullscreen_pipeline(
             "background",
@@ -519,34 +515,19 @@ impl Renderer {
             None,
             &accum_target(Some(additive), wgpu::ColorWrites::RED),
         );
-        let edge_line_pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-            label: Some("feature edges"),
-            layout: Some(&scene_pl),
-            vertex: wgpu::VertexState {
-                module: &scene_module,
-                entry_point: Some("vs_main"),
-                compilation_options: Default::default(),
-                buffers: &scene_buffers,
-            },
-            primitive: wgpu::PrimitiveState {
-                topology: wgpu::PrimitiveTopology::LineList,
-                ..Default::default()
-            },
-            depth_stencil: None,
-            multisample: wgpu::MultisampleState::default(),
-            fragment: Some(wgpu::FragmentState {
-                module: &scene_module,
-                entry_point: Some("fs_edge_line"),
-                compilation_options: Default::default(),
-                targets: &[Some(wgpu::ColorTargetState {
-                    format: ACCUM_FORMAT,
-                    blend: None,
-                    write_mask: wgpu::ColorWrites::RED,
-                })],
-            }),
-            multiview_mask: None,
-            cache: None,
-        });
+        let edge_line_pipeline = scene_pipeline(
+            "feature edges",
+            &scene_pl,
+            ("vs_main", &scene_buffers),
+            wgpu::PrimitiveTopology::LineList,
+            "fs_edge_line",
+            &[Some(wgpu::ColorTargetState {
+                format: ACCUM_FORMAT,
+                blend: None,
+                write_mask: wgpu::ColorWrites::RED,
+            })],
+            None,
+        );
         let shadow_pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
             label: Some("shadow map"),
             layout: Some(&shadow_pl),
