@@ -416,7 +416,7 @@ fn capture_frame(
     Ok(CaptureFrame { frame, targets })
 }
 
-fn pcd_point(r: &LidarReturn) -> PcdPoint {
+fn pcd_point(r: &LidarReturn, scan: u16) -> PcdPoint {
     PcdPoint {
         x: r.point_in_lidar.x,
         y: r.point_in_lidar.y,
@@ -425,6 +425,7 @@ fn pcd_point(r: &LidarReturn) -> PcdPoint {
         layer: r.layer,
         echo: r.echo,
         beam: r.beam as u16,
+        scan,
         azimuth_deg: r.azimuth_deg,
         elevation_deg: r.elevation_deg,
         range_m: r.range_m,
@@ -520,20 +521,32 @@ fn write_frame(
         };
         let vehicle_from_lidar: RigidTransform = spec.vehicle_from_sensor();
         let seed = seeds::derive(&[frame_seed, sensor_index as u64, stream::LIDAR]);
-        let returns = lidar::scan(&tracer, &model, &vehicle_from_lidar, seed).map_err(|e| {
-            GenerateError::Frame {
-                frame,
-                message: format!("sensor {}: {e}", spec.name),
+        let mut points: Vec<PcdPoint> = Vec::new();
+        for scan in 0..model.scans_per_frame {
+            // Scan 0 keeps the sensor's seed, so a one-scan frame is what it was before scans existed.
+            let scan_seed = if scan == 0 {
+                seed
+            } else {
+                seeds::derive(&[seed, u64::from(scan)])
+            };
+            let returns =
+                lidar::scan(&tracer, &model, &vehicle_from_lidar, scan_seed).map_err(|e| {
+                    GenerateError::Frame {
+                        frame,
+                        message: format!("sensor {}: {e}", spec.name),
+                    }
+                })?;
+            if scan == 0 {
+                for label in &mut labels {
+                    let hits = returns.iter().filter(|r| r.target == label.id).count();
+                    if hits > 0 {
+                        label.lidar_returns.insert(spec.name.clone(), hits);
+                    }
+                }
             }
-        })?;
-        for label in &mut labels {
-            let hits = returns.iter().filter(|r| r.target == label.id).count();
-            if hits > 0 {
-                label.lidar_returns.insert(spec.name.clone(), hits);
-            }
+            points.extend(returns.iter().map(|r| pcd_point(r, scan as u16)));
         }
-        stats.insert(spec.name.clone(), returns.len());
-        let points: Vec<PcdPoint> = returns.iter().map(pcd_point).collect();
+        stats.insert(spec.name.clone(), points.len());
         let path = tmp.join(format!("{}.pcd", spec.name));
         std::fs::write(&path, dataset::pcd::encode(&points)).map_err(|e| io(&path, e))?;
     }

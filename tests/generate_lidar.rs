@@ -350,3 +350,92 @@ fn an_existing_dataset_is_not_overwritten_without_asking() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("--overwrite"));
     assert_eq!(before, std::fs::read(out.join("manifest.json")).unwrap());
 }
+
+/// `scans_per_frame = 4`: every frame's PCD holds four scans of the same beams with fresh noise each (the
+/// scan-to-scan spread of a beam's range is the configured noise), the first of them the very scan a one-scan
+/// frame records, and `solve`'s beam-by-beam average is their mean.
+#[test]
+fn several_scans_per_frame_repeat_the_beams_with_fresh_noise() {
+    let tmp = tempfile::tempdir().unwrap();
+    let one_src = rigcal()
+        .args(["scenario", "small"])
+        .output()
+        .unwrap()
+        .stdout;
+    let small = String::from_utf8(one_src).unwrap();
+    assert!(
+        small.contains("scans_per_frame = 3"),
+        "the small preset records 3 scans"
+    );
+    let one_src = small.replace("scans_per_frame = 3", "scans_per_frame = 1");
+    let four_src = small.replace("scans_per_frame = 3", "scans_per_frame = 4");
+    let (one, four) = (tmp.path().join("one.toml"), tmp.path().join("four.toml"));
+    std::fs::write(&one, &one_src).unwrap();
+    std::fs::write(&four, &four_src).unwrap();
+    let (d1, d4) = (tmp.path().join("d1"), tmp.path().join("d4"));
+    generate(
+        &["--scenario", one.to_str().unwrap(), "--seed", "3"],
+        &d1,
+        None,
+    );
+    generate(
+        &["--scenario", four.to_str().unwrap(), "--seed", "3"],
+        &d4,
+        None,
+    );
+    let (m4, frames4) = load(&d4);
+    let (_, frames1) = load(&d1);
+    let model = m4.nominal.sensors[0].lidar.clone().unwrap();
+    assert_eq!(model.scans_per_frame, 4);
+    let sigma =
+        (model.range_noise_sigma_m.powi(2) + model.range_quantization_m.powi(2) / 12.0).sqrt();
+    let (mut sum_sq, mut dof, mut beams) = (0.0, 0usize, 0usize);
+    for (f4, f1) in frames4.iter().zip(&frames1) {
+        for ((name, pts4), (_, pts1)) in f4.scans.iter().zip(&f1.scans) {
+            let scan0: Vec<_> = pts4.iter().filter(|p| p.scan == 0).copied().collect();
+            assert_eq!(
+                &scan0, pts1,
+                "{name}: scan 0 differs from the one-scan frame"
+            );
+            let counts: Vec<usize> = (0..4)
+                .map(|s| pts4.iter().filter(|p| p.scan == s).count())
+                .collect();
+            assert!(
+                counts
+                    .iter()
+                    .all(|&c| c.abs_diff(counts[0]) * 50 <= counts[0]),
+                "{counts:?}"
+            );
+            let avg = rigcal::solve::scan_average::average_scans(pts4, &model);
+            for p in pts4
+                .iter()
+                .filter(|p| p.scan == 0 && p.target != 0 && p.echo == 0)
+            {
+                let same: Vec<f64> = pts4
+                    .iter()
+                    .filter(|q| q.layer == p.layer && q.beam == p.beam && q.echo == 0)
+                    .map(|q| q.range_m)
+                    .collect();
+                if same.len() != 4 || same.iter().any(|r| (r - p.range_m).abs() > 0.3) {
+                    continue;
+                }
+                let mean = same.iter().sum::<f64>() / 4.0;
+                sum_sq += same.iter().map(|r| (r - mean).powi(2)).sum::<f64>();
+                dof += 3;
+                beams += 1;
+                let a = avg
+                    .iter()
+                    .find(|a| a.layer == p.layer && a.beam == p.beam && a.echo == 0)
+                    .unwrap();
+                assert!((a.range_m - mean).abs() < 1e-5, "{} vs {mean}", a.range_m);
+            }
+        }
+    }
+    assert!(beams > 200, "{beams} beams");
+    let spread = (sum_sq / dof as f64).sqrt();
+    eprintln!("scan-to-scan range σ {spread:.4} m over {beams} beams (configured {sigma:.4} m)");
+    assert!(
+        (spread / sigma - 1.0).abs() < 0.15,
+        "spread {spread} vs σ {sigma}"
+    );
+}

@@ -164,7 +164,7 @@ pub struct TargetLabel {
     /// V corner: the apex edge at each lidar's mounting height, in that lidar's frame (eq. 16's p_c).
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub v_apex_in_sensor: BTreeMap<String, [f64; 3]>,
-    /// Per lidar: how many returns hit this target.
+    /// Per lidar: how many returns of one scan (the frame's first) hit this target.
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub lidar_returns: BTreeMap<String, usize>,
     /// Chessboard: per camera, the ground-truth image of the board.

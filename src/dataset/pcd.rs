@@ -3,7 +3,7 @@
 //! rigcal writes `DATA binary` little-endian with the fields of [`LIDAR_FIELDS`]; it reads `ascii` and
 //! `binary` files with any field order and any extra fields, so recordings from other tools load too.
 //! Only `x y z` and `layer` are required; `azimuth_deg`, `elevation_deg` and `range_m` are derived from
-//! `x y z` when absent, `echo`/`beam` default to 0, `intensity` to NaN and `target` to 0 (no ground truth).
+//! `x y z` when absent, `echo`/`beam`/`scan` default to 0, `intensity` to NaN and `target` to 0 (no ground truth).
 
 use std::io::{BufRead, Read, Write};
 use std::path::Path;
@@ -23,6 +23,8 @@ pub struct PcdPoint {
     pub echo: u8,
     /// Beam index along the scan (azimuth_min + beam · step).
     pub beam: u16,
+    /// Which of the frame's consecutive scans (0-based; `lidar.scans_per_frame` of them).
+    pub scan: u16,
     pub azimuth_deg: f64,
     pub elevation_deg: f64,
     pub range_m: f64,
@@ -31,7 +33,7 @@ pub struct PcdPoint {
 }
 
 /// `(name, size, type)` of every field rigcal writes, in order.
-pub const LIDAR_FIELDS: [(&str, usize, char); 11] = [
+pub const LIDAR_FIELDS: [(&str, usize, char); 12] = [
     ("x", 4, 'F'),
     ("y", 4, 'F'),
     ("z", 4, 'F'),
@@ -39,6 +41,7 @@ pub const LIDAR_FIELDS: [(&str, usize, char); 11] = [
     ("layer", 1, 'U'),
     ("echo", 1, 'U'),
     ("beam", 2, 'U'),
+    ("scan", 2, 'U'),
     ("azimuth_deg", 4, 'F'),
     ("elevation_deg", 4, 'F'),
     ("range_m", 4, 'F'),
@@ -106,6 +109,7 @@ fn encode_fields(points: &[PcdPoint], with_target: bool) -> Vec<u8> {
         out.push(p.layer);
         out.push(p.echo);
         out.extend_from_slice(&p.beam.to_le_bytes());
+        out.extend_from_slice(&p.scan.to_le_bytes());
         for v in [p.azimuth_deg, p.elevation_deg, p.range_m] {
             out.extend_from_slice(&(v as f32).to_le_bytes());
         }
@@ -265,10 +269,11 @@ pub fn decode(bytes: &[u8], origin: &str) -> Result<Vec<PcdPoint>, PcdError> {
         )
     })?;
     let opt = |n: &str| index(n);
-    let (iint, iecho, ibeam, iaz, iel, irange, itarget) = (
+    let (iint, iecho, ibeam, iscan, iaz, iel, irange, itarget) = (
         opt("intensity"),
         opt("echo"),
         opt("beam"),
+        opt("scan"),
         opt("azimuth_deg"),
         opt("elevation_deg"),
         opt("range_m"),
@@ -374,6 +379,7 @@ pub fn decode(bytes: &[u8], origin: &str) -> Result<Vec<PcdPoint>, PcdError> {
             layer: layer as u8,
             echo: get(iecho).unwrap_or(0.0) as u8,
             beam: get(ibeam).unwrap_or(0.0) as u16,
+            scan: get(iscan).unwrap_or(0.0) as u16,
             azimuth_deg: get(iaz).unwrap_or_else(|| y.atan2(x).to_degrees()),
             elevation_deg: get(iel).unwrap_or_else(|| z.atan2((x * x + y * y).sqrt()).to_degrees()),
             range_m: range,
@@ -414,6 +420,7 @@ mod tests {
                 layer: (i % 4) as u8,
                 echo: (i % 2) as u8,
                 beam: 100 + i as u16,
+                scan: (i / 2) as u16,
                 azimuth_deg: -10.0 + i as f64,
                 elevation_deg: 0.4,
                 range_m: 5.25 + i as f64,
@@ -444,6 +451,7 @@ mod tests {
         assert!((p[0].range_m - 5.0).abs() < 1e-12);
         assert!((p[0].azimuth_deg - 53.13010235415598).abs() < 1e-9);
         assert_eq!(p[0].target, 0);
+        assert_eq!(p[0].scan, 0);
     }
 
     #[test]

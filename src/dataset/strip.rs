@@ -177,6 +177,7 @@ mod tests {
             layer: 2,
             echo: 1,
             beam: 17,
+            scan: 3,
             azimuth_deg: -53.0,
             elevation_deg: 0.4,
             range_m: 2.5,

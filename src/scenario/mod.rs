@@ -12,6 +12,9 @@ use std::path::{Path, PathBuf};
 
 use thiserror::Error;
 
+/// Upper bound on `lidar.scans_per_frame` (the PCD `scan` field is 16-bit).
+pub const MAX_SCANS_PER_FRAME: u32 = 1000;
+
 /// The bundled presets: name and TOML source.
 pub const PRESETS: &[(&str, &str)] = &[
     ("paper", include_str!("../../assets/scenarios/paper.toml")),
@@ -414,6 +417,12 @@ impl Validator {
             m.dropout_probability,
             0.0,
             1.0,
+        );
+        self.count(
+            &format!("{f}.scans_per_frame"),
+            m.scans_per_frame,
+            1,
+            MAX_SCANS_PER_FRAME,
         );
     }
 

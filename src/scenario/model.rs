@@ -192,6 +192,9 @@ pub struct LidarModel {
     pub detection_range_m: f64,
     /// Probability that an otherwise detected echo is lost.
     pub dropout_probability: f64,
+    /// Consecutive scans recorded per frame while the targets stand still (the LUX scans at 12.5 Hz, so 10
+    /// is 0.8 s). Each scan draws its own noise; the solver averages them beam by beam.
+    pub scans_per_frame: u32,
 }
 
 impl Default for LidarModel {
@@ -214,6 +217,7 @@ impl Default for LidarModel {
             detection_reflectivity: 0.1,
             detection_range_m: 50.0,
             dropout_probability: 0.001,
+            scans_per_frame: 1,
         }
     }
 }
@@ -231,7 +235,8 @@ impl LidarModel {
         self.azimuth_min_deg + k as f64 * self.azimuth_step_deg
     }
 
-    /// The same model with every imperfection switched off (`--ideal`).
+    /// The same model with every imperfection switched off (`--ideal`; one scan per frame, as repeats would be
+    /// identical).
     pub fn idealised(&self) -> Self {
         Self {
             sub_rays_horizontal: 1,
@@ -240,6 +245,7 @@ impl LidarModel {
             range_quantization_m: 0.0,
             dropout_probability: 0.0,
             detection_reflectivity: 0.0,
+            scans_per_frame: 1,
             ..self.clone()
         }
     }

@@ -56,6 +56,21 @@ use super::{
 use crate::geometry::{rot_x, rot_y, rot_z, RigidTransform, BODY_FROM_OPTICAL};
 use crate::scenario::{CameraModel, LidarModel, SensorKind, TargetDimensions, TargetKind};
 
+/// Rays closer than this (cosine to a plane's normal) to running along the plane give no row.
+pub const MIN_RAY_INCIDENCE: f64 = 0.02;
+/// A chord end whose along-chord σ is this has weight 1 in its group (the group's σ is re-estimated).
+pub const EDGE_SIGMA_REF_M: f64 = 0.005;
+/// Bounds of a chord end's weight.
+pub const EDGE_WEIGHT_RANGE: [f64; 2] = [0.05, 20.0];
+
+/// Weight of a chord end of along-chord σ `sigma_m` (1 without a σ).
+fn edge_weight(sigma_m: f64) -> f64 {
+    if sigma_m > 0.0 {
+        (EDGE_SIGMA_REF_M / sigma_m).clamp(EDGE_WEIGHT_RANGE[0], EDGE_WEIGHT_RANGE[1])
+    } else {
+        1.0
+    }
+}
 /// 1σ of each nominal (measured) sensor translation, per axis, metres.
 pub const TRANSLATION_PRIOR_SIGMA_M: f64 = 0.002;
 /// 1σ of a straight-ahead V apex's lateral offset from its lidar's x-parallel line (a taped placement), metres.
@@ -157,12 +172,14 @@ enum Obs {
         placement: usize,
         p: DVec3,
     },
-    /// A chord end (lidar frame) on the triangle's slanted edge on side `sign` (+1: the −x edge).
+    /// A chord end (lidar frame) on the triangle's slanted edge on side `sign` (+1: the −x edge), its row
+    /// multiplied by `weight` ([`EDGE_SIGMA_REF_M`] over the end's along-chord σ).
     Edge {
         lidar: usize,
         placement: usize,
         p: DVec3,
         sign: f64,
+        weight: f64,
     },
     Ground {
         lidar: usize,
@@ -232,6 +249,57 @@ pub struct JointProblem {
     targets: TargetDimensions,
     /// Starting values.
     pub x0: DVector<f64>,
+}
+
+/// `n·r̂` and its gradient for a return `p` (lidar frame) seen along `ray = q − T` (vehicle frame, length
+/// |p|), against a plane of normal `n` (`dn = ∂n/∂ψ`, the placement's heading at `pj + 2`): the cosine that
+/// turns an offset across the plane into one along the ray. `dq` are `∂q/∂(roll, pitch, yaw)` of the lidar at
+/// `o`.
+fn incidence(
+    p: DVec3,
+    ray: DVec3,
+    dq: &[DVec3; 3],
+    n: DVec3,
+    dn: DVec3,
+    o: usize,
+    pj: usize,
+) -> (f64, [(usize, f64); 4]) {
+    let k = 1.0 / p.length().max(1e-12);
+    (
+        n.dot(ray) * k,
+        [
+            (o + 3, n.dot(dq[0]) * k),
+            (o + 4, n.dot(dq[1]) * k),
+            (o + 5, n.dot(dq[2]) * k),
+            (pj + 2, dn.dot(ray) * k),
+        ],
+    )
+}
+
+/// A return's offset across a plane (`across`, gradient `grad`) as a range error along its ray: `across / c`
+/// with `c = n·r̂` (gradient `dc`). Range noise lies along the ray; weighing the offset across the plane
+/// instead would let the fit shrink `c` by turning an oblique plane towards the line of sight, a bias that
+/// grows with the range variance. A ray within [`MIN_RAY_INCIDENCE`] of running along the plane gives an
+/// empty row.
+fn along_ray(
+    across: f64,
+    grad: &[(usize, f64)],
+    c: f64,
+    dc: &[(usize, f64)],
+) -> (f64, Vec<(usize, f64)>) {
+    if c.abs() < MIN_RAY_INCIDENCE {
+        return (0.0, Vec::new());
+    }
+    let e = across / c;
+    let mut out: Vec<(usize, f64)> = grad.iter().map(|&(i, g)| (i, g / c)).collect();
+    for &(i, d) in dc {
+        let v = -e * d / c;
+        match out.iter_mut().find(|(j, _)| *j == i) {
+            Some((_, g)) => *g += v,
+            None => out.push((i, v)),
+        }
+    }
+    (e, out)
 }
 
 /// `R = Rz·Ry·Rx` and its derivatives by roll, pitch, yaw.
@@ -344,20 +412,20 @@ impl JointProblem {
                 let n = rot_z(psi) * normal_local;
                 let dn = d_rot_z(psi) * normal_local;
                 let u = q - DVec3::new(x[pj], x[pj + 1], g);
-                f(
-                    n.dot(u),
-                    &[
-                        (o, n.x),
-                        (o + 1, n.y),
-                        (o + 2, n.z),
-                        (o + 3, n.dot(dq[0])),
-                        (o + 4, n.dot(dq[1])),
-                        (o + 5, n.dot(dq[2])),
-                        (pj, -n.x),
-                        (pj + 1, -n.y),
-                        (pj + 2, dn.dot(u)),
-                    ],
-                );
+                let across = [
+                    (o, n.x),
+                    (o + 1, n.y),
+                    (o + 2, n.z),
+                    (o + 3, n.dot(dq[0])),
+                    (o + 4, n.dot(dq[1])),
+                    (o + 5, n.dot(dq[2])),
+                    (pj, -n.x),
+                    (pj + 1, -n.y),
+                    (pj + 2, dn.dot(u)),
+                ];
+                let (c, dc) = incidence(p, q - v3(x, o), &dq, n, dn, o, pj);
+                let (v, grad) = along_ray(n.dot(u), &across, c, &dc);
+                f(v, &grad);
             }
             Obs::VPoint {
                 lidar,
@@ -371,7 +439,7 @@ impl JointProblem {
                 let u = q - DVec3::new(x[pj], x[pj + 1], g);
                 let faces = v_face_normals(&self.targets).map(|(dir, nrm)| {
                     let n = rz * nrm;
-                    (u.dot(rz * dir), u.dot(n), n, u.dot(drz * nrm))
+                    (u.dot(rz * dir), u.dot(n), n, u.dot(drz * nrm), drz * nrm)
                 });
                 // In front of the apex (along neither face): the horizontal distance to the apex edge.
                 if faces.iter().all(|fc| fc.0 < 0.0) {
@@ -393,55 +461,74 @@ impl JointProblem {
                     return;
                 }
                 // Else the signed distance to the nearer face's plane among those it lies along.
-                let Some(&(_, perp, n, dpsi)) = faces
+                let Some(&(_, perp, n, dpsi, dn)) = faces
                     .iter()
                     .filter(|fc| fc.0 >= 0.0)
                     .min_by(|a, b| a.1.abs().total_cmp(&b.1.abs()))
                 else {
                     return;
                 };
-                f(
-                    perp,
-                    &[
-                        (o, n.x),
-                        (o + 1, n.y),
-                        (o + 2, n.z),
-                        (o + 3, n.dot(dq[0])),
-                        (o + 4, n.dot(dq[1])),
-                        (o + 5, n.dot(dq[2])),
-                        (pj, -n.x),
-                        (pj + 1, -n.y),
-                        (pj + 2, dpsi),
-                    ],
-                );
+                let across = [
+                    (o, n.x),
+                    (o + 1, n.y),
+                    (o + 2, n.z),
+                    (o + 3, n.dot(dq[0])),
+                    (o + 4, n.dot(dq[1])),
+                    (o + 5, n.dot(dq[2])),
+                    (pj, -n.x),
+                    (pj + 1, -n.y),
+                    (pj + 2, dpsi),
+                ];
+                let (c, dc) = incidence(p, q - v3(x, o), &dq, n, dn, o, pj);
+                let (v, grad) = along_ray(perp, &across, c, &dc);
+                f(v, &grad);
             }
             Obs::Edge {
                 lidar,
                 placement,
                 p,
                 sign,
+                weight: w,
             } => {
+                // Where the end's ray meets the triangle's plane (only its direction is used: the range noise
+                // reaches it through the plane, fitted to every return), against the slanted edge.
                 let (o, q, dq) = lidar_q(lidar, p);
                 let pj = self.placements[placement].offset;
                 let psi = x[pj + 2];
-                let d = rot_z(psi) * DVec3::X;
-                let dd = d_rot_z(psi) * DVec3::X;
+                let (rz, drz) = (rot_z(psi), d_rot_z(psi));
+                let (d, dd) = (rz * DVec3::X, drz * DVec3::X);
+                let (n, dn) = (rz * DVec3::Y, drz * DVec3::Y);
                 let tri = &self.targets.triangle;
                 let (half, slope) = (0.5 * tri.base_m, 0.5 * tri.base_m / tri.height_m);
-                let u = q - DVec3::new(x[pj], x[pj + 1], g);
+                let origin = v3(x, o);
+                let c = DVec3::new(x[pj], x[pj + 1], g);
+                let r = q - origin;
+                let nr = n.dot(r);
+                if nr.abs() < MIN_RAY_INCIDENCE * r.length() {
+                    f(0.0, &[]);
+                    return;
+                }
+                let t = n.dot(c - origin) / nr;
+                let hit = origin + r * t;
+                let u = hit - c;
                 let a = d - DVec3::Z * (sign * slope);
+                // ∂hit: translation e_k − r·n_k/(n·r); rotation t·dr − r·t(n·dr)/(n·r); the plane's point
+                // r·n_k/(n·r) (and u loses e_k); its heading r·dn·(c − hit)/(n·r) (and d turns: u·dd).
+                let d_rot = |dr: DVec3| w * a.dot(dr * t - r * (t * n.dot(dr) / nr));
+                let d_plane = |k: usize| w * a.dot(r * (n[k] / nr) - DVec3::AXES[k]);
+                let d_trans = |k: usize| w * a.dot(DVec3::AXES[k] - r * (n[k] / nr));
                 f(
-                    u.dot(d) + sign * (half - slope * u.z),
+                    w * (u.dot(d) + sign * (half - slope * u.z)),
                     &[
-                        (o, a.x),
-                        (o + 1, a.y),
-                        (o + 2, a.z),
-                        (o + 3, a.dot(dq[0])),
-                        (o + 4, a.dot(dq[1])),
-                        (o + 5, a.dot(dq[2])),
-                        (pj, -a.x),
-                        (pj + 1, -a.y),
-                        (pj + 2, u.dot(dd)),
+                        (o, d_trans(0)),
+                        (o + 1, d_trans(1)),
+                        (o + 2, d_trans(2)),
+                        (o + 3, d_rot(dq[0])),
+                        (o + 4, d_rot(dq[1])),
+                        (o + 5, d_rot(dq[2])),
+                        (pj, d_plane(0)),
+                        (pj + 1, d_plane(1)),
+                        (pj + 2, w * (a.dot(r * (dn.dot(c - hit) / nr)) + u.dot(dd))),
                     ],
                 );
             }
@@ -841,7 +928,7 @@ pub fn build(
             let mut order: Vec<&LidarStart> = starts.iter().collect();
             order.sort_by_key(|s| t.aimed_at.as_deref() != Some(s.name.as_str()));
             let mut start: Option<[f64; 3]> = None;
-            let mut edges: Vec<(usize, DVec3)> = Vec::new();
+            let mut edges: Vec<(usize, DVec3, f64)> = Vec::new();
             for s in &order {
                 let Some(scan) = frame.scans.get(&s.name) else {
                     continue;
@@ -887,8 +974,8 @@ pub fn build(
                             }
                         }
                         for c in &obs.chords {
-                            edges.push((s.index, DVec3::from_array(c.edge_a)));
-                            edges.push((s.index, DVec3::from_array(c.edge_b)));
+                            edges.push((s.index, DVec3::from_array(c.edge_a), c.edge_sigma_m[0]));
+                            edges.push((s.index, DVec3::from_array(c.edge_b), c.edge_sigma_m[1]));
                         }
                     }
                     TargetKind::VCorner => {
@@ -1035,7 +1122,7 @@ pub fn build(
                     }
                 }
             }
-            for (l, p) in edges {
+            for (l, p, sigma) in edges {
                 let s = &starts[l];
                 let q = s.vehicle_from_lidar.transform_point(p);
                 let along = (to_local * (q - c0)).x;
@@ -1052,6 +1139,7 @@ pub fn build(
                         placement: index,
                         p,
                         sign: if along < 0.0 { 1.0 } else { -1.0 },
+                        weight: edge_weight(sigma),
                     },
                     group,
                 );
@@ -1599,6 +1687,7 @@ mod tests {
                 placement: 0,
                 p,
                 sign: -1.0,
+                weight: 1.5,
             },
             Obs::Ground {
                 lidar: 0,
@@ -1661,10 +1750,11 @@ mod tests {
         let num = differentiate_numerically(&mut p).unwrap();
         let ana = Model::jacobian(&pr, &x);
         assert_eq!(ana.nrows(), 10);
-        // The V returns: 8.5 cm from the apex edge in front of it, 3.5 cm behind face 1's plane.
+        // The V returns: 8.5 cm from the apex edge in front of it; 3.5 cm behind face 1's plane, which its
+        // ray, 46° off the face's normal, crosses 5.1 cm short of the return.
         let raw = pr.raw_residuals(&x);
         assert!((raw[2].1 - 0.0854).abs() < 1e-3, "{raw:?}");
-        assert!((raw[3].1 + 0.0354).abs() < 1e-3, "{raw:?}");
+        assert!((raw[3].1 - 0.0514).abs() < 1e-3, "{raw:?}");
         for r in 0..ana.nrows() {
             let scale = ana.row(r).abs().max();
             let err = (num.row(r) - ana.row(r)).abs().max();

@@ -28,6 +28,8 @@ pub const PAPER_LAYER: u32 = 3;
 /// Roll/pitch are unobservable about an axis when the marginal information's eigenvalues differ by more than
 /// this factor in standard deviation (`sqrt(λmax/λmin)`).
 pub const TILT_OBSERVABILITY_RATIO: f64 = 30.0;
+/// Rays closer than this (cosine to the plane's normal) to running along a target's plane give no row.
+pub const MIN_RAY_INCIDENCE: f64 = 0.02;
 /// Target-1 placements whose bearings span less than this leave the rotation about that bearing unobservable.
 pub const MIN_BEARING_SPREAD_DEG: f64 = 5.0;
 
@@ -134,6 +136,9 @@ impl Model for PaperTiltModel {
 pub struct ExactChord {
     pub edge_a: DVec3,
     pub edge_b: DVec3,
+    /// Weights of the two ends' along-the-base rows relative to the in-plane rows: the range σ over the end's
+    /// along-chord σ (an end pinned by a partly filled beam counts more than one only known to a gap).
+    pub along_weight: [f64; 2],
     pub interior: Vec<DVec3>,
 }
 
@@ -198,41 +203,75 @@ impl ExactTiltModel {
             let nrm = DVec3::new(-sb, cb, 0.0);
             let m = DVec3::new(x0, y0, -self.t_z);
             for c in chords {
-                let mut point = |p: DVec3, sign: Option<f64>, row: &mut usize| {
-                    let q = l * p;
-                    let u = q - m;
-                    let (dq_r, dq_p) = (dl_roll * p, dl_pitch * p);
-                    // Offset from the plane: n·u.
-                    let nv = u.dot(nrm);
-                    f(
-                        *row,
-                        nv,
-                        nrm.dot(dq_r),
-                        nrm.dot(dq_p),
-                        Some(i),
-                        [-nrm.x, -nrm.y, -u.dot(d)],
-                    );
-                    *row += 1;
-                    if let Some(sg) = sign {
-                        // Along the base: s ± (w/2)(1 − z/h), z = u_z above the ground.
-                        let s = u.dot(d);
-                        let g = d - DVec3::Z * (sg * slope);
-                        let v = s + sg * (half - slope * u.z);
-                        f(
-                            *row,
-                            v,
-                            g.dot(dq_r),
-                            g.dot(dq_p),
-                            Some(i),
-                            [-d.x, -d.y, u.dot(nrm)],
-                        );
-                        *row += 1;
+                // A return on the face: its range against where its ray meets the plane, `|p| − t`. The noise
+                // is in range, along a ray up to ~70° off the plane's normal here; measuring the offset across the
+                // plane instead (n·u) would weigh each return by n·r, which the fit can shrink by turning the
+                // plane towards the line of sight — a bias growing with the range variance.
+                let plane_row = |p: DVec3| {
+                    let range = p.length();
+                    let dir = p / range.max(1e-12);
+                    let r = l * dir;
+                    let nr = nrm.dot(r);
+                    if nr.abs() < MIN_RAY_INCIDENCE {
+                        return (0.0, 0.0, 0.0, [0.0; 3]);
                     }
+                    let t = nrm.dot(m) / nr;
+                    let u = r * t - m;
+                    let dt = |dr: DVec3| -t * nrm.dot(dr) / nr;
+                    (
+                        range - t,
+                        -dt(dl_roll * dir),
+                        -dt(dl_pitch * dir),
+                        [-nrm.x / nr, -nrm.y / nr, -d.dot(u) / nr],
+                    )
                 };
-                point(c.edge_a, Some(1.0), &mut row);
-                point(c.edge_b, Some(-1.0), &mut row);
+                // A chord end: where its ray meets the plane, along the base against the slanted edge,
+                // s ± (w/2)(1 − z/h), z = u_z above the ground. Only the end's direction is used, so the
+                // range noise reaches it through the plane (all layers), not through its own scan line.
+                // The end keeps its two rows (a zero in-plane row, then the edge row) so the layout stays put.
+                let end_row = |p: DVec3, sg: f64, w: f64| {
+                    let dir = p.normalize_or_zero();
+                    let r = l * dir;
+                    let nr = nrm.dot(r);
+                    if nr.abs() < MIN_RAY_INCIDENCE {
+                        return (0.0, 0.0, 0.0, [0.0; 3]);
+                    }
+                    let t = nrm.dot(m) / nr;
+                    let q = r * t;
+                    let u = q - m;
+                    let g = d - DVec3::Z * (sg * slope);
+                    let v = u.dot(d) + sg * (half - slope * u.z);
+                    // dq/dθ = t·dr + (dt/dθ)·r, dt/dθ = −t·(n·dr)/(n·r).
+                    let dq = |dr: DVec3| dr * t - r * (t * nrm.dot(dr) / nr);
+                    let (dq_r, dq_p) = (dq(dl_roll * dir), dq(dl_pitch * dir));
+                    // x0, y0 move the plane (and m): dq = r·n_k/(n·r); β turns it: dq = r·(d·u)/(n·r).
+                    let dq_x0 = r * (nrm.x / nr);
+                    let dq_y0 = r * (nrm.y / nr);
+                    let dq_b = r * (d.dot(u) / nr);
+                    (
+                        w * v,
+                        w * g.dot(dq_r),
+                        w * g.dot(dq_p),
+                        [
+                            w * g.dot(dq_x0 - DVec3::X),
+                            w * g.dot(dq_y0 - DVec3::Y),
+                            w * (g.dot(dq_b) + u.dot(nrm)),
+                        ],
+                    )
+                };
+                for (p, sg, w) in [
+                    (c.edge_a, 1.0, c.along_weight[0]),
+                    (c.edge_b, -1.0, c.along_weight[1]),
+                ] {
+                    f(row, 0.0, 0.0, 0.0, Some(i), [0.0; 3]);
+                    let (v, dr, dp, dl) = end_row(p, sg, w);
+                    f(row + 1, v, dr, dp, Some(i), dl);
+                    row += 2;
+                }
                 for p in &c.interior {
-                    point(*p, None, &mut row);
+                    let (v, dr, dp, dl) = plane_row(*p);
+                    f(row, v, dr, dp, Some(i), dl);
+                    row += 1;
                 }
             }
         }
@@ -386,6 +425,7 @@ mod tests {
         let chord = ExactChord {
             edge_a: DVec3::new(6.0, 1.0, 0.05),
             edge_b: DVec3::new(7.4, 1.4, 0.07),
+            along_weight: [0.5, 2.0],
             interior: vec![DVec3::new(6.5, 1.15, 0.06), DVec3::new(7.0, 1.28, 0.065)],
         };
         let model = ExactTiltModel {

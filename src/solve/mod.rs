@@ -22,6 +22,7 @@ pub mod lines;
 pub mod lm;
 pub mod preprocess;
 pub mod recorded;
+pub mod scan_average;
 pub mod v_template;
 
 use glam::DVec3;
@@ -178,13 +179,17 @@ pub struct TiltPlacement {
     pub rejected_layers: Vec<u32>,
 }
 
-/// A chord whose ends' along-base residual exceeds this many robust σ (1.4826·MAD over all chords of the lidar)
-/// is an outlier.
+/// A chord whose ends' along-base residual, in units of each end's own σ (`Chord::edge_sigma_m`), exceeds this
+/// many robust σ (1.4826·MAD over all chords of the lidar) is an outlier.
 pub const CHORD_OUTLIER_SIGMAS: f64 = 3.5;
-/// Floor of that σ: chord ends are quantised by the azimuth step, so agreement better than 1 cm is luck.
-pub const CHORD_OUTLIER_FLOOR_M: f64 = 0.01;
+/// Floor of that robust σ (in the ends' σ): agreement better than the ends' own σ is luck.
+pub const CHORD_OUTLIER_FLOOR: f64 = 1.0;
 /// Rounds of reject-and-refit.
 pub const CHORD_OUTLIER_ROUNDS: usize = 3;
+/// Floor of the in-plane σ the exact tilt model weighs chord ends against (noise-free data), metres.
+pub const PLANE_SIGMA_FLOOR_M: f64 = 0.002;
+/// Bounds of a chord end's along-the-base weight.
+pub const ALONG_WEIGHT_RANGE: [f64; 2] = [0.05, 20.0];
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PaperPlacement {
@@ -606,6 +611,16 @@ fn tilt_paper(
     })
 }
 
+/// Weight of a chord end's along-the-base row against the in-plane rows (σ `plane_sigma_m`): `plane/σ_end`,
+/// 1 for an end without a σ (older observations), within [`ALONG_WEIGHT_RANGE`].
+fn along_weight(plane_sigma_m: f64, end_sigma_m: f64) -> f64 {
+    if end_sigma_m > 0.0 {
+        (plane_sigma_m / end_sigma_m).clamp(ALONG_WEIGHT_RANGE[0], ALONG_WEIGHT_RANGE[1])
+    } else {
+        1.0
+    }
+}
+
 fn tilt_exact(
     sensor: &NominalSensor,
     found: &[Found],
@@ -620,6 +635,9 @@ fn tilt_exact(
         .iter()
         .map(|f| vec![true; f.obs.chords.len()])
         .collect();
+    let plane_sigma = sensor.lidar.as_ref().map_or(PLANE_SIGMA_FLOOR_M, |m| {
+        preprocess::range_sigma(m).max(PLANE_SIGMA_FLOOR_M)
+    });
     let build = |keep: &[Vec<bool>], ground: Vec<DVec3>| ExactTiltModel {
         placements: found
             .iter()
@@ -633,6 +651,7 @@ fn tilt_exact(
                     .map(|(c, _)| ExactChord {
                         edge_a: v3(c.edge_a),
                         edge_b: v3(c.edge_b),
+                        along_weight: c.edge_sigma_m.map(|s| along_weight(plane_sigma, s)),
                         interior: c.interior.iter().map(|p| v3(*p)).collect(),
                     })
                     .collect()
@@ -656,14 +675,15 @@ fn tilt_exact(
                 }
                 // Rows per chord: edge_a (plane, along), edge_b (plane, along), interior planes.
                 let (ra, rb) = (out.residuals[row + 1], out.residuals[row + 3]);
-                along.push((i, c, (0.5 * (ra * ra + rb * rb)).sqrt()));
+                // In units of the ends' own σ (the rows carry plane_sigma / σ_end).
+                along.push((i, c, (0.5 * (ra * ra + rb * rb)).sqrt() / plane_sigma));
                 row += 4 + chord.interior.len();
             }
         }
         let mut mags: Vec<f64> = along.iter().map(|a| a.2).collect();
         mags.sort_by(f64::total_cmp);
         let sigma =
-            (1.4826 * mags.get(mags.len() / 2).copied().unwrap_or(0.0)).max(CHORD_OUTLIER_FLOOR_M);
+            (1.4826 * mags.get(mags.len() / 2).copied().unwrap_or(0.0)).max(CHORD_OUTLIER_FLOOR);
         let mut changed = false;
         for &(i, c, r) in &along {
             // Every placement keeps at least one chord.

@@ -2,8 +2,9 @@
 //! its approximate position, segment them by range discontinuities along each scan line, fit lines robustly
 //! (RANSAC + least squares, so mixed edge echoes and stray returns fall out) and extract
 //! * target 1: per layer the regression points p_a (near) and p_b (far) — the fitted line at the first and
-//!   last beam on the target (the paper's "回归点") — and the sub-step chord ends (the edge taken halfway to
-//!   the first missing beam, or inside the edge beam's footprint from its echo energy);
+//!   last beam on the target (the paper's "回归点") — and the sub-step chord ends from the echo energy of the
+//!   beams near each end ([`edge_from_coverage`]: a uniform footprint of the model's divergences across the
+//!   slanted edge; halfway to the first missing beam when no beam is partly filled, and with one ray per beam);
 //! * target 2: the two face lines in the levelled frame and their intersection p_c* (eq. 16's input).
 
 use std::collections::BTreeMap;
@@ -36,8 +37,8 @@ pub const INLIER_SIGMAS: f64 = 3.0;
 pub const INLIER_FLOOR_M: f64 = 0.005;
 /// RANSAC iterations (exhaustive over pairs when fewer pairs exist).
 pub const RANSAC_ITERATIONS: usize = 400;
-/// An edge beam whose echo energy is below this fraction of its neighbours' is taken as partially on the target.
-pub const PARTIAL_BEAM_FRACTION: f64 = 0.85;
+/// Beams this close to a chord's end are left out of the filled-beam intensity fit (they may be partly filled).
+pub const EDGE_CLEARANCE_BEAMS: i64 = 2;
 /// Rounds of reassigning target 2's returns to the nearer face before the final fits.
 pub const REASSIGN_ROUNDS: usize = 3;
 /// Target 2's two faces must meet at the nominal opening to within this.
@@ -85,6 +86,10 @@ pub struct Chord {
     /// Sub-step chord ends (lidar frame), same order.
     pub edge_a: [f64; 3],
     pub edge_b: [f64; 3],
+    /// 1σ of each chord end along the chord, metres: a few millimetres where a partly filled beam pins the
+    /// edge, the width of the gap between two footprints over √12 where none does.
+    #[serde(default)]
+    pub edge_sigma_m: [f64; 2],
     /// Inlier returns on the target, lidar frame.
     #[serde(skip)]
     pub interior: Vec<[f64; 3]>,
@@ -111,7 +116,7 @@ pub struct VObservation {
 }
 
 /// Range-noise σ, noise and quantisation combined.
-fn range_sigma(model: &LidarModel) -> f64 {
+pub fn range_sigma(model: &LidarModel) -> f64 {
     let q = model.range_quantization_m;
     (model.range_noise_sigma_m.powi(2) + q * q / 12.0).sqrt()
 }
@@ -291,24 +296,82 @@ pub fn find_triangle(
         };
         let beams = (beam_index(model, last.azimuth_deg) - beam_index(model, first.azimuth_deg) + 1)
             as usize;
-        let reference = median(inl.iter().map(|p| p.intensity).collect());
+        let first_beam = beam_index(model, first.azimuth_deg);
+        let last_beam = beam_index(model, last.azimuth_deg);
+        // A filled beam's intensity, ρ·cos θ, drifts along an oblique chord: fit it as a line in azimuth
+        // over the beams clear of both ends, and measure each beam's filled fraction against that.
+        let clear = EDGE_CLEARANCE_BEAMS;
+        let filled: Vec<(f64, f64)> = inl
+            .iter()
+            .filter(|p| {
+                let b = beam_index(model, p.azimuth_deg);
+                p.intensity > 0.0 && b >= first_beam + clear && b <= last_beam - clear
+            })
+            .map(|p| (p.azimuth_deg, p.intensity))
+            .collect();
+        let reference = filled_intensity(&filled);
+        let coverage: BTreeMap<i64, f64> = seg
+            .iter()
+            .filter_map(|p| {
+                let full = reference?.at(p.azimuth_deg);
+                (full > 0.0).then(|| {
+                    (
+                        beam_index(model, p.azimuth_deg),
+                        snap_fraction(p.intensity / full),
+                    )
+                })
+            })
+            .collect();
+        // The edge's slope across the beam footprint: at height z the chord is w_c·(1 − z/h_c) wide, so each
+        // edge moves w_c/(2h_c) sideways per unit of height, foreshortened by the line of sight.
+        let sin_sight = |az_deg: f64| {
+            let ray = beam_direction(az_deg.to_radians(), elevation);
+            line.direction.normalize().cross(ray).length()
+        };
+        let slope = 0.5 * dims.base_m / dims.height_m;
+        let footprint = |az_deg: f64| Footprint {
+            horizontal_deg: model.horizontal_divergence_deg,
+            vertical_deg: model.vertical_divergence_deg,
+            edge_slope: slope * sin_sight(az_deg),
+        };
+        let idealised =
+            model.sub_rays_horizontal <= 1 && model.sub_rays_vertical <= 1 || reference.is_none();
+        let azimuth_of = |b: i64| model.azimuth_min_deg + b as f64 * model.azimuth_step_deg;
         let step = model.azimuth_step_deg;
-        let div = model.horizontal_divergence_deg.min(step);
-        let partial = |p: &ScanPoint| -> Option<f64> {
-            if reference <= 0.0 || model.sub_rays_horizontal <= 1 {
-                return None;
-            }
-            let f = (p.intensity / reference).clamp(0.0, 1.0);
-            (f < PARTIAL_BEAM_FRACTION).then_some(f)
+        let halfway = |az_deg: f64| EdgeEstimate {
+            azimuth_deg: az_deg,
+            sigma_deg: step / 12f64.sqrt(),
         };
         // Edge at the low-azimuth end: target on the high side of the edge.
-        let low_edge = match partial(first) {
-            Some(f) => first.azimuth_deg + 0.5 * div - f * div,
-            None => first.azimuth_deg - 0.5 * step,
+        let low_edge = if idealised {
+            halfway(first.azimuth_deg - 0.5 * step)
+        } else {
+            edge_from_coverage(
+                &coverage,
+                first_beam,
+                last_beam,
+                EdgeSide::Low,
+                &footprint(first.azimuth_deg),
+                step,
+                azimuth_of,
+            )
         };
-        let high_edge = match partial(last) {
-            Some(f) => last.azimuth_deg - 0.5 * div + f * div,
-            None => last.azimuth_deg + 0.5 * step,
+        let high_edge = if idealised {
+            halfway(last.azimuth_deg + 0.5 * step)
+        } else {
+            edge_from_coverage(
+                &coverage,
+                first_beam,
+                last_beam,
+                EdgeSide::High,
+                &footprint(last.azimuth_deg),
+                step,
+                azimuth_of,
+            )
+        };
+        // 1σ along the chord: the azimuth's, at the edge's range, stretched by the oblique line of sight.
+        let along_sigma = |e: &EdgeEstimate, point: DVec3| {
+            e.sigma_deg.to_radians() * point.length() / sin_sight(e.azimuth_deg).max(MIN_SIN_SIGHT)
         };
         let at = |az_deg: f64| {
             closest_on_line_to_ray(
@@ -317,18 +380,28 @@ pub fn find_triangle(
                 beam_direction(az_deg.to_radians(), elevation),
             )
         };
+        // A chord end on its ray (exact direction: the edge azimuth, the layer's elevation), at the range
+        // where the ray passes the scan line's fit.
+        let on_ray = |az_deg: f64| {
+            let dir = beam_direction(az_deg.to_radians(), elevation);
+            at(az_deg).map(|p| dir * p.dot(dir))
+        };
         let (Some(r_first), Some(r_last), Some(e_low), Some(e_high)) = (
             at(first.azimuth_deg),
             at(last.azimuth_deg),
-            at(low_edge),
-            at(high_edge),
+            on_ray(low_edge.azimuth_deg),
+            on_ray(high_edge.azimuth_deg),
         ) else {
             continue;
         };
-        let (p_a, p_b, edge_a, edge_b) = if r_first.length() <= r_last.length() {
-            (r_first, r_last, e_low, e_high)
+        let (s_low, s_high) = (
+            along_sigma(&low_edge, e_low),
+            along_sigma(&high_edge, e_high),
+        );
+        let (p_a, p_b, edge_a, edge_b, sigma_a, sigma_b) = if r_first.length() <= r_last.length() {
+            (r_first, r_last, e_low, e_high, s_low, s_high)
         } else {
-            (r_last, r_first, e_high, e_low)
+            (r_last, r_first, e_high, e_low, s_high, s_low)
         };
         chords.push(Chord {
             layer,
@@ -336,6 +409,7 @@ pub fn find_triangle(
             p_b: p_b.to_array(),
             edge_a: edge_a.to_array(),
             edge_b: edge_b.to_array(),
+            edge_sigma_m: [sigma_a, sigma_b],
             interior: inl.iter().map(|p| p.xyz).collect(),
             beams,
         });
@@ -351,6 +425,203 @@ pub fn find_triangle(
         });
     }
     Ok(TriangleObservation { chords })
+}
+
+/// A beam's footprint against a straight target edge, in angle: a uniform box `horizontal_deg` wide (azimuth)
+/// and `vertical_deg` tall (elevation), and the edge's sideways shift per unit of elevation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Footprint {
+    pub horizontal_deg: f64,
+    pub vertical_deg: f64,
+    pub edge_slope: f64,
+}
+
+/// Which end of a chord: the target lies above (`Low`) or below (`High`) the edge's azimuth.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EdgeSide {
+    Low,
+    High,
+}
+
+/// A chord end's azimuth and its 1σ, degrees.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EdgeEstimate {
+    pub azimuth_deg: f64,
+    pub sigma_deg: f64,
+}
+
+/// 1σ of an edge pinned by a partly filled beam, degrees: the continuous footprint model against a real
+/// (or sub-ray-sampled) beam.
+pub const EDGE_MODEL_SIGMA_DEG: f64 = 0.005;
+/// Lines of sight more oblique than this to the chord are clamped (the along-chord σ grows as 1/sin).
+const MIN_SIN_SIGHT: f64 = 0.05;
+
+/// A filled beam's intensity along a chord, `a + b·azimuth`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct FilledIntensity {
+    a: f64,
+    b: f64,
+}
+
+impl FilledIntensity {
+    fn at(&self, azimuth_deg: f64) -> f64 {
+        self.a + self.b * azimuth_deg
+    }
+}
+
+/// Least-squares line through `(azimuth, intensity)` of filled beams; a constant (the median) from fewer than
+/// three; `None` from none.
+fn filled_intensity(filled: &[(f64, f64)]) -> Option<FilledIntensity> {
+    if filled.is_empty() {
+        return None;
+    }
+    if filled.len() < 3 {
+        return Some(FilledIntensity {
+            a: median(filled.iter().map(|p| p.1).collect()),
+            b: 0.0,
+        });
+    }
+    let n = filled.len() as f64;
+    let (ma, mi) = (
+        filled.iter().map(|p| p.0).sum::<f64>() / n,
+        filled.iter().map(|p| p.1).sum::<f64>() / n,
+    );
+    let sxx: f64 = filled.iter().map(|p| (p.0 - ma).powi(2)).sum();
+    let sxy: f64 = filled.iter().map(|p| (p.0 - ma) * (p.1 - mi)).sum();
+    let b = if sxx > 0.0 { sxy / sxx } else { 0.0 };
+    Some(FilledIntensity { a: mi - b * ma, b })
+}
+
+/// A beam within this of filled (or of empty) counts as filled (empty): a filled beam's intensity is known to
+/// about a percent from the chord's trend.
+pub const FILLED_FRACTION_TOLERANCE: f64 = 0.02;
+/// Summed filled fractions within this of each other count as equal.
+const COVERAGE_TOLERANCE: f64 = 0.01;
+
+/// A beam's filled fraction from its intensity ratio, clamped to [0, 1] and snapped to 0 or 1 within
+/// [`FILLED_FRACTION_TOLERANCE`].
+fn snap_fraction(ratio: f64) -> f64 {
+    let f = ratio.clamp(0.0, 1.0);
+    if f >= 1.0 - FILLED_FRACTION_TOLERANCE {
+        1.0
+    } else if f <= FILLED_FRACTION_TOLERANCE {
+        0.0
+    } else {
+        f
+    }
+}
+
+/// Vertical integration steps of [`Footprint::covered`].
+const FOOTPRINT_ROWS: usize = 64;
+
+impl Footprint {
+    /// Width, degrees of azimuth, over which a beam passes from empty to filled as it crosses the edge.
+    pub fn transition_deg(&self) -> f64 {
+        self.horizontal_deg + self.edge_slope.abs() * self.vertical_deg
+    }
+
+    /// Fraction of the footprint of the beam at `beam_az_deg` that falls on the target, whose edge crosses the
+    /// beam's centre row at `edge_az_deg`.
+    pub fn covered(&self, side: EdgeSide, beam_az_deg: f64, edge_az_deg: f64) -> f64 {
+        let h = self.horizontal_deg.max(1e-9);
+        let rows = if self.vertical_deg > 0.0 {
+            FOOTPRINT_ROWS
+        } else {
+            1
+        };
+        let mut sum = 0.0;
+        for j in 0..rows {
+            let b = ((j as f64 + 0.5) / rows as f64 - 0.5) * self.vertical_deg;
+            let inside = match side {
+                EdgeSide::High => edge_az_deg + self.edge_slope * b - beam_az_deg,
+                EdgeSide::Low => beam_az_deg - edge_az_deg - self.edge_slope * b,
+            };
+            sum += (inside / h + 0.5).clamp(0.0, 1.0);
+        }
+        sum / rows as f64
+    }
+}
+
+/// Sub-step chord end from the echo energy of every beam near it: the edge azimuth at which the footprint
+/// model's covered fractions sum to the measured ones (`coverage`: beam index → intensity over the chord's
+/// median). Matching the sum, not one partial beam, keeps the estimate unbiased when the footprint is wider
+/// than the azimuth step (a tall beam across a slanted edge). Beams missing inside the chord (dropouts) are left
+/// out of both sums; beams past the end without a return count as empty.
+pub fn edge_from_coverage(
+    coverage: &BTreeMap<i64, f64>,
+    first_beam: i64,
+    last_beam: i64,
+    side: EdgeSide,
+    footprint: &Footprint,
+    step_deg: f64,
+    azimuth_of: impl Fn(i64) -> f64,
+) -> EdgeEstimate {
+    let reach = (footprint.transition_deg() / step_deg).ceil() as i64 + 1;
+    let half = (last_beam - first_beam) / 2;
+    let (from, to) = match side {
+        EdgeSide::High => (
+            (last_beam - reach - 1).max(last_beam - half),
+            last_beam + reach,
+        ),
+        EdgeSide::Low => (
+            first_beam - reach,
+            (first_beam + reach + 1).min(first_beam + half),
+        ),
+    };
+    let beams: Vec<(f64, f64)> = (from..=to)
+        .filter_map(|b| match coverage.get(&b) {
+            Some(&f) => Some((azimuth_of(b), f)),
+            None if b > last_beam || b < first_beam => Some((azimuth_of(b), 0.0)),
+            None => None,
+        })
+        .collect();
+    let measured: f64 = beams.iter().map(|(_, f)| f).sum();
+    let predicted = |e: f64| -> f64 {
+        beams
+            .iter()
+            .map(|&(az, _)| footprint.covered(side, az, e))
+            .sum()
+    };
+    let margin = footprint.transition_deg() + step_deg;
+    let (lo, hi) = (azimuth_of(from) - margin, azimuth_of(to) + margin);
+    // `predicted` rises with e at the high end and falls at the low end. When no beam is partly filled the
+    // sums match over a whole interval (the edge lies somewhere in the gap between two footprints): take its
+    // middle, found as the two ends of the set where |predicted − measured| ≤ tolerance.
+    let below = |e: f64| {
+        let p = predicted(e);
+        if side == EdgeSide::High {
+            p < measured - COVERAGE_TOLERANCE
+        } else {
+            p > measured + COVERAGE_TOLERANCE
+        }
+    };
+    let above = |e: f64| {
+        let p = predicted(e);
+        if side == EdgeSide::High {
+            p > measured + COVERAGE_TOLERANCE
+        } else {
+            p < measured - COVERAGE_TOLERANCE
+        }
+    };
+    let bisect = |pred: &dyn Fn(f64) -> bool| {
+        // The first e at which `pred` turns false (`pred` true at lo, false at hi).
+        let (mut a, mut b) = (lo, hi);
+        for _ in 0..60 {
+            let mid = 0.5 * (a + b);
+            if pred(mid) {
+                a = mid;
+            } else {
+                b = mid;
+            }
+        }
+        0.5 * (a + b)
+    };
+    let start = bisect(&below);
+    let end = bisect(&|e| !above(e));
+    EdgeEstimate {
+        azimuth_deg: 0.5 * (start + end),
+        sigma_deg: ((end - start).powi(2) / 12.0 + EDGE_MODEL_SIGMA_DEG.powi(2)).sqrt(),
+    }
 }
 
 /// Of the runs with at least [`MIN_POINTS_PER_LAYER`] returns, the one whose centroid (vehicle frame) is
@@ -622,5 +893,79 @@ mod tests {
             p.1 += 1.0;
         }
         assert_eq!(runs(&model, &jump), vec![4, 6]);
+    }
+
+    /// Filled fraction of a beam at `beam_az` sampled on an `n × m` grid of rays (a finer beam than the
+    /// continuous model assumes nothing about), edge slope `slope`, target below `edge` (high end).
+    fn sampled_coverage(fp: &Footprint, beam_az: f64, edge: f64, n: usize, m: usize) -> f64 {
+        let mut hit = 0;
+        for i in 0..n {
+            for j in 0..m {
+                let a = ((i as f64 + 0.5) / n as f64 - 0.5) * fp.horizontal_deg;
+                let b = ((j as f64 + 0.5) / m as f64 - 0.5) * fp.vertical_deg;
+                if beam_az + a < edge + fp.edge_slope * b {
+                    hit += 1;
+                }
+            }
+        }
+        f64::from(hit) / (n * m) as f64
+    }
+
+    fn edge_error(fp: &Footprint, edge: f64, side: EdgeSide) -> f64 {
+        let step = 0.25;
+        let az = |b: i64| b as f64 * step;
+        // Beams 0..=20 would cover the target; keep those with any energy.
+        let mut coverage = BTreeMap::new();
+        for b in -10..=30 {
+            let f = match side {
+                EdgeSide::High => sampled_coverage(fp, az(b), edge, 9, 41),
+                EdgeSide::Low => sampled_coverage(fp, -az(b), -edge, 9, 41),
+            };
+            if f > 0.0 {
+                coverage.insert(b, snap_fraction(f));
+            }
+        }
+        let first = *coverage.keys().next().unwrap();
+        let last = *coverage.keys().last().unwrap();
+        edge_from_coverage(&coverage, first, last, side, fp, step, az).azimuth_deg - edge
+    }
+
+    #[test]
+    fn chord_ends_from_echo_energy_are_sub_step_for_wide_and_narrow_footprints() {
+        // A tall beam across a slanted edge (transition wider than the step) and the LUX's narrow one across
+        // a steep edge (transition narrower than the step: the edge is pinned only when a beam is partial).
+        let wide = Footprint {
+            horizontal_deg: 0.08,
+            vertical_deg: 0.8,
+            edge_slope: 0.5,
+        };
+        let narrow = Footprint {
+            edge_slope: 0.12,
+            ..wide
+        };
+        for k in 0..40 {
+            let edge = 3.0 + 0.25 * f64::from(k) / 40.0;
+            let high = edge_error(&wide, edge, EdgeSide::High);
+            assert!(high.abs() < 0.01, "wide, high edge at {edge}: error {high}");
+            // The low end mirrors the beams: `edge_error` flips azimuths, so the edge sits at -edge.
+            let low = edge_error(&wide, -edge + 5.0, EdgeSide::Low);
+            assert!(low.abs() < 0.01, "wide, low edge at {edge}: error {low}");
+            let n = edge_error(&narrow, edge, EdgeSide::High);
+            // Partial beam: within 0.01°; no partial beam: the middle of the gap, within half of it (widened
+            // by the footprint tails that snap to filled or empty, ≈ 0.02°).
+            let gap = 0.25 - narrow.transition_deg();
+            assert!(
+                n.abs() < 0.01 || n.abs() <= 0.5 * gap + 0.02,
+                "narrow at {edge}: {n}"
+            );
+        }
+        // The middle of the gap exactly, when no beam is partial: beams at 3.0 (full) and 3.25 (empty).
+        let fp = Footprint {
+            horizontal_deg: 0.05,
+            vertical_deg: 0.0,
+            edge_slope: 0.0,
+        };
+        let e = edge_error(&fp, 3.1, EdgeSide::High);
+        assert!((e - 0.025).abs() < 1e-6, "{e}");
     }
 }

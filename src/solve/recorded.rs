@@ -1,12 +1,13 @@
 //! The thin layer from a recorded dataset (`crate::dataset::RecordedDataset`: nominal rig, capture log, PCD
 //! scans, camera PNGs) to the solver's [`SolveInput`]. It reads nothing the solver may not see: the PCD
 //! `target` field (simulator ground truth) is dropped here, and the manifest's ground truth is never read.
+//! A frame's several scans are averaged into one here ([`super::scan_average`]).
 
 use std::collections::BTreeMap;
 use std::path::Path;
 
 use super::input::{FrameInput, LidarScan, LoggedTarget, NominalSensor, ScanPoint, SolveInput};
-use super::{Calibration, Method, SolveError, Warning};
+use super::{scan_average, Calibration, Method, SolveError, Warning};
 use crate::dataset::{pcd::PcdPoint, RecordedDataset};
 use crate::scenario::{SensorKind, TargetKind};
 
@@ -40,7 +41,7 @@ pub fn load(
     let ds = RecordedDataset::open(dir).map_err(|e| SolveError::Dataset(e.to_string()))?;
     let mut warnings = Vec::new();
     let ground = ds.nominal.ground_height_m;
-    let sensors: Vec<NominalSensor> = ds
+    let mut sensors: Vec<NominalSensor> = ds
         .nominal
         .sensors
         .iter()
@@ -56,6 +57,8 @@ pub fn load(
         ds.frames.iter().map(|(i, p)| (*i, p.as_path())).collect();
     let board = ds.nominal.targets.chessboard.inner_corners;
     let mut frames = Vec::new();
+    // Per lidar, the fewest scans any frame averaged: the noise the steps must allow for.
+    let mut scans_averaged: BTreeMap<String, usize> = BTreeMap::new();
     for logged in &ds.capture_log.frames {
         let Some(frame_dir) = frame_dirs.get(&logged.frame) else {
             warnings.push(Warning::StepSkipped {
@@ -69,6 +72,13 @@ pub fn load(
         for s in sensors.iter().filter(|s| s.kind == SensorKind::Lidar) {
             match ds.read_scan(frame_dir, &s.name) {
                 Ok(points) => {
+                    let count = scan_average::scan_count(&points);
+                    let fewest = scans_averaged.entry(s.name.clone()).or_insert(count);
+                    *fewest = (*fewest).min(count);
+                    let points = match &s.lidar {
+                        Some(model) => scan_average::average_scans(&points, model),
+                        None => points,
+                    };
                     scans.insert(
                         s.name.clone(),
                         LidarScan {
@@ -125,6 +135,11 @@ pub fn load(
             scans,
             board_corners_px,
         });
+    }
+    for s in &mut sensors {
+        if let (Some(model), Some(&count)) = (&s.lidar, scans_averaged.get(&s.name)) {
+            s.lidar = Some(scan_average::effective_model(model, count));
+        }
     }
     Ok((
         SolveInput {
