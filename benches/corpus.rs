@@ -97,11 +97,18 @@ fn end_to_end(tmp: &Path) -> BenchResult<()> {
     let solve_s = t.elapsed().as_secs_f64();
     let frames = full.frames as f64;
     let images = frames * cameras as f64;
-    let scans = frames * lidars.len() as f64;
+    // Every lidar records its `scans_per_frame` scans per frame; a frame of the rig takes the longest of them.
+    let scans_per_frame: Vec<f64> = s
+        .lidars()
+        .map(|(_, m)| f64::from(m.scans_per_frame))
+        .collect();
+    let scans = frames * scans_per_frame.iter().sum::<f64>();
+    let frame_s = scans_per_frame.iter().copied().fold(1.0, f64::max) / LIDAR_SCAN_HZ;
     println!(
-        "  generate, lidars only : {:7.3} s  {:8.1} frames/s  {:10.0} lidar points/s  = {:6.2}× the rig's {LIDAR_SCAN_HZ} Hz scan rate",
+        "  generate, lidars only : {:7.3} s  {:8.1} frames/s  {:8.1} scans/s  {:10.0} lidar points/s  = {:6.2}× the rig's {LIDAR_SCAN_HZ} Hz scan rate",
         lidar_s,
         frames / lidar_s,
+        scans / lidar_s,
         points(&lidar) as f64 / lidar_s,
         scans / lidar_s / (lidars.len() as f64 * LIDAR_SCAN_HZ)
     );
@@ -128,8 +135,8 @@ fn end_to_end(tmp: &Path) -> BenchResult<()> {
         images / total
     );
     println!(
-        "ratio end-to-end / real time = {:.4} (frames/s over the rig's {LIDAR_SCAN_HZ} Hz); solve share = {:.3}",
-        frames / total / LIDAR_SCAN_HZ,
+        "ratio end-to-end / real time = {:.4} (frames/s over the rig's, a frame being {frame_s:.2} s of scans at {LIDAR_SCAN_HZ} Hz); solve share = {:.3}",
+        frames / total * frame_s,
         solve_s / total
     );
     std::fs::remove_dir_all(&dir)?;

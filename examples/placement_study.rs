@@ -7,7 +7,8 @@
 //! cargo run --release --example placement_study -- [--method exact|paper] /tmp/seeds/s0 … /tmp/seeds/s4
 //! ```
 //! The frames of a step are recognised from the capture log: target-1 frames, target-2-only frames and
-//! target-2 + chessboard frames (the `paper` preset has 3, 3 and 5).
+//! target-2 + chessboard frames (the `paper` preset has 3, 3 and 5). A second table keeps every placement and
+//! averages only each frame's first k lidar scans (the `paper` preset records 10).
 
 use std::path::{Path, PathBuf};
 
@@ -86,6 +87,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             method = match args.next().as_deref() {
                 Some("paper") => Method::Paper,
                 Some("exact") => Method::Exact,
+                Some("joint") => Method::Joint,
                 other => return Err(format!("--method: unknown {other:?}").into()),
             };
         } else {
@@ -93,7 +95,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
     }
     if dirs.is_empty() {
-        return Err("usage: placement_study [--method exact|paper] DATASET…".into());
+        return Err("usage: placement_study [--method exact|paper|joint] DATASET…".into());
     }
     let scratch = tempfile::tempdir()?;
     let inputs: Vec<(PathBuf, SolveInput)> = dirs
@@ -117,33 +119,59 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         for k in 1..=total {
             let mut rows = Vec::new();
             for (i, (dir, input)) in inputs.iter().enumerate() {
-                let cal = solve::solve(&subset(input, step, k), method)?;
-                let path = scratch.path().join(format!("cal{i}.json"));
-                std::fs::write(&path, serde_json::to_vec_pretty(&cal)?)?;
-                let report = verify::verify(
-                    Path::new(dir),
-                    &path,
-                    &Tolerances::default(),
-                    &scratch.path().join(format!("v{i}")),
-                )?;
-                rows.push(figures(&report));
+                rows.push(solve_and_verify(
+                    dir,
+                    &subset(input, step, k),
+                    method,
+                    scratch.path(),
+                    i,
+                )?);
             }
-            let cell = |c: usize| {
-                let v: Vec<f64> = rows.iter().map(|r| r[c]).collect();
-                let mean = v.iter().sum::<f64>() / v.len() as f64;
-                let worst = v.iter().copied().fold(0.0, f64::max);
-                format!("{mean:.3} ({worst:.3})")
-            };
-            println!(
-                "| {name} | {k} | {} | {} | {} | {} | {} | {} |",
-                cell(0),
-                cell(1),
-                cell(2),
-                cell(3),
-                cell(4),
-                cell(5)
-            );
+            println!("| {name} | {k} | {} |", cells(&rows));
         }
     }
+    println!("\n| scans averaged per frame | lidar roll (°) | lidar pitch (°) | lidar yaw (°) | camera angle (°) | focal (%) | reprojection (px RMS) |");
+    println!("|---|---|---|---|---|---|---|");
+    for k in [1, 2, 5, 10] {
+        let mut rows = Vec::new();
+        for (i, dir) in dirs.iter().enumerate() {
+            let (input, _) = recorded::load_scans(dir, Some(&recorded::SubPixelDetector), k)?;
+            rows.push(solve_and_verify(dir, &input, method, scratch.path(), i)?);
+        }
+        println!("| {k} | {} |", cells(&rows));
+    }
     Ok(())
+}
+
+/// Solve `input` (from dataset `dir`), verify it and return its [`figures`].
+fn solve_and_verify(
+    dir: &Path,
+    input: &SolveInput,
+    method: Method,
+    scratch: &Path,
+    i: usize,
+) -> Result<[f64; 6], Box<dyn std::error::Error>> {
+    let cal = solve::solve(input, method)?;
+    let path = scratch.join(format!("cal{i}.json"));
+    std::fs::write(&path, serde_json::to_vec_pretty(&cal)?)?;
+    let report = verify::verify(
+        dir,
+        &path,
+        &Tolerances::default(),
+        &scratch.join(format!("v{i}")),
+    )?;
+    Ok(figures(&report))
+}
+
+/// Every column as `mean (worst)` over the datasets, joined into table cells.
+fn cells(rows: &[[f64; 6]]) -> String {
+    (0..6)
+        .map(|c| {
+            let v: Vec<f64> = rows.iter().map(|r| r[c]).collect();
+            let mean = v.iter().sum::<f64>() / v.len() as f64;
+            let worst = v.iter().copied().fold(0.0, f64::max);
+            format!("{mean:.3} ({worst:.3})")
+        })
+        .collect::<Vec<_>>()
+        .join(" | ")
 }

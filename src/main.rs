@@ -568,7 +568,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 eprintln!("note: {} had no ground truth already", src.display());
             }
             println!(
-                "wrote {} ({} frames, {} scans, {} images; no ground truth, scenario, labels, EXR or glTF)",
+                "wrote {} ({} frames, {} point clouds, {} images; no ground truth, scenario, labels, EXR or glTF)",
                 s.out.display(),
                 s.frames,
                 s.scans,

@@ -9,16 +9,20 @@
 //!
 //! Evidence, each residual divided by its group's noise σ (metres for lidar, pixels for corners):
 //! * every detected chessboard corner of every frame, reprojected (px);
-//! * lidar returns on target 1, point-to-plane against its plane (inside the face, away from its edges), all
-//!   layers and echoes, associated by position with the exact pipeline's result;
+//! * lidar returns on target 1 against its plane (inside the face, away from its edges), all layers and echoes,
+//!   associated by position with the exact pipeline's result — as a range error along the return's ray (the
+//!   offset across the plane over `n·r̂`: range noise lies along the ray, and the offset across an oblique plane
+//!   would reward turning the plane towards the line of sight);
 //! * lidar returns on a V (target 2), point-to-segment against the rigid V as the exact pipeline's template
 //!   ([`super::v_template`]) models it, in 3-D through the lidar's full pose: per return the signed
-//!   horizontal distance to the nearer face's plane, or in front of the apex the distance to the apex edge;
+//!   horizontal distance to the nearer face's plane (along the ray, as on target 1), or in front of the apex the
+//!   distance to the apex edge;
 //!   the apex zone included (the outer ends and the top are left out: mixed footprints, ends quantised by
 //!   the azimuth step). The apex zone matters: with plane distances alone (the two planes' intersection,
 //!   apex zone dropped) the apex of a V 10–14 m away came out 8–12 mm sideways on noisy data and the
 //!   lidars' yaw up to 0.05° off with it;
-//! * target 1's chord ends (the preprocessing's sub-step edges) against the triangle's slanted edges;
+//! * target 1's chord ends (the preprocessing's sub-step edges), each end's ray met with the triangle's plane,
+//!   against the slanted edges, weighed by [`EDGE_SIGMA_REF_M`] over the end's own σ;
 //! * ground returns the preprocessing selects (pencil beams only) against `z = ground`.
 //!
 //! Gauge and priors (the data cannot fix the rig's translation in the vehicle frame nor the vehicle's heading):
@@ -251,6 +255,36 @@ pub struct JointProblem {
     pub x0: DVector<f64>,
 }
 
+/// A return `p` (lidar at `o`, seen along `ray = q − T`, `dq = ∂q/∂(roll, pitch, yaw)`) against a plane of
+/// normal `n` through a point of placement `pj` (heading at `pj + 2`, `dn = ∂n/∂ψ`): its signed offset across
+/// the plane (`across`, `∂across/∂ψ = d_across_dpsi`) as a range error along the ray ([`along_ray`]).
+#[allow(clippy::too_many_arguments)]
+fn face_row(
+    p: DVec3,
+    ray: DVec3,
+    dq: &[DVec3; 3],
+    n: DVec3,
+    dn: DVec3,
+    across: f64,
+    d_across_dpsi: f64,
+    o: usize,
+    pj: usize,
+) -> (f64, Vec<(usize, f64)>) {
+    let grad = [
+        (o, n.x),
+        (o + 1, n.y),
+        (o + 2, n.z),
+        (o + 3, n.dot(dq[0])),
+        (o + 4, n.dot(dq[1])),
+        (o + 5, n.dot(dq[2])),
+        (pj, -n.x),
+        (pj + 1, -n.y),
+        (pj + 2, d_across_dpsi),
+    ];
+    let (c, dc) = incidence(p, ray, dq, n, dn, o, pj);
+    along_ray(across, &grad, c, &dc)
+}
+
 /// `n·r̂` and its gradient for a return `p` (lidar frame) seen along `ray = q − T` (vehicle frame, length
 /// |p|), against a plane of normal `n` (`dn = ∂n/∂ψ`, the placement's heading at `pj + 2`): the cosine that
 /// turns an offset across the plane into one along the ray. `dq` are `∂q/∂(roll, pitch, yaw)` of the lidar at
@@ -412,19 +446,7 @@ impl JointProblem {
                 let n = rot_z(psi) * normal_local;
                 let dn = d_rot_z(psi) * normal_local;
                 let u = q - DVec3::new(x[pj], x[pj + 1], g);
-                let across = [
-                    (o, n.x),
-                    (o + 1, n.y),
-                    (o + 2, n.z),
-                    (o + 3, n.dot(dq[0])),
-                    (o + 4, n.dot(dq[1])),
-                    (o + 5, n.dot(dq[2])),
-                    (pj, -n.x),
-                    (pj + 1, -n.y),
-                    (pj + 2, dn.dot(u)),
-                ];
-                let (c, dc) = incidence(p, q - v3(x, o), &dq, n, dn, o, pj);
-                let (v, grad) = along_ray(n.dot(u), &across, c, &dc);
+                let (v, grad) = face_row(p, q - v3(x, o), &dq, n, dn, n.dot(u), dn.dot(u), o, pj);
                 f(v, &grad);
             }
             Obs::VPoint {
@@ -468,19 +490,7 @@ impl JointProblem {
                 else {
                     return;
                 };
-                let across = [
-                    (o, n.x),
-                    (o + 1, n.y),
-                    (o + 2, n.z),
-                    (o + 3, n.dot(dq[0])),
-                    (o + 4, n.dot(dq[1])),
-                    (o + 5, n.dot(dq[2])),
-                    (pj, -n.x),
-                    (pj + 1, -n.y),
-                    (pj + 2, dpsi),
-                ];
-                let (c, dc) = incidence(p, q - v3(x, o), &dq, n, dn, o, pj);
-                let (v, grad) = along_ray(perp, &across, c, &dc);
+                let (v, grad) = face_row(p, q - v3(x, o), &dq, n, dn, perp, dpsi, o, pj);
                 f(v, &grad);
             }
             Obs::Edge {

@@ -11,9 +11,12 @@
 //!   Jacobian's condition number (both points share a bearing: the pair cannot fix rotation about it).
 //! * [`Method::Exact`](super::Method): the true geometry. Each placement is a vertical triangle of base w_c on
 //!   the ground (`z* = −t_z`) and apex h_c; unknowns are roll, pitch and per placement the base midpoint
-//!   `(x0, y0)` and heading β in the levelled frame. Every chord end (sub-step, see `preprocess`) must lie on
-//!   its slanted edge — at height z above the ground the edges are `∓(w/2)(1 − z/h)` along the base — and
-//!   every return on the target in its plane. All layers, all frames.
+//!   `(x0, y0)` and heading β in the levelled frame. Every chord end (sub-step, see `preprocess`), taken as its
+//!   ray met with the placement's plane, must lie on its slanted edge — at height z above the ground the edges
+//!   are `∓(w/2)(1 − z/h)` along the base — its row weighed by the range σ over the end's own along-chord σ;
+//!   every return on the target must lie in the plane, measured as a range error along its ray (the noise is in
+//!   range; an offset across the plane, weighed by `n·r`, would let the fit turn an oblique plane towards the
+//!   line of sight, a bias that grows with the range variance). All layers, all frames.
 
 use glam::{DMat3, DVec3};
 use nalgebra::{DMatrix, DVector};

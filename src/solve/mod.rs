@@ -1,8 +1,10 @@
 //! `solve`: calibrate the rig from what a real rig records (Luo et al. 2012, §3–4), never from ground truth.
 //!
 //! Steps, each a module with its equations:
+//! * [`scan_average`] (in [`recorded`]) — a frame's several scans averaged beam by beam;
 //! * [`preprocess`] — pick and segment each logged target's returns, robust line fits, target 1's regression
-//!   points and chord ends, target 2's face lines and apex;
+//!   points and chord ends (sub-step, from the edge beams' echo energy, each with its σ), target 2's face lines
+//!   and apex;
 //! * [`lidar_tilt`] — step 1, each lidar's roll and pitch from target 1 (eq. 8–15);
 //! * [`lidar_yaw`] — step 2, each lidar's yaw from target 2 (eq. 16);
 //! * [`camera`] — steps 3–4, the camera's roll/pitch/yaw from lidar-measured board centres and their pixels

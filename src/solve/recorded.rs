@@ -38,6 +38,15 @@ pub fn load(
     dir: &Path,
     detector: Option<&dyn BoardDetector>,
 ) -> Result<(SolveInput, Vec<Warning>), SolveError> {
+    load_scans(dir, detector, usize::MAX)
+}
+
+/// [`load`] keeping only each frame's first `max_scans` lidar scans (how the errors fall with the capture time).
+pub fn load_scans(
+    dir: &Path,
+    detector: Option<&dyn BoardDetector>,
+    max_scans: usize,
+) -> Result<(SolveInput, Vec<Warning>), SolveError> {
     let ds = RecordedDataset::open(dir).map_err(|e| SolveError::Dataset(e.to_string()))?;
     let mut warnings = Vec::new();
     let ground = ds.nominal.ground_height_m;
@@ -71,7 +80,8 @@ pub fn load(
         let mut scans = BTreeMap::new();
         for s in sensors.iter().filter(|s| s.kind == SensorKind::Lidar) {
             match ds.read_scan(frame_dir, &s.name) {
-                Ok(points) => {
+                Ok(mut points) => {
+                    points.retain(|p| usize::from(p.scan) < max_scans);
                     let count = scan_average::scan_count(&points);
                     let fewest = scans_averaged.entry(s.name.clone()).or_insert(count);
                     *fewest = (*fewest).min(count);

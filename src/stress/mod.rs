@@ -76,8 +76,12 @@ pub struct Preset {
 pub const PRESETS: &[Preset] = &[
     Preset {
         name: "noise",
-        description: "lidar range noise and range quantisation",
-        sweeps: &["range_noise_m=0:0.1:6", "range_quantization_m=0:0.2:5"],
+        description: "lidar range noise, range quantisation and scans averaged per frame",
+        sweeps: &[
+            "range_noise_m=0:0.1:6",
+            "range_quantization_m=0:0.2:5",
+            "scans_per_frame=1:10:4",
+        ],
     },
     Preset {
         name: "reflectivity",

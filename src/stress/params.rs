@@ -13,6 +13,8 @@ pub enum Param {
     RangeNoiseM,
     /// Every lidar's range resolution, metres.
     RangeQuantizationM,
+    /// Scans every lidar records per frame (the solver averages them).
+    ScansPerFrame,
     /// NIR reflectivity of targets 1 and 2 (0.02 = black rubber: returns drop out).
     TargetReflectivity,
     /// Every lidar's vertical (across-scan) full beam divergence, degrees.
@@ -39,6 +41,7 @@ pub enum Param {
 pub const ALL_PARAMS: &[Param] = &[
     Param::RangeNoiseM,
     Param::RangeQuantizationM,
+    Param::ScansPerFrame,
     Param::TargetReflectivity,
     Param::BeamDivergenceDeg,
     Param::ReadNoiseE,
@@ -56,6 +59,7 @@ impl Param {
         match self {
             Param::RangeNoiseM => "range_noise_m",
             Param::RangeQuantizationM => "range_quantization_m",
+            Param::ScansPerFrame => "scans_per_frame",
             Param::TargetReflectivity => "target_reflectivity",
             Param::BeamDivergenceDeg => "beam_divergence_deg",
             Param::ReadNoiseE => "read_noise_e",
@@ -76,7 +80,7 @@ impl Param {
             Param::ReadNoiseE => "e⁻",
             Param::ExposureMs => "ms",
             Param::PsfSigmaPx => "px",
-            Param::Placements => "",
+            Param::Placements | Param::ScansPerFrame => "",
         }
     }
 
@@ -85,6 +89,7 @@ impl Param {
         match self {
             Param::RangeNoiseM => "range σ",
             Param::RangeQuantizationM => "range step",
+            Param::ScansPerFrame => "scans per frame",
             Param::TargetReflectivity => "NIR reflectivity",
             Param::BeamDivergenceDeg => "divergence",
             Param::ReadNoiseE => "read noise σ_d",
@@ -102,6 +107,9 @@ impl Param {
         match self {
             Param::RangeNoiseM => "1σ of every lidar's Gaussian range noise (`range_noise_sigma_m`)",
             Param::RangeQuantizationM => "every lidar's range resolution (`range_quantization_m`)",
+            Param::ScansPerFrame => {
+                "scans every lidar records per frame, averaged by the solver (`scans_per_frame`)"
+            }
             Param::TargetReflectivity => {
                 "NIR reflectivity of targets 1 and 2 (0.02: black rubber, returns drop out)"
             }
@@ -132,7 +140,7 @@ impl Param {
 
     /// Whether values are whole numbers.
     pub fn integer(self) -> bool {
-        self == Param::Placements
+        matches!(self, Param::Placements | Param::ScansPerFrame)
     }
 
     /// Whether a value changes what the camera sees (and so needs new renders).
@@ -163,6 +171,12 @@ impl Param {
         match self {
             Param::RangeNoiseM => lidars(&mut s, &|m| m.range_noise_sigma_m = value),
             Param::RangeQuantizationM => lidars(&mut s, &|m| m.range_quantization_m = value),
+            Param::ScansPerFrame => {
+                let n = value
+                    .round()
+                    .clamp(1.0, f64::from(crate::scenario::MAX_SCANS_PER_FRAME));
+                lidars(&mut s, &|m| m.scans_per_frame = n as u32)
+            }
             Param::BeamDivergenceDeg => lidars(&mut s, &|m| m.vertical_divergence_deg = value),
             Param::TargetReflectivity => {
                 s.targets.triangle.nir_reflectivity = value;
