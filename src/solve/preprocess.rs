@@ -4,7 +4,8 @@
 //! * target 1: per layer the regression points p_a (near) and p_b (far) — the fitted line at the first and
 //!   last beam on the target (the paper's "回归点") — and the sub-step chord ends from the echo energy of the
 //!   beams near each end ([`edge_from_coverage`]: a uniform footprint of the model's divergences across the
-//!   slanted edge; halfway to the first missing beam when no beam is partly filled, and with one ray per beam);
+//!   slanted edge; the middle of the gap between the last filled and the first empty footprint when no beam
+//!   is partly filled; halfway to the first missing beam with one ray per beam or without intensities);
 //! * target 2: the two face lines in the levelled frame and their intersection p_c* (eq. 16's input).
 
 use std::collections::BTreeMap;
