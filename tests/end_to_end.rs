@@ -150,3 +150,45 @@ fn verify_fails_a_wrong_calibration_and_rejects_bad_input() {
         "{err}"
     );
 }
+
+/// Default noise (σ 3 cm, 4 cm steps, 3 scans per frame): the lidars' angles from targets 1 and 2. Before the
+/// chord ends were weighed by their σ and the face returns measured along their rays, roll reached 0.53° and
+/// one yaw 2.4° on these seeds.
+#[test]
+fn noisy_small_lidars_roll_pitch_yaw_stay_within_0_15_0_1_and_0_05_deg() {
+    let tmp = tempfile::tempdir().unwrap();
+    for seed in ["0", "1", "2"] {
+        let dir = tmp.path().join(format!("small-{seed}"));
+        let d = dir.to_str().unwrap();
+        let o = rigcal(&[
+            "generate",
+            "--scenario",
+            "small",
+            "--seed",
+            seed,
+            "--quiet",
+            "--sensors",
+            "lidar_left,lidar_right",
+            "--out",
+            d,
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let o = rigcal(&["solve", d]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        rigcal(&["verify", d]);
+        let r = report(&dir);
+        for lidar in ["lidar_left", "lidar_right"] {
+            let e: Vec<f64> = sensor(&r, lidar)["rotation_error_deg"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|v| v.as_f64().unwrap().abs())
+                .collect();
+            assert!(
+                e[0] < 0.15 && e[1] < 0.1,
+                "seed {seed}, {lidar}: roll/pitch {e:?}°"
+            );
+            assert!(e[2] < 0.05, "seed {seed}, {lidar}: yaw {e:?}°");
+        }
+    }
+}
