@@ -2,12 +2,10 @@
 //
 // Shading is decoupled from coverage. The centre pass (`fs_centre`, after a depth pre-pass, depth compare
 // Equal) shades the visible surface once at every pixel centre and writes shade, surface id, depth and
-// target id. Each sub-pixel sample pass then runs a depth pre-pass and `fs_sample` (compare Equal, additive
-// blending, so each sample counts exactly once): it looks the shade of its own surface up at its pixel — or,
-// across an edge, at the neighbouring pixels whose centres lie on that surface — and falls back to an unshadowed
-// untextured Lambertian shade only when no neighbour shows it (features thinner than a pixel). `fs_background` (full-screen at depth 0, where nothing was drawn) adds the sky.
-// Sample outputs are pre-divided by the sample count, so the accumulated sum is the box-filter mean of
-// coverage over the pixel's area.
+// target id. The sub-pixel samples of edge pixels are rasterised by coverage.wgsl, which records only the
+// triangle each sample sees; the resolve (src/sensors/camera/coverage.rs) gives each sample the centre shade
+// of its surface — at its own pixel, or across an edge at the neighbouring pixels whose centres lie on that
+// surface — and the box-filter mean over the pixel's area.
 
 struct Pass {
     // x_clip = proj.x * x + proj.z * z, y_clip = proj.y * y + proj.w * z, z_clip = near, w_clip = z.
@@ -16,7 +14,7 @@ struct Pass {
     light_from_optical: mat4x4<f32>,
     // Unit vector towards the sun (optical frame), w = sun irradiance.
     sun: vec4<f32>,
-    // x = sky irradiance, y = sky background value, z = 1 / samples, w = near plane (m).
+    // x = sky irradiance, y = sky background value, z unused, w = near plane (m).
     sky: vec4<f32>,
     // x = shadow-map texel size in light clip units, y = normal offset (m), z = constant depth bias.
     shadow: vec4<f32>,
@@ -34,8 +32,6 @@ struct Material {
 @group(1) @binding(0) var<uniform> material: Material;
 @group(1) @binding(1) var base_tex: texture_2d<f32>;
 @group(1) @binding(2) var base_sampler: sampler;
-// x = shade, y = surface id (exact as a float).
-@group(2) @binding(0) var centre: texture_2d<f32>;
 
 struct VertexIn {
     @location(0) position: vec3<f32>,
@@ -158,121 +154,9 @@ fn fs_centre(inp: VertexOut) -> CentreOut {
     return out;
 }
 
-// What a coverage sample needs: its position and surface, plus flat (provoking-vertex) normal and position
-// for the rare fallback.
-struct SampleVertexOut {
-    @invariant @builtin(position) clip: vec4<f32>,
-    @location(0) @interpolate(flat) pos: vec3<f32>,
-    @location(1) @interpolate(flat) normal: vec3<f32>,
-    @location(2) @interpolate(flat) surface: u32,
-};
-
-@vertex
-fn vs_sample(v: VertexIn) -> SampleVertexOut {
-    var out: SampleVertexOut;
-    out.clip = clip_from_optical(v.position);
-    out.pos = v.position;
-    out.normal = v.normal;
-    out.surface = v.surface;
-    return out;
-}
-
-// The fallback of a sample whose surface shows at none of the 3×3 pixel centres around it (a feature
-// thinner than a pixel): Lambertian sun + sky on the untextured base colour, no shadow.
-fn shade_unshadowed(inp: SampleVertexOut) -> f32 {
-    let v = normalize(-inp.pos);
-    var n = normalize(inp.normal);
-    if (dot(n, v) < 0.0) {
-        n = -n;
-    }
-    let diffuse = material.base_color.rgb * (1.0 - clamp(material.params.x, 0.0, 1.0));
-    let e = pass_u.sky.x + pass_u.sun.w * max(dot(n, pass_u.sun.xyz), 0.0);
-    return dot(diffuse * e, LUMA);
-}
-
-@fragment
-fn fs_sample(inp: SampleVertexOut) -> @location(0) vec4<f32> {
-    let px = vec2<i32>(inp.clip.xy);
-    let own = f32(inp.surface);
-    let c = textureLoad(centre, px, 0);
-    var value = c.x;
-    if (c.y != own) {
-        let size = vec2<i32>(textureDimensions(centre));
-        var sum = 0.0;
-        var count = 0.0;
-        for (var dy = -1; dy <= 1; dy = dy + 1) {
-            for (var dx = -1; dx <= 1; dx = dx + 1) {
-                let q = clamp(px + vec2<i32>(dx, dy), vec2<i32>(0), size - vec2<i32>(1));
-                let n = textureLoad(centre, q, 0);
-                if (n.y == own) {
-                    sum = sum + n.x;
-                    count = count + 1.0;
-                }
-            }
-        }
-        if (count > 0.0) {
-            value = sum / count;
-        } else {
-            value = shade_unshadowed(inp);
-        }
-    }
-    return vec4<f32>(value * pass_u.sky.z, 0.0, 0.0, 0.0);
-}
-
-// A triangle covering the whole viewport at depth 0 (reverse-Z "infinitely far").
-@vertex
-fn vs_fullscreen(@builtin(vertex_index) i: u32) -> @builtin(position) vec4<f32> {
-    let x = f32(i32(i & 1u) * 4 - 1);
-    let y = f32(i32(i >> 1u) * 4 - 1);
-    return vec4<f32>(x, y, 0.0, 1.0);
-}
-
-@fragment
-fn fs_background() -> @location(0) vec4<f32> {
-    return vec4<f32>(pass_u.sky.y * pass_u.sky.z, 0.0, 0.0, 0.0);
-}
-
-// Edge mask. A pixel is interior when every pixel centre of its 3×3 neighbourhood shows its own surface (or all
-// show sky) and no feature edge (`fs_edge_line`: every surface boundary, silhouette and crease, drawn as
-// lines, so even a sliver thinner than a pixel that no centre sees is caught) touches that neighbourhood: then
-// every sub-pixel sample of it lands on that surface and takes its centre shade, so the sample passes would
-// add exactly the centre value. `fs_mask` writes the depth the sample passes start from — 1 (the near plane,
-// nothing passes Greater) at interior pixels, 0 (far) elsewhere — so they only rasterise edge pixels;
-// `fs_composite` then adds the centre value (or the sky) at the interior ones.
-@group(2) @binding(1) var edge_lines: texture_2d<f32>;
-
+// Feature edges (every surface boundary, silhouette and crease), drawn as lines: the edge mask grows them by a
+// pixel, so even a sliver thinner than a pixel that no centre sees gets sub-pixel samples.
 @fragment
 fn fs_edge_line() -> @location(0) vec4<f32> {
     return vec4<f32>(1.0, 0.0, 0.0, 0.0);
-}
-
-fn is_interior(px: vec2<i32>) -> bool {
-    let size = vec2<i32>(textureDimensions(centre));
-    let own = textureLoad(centre, px, 0).y;
-    for (var dy = -1; dy <= 1; dy = dy + 1) {
-        for (var dx = -1; dx <= 1; dx = dx + 1) {
-            let q = clamp(px + vec2<i32>(dx, dy), vec2<i32>(0), size - vec2<i32>(1));
-            if (textureLoad(centre, q, 0).y != own || textureLoad(edge_lines, q, 0).x != 0.0) {
-                return false;
-            }
-        }
-    }
-    return true;
-}
-
-@fragment
-fn fs_mask(@builtin(position) p: vec4<f32>) -> @builtin(frag_depth) f32 {
-    return select(0.0, 1.0, is_interior(vec2<i32>(p.xy)));
-}
-
-@fragment
-fn fs_composite(@builtin(position) p: vec4<f32>) -> @location(0) vec4<f32> {
-    let px = vec2<i32>(p.xy);
-    if (!is_interior(px)) {
-        discard;
-    }
-    let c = textureLoad(centre, px, 0);
-    // Surface ids start at 1; 0 is the sky.
-    let value = select(pass_u.sky.y, c.x, c.y != 0.0);
-    return vec4<f32>(value, 0.0, 0.0, 0.0);
 }

@@ -100,6 +100,42 @@ fn vertical_edges_land_within_a_hundredth_of_a_pixel() {
     eprintln!("worst vertical-edge error: {worst:.5} px");
 }
 
+/// The same along the other image axis: the wall's top edge at a known sub-pixel row, measured from the summed
+/// coverage down each column (the sub-pixel rows of the sample pattern, not its columns).
+#[test]
+fn horizontal_edges_land_within_a_hundredth_of_a_pixel() {
+    let Some(r) = renderer() else { return };
+    let model = small_camera(16, 48, 64);
+    let fy = model.fy_px();
+    let v0 = model.principal_point_px[1];
+    let depth = 5.0;
+    let mut worst: f64 = 0.0;
+    for k in 0..10 {
+        let v_edge = 20.0 + k as f64 * 0.1 + 0.029;
+        // v = v0 − fy·z/x ⇒ the wall's top edge (largest z) sits at v_edge; it extends down past the image.
+        let z_edge = (v0 - v_edge) * depth / fy;
+        let scene = wall(depth, -10.0, 10.0, -10.0, z_edge);
+        let frame = r
+            .render(&scene, &model, &sun_behind(), &RigidTransform::IDENTITY)
+            .unwrap();
+        let full = frame.irradiance[40 * 16 + 8] as f64;
+        assert!(full > 0.5, "wall not lit: {full}");
+        assert!(frame.irradiance[2 * 16 + 8] == 0.0, "sky should be black");
+        for col in 2..14 {
+            // Each column against its own fully covered value (the view-dependent specular term varies
+            // across columns, and the edge lies along a row).
+            let full = frame.irradiance[40 * 16 + col] as f64;
+            let covered: f64 = (0..48)
+                .map(|row| frame.irradiance[row * 16 + col] as f64 / full)
+                .sum();
+            let measured = 47.5 - covered;
+            worst = worst.max((measured - v_edge).abs());
+        }
+    }
+    assert!(worst < 0.01, "edge error {worst} px");
+    eprintln!("worst horizontal-edge error: {worst:.5} px");
+}
+
 #[test]
 fn depth_and_target_id_match_the_geometry() {
     let Some(r) = renderer() else { return };
@@ -119,9 +155,7 @@ fn depth_and_target_id_match_the_geometry() {
     assert!(frame.depth_m[0].is_infinite());
 }
 
-/// The box under the board shadows the ground on the side away from the sun, and the ground's texture
-/// modulates the ground.
-/// The edge mask (sample passes over edge pixels only) gives the image of sampling every pixel, to float
+/// The edge mask (sub-pixel samples at edge pixels only) gives the image of sampling every pixel, to float
 /// rounding — including a pole thinner than a pixel, which no pixel centre sees and only its feature edges
 /// (drawn as lines) flag.
 #[test]
@@ -188,6 +222,8 @@ fn edge_mask_matches_sampling_every_pixel_even_for_sub_pixel_features() {
     );
 }
 
+/// The box under the board shadows the ground on the side away from the sun, and the ground's texture
+/// modulates the ground.
 #[test]
 fn sun_casts_shadows_and_textures_show() {
     let Some(r) = renderer() else { return };

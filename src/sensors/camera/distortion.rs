@@ -1,6 +1,6 @@
 //! Brown–Conrady distortion in a raster pipeline: render an undistorted pinhole image `OVERSAMPLE`× finer
 //! over the (larger) field the distorted image sees, then resample every output pixel through the
-//! distortion map — a box filter over the pixel's area, `RESAMPLE_TAPS` bilinear taps at the multi-jittered
+//! distortion map — a box filter over the pixel's area, `RESAMPLE_TAPS` bilinear taps at the lattice
 //! offsets. Depth and target id come from the nearest fine pixel to each output pixel centre.
 
 use rayon::prelude::*;

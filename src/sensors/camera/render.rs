@@ -4,17 +4,25 @@
 //! Everything is expressed in the camera optical frame (transformed on the CPU in f64, uploaded as f32), so
 //! vertex precision does not depend on how far the camera is from the vehicle origin.
 //!
-//! Each of the `n = nx·ny` sample passes shifts the projection by a sub-pixel offset of a multi-jittered
-//! pattern (every sample in its own cell of the nx × ny grid *and* in its own one of the n columns and n rows,
-//! so axis-aligned edges are resolved to 1/n px) and adds `irradiance / n`: the sum is the mean over the
-//! pixel's square area, i.e. a box filter. Within a pass a depth pre-pass is followed by shading with depth
-//! compare `Equal`, so every sample is shaded exactly once and additive blending is exact.
+//! A frame is two GPU phases with the CPU between them (see [`super::coverage`]):
+//! 1. the sun shadow map, then the **centre pass** (a depth pre-pass, then shading with depth compare
+//!    `Equal`, so each pixel is shaded once): shade, surface id, depth and target id at every pixel centre,
+//!    and the scene's feature edges drawn as lines;
+//! 2. the **coverage pass**: the scene rasterised once more, into a finer raster whose pixel centres are the
+//!    `n` sub-pixel samples of the edge pixels (a rank-1 lattice), writing the triangle each sample sees.
+//!
+//! The CPU finds the edge pixels and tiles them between the phases, and after the second resolves each edge
+//! pixel as the mean of its samples' values (each sample takes the centre shade of the surface it sees): the
+//! box filter of a CCD pixel. Every other pixel takes its centre value.
 
 use std::sync::mpsc;
+
+use rayon::prelude::*;
 
 use bytemuck::{Pod, Zeroable};
 use glam::{DMat3, DVec3, Mat4, Vec3, Vec4};
 
+use super::coverage::{self, CentreImage, SampleLattice};
 use super::projection::{self, optical_from_vehicle};
 use super::{CameraError, RenderedFrame};
 use crate::geometry::RigidTransform;
@@ -25,6 +33,7 @@ use crate::scene::Scene;
 pub const SCENE_WGSL: &str = include_str!("../../../shaders/scene.wgsl");
 pub const SHADOW_WGSL: &str = include_str!("../../../shaders/shadow.wgsl");
 pub const FILL_WGSL: &str = include_str!("../../../shaders/fill.wgsl");
+pub const COVERAGE_WGSL: &str = include_str!("../../../shaders/coverage.wgsl");
 
 /// Near plane of the reverse-Z projection, metres along the optical axis.
 pub const NEAR_PLANE_M: f64 = 0.05;
@@ -41,8 +50,18 @@ pub const SKY_BACKGROUND_GAIN: f64 = 1.6;
 const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
 const ACCUM_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::R32Float;
 const ID_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::R32Uint;
-/// Centre-pass shade and surface id (as an exact small float), one texel fetch per sample.
+/// Centre-pass shade and surface id (as an exact small float).
 const CENTRE_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rg32Float;
+/// Feature-edge lines: non-zero where a line was drawn.
+const LINE_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::R8Unorm;
+/// Coverage atlas: 1 + the index of the triangle each sample sees, 0 for the sky.
+const COVERAGE_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::R32Uint;
+/// Largest side of the coverage atlas, texels (more edge tiles than fit are drawn in further batches).
+const MAX_ATLAS_SIDE: u32 = 4096;
+/// Largest side of one edge tile's slot in the atlas, texels: sets the tile size for large sample counts.
+const MAX_SLOT_SIDE: i64 = 512;
+/// Side of an edge tile in image pixels, at most (smaller when the slot would exceed [`MAX_SLOT_SIDE`]).
+pub const EDGE_TILE_PX: u32 = 8;
 /// wgpu's required row alignment for texture→buffer copies.
 const COPY_ROW_ALIGN: u32 = wgpu::COPY_BYTES_PER_ROW_ALIGNMENT;
 
@@ -55,6 +74,25 @@ struct Vertex {
     target_id: u32,
     /// 1 + index of the draw (primitive) this vertex belongs to; 0 is the sky.
     surface: u32,
+}
+
+/// A vertex of the coverage pass: the scene de-indexed, each triangle carrying its own number.
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct CoverageVertex {
+    position: [f32; 3],
+    /// 1 + the triangle's index in [`SceneGeometry::indices`].
+    triangle: u32,
+}
+
+/// Where the coverage pass draws one edge tile: clip x and y as linear forms of the optical-frame position.
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct TileUniform {
+    clip_x: [f32; 4],
+    clip_y: [f32; 4],
+    /// x = near plane (m).
+    near: [f32; 4],
 }
 
 #[repr(C)]
@@ -74,22 +112,10 @@ struct MaterialUniform {
     params: [f32; 4],
 }
 
-/// Sub-pixel sample offsets in `[-0.5, 0.5)²` (pixel units, u right, v down) for `samples` samples:
-/// an `nx × ny ≥ samples` multi-jittered grid with `nx = ⌈√samples⌉`.
+/// Sub-pixel sample offsets in `(-0.5, 0.5)²` (pixel units, u right, v down) for `samples` samples: the
+/// rank-1 lattice of [`SampleLattice`] (one sample in each of the n rows and n columns).
 pub fn sample_offsets(samples: u32) -> Vec<[f64; 2]> {
-    let samples = samples.max(1);
-    let nx = (samples as f64).sqrt().ceil() as u32;
-    let ny = samples.div_ceil(nx);
-    let n = (nx * ny) as f64;
-    let mut out = Vec::with_capacity((nx * ny) as usize);
-    for j in 0..ny {
-        for i in 0..nx {
-            let x = ((i * ny + j) as f64 + 0.5) / n - 0.5;
-            let y = ((j * nx + i) as f64 + 0.5) / n - 0.5;
-            out.push([x, y]);
-        }
-    }
-    out
+    SampleLattice::new(samples).offsets()
 }
 
 /// A pinhole camera for the rasteriser: intrinsics in pixels of a `width × height` target.
@@ -115,6 +141,37 @@ impl Pinhole {
         }
     }
 
+    /// Clip-space x and y of the coverage raster as linear forms of the optical-frame point: the image raster
+    /// point `r = (u + ½, v + ½)` goes to `a · r + b` texels of a `size` target.
+    fn coverage_clip(&self, a: [[f64; 2]; 2], b: [f64; 2], size: [f64; 2]) -> ([f32; 4], [f32; 4]) {
+        // r = (fx·x/z + u0 + ½, fy·y/z + v0 + ½); X = a·r + b; ndc = (2X/W − 1, 1 − 2Y/H); clip = ndc·z.
+        let (cu, cv) = (self.u0 + 0.5, self.v0 + 0.5);
+        let row = |i: usize| {
+            [
+                a[i][0] * self.fx,
+                a[i][1] * self.fy,
+                a[i][0] * cu + a[i][1] * cv + b[i],
+            ]
+        };
+        let (rx, ry) = (row(0), row(1));
+        let sx = 2.0 / size[0];
+        let sy = 2.0 / size[1];
+        (
+            [
+                (sx * rx[0]) as f32,
+                (sx * rx[1]) as f32,
+                (sx * rx[2] - 1.0) as f32,
+                0.0,
+            ],
+            [
+                (-sy * ry[0]) as f32,
+                (-sy * ry[1]) as f32,
+                (1.0 - sy * ry[2]) as f32,
+                0.0,
+            ],
+        )
+    }
+
     /// Projection coefficients for a sample at offset `(ox, oy)` from the pixel centre.
     fn proj(&self, offset: [f64; 2]) -> [f32; 4] {
         let (w, h) = (self.width as f64, self.height as f64);
@@ -135,22 +192,19 @@ pub struct Renderer {
     uniform_align: u64,
     frame_layout: wgpu::BindGroupLayout,
     material_layout: wgpu::BindGroupLayout,
-    centre_layout: wgpu::BindGroupLayout,
     shadow_layout: wgpu::BindGroupLayout,
     fill_layout: wgpu::BindGroupLayout,
+    coverage_layout: wgpu::BindGroupLayout,
     prepass_pipeline: wgpu::RenderPipeline,
     centre_pipeline: wgpu::RenderPipeline,
-    sample_pipeline: wgpu::RenderPipeline,
-    background_pipeline: wgpu::RenderPipeline,
-    mask_pipeline: wgpu::RenderPipeline,
     edge_line_pipeline: wgpu::RenderPipeline,
-    composite_pipeline: wgpu::RenderPipeline,
+    coverage_pipeline: wgpu::RenderPipeline,
     shadow_pipeline: wgpu::RenderPipeline,
     fill_pipeline: wgpu::RenderPipeline,
     base_sampler: wgpu::Sampler,
     shadow_sampler: wgpu::Sampler,
     white_texture: wgpu::TextureView,
-    /// Run the sample passes over edge pixels only (see `fs_mask`); off = every pixel, for checking.
+    /// Sample edge pixels only (see [`super::coverage`]); off = every pixel, for checking.
     edge_mask: bool,
 }
 
@@ -215,6 +269,10 @@ impl Renderer {
             label: Some("fill.wgsl"),
             source: wgpu::ShaderSource::Wgsl(FILL_WGSL.into()),
         });
+        let coverage_module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("coverage.wgsl"),
+            source: wgpu::ShaderSource::Wgsl(COVERAGE_WGSL.into()),
+        });
 
         let vis_all = wgpu::ShaderStages::VERTEX_FRAGMENT;
         let frame_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
@@ -225,7 +283,7 @@ impl Renderer {
                     visibility: vis_all,
                     ty: wgpu::BindingType::Buffer {
                         ty: wgpu::BufferBindingType::Uniform,
-                        has_dynamic_offset: true,
+                        has_dynamic_offset: false,
                         min_binding_size: wgpu::BufferSize::new(
                             std::mem::size_of::<PassUniform>() as u64
                         ),
@@ -281,23 +339,6 @@ impl Renderer {
                 },
             ],
         });
-        let texture_entry = |binding, sample_type| wgpu::BindGroupLayoutEntry {
-            binding,
-            visibility: wgpu::ShaderStages::FRAGMENT,
-            ty: wgpu::BindingType::Texture {
-                sample_type,
-                view_dimension: wgpu::TextureViewDimension::D2,
-                multisampled: false,
-            },
-            count: None,
-        };
-        let centre_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some("centre"),
-            entries: &[
-                texture_entry(0, wgpu::TextureSampleType::Float { filterable: false }),
-                texture_entry(1, wgpu::TextureSampleType::Float { filterable: false }),
-            ],
-        });
         let uniform_entry = |visibility| wgpu::BindGroupLayoutEntry {
             binding: 0,
             visibility,
@@ -316,19 +357,30 @@ impl Renderer {
             label: Some("fill"),
             entries: &[uniform_entry(wgpu::ShaderStages::FRAGMENT)],
         });
+        let coverage_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("coverage tile"),
+            entries: &[wgpu::BindGroupLayoutEntry {
+                binding: 0,
+                visibility: wgpu::ShaderStages::VERTEX,
+                ty: wgpu::BindingType::Buffer {
+                    ty: wgpu::BufferBindingType::Uniform,
+                    has_dynamic_offset: true,
+                    min_binding_size: wgpu::BufferSize::new(
+                        std::mem::size_of::<TileUniform>() as u64
+                    ),
+                },
+                count: None,
+            }],
+        });
 
         let scene_pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
             label: Some("scene"),
             bind_group_layouts: &[Some(&frame_layout), Some(&material_layout)],
             immediate_size: 0,
         });
-        let sample_pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some("sample"),
-            bind_group_layouts: &[
-                Some(&frame_layout),
-                Some(&material_layout),
-                Some(&centre_layout),
-            ],
+        let coverage_pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("coverage"),
+            bind_group_layouts: &[Some(&coverage_layout)],
             immediate_size: 0,
         });
         let shadow_pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
@@ -391,8 +443,7 @@ impl Renderer {
             cull_mode: None,
             ..Default::default()
         };
-        // A pipeline of the scene shader module. `vertex`: the entry point and its buffers (the scene's, or none
-        // for `vs_fullscreen`).
+        // A pipeline of the scene shader module. `vertex`: the entry point and its buffers.
         let scene_pipeline = |label: &str,
                               layout: &wgpu::PipelineLayout,
                               vertex: (&str, &[Option<wgpu::VertexBufferLayout>]),
@@ -443,15 +494,37 @@ impl Renderer {
             multiview_mask: None,
             cache: None,
         });
-        let sample_pipeline = scene_pipeline(
-            "sample",
-            &sample_pl,
-            ("vs_sample", &scene_buffers),
-            wgpu::PrimitiveTopology::TriangleList,
-            "fs_sample",
-            &accum_target(Some(additive), wgpu::ColorWrites::RED),
-            depth_state(wgpu::CompareFunction::Equal, false),
-        );
+        // The coverage pass: nearest triangle per sample (reverse-Z, compare Greater).
+        let coverage_attrs = wgpu::vertex_attr_array![0 => Float32x3, 1 => Uint32];
+        let coverage_pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+            label: Some("coverage"),
+            layout: Some(&coverage_pl),
+            vertex: wgpu::VertexState {
+                module: &coverage_module,
+                entry_point: Some("vs_coverage"),
+                compilation_options: Default::default(),
+                buffers: &[Some(wgpu::VertexBufferLayout {
+                    array_stride: std::mem::size_of::<CoverageVertex>() as u64,
+                    step_mode: wgpu::VertexStepMode::Vertex,
+                    attributes: &coverage_attrs,
+                })],
+            },
+            primitive: no_cull,
+            depth_stencil: depth_state(wgpu::CompareFunction::Greater, true),
+            multisample: wgpu::MultisampleState::default(),
+            fragment: Some(wgpu::FragmentState {
+                module: &coverage_module,
+                entry_point: Some("fs_coverage"),
+                compilation_options: Default::default(),
+                targets: &[Some(wgpu::ColorTargetState {
+                    format: COVERAGE_FORMAT,
+                    blend: None,
+                    write_mask: wgpu::ColorWrites::RED,
+                })],
+            }),
+            multiview_mask: None,
+            cache: None,
+        });
         let plain = |format| {
             Some(wgpu::ColorTargetState {
                 format,
@@ -476,45 +549,6 @@ impl Renderer {
             ],
             depth_state(wgpu::CompareFunction::Equal, false),
         );
-        // One triangle over the whole target.
-        let fullscreen_pipeline =
-            |label: &str,
-             layout: &wgpu::PipelineLayout,
-             fs: &str,
-             depth: Option<wgpu::DepthStencilState>,
-             targets: &[Option<wgpu::ColorTargetState>]| {
-                scene_pipeline(
-                    label,
-                    layout,
-                    ("vs_fullscreen", &[]),
-                    wgpu::PrimitiveTopology::TriangleList,
-                    fs,
-                    targets,
-                    depth,
-                )
-            };
-        let background_pipeline = fullscreen_pipeline(
-            "background",
-            &scene_pl,
-            "fs_background",
-            depth_state(wgpu::CompareFunction::Equal, false),
-            &accum_target(Some(additive), wgpu::ColorWrites::RED),
-        );
-        // The edge mask (see `fs_mask` in scene.wgsl): depth only, written from the shader.
-        let mask_pipeline = fullscreen_pipeline(
-            "edge mask",
-            &sample_pl,
-            "fs_mask",
-            depth_state(wgpu::CompareFunction::Always, true),
-            &[],
-        );
-        let composite_pipeline = fullscreen_pipeline(
-            "interior composite",
-            &sample_pl,
-            "fs_composite",
-            None,
-            &accum_target(Some(additive), wgpu::ColorWrites::RED),
-        );
         let edge_line_pipeline = scene_pipeline(
             "feature edges",
             &scene_pl,
@@ -522,7 +556,7 @@ impl Renderer {
             wgpu::PrimitiveTopology::LineList,
             "fs_edge_line",
             &[Some(wgpu::ColorTargetState {
-                format: ACCUM_FORMAT,
+                format: LINE_FORMAT,
                 blend: None,
                 write_mask: wgpu::ColorWrites::RED,
             })],
@@ -618,16 +652,13 @@ impl Renderer {
             uniform_align,
             frame_layout,
             material_layout,
-            centre_layout,
             shadow_layout,
             fill_layout,
+            coverage_layout,
             prepass_pipeline,
             centre_pipeline,
-            sample_pipeline,
-            background_pipeline,
-            mask_pipeline,
             edge_line_pipeline,
-            composite_pipeline,
+            coverage_pipeline,
             shadow_pipeline,
             fill_pipeline,
             base_sampler,
@@ -637,15 +668,15 @@ impl Renderer {
         })
     }
 
-    /// Name, driver and backend of the adapter in use.
-    /// With the edge mask on (the default) the sub-pixel sample passes rasterise only pixels near an edge (a
-    /// change of surface among the 3×3 pixel centres, or a feature edge drawn as a line); every other pixel
-    /// takes its centre value, which is what all its samples would add up to. Off: every pixel is sampled —
-    /// the same image to float rounding (tests/camera.rs checks it), slower.
+    /// With the edge mask on (the default) the coverage pass samples only pixels near an edge (a change of
+    /// surface among the 3×3 pixel centres, or a feature edge drawn as a line); every other pixel takes its
+    /// centre value, which is what all its samples would add up to. Off: every pixel is sampled — the same
+    /// image to float rounding (tests/camera.rs checks it), slower.
     pub fn set_edge_mask(&mut self, on: bool) {
         self.edge_mask = on;
     }
 
+    /// Name, driver and backend of the adapter in use.
     pub fn adapter_description(&self) -> String {
         format!(
             "{} ({:?}, {:?}, driver {} {})",
@@ -732,8 +763,7 @@ impl Renderer {
     ) -> Result<RenderedFrame, CameraError> {
         use wgpu::util::DeviceExt;
         let device = &self.device;
-        let offsets = sample_offsets(samples);
-        let n = offsets.len();
+        let lattice = SampleLattice::new(samples);
 
         // Sun and shadow-map projection, optical frame.
         let (az, el) = (
@@ -745,9 +775,10 @@ impl Renderer {
         let (light_from_optical, texel_m) =
             shadow_projection(&geometry.vertices, &geometry.casts_shadow, sun);
         let light_cols = light_from_optical.to_cols_array_2d();
+        let sky_background = (lighting.sky_irradiance * SKY_BACKGROUND_GAIN) as f32;
 
-        let base = PassUniform {
-            proj: [0.0; 4],
+        let pass_uniform = PassUniform {
+            proj: cam.proj([0.0, 0.0]),
             light_from_optical: light_cols,
             sun: [
                 sun.x as f32,
@@ -757,8 +788,8 @@ impl Renderer {
             ],
             sky: [
                 lighting.sky_irradiance as f32,
-                (lighting.sky_irradiance * SKY_BACKGROUND_GAIN) as f32,
-                1.0 / n as f32,
+                sky_background,
+                0.0,
                 NEAR_PLANE_M as f32,
             ],
             shadow: [
@@ -768,24 +799,9 @@ impl Renderer {
                 0.0,
             ],
         };
-        let stride = self.uniform_align as usize;
-        let mut uniform_bytes = vec![0u8; stride * (n + 1)];
-        for (k, off) in offsets
-            .iter()
-            .chain(std::iter::once(&[0.0, 0.0]))
-            .enumerate()
-        {
-            let mut u = base;
-            u.proj = cam.proj(*off);
-            if k == n {
-                u.sky[2] = 1.0;
-            }
-            let bytes = bytemuck::bytes_of(&u);
-            uniform_bytes[k * stride..k * stride + bytes.len()].copy_from_slice(bytes);
-        }
         let pass_buffer = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some("passes"),
-            contents: &uniform_bytes,
+            label: Some("centre pass"),
+            contents: bytemuck::bytes_of(&pass_uniform),
             usage: wgpu::BufferUsages::UNIFORM,
         });
         let light_buffer = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
@@ -808,11 +824,7 @@ impl Renderer {
             entries: &[
                 wgpu::BindGroupEntry {
                     binding: 0,
-                    resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
-                        buffer: &pass_buffer,
-                        offset: 0,
-                        size: wgpu::BufferSize::new(std::mem::size_of::<PassUniform>() as u64),
-                    }),
+                    resource: pass_buffer.as_entire_binding(),
                 },
                 wgpu::BindGroupEntry {
                     binding: 1,
@@ -938,259 +950,187 @@ impl Renderer {
             )
         };
 
+        // Only shadow casters go into the shadow map: the ground (the lowest surface) shadows nothing.
+        let caster_indices: Vec<u32> = geometry
+            .indices
+            .chunks_exact(3)
+            .filter(|t| geometry.casts_shadow[t[0] as usize])
+            .flatten()
+            .copied()
+            .collect();
+        let caster_buffer = (!caster_indices.is_empty()).then(|| {
+            device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some("shadow casters"),
+                contents: bytemuck::cast_slice(&caster_indices),
+                usage: wgpu::BufferUsages::INDEX,
+            })
+        });
+
         let usage_rt = wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC;
-        let usage_centre = usage_rt | wgpu::TextureUsages::TEXTURE_BINDING;
-        let accum = self.texture("irradiance", cam.width, cam.height, ACCUM_FORMAT, usage_rt);
         let centre_shade = self.texture(
             "centre shade",
             cam.width,
             cam.height,
             CENTRE_FORMAT,
-            usage_centre,
+            usage_rt,
         );
         let label_depth =
             self.texture("label depth", cam.width, cam.height, ACCUM_FORMAT, usage_rt);
         let label_id = self.texture("label id", cam.width, cam.height, ID_FORMAT, usage_rt);
+        let edge_lines = self.texture(
+            "feature edges",
+            cam.width,
+            cam.height,
+            LINE_FORMAT,
+            usage_rt,
+        );
         let depth = self.texture(
             "depth",
             cam.width,
             cam.height,
             DEPTH_FORMAT,
-            wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_DST,
+            wgpu::TextureUsages::RENDER_ATTACHMENT,
         );
-        let mask_depth = self.texture(
-            "edge mask",
-            cam.width,
-            cam.height,
-            DEPTH_FORMAT,
-            wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC,
-        );
-        let mask_view = mask_depth.create_view(&Default::default());
-        let edge_lines = self.texture(
-            "feature edges",
-            cam.width,
-            cam.height,
-            ACCUM_FORMAT,
-            wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::TEXTURE_BINDING,
-        );
-        let edge_lines_view = edge_lines.create_view(&Default::default());
-        let accum_view = accum.create_view(&Default::default());
+        let centre_shade_view = centre_shade.create_view(&Default::default());
         let label_depth_view = label_depth.create_view(&Default::default());
         let label_id_view = label_id.create_view(&Default::default());
+        let edge_lines_view = edge_lines.create_view(&Default::default());
         let depth_view = depth.create_view(&Default::default());
-        let centre_shade_view = centre_shade.create_view(&Default::default());
 
-        let centre_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("centre"),
-            layout: &self.centre_layout,
-            entries: &[
-                wgpu::BindGroupEntry {
-                    binding: 0,
-                    resource: wgpu::BindingResource::TextureView(&centre_shade_view),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 1,
-                    resource: wgpu::BindingResource::TextureView(&edge_lines_view),
-                },
-            ],
-        });
-
+        // Phase 1: shadow map, centre pass, feature edges.
         let mut encoder = device.create_command_encoder(&Default::default());
         {
             let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
                 label: Some("shadow map"),
                 color_attachments: &[],
-                depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
-                    view: &shadow_view,
-                    depth_ops: Some(wgpu::Operations {
-                        load: wgpu::LoadOp::Clear(1.0),
-                        store: wgpu::StoreOp::Store,
-                    }),
-                    stencil_ops: None,
-                }),
+                depth_stencil_attachment: Some(depth_attachment(&shadow_view, Some(1.0))),
                 timestamp_writes: None,
                 occlusion_query_set: None,
                 multiview_mask: None,
             });
-            if let (Some(vb), Some(ib)) = (&vertex_buffer, &index_buffer) {
+            if let (Some(vb), Some(cb)) = (&vertex_buffer, &caster_buffer) {
                 pass.set_pipeline(&self.shadow_pipeline);
                 pass.set_bind_group(0, &light_group, &[]);
                 pass.set_vertex_buffer(0, vb.slice(..));
-                pass.set_index_buffer(ib.slice(..), wgpu::IndexFormat::Uint32);
-                pass.draw_indexed(0..geometry.indices.len() as u32, 0, 0..1);
+                pass.set_index_buffer(cb.slice(..), wgpu::IndexFormat::Uint32);
+                pass.draw_indexed(0..caster_indices.len() as u32, 0, 0..1);
             }
         }
-        let draw_scene = |pass: &mut wgpu::RenderPass<'_>, with_materials: bool| {
-            if let (Some(vb), Some(ib)) = (&vertex_buffer, &index_buffer) {
-                pass.set_vertex_buffer(0, vb.slice(..));
-                pass.set_index_buffer(ib.slice(..), wgpu::IndexFormat::Uint32);
-                if with_materials {
-                    for draw in &geometry.draws {
-                        let g = material_groups
-                            .get(draw.material)
-                            .unwrap_or(&material_groups[default_group]);
-                        pass.set_bind_group(1, g, &[]);
-                        pass.draw_indexed(draw.first..draw.first + draw.count, 0, 0..1);
-                    }
-                } else {
-                    pass.set_bind_group(1, &material_groups[default_group], &[]);
-                    pass.draw_indexed(0..geometry.indices.len() as u32, 0, 0..1);
-                }
-            }
-        };
-        // The centre pass first (uniform slot n: no offset), then the edge mask, then the n sample passes over
-        // the edge pixels only (each starts from the mask's depth), then the interior composite.
-        let full_screen = |pass: &mut wgpu::RenderPass<'_>, pipeline: &wgpu::RenderPipeline| {
-            pass.set_pipeline(pipeline);
-            pass.set_bind_group(0, &frame_group, &[(n * stride) as u32]);
-            pass.set_bind_group(1, &material_groups[default_group], &[]);
-            pass.set_bind_group(2, &centre_group, &[]);
-            pass.draw(0..3, 0..1);
-        };
-        for k in std::iter::once(n).chain(0..n) {
-            let dyn_offset = (k * stride) as u32;
-            let is_centre = k == n;
-            let color_attachments: Vec<Option<wgpu::RenderPassColorAttachment<'_>>> = if is_centre {
-                vec![
-                    Some(color_attachment(&centre_shade_view, true)),
-                    Some(color_attachment(&label_depth_view, true)),
-                    Some(color_attachment(&label_id_view, true)),
-                ]
-            } else {
-                vec![Some(color_attachment(&accum_view, k == 0))]
-            };
-            let masked = self.edge_mask && !is_centre;
-            if masked {
-                encoder.copy_texture_to_texture(
-                    mask_depth.as_image_copy(),
-                    depth.as_image_copy(),
-                    depth.size(),
-                );
-            }
-            {
-                let mut pre = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
-                    label: Some("depth pre-pass"),
-                    color_attachments: &[],
-                    depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
-                        view: &depth_view,
-                        depth_ops: Some(wgpu::Operations {
-                            load: if masked {
-                                wgpu::LoadOp::Load
-                            } else {
-                                wgpu::LoadOp::Clear(0.0)
-                            },
-                            store: wgpu::StoreOp::Store,
-                        }),
-                        stencil_ops: None,
-                    }),
-                    timestamp_writes: None,
-                    occlusion_query_set: None,
-                    multiview_mask: None,
-                });
-                pre.set_bind_group(0, &frame_group, &[dyn_offset]);
-                pre.set_pipeline(&self.prepass_pipeline);
-                draw_scene(&mut pre, false);
-            }
-            let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
-                label: Some(if is_centre { "centre" } else { "sample" }),
-                color_attachments: &color_attachments,
-                depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
-                    view: &depth_view,
-                    depth_ops: Some(wgpu::Operations {
-                        load: wgpu::LoadOp::Load,
-                        store: wgpu::StoreOp::Discard,
-                    }),
-                    stencil_ops: None,
-                }),
+        {
+            let mut pre = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("depth pre-pass"),
+                color_attachments: &[],
+                depth_stencil_attachment: Some(depth_attachment(&depth_view, Some(0.0))),
                 timestamp_writes: None,
                 occlusion_query_set: None,
                 multiview_mask: None,
             });
-            pass.set_bind_group(0, &frame_group, &[dyn_offset]);
-            if is_centre {
-                pass.set_pipeline(&self.centre_pipeline);
-                draw_scene(&mut pass, true);
-            } else {
-                pass.set_pipeline(&self.sample_pipeline);
-                pass.set_bind_group(2, &centre_group, &[]);
-                draw_scene(&mut pass, true);
-                pass.set_pipeline(&self.background_pipeline);
-                pass.set_bind_group(1, &material_groups[default_group], &[]);
-                pass.draw(0..3, 0..1);
-            }
-            drop(pass);
-            if is_centre && self.edge_mask {
-                if let (Some(vb), Some(lb)) = (&vertex_buffer, &line_buffer) {
-                    let mut lines = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
-                        label: Some("feature edges"),
-                        color_attachments: &[Some(color_attachment(&edge_lines_view, true))],
-                        depth_stencil_attachment: None,
-                        timestamp_writes: None,
-                        occlusion_query_set: None,
-                        multiview_mask: None,
-                    });
-                    lines.set_pipeline(&self.edge_line_pipeline);
-                    lines.set_bind_group(0, &frame_group, &[(n * stride) as u32]);
-                    lines.set_bind_group(1, &material_groups[default_group], &[]);
-                    lines.set_vertex_buffer(0, vb.slice(..));
-                    lines.set_index_buffer(lb.slice(..), wgpu::IndexFormat::Uint32);
-                    lines.draw_indexed(0..geometry.lines.len() as u32, 0, 0..1);
-                } else {
-                    // Nothing to draw: clear the texture the mask reads.
-                    let _ = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
-                        label: Some("feature edges (none)"),
-                        color_attachments: &[Some(color_attachment(&edge_lines_view, true))],
-                        depth_stencil_attachment: None,
-                        timestamp_writes: None,
-                        occlusion_query_set: None,
-                        multiview_mask: None,
-                    });
-                }
-                let mut mask = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
-                    label: Some("edge mask"),
-                    color_attachments: &[],
-                    depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
-                        view: &mask_view,
-                        depth_ops: Some(wgpu::Operations {
-                            load: wgpu::LoadOp::Clear(0.0),
-                            store: wgpu::StoreOp::Store,
-                        }),
-                        stencil_ops: None,
-                    }),
-                    timestamp_writes: None,
-                    occlusion_query_set: None,
-                    multiview_mask: None,
-                });
-                full_screen(&mut mask, &self.mask_pipeline);
+            if let (Some(vb), Some(ib)) = (&vertex_buffer, &index_buffer) {
+                pre.set_pipeline(&self.prepass_pipeline);
+                pre.set_bind_group(0, &frame_group, &[]);
+                pre.set_bind_group(1, &material_groups[default_group], &[]);
+                pre.set_vertex_buffer(0, vb.slice(..));
+                pre.set_index_buffer(ib.slice(..), wgpu::IndexFormat::Uint32);
+                pre.draw_indexed(0..geometry.indices.len() as u32, 0, 0..1);
             }
         }
-        if self.edge_mask {
-            let mut composite = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
-                label: Some("interior composite"),
-                color_attachments: &[Some(color_attachment(&accum_view, false))],
+        {
+            let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("centre"),
+                color_attachments: &[
+                    Some(color_attachment(&centre_shade_view, true)),
+                    Some(color_attachment(&label_depth_view, true)),
+                    Some(color_attachment(&label_id_view, true)),
+                ],
+                depth_stencil_attachment: Some(depth_attachment(&depth_view, None)),
+                timestamp_writes: None,
+                occlusion_query_set: None,
+                multiview_mask: None,
+            });
+            if let (Some(vb), Some(ib)) = (&vertex_buffer, &index_buffer) {
+                pass.set_pipeline(&self.centre_pipeline);
+                pass.set_bind_group(0, &frame_group, &[]);
+                pass.set_vertex_buffer(0, vb.slice(..));
+                pass.set_index_buffer(ib.slice(..), wgpu::IndexFormat::Uint32);
+                for draw in &geometry.draws {
+                    let g = material_groups
+                        .get(draw.material)
+                        .unwrap_or(&material_groups[default_group]);
+                    pass.set_bind_group(1, g, &[]);
+                    pass.draw_indexed(draw.first..draw.first + draw.count, 0, 0..1);
+                }
+            }
+        }
+        {
+            let mut lines = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("feature edges"),
+                color_attachments: &[Some(color_attachment(&edge_lines_view, true))],
                 depth_stencil_attachment: None,
                 timestamp_writes: None,
                 occlusion_query_set: None,
                 multiview_mask: None,
             });
-            full_screen(&mut composite, &self.composite_pipeline);
+            if let (Some(vb), Some(lb)) = (&vertex_buffer, &line_buffer) {
+                lines.set_pipeline(&self.edge_line_pipeline);
+                lines.set_bind_group(0, &frame_group, &[]);
+                lines.set_bind_group(1, &material_groups[default_group], &[]);
+                lines.set_vertex_buffer(0, vb.slice(..));
+                lines.set_index_buffer(lb.slice(..), wgpu::IndexFormat::Uint32);
+                lines.draw_indexed(0..geometry.lines.len() as u32, 0, 0..1);
+            }
         }
         let readbacks = [
-            self.readback(&mut encoder, &accum, cam.width, cam.height),
-            self.readback(&mut encoder, &label_depth, cam.width, cam.height),
-            self.readback(&mut encoder, &label_id, cam.width, cam.height),
+            self.readback(&mut encoder, &centre_shade, cam.width, cam.height, 8),
+            self.readback(&mut encoder, &label_depth, cam.width, cam.height, 4),
+            self.readback(&mut encoder, &label_id, cam.width, cam.height, 4),
+            self.readback(&mut encoder, &edge_lines, cam.width, cam.height, 1),
         ];
         self.queue.submit([encoder.finish()]);
-        let mut planes = Vec::with_capacity(3);
-        for (buf, row_bytes) in &readbacks {
-            planes.push(self.map_plane(buf, *row_bytes, cam.width, cam.height)?);
+        let mut planes = Vec::with_capacity(readbacks.len());
+        for (buf, row_bytes, texel) in &readbacks {
+            planes.push(self.map_plane(buf, *row_bytes, cam.width, cam.height, *texel)?);
         }
+        let (w, h) = (cam.width as usize, cam.height as usize);
+        let centre: &[[f32; 2]] = bytemuck::cast_slice(&planes[0]);
+        let shade: Vec<f32> = centre.iter().map(|c| c[0]).collect();
+        let surface: Vec<u32> = centre.iter().map(|c| c[1] as u32).collect();
+        let image = CentreImage {
+            width: w,
+            height: h,
+            shade: &shade,
+            surface: &surface,
+            sky: sky_background,
+        };
+
+        // Between the phases: the edge pixels and their tiles.
+        let edge = if self.edge_mask {
+            coverage::edge_pixels(w, h, &surface, &planes[3])
+        } else {
+            vec![true; w * h]
+        };
+        let mut irradiance: Vec<f32> = (0..w * h).map(|i| image.interior_value(i)).collect();
+        if !geometry.indices.is_empty() {
+            let tile = coverage_tile_px(&lattice);
+            let tiles = coverage::edge_tiles(w, h, &edge, tile as usize);
+            let fallback = FallbackShade::new(scene, geometry, lighting, sun);
+            self.resolve_edges(
+                geometry,
+                cam,
+                &lattice,
+                tile,
+                &tiles,
+                &edge,
+                &image,
+                &fallback,
+                &mut irradiance,
+            )?;
+        }
+
         let ids: Vec<u32> = bytemuck::cast_slice(&planes[2]).to_vec();
         let depth_m: Vec<f32> = bytemuck::cast_slice::<u8, f32>(&planes[1])
             .iter()
             .map(|&d| if d > 0.0 { d } else { f32::INFINITY })
             .collect();
-        let irradiance: Vec<f32> = bytemuck::cast_slice(&planes[0]).to_vec();
         Ok(RenderedFrame {
             width: cam.width,
             height: cam.height,
@@ -1198,6 +1138,215 @@ impl Renderer {
             depth_m,
             target_id: ids,
         })
+    }
+
+    /// Phase 2: rasterises the samples of every edge tile into the coverage atlas (as many batches as it
+    /// takes) and writes the box-filter mean of each edge pixel into `irradiance`.
+    #[allow(clippy::too_many_arguments)]
+    fn resolve_edges(
+        &self,
+        geometry: &SceneGeometry,
+        cam: Pinhole,
+        lattice: &SampleLattice,
+        tile: u32,
+        tiles: &[[u32; 2]],
+        edge: &[bool],
+        image: &CentreImage<'_>,
+        fallback: &FallbackShade,
+        irradiance: &mut [f32],
+    ) -> Result<(), CameraError> {
+        use wgpu::util::DeviceExt;
+        if tiles.is_empty() {
+            return Ok(());
+        }
+        let device = &self.device;
+        let (lo, hi) = lattice.tile_extent(tile);
+        let slot = [(hi[0] - lo[0] + 1) as u32, (hi[1] - lo[1] + 1) as u32];
+        let side = MAX_ATLAS_SIDE.min(device.limits().max_texture_dimension_2d);
+        let cols = (side / slot[0]).max(1);
+        let rows_max = (side / slot[1]).max(1);
+        let per_batch = (cols * rows_max) as usize;
+        let vertices: Vec<CoverageVertex> = geometry
+            .indices
+            .chunks_exact(3)
+            .enumerate()
+            .flat_map(|(t, tri)| tri.iter().map(move |&i| (t, i)))
+            .map(|(t, i)| CoverageVertex {
+                position: geometry.vertices[i as usize].position,
+                triangle: t as u32 + 1,
+            })
+            .collect();
+        let vertex_buffer = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("coverage vertices"),
+            contents: bytemuck::cast_slice(&vertices),
+            usage: wgpu::BufferUsages::VERTEX,
+        });
+        let (tile_indices, tile_ranges) = tile_triangles(geometry, cam, tiles, tile);
+        if tile_indices.is_empty() {
+            // Nothing in front of the camera reaches an edge tile: every sample sees the sky.
+            for (i, &e) in edge.iter().enumerate() {
+                if e {
+                    irradiance[i] = image.sky;
+                }
+            }
+            return Ok(());
+        }
+        let index_buffer = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("coverage indices"),
+            contents: bytemuck::cast_slice(&tile_indices),
+            usage: wgpu::BufferUsages::INDEX,
+        });
+        let tri_surface: Vec<u32> = {
+            let mut v = vec![0u32; geometry.indices.len() / 3];
+            for (d, draw) in geometry.draws.iter().enumerate() {
+                for t in draw.first / 3..(draw.first + draw.count) / 3 {
+                    v[t as usize] = d as u32 + 1;
+                }
+            }
+            v
+        };
+        let m = lattice.lattice_from_pixel;
+        let a = [
+            [m[0][0] as f64, m[0][1] as f64],
+            [m[1][0] as f64, m[1][1] as f64],
+        ];
+        let origin = 0.5 / lattice.n as f64;
+        let stride = self.uniform_align as usize;
+        for (batch, ranges) in tiles.chunks(per_batch).zip(tile_ranges.chunks(per_batch)) {
+            let rows = (batch.len() as u32).div_ceil(cols);
+            let size = [cols.min(batch.len() as u32) * slot[0], rows * slot[1]];
+            // Slot s of the batch: its top-left texel.
+            let slot_origin = |s: usize| [(s as u32 % cols) * slot[0], (s as u32 / cols) * slot[1]];
+            let mut uniform_bytes = vec![0u8; stride * batch.len()];
+            for (s, t) in batch.iter().enumerate() {
+                // Texel X of image raster point r: X = M·(r − o) − (M·tile + lo) + slot + ½.
+                let c = lattice.of_pixel(t[0] as i64, t[1] as i64);
+                let so = slot_origin(s);
+                let b = [
+                    -(a[0][0] + a[0][1]) * origin - (c[0] + lo[0]) as f64 + so[0] as f64 + 0.5,
+                    -(a[1][0] + a[1][1]) * origin - (c[1] + lo[1]) as f64 + so[1] as f64 + 0.5,
+                ];
+                let (clip_x, clip_y) = cam.coverage_clip(a, b, [size[0] as f64, size[1] as f64]);
+                let u = TileUniform {
+                    clip_x,
+                    clip_y,
+                    near: [NEAR_PLANE_M as f32, 0.0, 0.0, 0.0],
+                };
+                let bytes = bytemuck::bytes_of(&u);
+                uniform_bytes[s * stride..s * stride + bytes.len()].copy_from_slice(bytes);
+            }
+            let tile_buffer = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some("coverage tiles"),
+                contents: &uniform_bytes,
+                usage: wgpu::BufferUsages::UNIFORM,
+            });
+            let tile_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some("coverage tiles"),
+                layout: &self.coverage_layout,
+                entries: &[wgpu::BindGroupEntry {
+                    binding: 0,
+                    resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                        buffer: &tile_buffer,
+                        offset: 0,
+                        size: wgpu::BufferSize::new(std::mem::size_of::<TileUniform>() as u64),
+                    }),
+                }],
+            });
+            let atlas = self.texture(
+                "coverage atlas",
+                size[0],
+                size[1],
+                COVERAGE_FORMAT,
+                wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC,
+            );
+            let atlas_depth = self.texture(
+                "coverage depth",
+                size[0],
+                size[1],
+                DEPTH_FORMAT,
+                wgpu::TextureUsages::RENDER_ATTACHMENT,
+            );
+            let atlas_view = atlas.create_view(&Default::default());
+            let atlas_depth_view = atlas_depth.create_view(&Default::default());
+            let mut encoder = device.create_command_encoder(&Default::default());
+            {
+                let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+                    label: Some("coverage"),
+                    color_attachments: &[Some(color_attachment(&atlas_view, true))],
+                    depth_stencil_attachment: Some(depth_attachment(&atlas_depth_view, Some(0.0))),
+                    timestamp_writes: None,
+                    occlusion_query_set: None,
+                    multiview_mask: None,
+                });
+                pass.set_pipeline(&self.coverage_pipeline);
+                pass.set_vertex_buffer(0, vertex_buffer.slice(..));
+                pass.set_index_buffer(index_buffer.slice(..), wgpu::IndexFormat::Uint32);
+                for (s, range) in ranges.iter().enumerate() {
+                    if range.is_empty() {
+                        continue;
+                    }
+                    let so = slot_origin(s);
+                    pass.set_bind_group(0, &tile_group, &[(s * stride) as u32]);
+                    pass.set_scissor_rect(so[0], so[1], slot[0], slot[1]);
+                    pass.draw_indexed(range.clone(), 0, 0..1);
+                }
+            }
+            let (buf, row_bytes, texel) = self.readback(&mut encoder, &atlas, size[0], size[1], 4);
+            self.queue.submit([encoder.finish()]);
+            let plane = self.map_plane(&buf, row_bytes, size[0], size[1], texel)?;
+            let ids: &[u32] = bytemuck::cast_slice(&plane);
+            let atlas_w = size[0] as i64;
+            let n = lattice.n as usize;
+            // Each tile's edge pixels, resolved independently (and so deterministically) in parallel.
+            let values: Vec<Vec<(usize, f32)>> = batch
+                .par_iter()
+                .enumerate()
+                .map(|(s, t)| {
+                    let so = slot_origin(s);
+                    let (w, h) = (image.width, image.height);
+                    let mut out = Vec::new();
+                    let mut seen: Vec<(u32, f32)> = Vec::with_capacity(4);
+                    for y in t[1] as usize..(t[1] as usize + tile as usize).min(h) {
+                        for x in t[0] as usize..(t[0] as usize + tile as usize).min(w) {
+                            if !edge[y * w + x] {
+                                continue;
+                            }
+                            let c =
+                                lattice.of_pixel(x as i64 - t[0] as i64, y as i64 - t[1] as i64);
+                            let base = [c[0] - lo[0] + so[0] as i64, c[1] - lo[1] + so[1] as i64];
+                            seen.clear();
+                            let mut sum = 0.0f64;
+                            for d in &lattice.d {
+                                let id =
+                                    ids[((base[1] + d[1]) * atlas_w + base[0] + d[0]) as usize];
+                                let v = match seen.iter().find(|e| e.0 == id) {
+                                    Some(e) => e.1,
+                                    None => {
+                                        let v = if id == 0 {
+                                            image.sky
+                                        } else {
+                                            let tri = id as usize - 1;
+                                            image.sample_value(x, y, tri_surface[tri], || {
+                                                fallback.of_triangle(tri)
+                                            })
+                                        };
+                                        seen.push((id, v));
+                                        v
+                                    }
+                                };
+                                sum += v as f64;
+                            }
+                            out.push((y * w + x, (sum / n as f64) as f32));
+                        }
+                    }
+                    out
+                })
+                .collect();
+            for (i, v) in values.into_iter().flatten() {
+                irradiance[i] = v;
+            }
+        }
+        Ok(())
     }
 
     fn texture(
@@ -1224,15 +1373,17 @@ impl Renderer {
         })
     }
 
-    /// Records a copy of a 4-byte-per-texel target into a mappable buffer; returns it and its padded row size.
+    /// Records a copy of a `texel`-byte-per-texel target into a mappable buffer; returns it, its padded row
+    /// size and `texel`.
     fn readback(
         &self,
         encoder: &mut wgpu::CommandEncoder,
         tex: &wgpu::Texture,
         width: u32,
         height: u32,
-    ) -> (wgpu::Buffer, u32) {
-        let row_bytes = (width * 4).div_ceil(COPY_ROW_ALIGN) * COPY_ROW_ALIGN;
+        texel: u32,
+    ) -> (wgpu::Buffer, u32, u32) {
+        let row_bytes = (width * texel).div_ceil(COPY_ROW_ALIGN) * COPY_ROW_ALIGN;
         let buf = self.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("readback"),
             size: row_bytes as u64 * height as u64,
@@ -1260,7 +1411,7 @@ impl Renderer {
                 depth_or_array_layers: 1,
             },
         );
-        (buf, row_bytes)
+        (buf, row_bytes, texel)
     }
 
     /// Maps a read-back buffer and strips the row padding.
@@ -1270,6 +1421,7 @@ impl Renderer {
         row_bytes: u32,
         width: u32,
         height: u32,
+        texel: u32,
     ) -> Result<Vec<u8>, CameraError> {
         let (tx, rx) = mpsc::channel();
         buf.map_async(wgpu::MapMode::Read, .., move |r| {
@@ -1287,7 +1439,7 @@ impl Renderer {
         let view = buf
             .get_mapped_range(..)
             .map_err(|e| CameraError::Gpu(format!("cannot read the mapped buffer: {e}")))?;
-        let tight = (width * 4) as usize;
+        let tight = (width * texel) as usize;
         let mut out = Vec::with_capacity(tight * height as usize);
         for row in view.chunks_exact(row_bytes as usize) {
             out.extend_from_slice(&row[..tight]);
@@ -1307,7 +1459,7 @@ impl Renderer {
         samples: u32,
     ) -> Result<f64, CameraError> {
         use wgpu::util::DeviceExt;
-        let n = sample_offsets(samples).len();
+        let n = samples.max(1);
         let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
         let value = [1.0f32 / n as f32, 0.0, 0.0, 0.0];
         let buf = self
@@ -1347,14 +1499,190 @@ impl Renderer {
             pass.set_bind_group(0, &group, &[]);
             pass.draw(0..3, 0..1);
         }
-        let (rb, row_bytes) = self.readback(&mut encoder, &target, width, height);
+        let (rb, row_bytes, texel) = self.readback(&mut encoder, &target, width, height, 4);
         self.queue.submit([encoder.finish()]);
-        let plane = self.map_plane(&rb, row_bytes, width, height)?;
+        let plane = self.map_plane(&rb, row_bytes, width, height, texel)?;
         if let Some(err) = pollster::block_on(scope.pop()) {
             return Err(CameraError::Gpu(err.to_string()));
         }
         let v: &[f32] = bytemuck::cast_slice(&plane);
         Ok(v.iter().map(|&x| x as f64).sum::<f64>() / v.len() as f64)
+    }
+}
+
+/// A depth attachment, cleared to `clear` or loaded; stored either way.
+fn depth_attachment(
+    view: &wgpu::TextureView,
+    clear: Option<f32>,
+) -> wgpu::RenderPassDepthStencilAttachment<'_> {
+    wgpu::RenderPassDepthStencilAttachment {
+        view,
+        depth_ops: Some(wgpu::Operations {
+            load: clear.map_or(wgpu::LoadOp::Load, wgpu::LoadOp::Clear),
+            store: wgpu::StoreOp::Store,
+        }),
+        stencil_ops: None,
+    }
+}
+
+/// The triangles each edge tile's coverage draw needs: those whose image bounding box (plus a pixel) reaches
+/// the tile, and every triangle crossing the near plane (its projection is unbounded); triangles wholly
+/// behind the near plane are left out. Returns indices into the de-indexed coverage vertices (three per
+/// triangle) and, per tile, its range of them.
+fn tile_triangles(
+    geometry: &SceneGeometry,
+    cam: Pinhole,
+    tiles: &[[u32; 2]],
+    tile: u32,
+) -> (Vec<u32>, Vec<std::ops::Range<u32>>) {
+    let (w, h) = (cam.width as i64, cam.height as i64);
+    let t = tile as i64;
+    let (tw, th) = ((w + t - 1) / t, (h + t - 1) / t);
+    let mut slot_of = vec![usize::MAX; (tw * th) as usize];
+    for (s, c) in tiles.iter().enumerate() {
+        slot_of[(c[1] as i64 / t * tw + c[0] as i64 / t) as usize] = s;
+    }
+    let mut lists: Vec<Vec<u32>> = vec![Vec::new(); tiles.len()];
+    for (tri, idx) in geometry.indices.chunks_exact(3).enumerate() {
+        let p: [DVec3; 3] = std::array::from_fn(|k| {
+            Vec3::from_array(geometry.vertices[idx[k] as usize].position).as_dvec3()
+        });
+        let behind = p.iter().filter(|p| p.z <= NEAR_PLANE_M).count();
+        if behind == 3 {
+            continue;
+        }
+        // Tile range (inclusive) of the bounding box, in pixel indices.
+        let (x0, x1, y0, y1) = if behind > 0 {
+            (0, tw - 1, 0, th - 1)
+        } else {
+            let (mut umin, mut umax, mut vmin, mut vmax) = (
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+            );
+            for q in &p {
+                let u = cam.fx * q.x / q.z + cam.u0;
+                let v = cam.fy * q.y / q.z + cam.v0;
+                umin = umin.min(u);
+                umax = umax.max(u);
+                vmin = vmin.min(v);
+                vmax = vmax.max(v);
+            }
+            let px = |u: f64, hi: i64| (u.clamp(-2.0, hi as f64 + 1.0)).round() as i64;
+            let (a, b) = (px(umin - 1.5, w), px(umax + 1.5, w));
+            let (c, d) = (px(vmin - 1.5, h), px(vmax + 1.5, h));
+            if b < 0 || a >= w || d < 0 || c >= h {
+                continue;
+            }
+            (
+                a.max(0) / t,
+                b.min(w - 1) / t,
+                c.max(0) / t,
+                d.min(h - 1) / t,
+            )
+        };
+        for ty in y0..=y1 {
+            for tx in x0..=x1 {
+                let s = slot_of[(ty * tw + tx) as usize];
+                if s != usize::MAX {
+                    let v = 3 * tri as u32;
+                    lists[s].extend([v, v + 1, v + 2]);
+                }
+            }
+        }
+    }
+    let mut indices = Vec::with_capacity(lists.iter().map(Vec::len).sum());
+    let ranges = lists
+        .into_iter()
+        .map(|l| {
+            let start = indices.len() as u32;
+            indices.extend(l);
+            start..indices.len() as u32
+        })
+        .collect();
+    (indices, ranges)
+}
+
+/// Side of an edge tile in image pixels: [`EDGE_TILE_PX`], halved until its atlas slot fits
+/// [`MAX_SLOT_SIDE`].
+fn coverage_tile_px(lattice: &SampleLattice) -> u32 {
+    let mut tile = EDGE_TILE_PX;
+    while tile > 1 {
+        let (lo, hi) = lattice.tile_extent(tile);
+        if (hi[0] - lo[0]).max(hi[1] - lo[1]) < MAX_SLOT_SIDE {
+            break;
+        }
+        tile /= 2;
+    }
+    tile
+}
+
+/// The shade of a sample whose surface no neighbouring pixel centre sees (a feature thinner than a pixel):
+/// Lambertian sun + sky on the untextured base colour, no shadow, with the normal of the triangle's first
+/// vertex turned towards the camera.
+pub(crate) struct FallbackShade {
+    /// Per triangle: (position, normal) of its first vertex, optical frame.
+    first_vertex: Vec<([f32; 3], [f32; 3])>,
+    /// Per triangle: its diffuse albedo, luma-weighted per channel (`base_color·(1 − metallic)`).
+    diffuse: Vec<[f32; 3]>,
+    sun: [f32; 3],
+    sun_irradiance: f32,
+    sky_irradiance: f32,
+}
+
+/// Rec. 709 / sRGB luminance weights of linear RGB (as `LUMA` in scene.wgsl).
+const LUMA: [f32; 3] = [0.2126, 0.7152, 0.0722];
+
+impl FallbackShade {
+    fn new(scene: &Scene, geometry: &SceneGeometry, lighting: &Lighting, sun: DVec3) -> Self {
+        let triangles = geometry.indices.len() / 3;
+        let mut diffuse = vec![[0.5f32; 3]; triangles];
+        for draw in &geometry.draws {
+            let albedo = scene
+                .materials
+                .get(draw.material)
+                .map(|m| {
+                    let k = 1.0 - m.metallic.clamp(0.0, 1.0);
+                    [
+                        m.base_color[0] * k,
+                        m.base_color[1] * k,
+                        m.base_color[2] * k,
+                    ]
+                })
+                .unwrap_or([0.5; 3]);
+            for t in draw.first / 3..(draw.first + draw.count) / 3 {
+                diffuse[t as usize] = albedo;
+            }
+        }
+        let first_vertex = geometry
+            .indices
+            .chunks_exact(3)
+            .map(|t| {
+                let v = &geometry.vertices[t[0] as usize];
+                (v.position, v.normal)
+            })
+            .collect();
+        Self {
+            first_vertex,
+            diffuse,
+            sun: sun.as_vec3().to_array(),
+            sun_irradiance: lighting.sun_irradiance as f32,
+            sky_irradiance: lighting.sky_irradiance as f32,
+        }
+    }
+
+    fn of_triangle(&self, tri: usize) -> f32 {
+        let (p, n) = self.first_vertex[tri];
+        let v = -Vec3::from_array(p).normalize_or_zero();
+        let mut n = Vec3::from_array(n).normalize_or_zero();
+        if n.dot(v) < 0.0 {
+            n = -n;
+        }
+        let e =
+            self.sky_irradiance + self.sun_irradiance * n.dot(Vec3::from_array(self.sun)).max(0.0);
+        let d = self.diffuse[tri];
+        (d[0] * LUMA[0] + d[1] * LUMA[1] + d[2] * LUMA[2]) * e
     }
 }
 
@@ -1717,12 +2045,13 @@ mod tests {
             .unwrap_or_else(|e| panic!("{}: {e:?}", path.display()));
             count += 1;
         }
-        assert!(count >= 3, "found {count} WGSL files");
+        assert!(count >= 4, "found {count} WGSL files");
         // The embedded copies are the files on disk.
         assert!(
-            SCENE_WGSL.contains("fn fs_sample")
+            SCENE_WGSL.contains("fn fs_centre")
                 && SHADOW_WGSL.contains("fn vs_shadow")
                 && FILL_WGSL.contains("fn fs_fill")
+                && COVERAGE_WGSL.contains("fn fs_coverage")
         );
     }
 

@@ -1,0 +1,392 @@
+//! Sub-pixel coverage: the sample pattern, the edge mask, the tiling of edge pixels into a coverage atlas,
+//! and the box-filter resolve.
+//!
+//! A CCD pixel integrates irradiance over its square area. The renderer shades every surface once, at the
+//! pixel centres (the centre pass), and integrates only *coverage* — which surface each of `n` sub-pixel
+//! samples sees — and only where that can differ from the centre: at **edge pixels**, whose 3×3 neighbourhood
+//! holds more than one surface or touches a feature edge (every silhouette, boundary and crease, drawn as
+//! lines, so a sliver thinner than a pixel is caught too). Every other pixel takes its centre value, which is
+//! what all its samples would add up to.
+//!
+//! The `n` samples of a pixel are the points of a **rank-1 lattice** — sample `t` at
+//! `((t + ½)/n, ((t·k mod n) + ½)/n)` from the pixel's top-left corner, `k` coprime to `n` — so every column
+//! and every row of the `n × n` sub-grid holds one sample (axis-aligned edges resolve to 1/n px). For
+//! `n = m²`, `k = m + 1` also puts one sample in each cell of the `m × m` grid (multi-jittered). Because the
+//! lattice contains the integer pixel grid, an integer affine map takes it onto the pixel centres of a
+//! finer raster ([`SampleLattice::lattice_from_pixel`]): one rasterisation of the scene into that raster
+//! samples every pixel's `n` samples at once. Edge pixels are grouped into `tile × tile` tiles; each edge tile
+//! gets a slot of the coverage atlas (one scissored draw), and the resolve reads the `n` surface ids of each
+//! edge pixel back from its slot.
+
+use rayon::prelude::*;
+
+/// The per-pixel sample pattern and its map onto a finer raster.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SampleLattice {
+    /// Samples per pixel.
+    pub n: u32,
+    /// Lattice generator: sample `t` sits at row `t·k mod n` of the `n × n` sub-grid.
+    pub k: u32,
+    /// Integer matrix taking a point of the image raster (pixel units, relative to the lattice origin) to
+    /// lattice coordinates: the samples of pixel `(px, py)` are at `lattice_from_pixel · (px, py) + d[t]`.
+    pub lattice_from_pixel: [[i64; 2]; 2],
+    /// Lattice coordinates of the samples of pixel (0, 0), in sample order.
+    pub d: Vec<[i64; 2]>,
+}
+
+fn gcd(a: u64, b: u64) -> u64 {
+    if b == 0 {
+        a
+    } else {
+        gcd(b, a % b)
+    }
+}
+
+fn dot(a: [i64; 2], b: [i64; 2]) -> i64 {
+    a[0] * b[0] + a[1] * b[1]
+}
+
+/// Lagrange–Gauss reduction of a 2-D integer lattice basis: the two shortest independent vectors.
+fn reduce(mut a: [i64; 2], mut b: [i64; 2]) -> ([i64; 2], [i64; 2]) {
+    loop {
+        if dot(a, a) > dot(b, b) {
+            std::mem::swap(&mut a, &mut b);
+        }
+        let aa = dot(a, a);
+        // mu = round(a·b / a·a), in integers.
+        let ab = dot(a, b);
+        let mu = (2 * ab + aa).div_euclid(2 * aa);
+        if mu == 0 {
+            return (a, b);
+        }
+        b = [b[0] - mu * a[0], b[1] - mu * a[1]];
+    }
+}
+
+impl SampleLattice {
+    pub fn new(samples: u32) -> Self {
+        let n = samples.max(1);
+        let m = (n as f64).sqrt().round() as u32;
+        let k = if n == 1 {
+            0
+        } else if m * m == n {
+            m + 1
+        } else {
+            // The generator whose reduced basis is longest (the most even spread); ties go to the smaller k.
+            (1..n)
+                .filter(|&k| gcd(k as u64, n as u64) == 1)
+                .max_by_key(|&k| {
+                    let (a, _) = reduce([1, k as i64], [0, n as i64]);
+                    (dot(a, a), std::cmp::Reverse(k))
+                })
+                .unwrap_or(1)
+        };
+        // Basis of the lattice in n-scaled coordinates, sample t at (t, t·k mod n).
+        let (mut e1, e2) = reduce([1, k as i64], [0, n as i64]);
+        if e1[0] * e2[1] - e2[0] * e1[1] < 0 {
+            // Keep the map orientation-preserving (the finer raster is turned, not mirrored).
+            e1 = [-e1[0], -e1[1]];
+        }
+        let det = e1[0] * e2[1] - e2[0] * e1[1];
+        let adj = [[e2[1], -e2[0]], [-e1[1], e1[0]]];
+        let ni = n as i64;
+        // det = ±n, so n / det · adj is integer.
+        let lattice_from_pixel = [
+            [adj[0][0] * ni / det, adj[0][1] * ni / det],
+            [adj[1][0] * ni / det, adj[1][1] * ni / det],
+        ];
+        let d = (0..ni)
+            .map(|t| {
+                let p = [t, (t * k as i64) % ni];
+                [dot(adj[0], p) / det, dot(adj[1], p) / det]
+            })
+            .collect();
+        Self {
+            n,
+            k,
+            lattice_from_pixel,
+            d,
+        }
+    }
+
+    /// Sample offsets from the pixel centre, pixel units in `(-½, ½)²`, u right, v down.
+    pub fn offsets(&self) -> Vec<[f64; 2]> {
+        let n = self.n as u64;
+        (0..n)
+            .map(|t| {
+                [
+                    (t as f64 + 0.5) / n as f64 - 0.5,
+                    (((t * self.k as u64) % n) as f64 + 0.5) / n as f64 - 0.5,
+                ]
+            })
+            .collect()
+    }
+
+    /// Lattice coordinates of a pixel's top-left corner relative to the lattice origin `(½n, ½n)`.
+    pub fn of_pixel(&self, px: i64, py: i64) -> [i64; 2] {
+        let m = &self.lattice_from_pixel;
+        [m[0][0] * px + m[0][1] * py, m[1][0] * px + m[1][1] * py]
+    }
+
+    /// The lattice coordinates spanned by the samples of a `tile × tile` block of pixels whose top-left pixel
+    /// is (0, 0): (min, max) per axis.
+    pub fn tile_extent(&self, tile: u32) -> ([i64; 2], [i64; 2]) {
+        let t = tile.max(1) as i64 - 1;
+        let mut lo = [i64::MAX; 2];
+        let mut hi = [i64::MIN; 2];
+        for (px, py) in [(0, 0), (t, 0), (0, t), (t, t)] {
+            let c = self.of_pixel(px, py);
+            for a in 0..2 {
+                lo[a] = lo[a].min(c[a]);
+                hi[a] = hi[a].max(c[a]);
+            }
+        }
+        let (mut dlo, mut dhi) = ([i64::MAX; 2], [i64::MIN; 2]);
+        for d in &self.d {
+            for a in 0..2 {
+                dlo[a] = dlo[a].min(d[a]);
+                dhi[a] = dhi[a].max(d[a]);
+            }
+        }
+        (
+            [lo[0] + dlo[0], lo[1] + dlo[1]],
+            [hi[0] + dhi[0], hi[1] + dhi[1]],
+        )
+    }
+}
+
+/// Whether each pixel (row-major) is an edge pixel: its 3×3 neighbourhood (clamped at the border) holds a
+/// surface other than its own, or touches a feature-edge pixel (`lines[i] != 0`).
+pub fn edge_pixels(width: usize, height: usize, surface: &[u32], lines: &[u8]) -> Vec<bool> {
+    let mut out = vec![false; width * height];
+    out.par_chunks_mut(width).enumerate().for_each(|(y, row)| {
+        let ys = [y.saturating_sub(1), y, (y + 1).min(height - 1)];
+        for (x, edge) in row.iter_mut().enumerate() {
+            let own = surface[y * width + x];
+            let xs = [x.saturating_sub(1), x, (x + 1).min(width - 1)];
+            *edge = ys.iter().any(|&yy| {
+                xs.iter().any(|&xx| {
+                    let i = yy * width + xx;
+                    surface[i] != own || lines[i] != 0
+                })
+            });
+        }
+    });
+    out
+}
+
+/// The `tile × tile` tiles (top-left pixel, row-major order) holding at least one edge pixel.
+pub fn edge_tiles(width: usize, height: usize, edge: &[bool], tile: usize) -> Vec<[u32; 2]> {
+    let (tw, th) = (width.div_ceil(tile), height.div_ceil(tile));
+    let mut out = Vec::new();
+    for ty in 0..th {
+        for tx in 0..tw {
+            let any = (ty * tile..((ty + 1) * tile).min(height)).any(|y| {
+                edge[y * width + tx * tile..y * width + ((tx + 1) * tile).min(width)]
+                    .iter()
+                    .any(|&e| e)
+            });
+            if any {
+                out.push([(tx * tile) as u32, (ty * tile) as u32]);
+            }
+        }
+    }
+    out
+}
+
+/// What the resolve needs of the centre pass and the scene.
+pub struct CentreImage<'a> {
+    pub width: usize,
+    pub height: usize,
+    /// Shade at each pixel centre (linear irradiance).
+    pub shade: &'a [f32],
+    /// Surface id at each pixel centre (1 + draw index; 0 = sky).
+    pub surface: &'a [u32],
+    /// Value of a sample that sees the sky.
+    pub sky: f32,
+}
+
+impl CentreImage<'_> {
+    /// Value of one sample of pixel `(x, y)` that sees `surface`: the centre shade when the centre sees the
+    /// same surface, else the mean shade of the neighbouring pixel centres (3×3) on it, else `fallback()` — a
+    /// feature thinner than a pixel that no centre sees.
+    pub fn sample_value(
+        &self,
+        x: usize,
+        y: usize,
+        surface: u32,
+        fallback: impl FnOnce() -> f32,
+    ) -> f32 {
+        if surface == 0 {
+            return self.sky;
+        }
+        let i = y * self.width + x;
+        if self.surface[i] == surface {
+            return self.shade[i];
+        }
+        let (mut sum, mut count) = (0.0f32, 0.0f32);
+        for yy in [y.saturating_sub(1), y, (y + 1).min(self.height - 1)] {
+            for xx in [x.saturating_sub(1), x, (x + 1).min(self.width - 1)] {
+                let j = yy * self.width + xx;
+                if self.surface[j] == surface {
+                    sum += self.shade[j];
+                    count += 1.0;
+                }
+            }
+        }
+        if count > 0.0 {
+            sum / count
+        } else {
+            fallback()
+        }
+    }
+
+    /// Value of a pixel whose samples all see its centre's surface.
+    pub fn interior_value(&self, i: usize) -> f32 {
+        if self.surface[i] == 0 {
+            self.sky
+        } else {
+            self.shade[i]
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lattice_samples_fill_every_row_column_and_cell_once() {
+        for n in [1u32, 4, 16, 64, 256] {
+            let lat = SampleLattice::new(n);
+            let s = lat.offsets();
+            assert_eq!(s.len(), n as usize);
+            let idx = |v: f64, cells: f64| ((v + 0.5) * cells).floor() as i64;
+            let mut xs: Vec<i64> = s.iter().map(|p| idx(p[0], n as f64)).collect();
+            let mut ys: Vec<i64> = s.iter().map(|p| idx(p[1], n as f64)).collect();
+            xs.sort();
+            ys.sort();
+            assert_eq!(xs, (0..n as i64).collect::<Vec<_>>(), "n = {n}");
+            assert_eq!(ys, (0..n as i64).collect::<Vec<_>>(), "n = {n}");
+            let m = (n as f64).sqrt() as i64;
+            let mut cells: Vec<(i64, i64)> = s
+                .iter()
+                .map(|p| (idx(p[0], m as f64), idx(p[1], m as f64)))
+                .collect();
+            cells.sort();
+            cells.dedup();
+            assert_eq!(cells.len(), n as usize, "n = {n}: one sample per cell");
+            let mean = s.iter().fold([0.0, 0.0], |a, p| {
+                [a[0] + p[0] / n as f64, a[1] + p[1] / n as f64]
+            });
+            assert!(mean[0].abs() < 1e-12 && mean[1].abs() < 1e-12);
+        }
+        assert_eq!(SampleLattice::new(1).offsets(), vec![[0.0, 0.0]]);
+        // 64 samples: a raster 8× finer turned by atan(1/7) ≈ 8.1°.
+        assert_eq!(SampleLattice::new(64).lattice_from_pixel, [[9, -1], [1, 7]]);
+        // Not a square: still one sample per row and column.
+        let s = SampleLattice::new(10).offsets();
+        let mut ys: Vec<i64> = s
+            .iter()
+            .map(|p| ((p[1] + 0.5) * 10.0).floor() as i64)
+            .collect();
+        ys.sort();
+        assert_eq!(ys, (0..10).collect::<Vec<_>>());
+    }
+
+    #[test]
+    fn lattice_map_sends_every_sample_to_distinct_integer_coordinates() {
+        for n in [1u32, 7, 10, 64, 100] {
+            let lat = SampleLattice::new(n);
+            let offs = lat.offsets();
+            // Back from lattice coordinates to the image raster: q = origin + E·c / n, E = inverse map.
+            let m = lat.lattice_from_pixel;
+            let det = (m[0][0] * m[1][1] - m[0][1] * m[1][0]) as f64;
+            assert_eq!(
+                det.abs(),
+                n as f64,
+                "n = {n}: the lattice has n points per pixel"
+            );
+            let inv = |c: [i64; 2]| {
+                let (a, b) = (c[0] as f64, c[1] as f64);
+                [
+                    (m[1][1] as f64 * a - m[0][1] as f64 * b) / det,
+                    (-m[1][0] as f64 * a + m[0][0] as f64 * b) / det,
+                ]
+            };
+            let mut seen = std::collections::BTreeSet::new();
+            for (px, py) in [(0i64, 0i64), (3, 0), (0, 5), (2, 7)] {
+                let base = lat.of_pixel(px, py);
+                for (t, d) in lat.d.iter().enumerate() {
+                    let c = [base[0] + d[0], base[1] + d[1]];
+                    assert!(
+                        seen.insert(c),
+                        "n = {n}: two samples share lattice coordinates"
+                    );
+                    // The lattice origin is the first sample position of pixel (0, 0): (½n, ½n).
+                    let q = inv(c);
+                    let o = 0.5 / n as f64;
+                    let expect = [
+                        px as f64 + offs[t][0] + 0.5 - o,
+                        py as f64 + offs[t][1] + 0.5 - o,
+                    ];
+                    assert!(
+                        (q[0] - expect[0]).abs() < 1e-9 && (q[1] - expect[1]).abs() < 1e-9,
+                        "n = {n}, pixel ({px}, {py}), sample {t}: {q:?} vs {expect:?}"
+                    );
+                }
+            }
+            let (lo, hi) = lat.tile_extent(4);
+            for py in 0..4 {
+                for px in 0..4 {
+                    let base = lat.of_pixel(px, py);
+                    for d in &lat.d {
+                        for a in 0..2 {
+                            assert!((lo[a]..=hi[a]).contains(&(base[a] + d[a])));
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn edge_pixels_are_the_3x3_neighbourhood_of_a_surface_change_or_a_feature_line() {
+        let (w, h) = (8, 6);
+        let mut surface = vec![1u32; w * h];
+        for y in 0..h {
+            for x in 5..w {
+                surface[y * w + x] = 2;
+            }
+        }
+        let mut lines = vec![0u8; w * h];
+        lines[w + 1] = 1;
+        let edge = edge_pixels(w, h, &surface, &lines);
+        for y in 0..h {
+            for x in 0..w {
+                let near_change = (4..=5).contains(&x);
+                let near_line = x <= 2 && y <= 2;
+                assert_eq!(edge[y * w + x], near_change || near_line, "({x}, {y})");
+            }
+        }
+        assert_eq!(edge_tiles(w, h, &edge, 4), vec![[0, 0], [4, 0], [4, 4]]);
+    }
+
+    #[test]
+    fn samples_across_an_edge_take_the_neighbouring_centre_shade_or_the_fallback() {
+        let surface = [1u32, 1, 2, 1, 1, 2, 0, 0, 0];
+        let shade = [0.1f32, 0.2, 0.9, 0.3, 0.4, 0.7, 0.0, 0.0, 0.0];
+        let img = CentreImage {
+            width: 3,
+            height: 3,
+            shade: &shade,
+            surface: &surface,
+            sky: 5.0,
+        };
+        assert_eq!(img.sample_value(1, 1, 1, || -1.0), 0.4);
+        assert!((img.sample_value(1, 1, 2, || -1.0) - 0.8).abs() < 1e-6);
+        assert_eq!(img.sample_value(1, 1, 0, || -1.0), 5.0);
+        assert_eq!(img.sample_value(1, 1, 3, || -1.0), -1.0);
+        assert_eq!(img.interior_value(7), 5.0);
+    }
+}
