@@ -3,7 +3,8 @@
 //! Stages, in order (docs/camera.md gives each with its units):
 //! 1. optics: Gaussian PSF blur (σ in pixels) and cos⁴ vignetting of the irradiance;
 //! 2. photons: mean photons per pixel `μp = E · photon_flux_per_irradiance · exposure_time_s`;
-//! 3. photo-electrons `η · μp · (1 + PRNU_ij)`, Poisson shot noise;
+//! 3. photo-electrons `η · μp · (1 + PRNU_ij)`, Poisson shot noise (drawn together with 4: the sum of two
+//!    independent Poisson counts is one Poisson count of the summed mean);
 //! 4. dark signal `dark_current · t_exp + DSNU_ij` electrons, Poisson;
 //! 5. vertical smear (column mean × `smear_ratio`) and blooming (charge over full well spills along the column);
 //! 6. read (temporal dark) noise, Gaussian σ_d electrons, clipped to [0, full well];
@@ -383,8 +384,10 @@ pub fn electrons(
                 let mean_e = ccd.quantum_efficiency * photons_per_unit * irradiance[i] * prnu[i];
                 *mean_out = mean_e;
                 let dark = (dark_mean + dsnu[i]).max(0.0);
+                // Photo-charge and dark charge are independent Poisson counts, so their sum is one
+                // Poisson count of the summed mean (one draw instead of two).
                 *out = if ccd.shot_noise {
-                    poisson(&mut rng, mean_e) + poisson(&mut rng, dark)
+                    poisson(&mut rng, mean_e + dark)
                 } else {
                     mean_e + dark
                 };
