@@ -67,71 +67,68 @@ fn sun_behind() -> Lighting {
     }
 }
 
+/// Worst error, px, of a straight edge of the wall at ten known sub-pixel positions, each measured from the
+/// summed coverage across it. `vertical`: the wall's left edge at a column of a 48 × 16 image (the lattice's
+/// sub-pixel columns); else its top edge at a row of a 16 × 48 image (its sub-pixel rows).
+fn worst_edge_error(r: &Renderer, vertical: bool) -> f64 {
+    let (w, h) = if vertical { (48, 16) } else { (16, 48) };
+    let model = small_camera(w, h, 64);
+    // Pixel index of (position across the edge, position along it).
+    let at = |across: usize, along: usize| {
+        if vertical {
+            along * w as usize + across
+        } else {
+            across * w as usize + along
+        }
+    };
+    let depth = 5.0;
+    let mut worst: f64 = 0.0;
+    for k in 0..10 {
+        let edge = 20.0 + k as f64 * 0.1 + if vertical { 0.013 } else { 0.029 };
+        // u = u0 − fx·y/x and v = v0 − fy·z/x: the wall's left (largest y) or top (largest z) edge sits at
+        // `edge`; the wall extends past the image on the other side.
+        let scene = if vertical {
+            let y_edge = (model.principal_point_px[0] - edge) * depth / model.fx_px();
+            wall(depth, -10.0, y_edge, -10.0, 10.0)
+        } else {
+            let z_edge = (model.principal_point_px[1] - edge) * depth / model.fy_px();
+            wall(depth, -10.0, 10.0, -10.0, z_edge)
+        };
+        let frame = r
+            .render(&scene, &model, &sun_behind(), &RigidTransform::IDENTITY)
+            .unwrap();
+        assert!(frame.irradiance[at(2, 8)] == 0.0, "sky should be black");
+        for along in 2..14 {
+            // Against the fully covered value of the same line (the view-dependent specular term varies
+            // along the edge).
+            let full = frame.irradiance[at(40, along)] as f64;
+            assert!(full > 0.5, "wall not lit: {full}");
+            // Coverage of pixels 0..47 (pixel i spans [i − 0.5, i + 0.5]): edge = 47.5 − Σ coverage.
+            let covered: f64 = (0..48)
+                .map(|across| frame.irradiance[at(across, along)] as f64 / full)
+                .sum();
+            worst = worst.max((47.5 - covered - edge).abs());
+        }
+    }
+    worst
+}
+
 /// Edge position accuracy of the area integration: an edge at a known sub-pixel column, measured as the
 /// summed coverage along the row, must be within 0.01 px for every offset.
 #[test]
 fn vertical_edges_land_within_a_hundredth_of_a_pixel() {
     let Some(r) = renderer() else { return };
-    let model = small_camera(48, 16, 64);
-    let fx = model.fx_px();
-    let u0 = model.principal_point_px[0];
-    let depth = 5.0;
-    let mut worst: f64 = 0.0;
-    for k in 0..10 {
-        let u_edge = 20.0 + k as f64 * 0.1 + 0.013;
-        // u = u0 − fx·y/x ⇒ the wall's left edge (largest y) sits at u_edge; it extends right past the image.
-        let y_edge = (u0 - u_edge) * depth / fx;
-        let scene = wall(depth, -10.0, y_edge, -10.0, 10.0);
-        let frame = r
-            .render(&scene, &model, &sun_behind(), &RigidTransform::IDENTITY)
-            .unwrap();
-        let full = frame.irradiance[8 * 48 + 40] as f64;
-        assert!(full > 0.5, "wall not lit: {full}");
-        assert!(frame.irradiance[8 * 48 + 2] == 0.0, "sky should be black");
-        for row in 2..14 {
-            let line = &frame.irradiance[row * 48..(row + 1) * 48];
-            // Coverage of pixels 0..47 (pixel i spans [i − 0.5, i + 0.5]): edge = 47.5 − Σ coverage.
-            let covered: f64 = line.iter().map(|&v| v as f64 / full).sum();
-            let measured = 47.5 - covered;
-            worst = worst.max((measured - u_edge).abs());
-        }
-    }
+    let worst = worst_edge_error(r, true);
     assert!(worst < 0.01, "edge error {worst} px");
     eprintln!("worst vertical-edge error: {worst:.5} px");
 }
 
-/// The same along the other image axis: the wall's top edge at a known sub-pixel row, measured from the summed
-/// coverage down each column (the sub-pixel rows of the sample pattern, not its columns).
+/// The same along the other image axis: the wall's top edge at a known sub-pixel row (the sub-pixel rows of
+/// the sample pattern, not its columns).
 #[test]
 fn horizontal_edges_land_within_a_hundredth_of_a_pixel() {
     let Some(r) = renderer() else { return };
-    let model = small_camera(16, 48, 64);
-    let fy = model.fy_px();
-    let v0 = model.principal_point_px[1];
-    let depth = 5.0;
-    let mut worst: f64 = 0.0;
-    for k in 0..10 {
-        let v_edge = 20.0 + k as f64 * 0.1 + 0.029;
-        // v = v0 − fy·z/x ⇒ the wall's top edge (largest z) sits at v_edge; it extends down past the image.
-        let z_edge = (v0 - v_edge) * depth / fy;
-        let scene = wall(depth, -10.0, 10.0, -10.0, z_edge);
-        let frame = r
-            .render(&scene, &model, &sun_behind(), &RigidTransform::IDENTITY)
-            .unwrap();
-        let full = frame.irradiance[40 * 16 + 8] as f64;
-        assert!(full > 0.5, "wall not lit: {full}");
-        assert!(frame.irradiance[2 * 16 + 8] == 0.0, "sky should be black");
-        for col in 2..14 {
-            // Each column against its own fully covered value (the view-dependent specular term varies
-            // across columns, and the edge lies along a row).
-            let full = frame.irradiance[40 * 16 + col] as f64;
-            let covered: f64 = (0..48)
-                .map(|row| frame.irradiance[row * 16 + col] as f64 / full)
-                .sum();
-            let measured = 47.5 - covered;
-            worst = worst.max((measured - v_edge).abs());
-        }
-    }
+    let worst = worst_edge_error(r, false);
     assert!(worst < 0.01, "edge error {worst} px");
     eprintln!("worst horizontal-edge error: {worst:.5} px");
 }
