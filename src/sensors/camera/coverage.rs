@@ -251,6 +251,74 @@ impl CentreImage<'_> {
     }
 }
 
+/// A read-back coverage atlas: per sample, 1 + the index of the triangle it sees (0 = sky), row-major.
+pub struct Atlas<'a> {
+    pub ids: &'a [u32],
+    /// Texels per row.
+    pub width: usize,
+    /// [`SampleLattice::tile_extent`]`(tile).0`: the lattice coordinates a slot's top-left texel holds, relative
+    /// to its tile.
+    pub extent_min: [i64; 2],
+}
+
+impl Atlas<'_> {
+    /// The box-filter value of every edge pixel of the tile whose top-left pixel is `tile_origin`, drawn into
+    /// the slot whose top-left texel is `slot_origin`: (pixel index, mean of its samples' values).
+    /// `triangle(t)` gives triangle `t`'s surface id and its fallback shade (see
+    /// [`CentreImage::sample_value`]); it is evaluated once per distinct triangle a pixel's samples see.
+    #[allow(clippy::too_many_arguments)]
+    pub fn resolve_tile(
+        &self,
+        lattice: &SampleLattice,
+        tile_origin: [u32; 2],
+        tile: u32,
+        slot_origin: [i64; 2],
+        edge: &[bool],
+        image: &CentreImage<'_>,
+        triangle: impl Fn(usize) -> (u32, f32),
+    ) -> Vec<(usize, f32)> {
+        let (w, h) = (image.width, image.height);
+        let [tx, ty] = tile_origin.map(|c| c as usize);
+        let mut out = Vec::new();
+        // (id, value) of the triangles this pixel's samples have seen so far.
+        let mut seen: Vec<(u32, f32)> = Vec::with_capacity(4);
+        for y in ty..(ty + tile as usize).min(h) {
+            for x in tx..(tx + tile as usize).min(w) {
+                if !edge[y * w + x] {
+                    continue;
+                }
+                let c = lattice.of_pixel((x - tx) as i64, (y - ty) as i64);
+                let base = [
+                    c[0] - self.extent_min[0] + slot_origin[0],
+                    c[1] - self.extent_min[1] + slot_origin[1],
+                ];
+                seen.clear();
+                let mut sum = 0.0f64;
+                for d in &lattice.d {
+                    let texel = (base[1] + d[1]) as usize * self.width + (base[0] + d[0]) as usize;
+                    let id = self.ids[texel];
+                    let v = match seen.iter().find(|e| e.0 == id) {
+                        Some(e) => e.1,
+                        None => {
+                            let v = if id == 0 {
+                                image.sky
+                            } else {
+                                let (surface, fallback) = triangle(id as usize - 1);
+                                image.sample_value(x, y, surface, || fallback)
+                            };
+                            seen.push((id, v));
+                            v
+                        }
+                    };
+                    sum += v as f64;
+                }
+                out.push((y * w + x, (sum / lattice.n as f64) as f32));
+            }
+        }
+        out
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -388,5 +456,55 @@ mod tests {
         assert_eq!(img.sample_value(1, 1, 0, || -1.0), 5.0);
         assert_eq!(img.sample_value(1, 1, 3, || -1.0), -1.0);
         assert_eq!(img.interior_value(7), 5.0);
+    }
+
+    #[test]
+    fn resolve_averages_each_edge_pixel_over_its_own_samples_in_its_slot() {
+        // A 4 × 2 image in one 4-px tile; pixel (1, 0) is an edge pixel whose samples right of its centre
+        // see triangle 1 (surface 2), the rest triangle 0 (surface 1); pixel (2, 1) sees the sky at every
+        // sample; the others are interior.
+        let lat = SampleLattice::new(16);
+        let offs = lat.offsets();
+        let (lo, hi) = lat.tile_extent(4);
+        let slot_origin = [3i64, 1];
+        let width = (hi[0] - lo[0] + 1 + 5) as usize;
+        let height = (hi[1] - lo[1] + 1 + 2) as usize;
+        let mut ids = vec![u32::MAX; width * height];
+        let mut put = |px: i64, py: i64, id_of: &dyn Fn([f64; 2]) -> u32| {
+            let c = lat.of_pixel(px, py);
+            for (d, o) in lat.d.iter().zip(&offs) {
+                let x = c[0] + d[0] - lo[0] + slot_origin[0];
+                let y = c[1] + d[1] - lo[1] + slot_origin[1];
+                ids[y as usize * width + x as usize] = id_of(*o);
+            }
+        };
+        put(1, 0, &|o| if o[0] > 0.0 { 2 } else { 1 });
+        put(2, 1, &|_| 0);
+        let surface = [1u32, 1, 2, 2, 1, 1, 0, 2];
+        let shade = [0.2f32, 0.2, 0.6, 0.6, 0.2, 0.2, 0.0, 0.6];
+        let image = CentreImage {
+            width: 4,
+            height: 2,
+            shade: &shade,
+            surface: &surface,
+            sky: 3.0,
+        };
+        let mut edge = vec![false; 8];
+        edge[1] = true;
+        edge[6] = true;
+        let atlas = Atlas {
+            ids: &ids,
+            width,
+            extent_min: lo,
+        };
+        let out = atlas.resolve_tile(&lat, [0, 0], 4, slot_origin, &edge, &image, |t| {
+            ([1, 2][t], -1.0)
+        });
+        assert_eq!(out.len(), 2);
+        // Half the samples on each surface: (0.2 + 0.6) / 2; pixel (1, 0) sees surface 2 at its right
+        // neighbour's centre (0.6) and surface 1 at its own (0.2).
+        assert_eq!(out[0].0, 1);
+        assert!((out[0].1 - 0.4).abs() < 1e-6, "{}", out[0].1);
+        assert_eq!(out[1], (6, 3.0));
     }
 }

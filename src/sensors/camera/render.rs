@@ -1295,51 +1295,26 @@ impl Renderer {
             self.queue.submit([encoder.finish()]);
             let plane = self.map_plane(&buf, row_bytes, size[0], size[1], texel)?;
             let ids: &[u32] = bytemuck::cast_slice(&plane);
-            let atlas_w = size[0] as i64;
-            let n = lattice.n as usize;
+            let atlas = coverage::Atlas {
+                ids,
+                width: size[0] as usize,
+                extent_min: lo,
+            };
             // Each tile's edge pixels, resolved independently (and so deterministically) in parallel.
             let values: Vec<Vec<(usize, f32)>> = batch
                 .par_iter()
                 .enumerate()
                 .map(|(s, t)| {
                     let so = slot_origin(s);
-                    let (w, h) = (image.width, image.height);
-                    let mut out = Vec::new();
-                    let mut seen: Vec<(u32, f32)> = Vec::with_capacity(4);
-                    for y in t[1] as usize..(t[1] as usize + tile as usize).min(h) {
-                        for x in t[0] as usize..(t[0] as usize + tile as usize).min(w) {
-                            if !edge[y * w + x] {
-                                continue;
-                            }
-                            let c =
-                                lattice.of_pixel(x as i64 - t[0] as i64, y as i64 - t[1] as i64);
-                            let base = [c[0] - lo[0] + so[0] as i64, c[1] - lo[1] + so[1] as i64];
-                            seen.clear();
-                            let mut sum = 0.0f64;
-                            for d in &lattice.d {
-                                let id =
-                                    ids[((base[1] + d[1]) * atlas_w + base[0] + d[0]) as usize];
-                                let v = match seen.iter().find(|e| e.0 == id) {
-                                    Some(e) => e.1,
-                                    None => {
-                                        let v = if id == 0 {
-                                            image.sky
-                                        } else {
-                                            let tri = id as usize - 1;
-                                            image.sample_value(x, y, tri_surface[tri], || {
-                                                fallback.of_triangle(tri)
-                                            })
-                                        };
-                                        seen.push((id, v));
-                                        v
-                                    }
-                                };
-                                sum += v as f64;
-                            }
-                            out.push((y * w + x, (sum / n as f64) as f32));
-                        }
-                    }
-                    out
+                    atlas.resolve_tile(
+                        lattice,
+                        *t,
+                        tile,
+                        [so[0] as i64, so[1] as i64],
+                        edge,
+                        image,
+                        |tri| (tri_surface[tri], fallback.of_triangle(tri)),
+                    )
                 })
                 .collect();
             for (i, v) in values.into_iter().flatten() {
