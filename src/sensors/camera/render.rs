@@ -58,6 +58,8 @@ const LINE_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::R8Unorm;
 const COVERAGE_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::R32Uint;
 /// Largest side of the coverage atlas, texels (more edge tiles than fit are drawn in further batches).
 const MAX_ATLAS_SIDE: u32 = 4096;
+/// A kept coverage atlas is reused while it has at most this many times the texels a batch uses.
+const ATLAS_SLACK: u64 = 16;
 /// Largest side of one edge tile's slot in the atlas, texels: sets the tile size for large sample counts.
 const MAX_SLOT_SIDE: i64 = 512;
 /// Side of an edge tile in image pixels, at most (smaller when the slot would exceed [`MAX_SLOT_SIDE`]).
@@ -206,6 +208,17 @@ pub struct Renderer {
     white_texture: wgpu::TextureView,
     /// Sample edge pixels only (see [`super::coverage`]); off = every pixel, for checking.
     edge_mask: bool,
+    /// The coverage atlas's targets, kept across frames (see [`ATLAS_SLACK`]): allocating and freeing tens of
+    /// MB of differently sized textures and buffers every frame let RSS creep (+8 % over 2,000 frames).
+    atlas_cache: std::sync::Mutex<Option<AtlasTargets>>,
+}
+
+/// The coverage atlas, its depth buffer and a read-back buffer for all of it.
+struct AtlasTargets {
+    size: [u32; 2],
+    ids: wgpu::Texture,
+    depth: wgpu::Texture,
+    readback: wgpu::Buffer,
 }
 
 /// The hint every "no GPU" error carries.
@@ -665,6 +678,7 @@ impl Renderer {
             shadow_sampler,
             white_texture,
             edge_mask: true,
+            atlas_cache: std::sync::Mutex::new(None),
         })
     }
 
@@ -1212,9 +1226,26 @@ impl Renderer {
         ];
         let origin = 0.5 / lattice.n as f64;
         let stride = self.uniform_align as usize;
+        let mut targets = self
+            .atlas_cache
+            .lock()
+            .map_err(|_| CameraError::Gpu("coverage atlas cache poisoned".into()))?
+            .take();
         for (batch, ranges) in tiles.chunks(per_batch).zip(tile_ranges.chunks(per_batch)) {
             let rows = (batch.len() as u32).div_ceil(cols);
-            let size = [cols.min(batch.len() as u32) * slot[0], rows * slot[1]];
+            // The texels this batch uses, top-left; the targets may be larger (kept from earlier frames).
+            let used = [cols.min(batch.len() as u32) * slot[0], rows * slot[1]];
+            // Kept while they fit and hold at most ATLAS_SLACK times the texels used (the whole atlas is
+            // cleared each batch); otherwise replaced by targets of the larger of the two sizes, or of the size
+            // used when the old ones were far too large.
+            let used_texels = used[0] as u64 * used[1] as u64;
+            let texels = |t: &AtlasTargets| t.size[0] as u64 * t.size[1] as u64;
+            let atlas_targets = match targets.take() {
+                Some(t) if texels(&t) > ATLAS_SLACK * used_texels => self.atlas_targets(used),
+                Some(t) if t.size[0] >= used[0] && t.size[1] >= used[1] => t,
+                Some(t) => self.atlas_targets([t.size[0].max(used[0]), t.size[1].max(used[1])]),
+                None => self.atlas_targets(used),
+            };
             // Slot s of the batch: its top-left texel.
             let slot_origin = |s: usize| [(s as u32 % cols) * slot[0], (s as u32 / cols) * slot[1]];
             let mut uniform_bytes = vec![0u8; stride * batch.len()];
@@ -1226,7 +1257,9 @@ impl Renderer {
                     -(a[0][0] + a[0][1]) * origin - (c[0] + lo[0]) as f64 + so[0] as f64 + 0.5,
                     -(a[1][0] + a[1][1]) * origin - (c[1] + lo[1]) as f64 + so[1] as f64 + 0.5,
                 ];
-                let (clip_x, clip_y) = cam.coverage_clip(a, b, [size[0] as f64, size[1] as f64]);
+                // The viewport spans the texels used, whatever the size of the kept targets: a frame rasterises
+                // the same way whatever came before it (same seed ⇒ same bytes).
+                let (clip_x, clip_y) = cam.coverage_clip(a, b, [used[0] as f64, used[1] as f64]);
                 let u = TileUniform {
                     clip_x,
                     clip_y,
@@ -1252,22 +1285,8 @@ impl Renderer {
                     }),
                 }],
             });
-            let atlas = self.texture(
-                "coverage atlas",
-                size[0],
-                size[1],
-                COVERAGE_FORMAT,
-                wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC,
-            );
-            let atlas_depth = self.texture(
-                "coverage depth",
-                size[0],
-                size[1],
-                DEPTH_FORMAT,
-                wgpu::TextureUsages::RENDER_ATTACHMENT,
-            );
-            let atlas_view = atlas.create_view(&Default::default());
-            let atlas_depth_view = atlas_depth.create_view(&Default::default());
+            let atlas_view = atlas_targets.ids.create_view(&Default::default());
+            let atlas_depth_view = atlas_targets.depth.create_view(&Default::default());
             let mut encoder = device.create_command_encoder(&Default::default());
             {
                 let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
@@ -1278,6 +1297,7 @@ impl Renderer {
                     occlusion_query_set: None,
                     multiview_mask: None,
                 });
+                pass.set_viewport(0.0, 0.0, used[0] as f32, used[1] as f32, 0.0, 1.0);
                 pass.set_pipeline(&self.coverage_pipeline);
                 pass.set_vertex_buffer(0, vertex_buffer.slice(..));
                 pass.set_index_buffer(index_buffer.slice(..), wgpu::IndexFormat::Uint32);
@@ -1291,13 +1311,32 @@ impl Renderer {
                     pass.draw_indexed(range.clone(), 0, 0..1);
                 }
             }
-            let (buf, row_bytes, texel) = self.readback(&mut encoder, &atlas, size[0], size[1], 4);
+            let row_bytes = (used[0] * 4).div_ceil(COPY_ROW_ALIGN) * COPY_ROW_ALIGN;
+            encoder.copy_texture_to_buffer(
+                atlas_targets.ids.as_image_copy(),
+                wgpu::TexelCopyBufferInfo {
+                    buffer: &atlas_targets.readback,
+                    layout: wgpu::TexelCopyBufferLayout {
+                        offset: 0,
+                        bytes_per_row: Some(row_bytes),
+                        rows_per_image: Some(used[1]),
+                    },
+                },
+                wgpu::Extent3d {
+                    width: used[0],
+                    height: used[1],
+                    depth_or_array_layers: 1,
+                },
+            );
             self.queue.submit([encoder.finish()]);
-            let plane = self.map_plane(&buf, row_bytes, size[0], size[1], texel)?;
-            let ids: &[u32] = bytemuck::cast_slice(&plane);
+            let bytes = row_bytes as u64 * used[1] as u64;
+            let view = self.map_read(&atlas_targets.readback, bytes)?;
+            let ids: &[u32] = bytemuck::try_cast_slice(&view).map_err(|e| {
+                CameraError::Gpu(format!("coverage atlas read-back is not u32-aligned: {e}"))
+            })?;
             let atlas = coverage::Atlas {
                 ids,
-                width: size[0] as usize,
+                width: (row_bytes / 4) as usize,
                 extent_min: lo,
             };
             // Each tile's edge pixels, resolved independently (and so deterministically) in parallel.
@@ -1317,11 +1356,45 @@ impl Renderer {
                     )
                 })
                 .collect();
+            drop(view);
+            atlas_targets.readback.unmap();
             for (i, v) in values.into_iter().flatten() {
                 irradiance[i] = v;
             }
+            targets = Some(atlas_targets);
+        }
+        if let Ok(mut cache) = self.atlas_cache.lock() {
+            *cache = targets;
         }
         Ok(())
+    }
+
+    /// New coverage-atlas targets of `size` texels.
+    fn atlas_targets(&self, size: [u32; 2]) -> AtlasTargets {
+        let row_bytes = (size[0] * 4).div_ceil(COPY_ROW_ALIGN) * COPY_ROW_ALIGN;
+        AtlasTargets {
+            size,
+            ids: self.texture(
+                "coverage atlas",
+                size[0],
+                size[1],
+                COVERAGE_FORMAT,
+                wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC,
+            ),
+            depth: self.texture(
+                "coverage depth",
+                size[0],
+                size[1],
+                DEPTH_FORMAT,
+                wgpu::TextureUsages::RENDER_ATTACHMENT,
+            ),
+            readback: self.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("coverage read-back"),
+                size: row_bytes as u64 * size[1] as u64,
+                usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
+                mapped_at_creation: false,
+            }),
+        }
     }
 
     fn texture(
@@ -1389,17 +1462,10 @@ impl Renderer {
         (buf, row_bytes, texel)
     }
 
-    /// Maps a read-back buffer and strips the row padding.
-    fn map_plane(
-        &self,
-        buf: &wgpu::Buffer,
-        row_bytes: u32,
-        width: u32,
-        height: u32,
-        texel: u32,
-    ) -> Result<Vec<u8>, CameraError> {
+    /// Waits for the GPU and maps the first `bytes` of a read-back buffer (unmap it when done with the view).
+    fn map_read(&self, buf: &wgpu::Buffer, bytes: u64) -> Result<wgpu::BufferView, CameraError> {
         let (tx, rx) = mpsc::channel();
-        buf.map_async(wgpu::MapMode::Read, .., move |r| {
+        buf.map_async(wgpu::MapMode::Read, ..bytes, move |r| {
             let _ = tx.send(r);
         });
         self.device
@@ -1411,9 +1477,20 @@ impl Renderer {
         rx.recv()
             .map_err(|e| CameraError::Gpu(format!("buffer map callback lost: {e}")))?
             .map_err(|e| CameraError::Gpu(format!("cannot map the read-back buffer: {e}")))?;
-        let view = buf
-            .get_mapped_range(..)
-            .map_err(|e| CameraError::Gpu(format!("cannot read the mapped buffer: {e}")))?;
+        buf.get_mapped_range(..bytes)
+            .map_err(|e| CameraError::Gpu(format!("cannot read the mapped buffer: {e}")))
+    }
+
+    /// Maps a read-back buffer and strips the row padding.
+    fn map_plane(
+        &self,
+        buf: &wgpu::Buffer,
+        row_bytes: u32,
+        width: u32,
+        height: u32,
+        texel: u32,
+    ) -> Result<Vec<u8>, CameraError> {
+        let view = self.map_read(buf, buf.size())?;
         let tight = (width * texel) as usize;
         let mut out = Vec::with_capacity(tight * height as usize);
         for row in view.chunks_exact(row_bytes as usize) {
