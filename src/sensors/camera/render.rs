@@ -1210,15 +1210,6 @@ impl Renderer {
             contents: bytemuck::cast_slice(&tile_indices),
             usage: wgpu::BufferUsages::INDEX,
         });
-        let tri_surface: Vec<u32> = {
-            let mut v = vec![0u32; geometry.indices.len() / 3];
-            for (d, draw) in geometry.draws.iter().enumerate() {
-                for t in draw.first / 3..(draw.first + draw.count) / 3 {
-                    v[t as usize] = d as u32 + 1;
-                }
-            }
-            v
-        };
         let m = lattice.lattice_from_pixel;
         let a = [
             [m[0][0] as f64, m[0][1] as f64],
@@ -1311,22 +1302,13 @@ impl Renderer {
                     pass.draw_indexed(range.clone(), 0, 0..1);
                 }
             }
-            let row_bytes = (used[0] * 4).div_ceil(COPY_ROW_ALIGN) * COPY_ROW_ALIGN;
-            encoder.copy_texture_to_buffer(
-                atlas_targets.ids.as_image_copy(),
-                wgpu::TexelCopyBufferInfo {
-                    buffer: &atlas_targets.readback,
-                    layout: wgpu::TexelCopyBufferLayout {
-                        offset: 0,
-                        bytes_per_row: Some(row_bytes),
-                        rows_per_image: Some(used[1]),
-                    },
-                },
-                wgpu::Extent3d {
-                    width: used[0],
-                    height: used[1],
-                    depth_or_array_layers: 1,
-                },
+            let row_bytes = copy_to_buffer(
+                &mut encoder,
+                &atlas_targets.ids,
+                &atlas_targets.readback,
+                used[0],
+                used[1],
+                4,
             );
             self.queue.submit([encoder.finish()]);
             let bytes = row_bytes as u64 * used[1] as u64;
@@ -1352,7 +1334,7 @@ impl Renderer {
                         [so[0] as i64, so[1] as i64],
                         edge,
                         image,
-                        |tri| (tri_surface[tri], fallback.of_triangle(tri)),
+                        |tri| (fallback.surface[tri], fallback.of_triangle(tri)),
                     )
                 })
                 .collect();
@@ -1371,7 +1353,7 @@ impl Renderer {
 
     /// New coverage-atlas targets of `size` texels.
     fn atlas_targets(&self, size: [u32; 2]) -> AtlasTargets {
-        let row_bytes = (size[0] * 4).div_ceil(COPY_ROW_ALIGN) * COPY_ROW_ALIGN;
+        let row_bytes = padded_row_bytes(size[0], 4);
         AtlasTargets {
             size,
             ids: self.texture(
@@ -1431,34 +1413,13 @@ impl Renderer {
         height: u32,
         texel: u32,
     ) -> (wgpu::Buffer, u32, u32) {
-        let row_bytes = (width * texel).div_ceil(COPY_ROW_ALIGN) * COPY_ROW_ALIGN;
         let buf = self.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("readback"),
-            size: row_bytes as u64 * height as u64,
+            size: padded_row_bytes(width, texel) as u64 * height as u64,
             usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
             mapped_at_creation: false,
         });
-        encoder.copy_texture_to_buffer(
-            wgpu::TexelCopyTextureInfo {
-                texture: tex,
-                mip_level: 0,
-                origin: wgpu::Origin3d::ZERO,
-                aspect: wgpu::TextureAspect::All,
-            },
-            wgpu::TexelCopyBufferInfo {
-                buffer: &buf,
-                layout: wgpu::TexelCopyBufferLayout {
-                    offset: 0,
-                    bytes_per_row: Some(row_bytes),
-                    rows_per_image: Some(height),
-                },
-            },
-            wgpu::Extent3d {
-                width,
-                height,
-                depth_or_array_layers: 1,
-            },
-        );
+        let row_bytes = copy_to_buffer(encoder, tex, &buf, width, height, texel);
         (buf, row_bytes, texel)
     }
 
@@ -1560,6 +1521,41 @@ impl Renderer {
         let v: &[f32] = bytemuck::cast_slice(&plane);
         Ok(v.iter().map(|&x| x as f64).sum::<f64>() / v.len() as f64)
     }
+}
+
+/// Bytes per row of a `width`-texel row in a texture→buffer copy (padded to wgpu's alignment).
+fn padded_row_bytes(width: u32, texel: u32) -> u32 {
+    (width * texel).div_ceil(COPY_ROW_ALIGN) * COPY_ROW_ALIGN
+}
+
+/// Records a copy of the top-left `width × height` texels (`texel` bytes each) of `tex` into `buf`; returns
+/// the padded row size.
+fn copy_to_buffer(
+    encoder: &mut wgpu::CommandEncoder,
+    tex: &wgpu::Texture,
+    buf: &wgpu::Buffer,
+    width: u32,
+    height: u32,
+    texel: u32,
+) -> u32 {
+    let row_bytes = padded_row_bytes(width, texel);
+    encoder.copy_texture_to_buffer(
+        tex.as_image_copy(),
+        wgpu::TexelCopyBufferInfo {
+            buffer: buf,
+            layout: wgpu::TexelCopyBufferLayout {
+                offset: 0,
+                bytes_per_row: Some(row_bytes),
+                rows_per_image: Some(height),
+            },
+        },
+        wgpu::Extent3d {
+            width,
+            height,
+            depth_or_array_layers: 1,
+        },
+    );
+    row_bytes
 }
 
 /// A depth attachment, cleared to `clear` or loaded; stored either way.
@@ -1670,10 +1666,12 @@ fn coverage_tile_px(lattice: &SampleLattice) -> u32 {
     tile
 }
 
-/// The shade of a sample whose surface no neighbouring pixel centre sees (a feature thinner than a pixel):
-/// Lambertian sun + sky on the untextured base colour, no shadow, with the normal of the triangle's first
-/// vertex turned towards the camera.
+/// What the resolve needs per triangle: its surface id, and the shade of a sample whose surface no
+/// neighbouring pixel centre sees (a feature thinner than a pixel): Lambertian sun + sky on the untextured
+/// base colour, no shadow, with the normal of the triangle's first vertex turned towards the camera.
 pub(crate) struct FallbackShade {
+    /// Per triangle: its surface id (1 + its draw's index, as the centre pass writes it).
+    surface: Vec<u32>,
     /// Per triangle: (position, normal) of its first vertex, optical frame.
     first_vertex: Vec<([f32; 3], [f32; 3])>,
     /// Per triangle: its diffuse albedo, luma-weighted per channel (`base_color·(1 − metallic)`).
@@ -1690,7 +1688,8 @@ impl FallbackShade {
     fn new(scene: &Scene, geometry: &SceneGeometry, lighting: &Lighting, sun: DVec3) -> Self {
         let triangles = geometry.indices.len() / 3;
         let mut diffuse = vec![[0.5f32; 3]; triangles];
-        for draw in &geometry.draws {
+        let mut surface = vec![0u32; triangles];
+        for (d, draw) in geometry.draws.iter().enumerate() {
             let albedo = scene
                 .materials
                 .get(draw.material)
@@ -1705,6 +1704,7 @@ impl FallbackShade {
                 .unwrap_or([0.5; 3]);
             for t in draw.first / 3..(draw.first + draw.count) / 3 {
                 diffuse[t as usize] = albedo;
+                surface[t as usize] = d as u32 + 1;
             }
         }
         let first_vertex = geometry
@@ -1716,6 +1716,7 @@ impl FallbackShade {
             })
             .collect();
         Self {
+            surface,
             first_vertex,
             diffuse,
             sun: sun.as_vec3().to_array(),
