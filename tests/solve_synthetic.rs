@@ -425,7 +425,13 @@ fn a_target_missing_from_a_frame_is_listed_and_the_solve_goes_on() {
         .iter()
         .find(|t| t.sensor == "lidar_left")
         .unwrap();
-    assert_eq!(t.placements.len(), 2);
+    let logged = sc
+        .frames
+        .iter()
+        .flat_map(|f| &f.targets)
+        .filter(|t| t.kind == TargetKind::Triangle && t.aimed_at.as_deref() == Some("lidar_left"))
+        .count();
+    assert_eq!(t.placements.len(), logged - 1);
     let e = errors(&sc, &cal, "lidar_left");
     assert!(e[0].abs() < 0.3 && e[1].abs() < 0.3, "{e:?}");
 }
@@ -494,7 +500,16 @@ fn preprocessing_finds_chords_on_the_true_edges() {
 #[test]
 fn v_apex_found_at_every_placement_with_the_true_tilt() {
     let sc = paper();
-    let frames: Vec<usize> = (3..sc.frames.len()).collect();
+    // The frames with a V (alone or carrying a board).
+    let frames: Vec<usize> = (0..sc.frames.len())
+        .filter(|&f| {
+            sc.frames[f]
+                .targets
+                .iter()
+                .all(|t| t.kind == TargetKind::VCorner)
+        })
+        .collect();
+    assert_eq!(frames.len(), 8);
     let input = build_input(&sc, &frames);
     for f in &input.frames {
         for t in &f.targets {

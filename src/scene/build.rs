@@ -174,7 +174,16 @@ mod tests {
         let loaded = LoadedScenario::load("paper").unwrap();
         let b = SceneBuilder::new(&loaded).unwrap();
         assert_eq!(b.frame_count(), loaded.scenario.frames.len());
-        let last = b.frame_count() - 1;
+        // The last board frame: a V carrying the chessboard.
+        let last = (0..b.frame_count())
+            .rev()
+            .find(|&f| {
+                b.targets(f)
+                    .unwrap()
+                    .iter()
+                    .any(|t| t.kind == TargetKind::Chessboard)
+            })
+            .unwrap();
         let targets = b.targets(last).unwrap();
         assert_eq!(targets.len(), 2);
         assert_eq!(targets[1].kind, TargetKind::Chessboard);
@@ -185,7 +194,7 @@ mod tests {
         assert_eq!(ids.into_iter().collect::<Vec<_>>(), vec![0, 1, 2]);
         // ground + 4 clutter + V + board
         assert_eq!(scene.objects.len(), 1 + loaded.scenario.clutter.len() + 2);
-        assert!(b.frame(last + 1).is_err());
+        assert!(b.frame(b.frame_count()).is_err());
     }
 
     #[test]

@@ -1391,7 +1391,8 @@ impl JointProblem {
                 let mean = b.iter().sum::<f64>() / b.len().max(1) as f64;
                 format!(
                     "{} of {} unobservable: its target-1 placements are at bearings {:?}° (lidar frame); add a placement \
-                     at a bearing ≥ 20° away from {mean:.0}°, or ground returns",
+                     steep to the line of sight (≈ 60°) at a bearing ≥ 20° away from {mean:.0}°, or record more scans \
+                     per frame",
                     info.parameter,
                     info.sensor,
                     b.iter().map(|v| v.round()).collect::<Vec<_>>()

@@ -28,6 +28,10 @@ use crate::scenario::TriangleTarget;
 
 /// Fig. 9(a) shows the paper working on "layer 4", our top layer (index 3).
 pub const PAPER_LAYER: u32 = 3;
+/// `--method paper` uses a target-1 placement only when its chord lies within this angle of the line of sight:
+/// eq. 9 takes the range difference `|p_b| − |p_a|` for the chord (the `paper` preset's shallow placements are at
+/// ≈ 15°; its steep ones, at 60°, are for exact and joint).
+pub const PAPER_MAX_CHORD_SIGHT_ANGLE_DEG: f64 = 30.0;
 /// Roll/pitch are unobservable about an axis when the marginal information's eigenvalues differ by more than
 /// this factor in standard deviation (`sqrt(λmax/λmin)`).
 pub const TILT_OBSERVABILITY_RATIO: f64 = 30.0;

@@ -559,6 +559,29 @@ fn tilt_paper(
             .find(|c| c.layer == PAPER_LAYER)
             .or_else(|| f.obs.chords.iter().max_by_key(|c| c.beams))?;
         let (pa, pb) = (v3(chord.p_a), v3(chord.p_b));
+        // Eq. 9 reads the chord off the range difference |p_b| − |p_a|: only a chord close to the line of sight
+        // (a shallow placement, fig. 10) has one. A steep placement (for exact and joint) is not eq. 9's.
+        let sight_angle_deg = (pb - pa)
+            .normalize_or_zero()
+            .dot((pa + pb).normalize_or_zero())
+            .abs()
+            .min(1.0)
+            .acos()
+            .to_degrees();
+        if sight_angle_deg > lidar_tilt::PAPER_MAX_CHORD_SIGHT_ANGLE_DEG {
+            warnings.push(Warning::TargetNotFound {
+                frame: f.frame,
+                target_id: f.target_id,
+                kind: TargetKind::Triangle,
+                sensor: sensor.name.clone(),
+                reason: format!(
+                    "eq. 9 needs the chord within {}° of the line of sight; this one is at {sight_angle_deg:.0}° \
+                     (a steep placement, for exact and joint)",
+                    lidar_tilt::PAPER_MAX_CHORD_SIGHT_ANGLE_DEG
+                ),
+            });
+            continue;
+        }
         let Some(alpha) =
             lidar_tilt::eq9_alpha(pa.length(), pb.length(), dims.base_m, dims.height_m, t_z)
         else {

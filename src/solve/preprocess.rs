@@ -299,6 +299,17 @@ pub fn find_triangle(
             as usize;
         let first_beam = beam_index(model, first.azimuth_deg);
         let last_beam = beam_index(model, last.azimuth_deg);
+        // A run that stops at the edge of the scan field or behind a nearer object is cut, not ended by the
+        // triangle: its width is not the chord's (a cut end read as an edge once tilted a lidar by 0.5°).
+        if chord_is_cut(
+            model,
+            scan,
+            layer,
+            (first_beam, first.range_m),
+            (last_beam, last.range_m),
+        ) {
+            continue;
+        }
         // A filled beam's intensity, ρ·cos θ, drifts along an oblique chord: fit it as a line in azimuth
         // over the beams clear of both ends, and measure each beam's filled fraction against that.
         let clear = EDGE_CLEARANCE_BEAMS;
@@ -625,6 +636,28 @@ pub fn edge_from_coverage(
     }
 }
 
+/// Whether a run of beams of `layer`, from `(beam, range)` `first` to `last`, is cut rather than ended by its
+/// target: it reaches the first or last beam of the scan field, or the beam just outside an end returns an echo
+/// more than [`RANGE_JUMP_M`] nearer than that end (something stands in front of it).
+fn chord_is_cut(
+    model: &LidarModel,
+    scan: &LidarScan,
+    layer: u32,
+    first: (i64, f64),
+    last: (i64, f64),
+) -> bool {
+    let last_of_field = model.beams_per_layer() as i64 - 1;
+    if first.0 <= 0 || last.0 >= last_of_field {
+        return true;
+    }
+    scan.points.iter().any(|p| {
+        let b = beam_index(model, p.azimuth_deg);
+        p.layer == layer
+            && ((b == first.0 - 1 && p.range_m < first.1 - RANGE_JUMP_M)
+                || (b == last.0 + 1 && p.range_m < last.1 - RANGE_JUMP_M))
+    })
+}
+
 /// Of the runs with at least [`MIN_POINTS_PER_LAYER`] returns, the one whose centroid (vehicle frame) is
 /// nearest the logged position — another target or clutter may share the search disc.
 fn nearest_segment(
@@ -875,6 +908,51 @@ mod tests {
         let mut lens: Vec<usize> = segments(model, &pts).iter().map(Vec::len).collect();
         lens.sort_unstable();
         lens
+    }
+
+    #[test]
+    fn a_run_at_the_field_edge_or_behind_a_nearer_echo_is_cut() {
+        let model = LidarModel::default();
+        let last = model.beams_per_layer() as i64 - 1;
+        let scan = |beams: &[(i64, f64)]| LidarScan {
+            points: beams.iter().map(|&(b, r)| point(&model, b, r)).collect(),
+        };
+        let run: Vec<(i64, f64)> = (10..20).map(|b| (b, 7.0)).collect();
+        // Ended by the target: nothing, or something farther, just outside either end.
+        let mut behind = run.clone();
+        behind.extend([(9, 20.0), (20, 9.0)]);
+        assert!(!chord_is_cut(&model, &scan(&run), 0, (10, 7.0), (19, 7.0)));
+        assert!(!chord_is_cut(
+            &model,
+            &scan(&behind),
+            0,
+            (10, 7.0),
+            (19, 7.0)
+        ));
+        // A nearer echo just outside the high end, or the low end: something stands in front.
+        let mut front = run.clone();
+        front.push((20, 6.0));
+        assert!(chord_is_cut(&model, &scan(&front), 0, (10, 7.0), (19, 7.0)));
+        let mut front_low = run.clone();
+        front_low.push((9, 5.0));
+        assert!(chord_is_cut(
+            &model,
+            &scan(&front_low),
+            0,
+            (10, 7.0),
+            (19, 7.0)
+        ));
+        // The same echo on another layer does not count.
+        assert!(!chord_is_cut(
+            &model,
+            &scan(&front),
+            1,
+            (10, 7.0),
+            (19, 7.0)
+        ));
+        // The run reaches the first or the last beam of the field.
+        assert!(chord_is_cut(&model, &scan(&run), 0, (0, 7.0), (19, 7.0)));
+        assert!(chord_is_cut(&model, &scan(&run), 0, (10, 7.0), (last, 7.0)));
     }
 
     #[test]
