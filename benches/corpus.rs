@@ -93,7 +93,7 @@ fn end_to_end(tmp: &Path) -> BenchResult<()> {
     let full = generate(&loaded, &dir, &options(None))?;
     let gen_s = t.elapsed().as_secs_f64();
     let t = Instant::now();
-    let cal = solve::solve_dataset(&dir, Method::Exact)?;
+    let cal = solve::solve_dataset(&dir, Method::Joint)?;
     let solve_s = t.elapsed().as_secs_f64();
     let frames = full.frames as f64;
     let images = frames * cameras as f64;
@@ -121,7 +121,7 @@ fn end_to_end(tmp: &Path) -> BenchResult<()> {
         images / gen_s / PAL_FRAME_HZ
     );
     println!(
-        "  solve (read, detect, exact): {:.3} s ({} sensors, {} warnings)",
+        "  solve (read, detect, joint): {:.3} s ({} sensors, {} warnings)",
         solve_s,
         cal.sensors.len(),
         cal.warnings.len()

@@ -61,9 +61,9 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
         /// `paper`: the equations as printed (with ERRATA's corrections); `exact`: the true target geometry;
-        /// `joint`: exact, then every sensor's 6-DoF pose, the camera intrinsics and every placement refined
-        /// together, with 1σ of each parameter.
-        #[arg(long, value_enum, default_value_t = MethodArg::Exact)]
+        /// `joint` (the default): exact, then every sensor's 6-DoF pose, the camera intrinsics and every
+        /// placement refined together, with 1σ of each parameter.
+        #[arg(long, value_enum, default_value_t = MethodArg::Joint)]
         method: MethodArg,
     },
     /// The whole chain on the `paper` preset: generate → solve → verify, into `datasets/`.
@@ -79,7 +79,7 @@ enum Command {
         /// Noise-free data (the floor for verification).
         #[arg(long)]
         ideal: bool,
-        #[arg(long, value_enum, default_value_t = MethodArg::Exact)]
+        #[arg(long, value_enum, default_value_t = MethodArg::Joint)]
         method: MethodArg,
         #[command(flatten)]
         tolerances: ToleranceArgs,

@@ -193,7 +193,8 @@ pub struct LidarModel {
     /// Probability that an otherwise detected echo is lost.
     pub dropout_probability: f64,
     /// Consecutive scans recorded per frame while the targets stand still (the LUX scans at 12.5 Hz, so 10
-    /// is 0.8 s). Each scan draws its own noise; the solver averages them beam by beam.
+    /// is 0.8 s; the `paper` preset records 25). Each scan draws its own noise; the solver averages them beam
+    /// by beam.
     pub scans_per_frame: u32,
 }
 
