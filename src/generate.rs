@@ -254,8 +254,15 @@ fn effective_lidar(spec: &SensorSpec, ideal: bool) -> Option<crate::scenario::Li
         .map(|m| if ideal { m.idealised() } else { m.clone() })
 }
 
+/// The camera model actually rendered (idealised with `--ideal`).
+fn effective_camera(spec: &SensorSpec, ideal: bool) -> Option<crate::scenario::CameraModel> {
+    spec.camera
+        .as_ref()
+        .map(|m| if ideal { m.idealised() } else { m.clone() })
+}
+
 fn sensor_record(spec: &SensorSpec, pose: PoseDeg, ideal: bool, nominal: bool) -> SensorRecord {
-    let mut camera = spec.camera.clone();
+    let mut camera = effective_camera(spec, ideal);
     if nominal {
         if let (Some(cam), Some(f)) = (camera.as_mut(), spec.nominal_focal_mm()) {
             cam.focal_mm = f;
@@ -552,9 +559,10 @@ fn write_frame(
     }
 
     for (sensor_index, spec) in scenario.sensors.iter().enumerate() {
-        let (Some(model), Some(renderer)) = (spec.camera.as_ref(), renderer) else {
+        let (Some(model), Some(renderer)) = (effective_camera(spec, opts.ideal), renderer) else {
             continue;
         };
+        let model = &model;
         let vehicle_from_camera = spec.vehicle_from_sensor();
         let rendered = renderer.render(&scene, model, &scenario.lighting, &vehicle_from_camera)?;
         let seed = seeds::derive(&[frame_seed, sensor_index as u64, stream::CAMERA]);

@@ -36,7 +36,8 @@ enum Command {
         /// Seed of every random stream (noise, fixed patterns, capture log).
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// No noise, one ray per beam, no quantisation, no dropouts: the floor for verification.
+        /// No noise, one ray per beam, no quantisation, no dropouts, ≥ 256 camera samples per pixel: the floor for
+        /// verification.
         #[arg(long)]
         ideal: bool,
         /// Replace a dataset already at `--out`.

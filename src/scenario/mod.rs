@@ -519,6 +519,26 @@ mod tests {
     }
 
     #[test]
+    fn an_ideal_camera_renders_at_least_256_samples_and_nothing_else_changes() {
+        let cam = CameraModel::default();
+        assert_eq!(cam.samples_per_pixel, 64);
+        let ideal = cam.idealised();
+        assert_eq!(ideal.samples_per_pixel, model::IDEAL_MIN_SAMPLES_PER_PIXEL);
+        assert_eq!(
+            CameraModel {
+                samples_per_pixel: cam.samples_per_pixel,
+                ..ideal.clone()
+            },
+            cam
+        );
+        let fine = CameraModel {
+            samples_per_pixel: 1024,
+            ..cam
+        };
+        assert_eq!(fine.idealised().samples_per_pixel, 1024);
+    }
+
+    #[test]
     fn paper_preset_has_the_papers_rig() {
         let s = LoadedScenario::load("paper").unwrap().scenario;
         let left = s.sensor("lidar_left").unwrap();

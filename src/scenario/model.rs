@@ -288,7 +288,21 @@ impl Default for CameraModel {
     }
 }
 
+/// Samples per pixel of an `--ideal` render at least: the area integral's sampling error is an imperfection too
+/// (at 64 its corner bias, ≈ 0.004 px, moved the joint fit's camera pitch by 0.005° through the principal point's
+/// row; at 256, 0.002°).
+pub const IDEAL_MIN_SAMPLES_PER_PIXEL: u32 = 256;
+
 impl CameraModel {
+    /// The same model for an `--ideal` dataset: at least [`IDEAL_MIN_SAMPLES_PER_PIXEL`] samples per pixel (the
+    /// CCD's noise is switched off where the image is exposed).
+    pub fn idealised(&self) -> Self {
+        Self {
+            samples_per_pixel: self.samples_per_pixel.max(IDEAL_MIN_SAMPLES_PER_PIXEL),
+            ..self.clone()
+        }
+    }
+
     /// Focal length in horizontal pixels, `f / dy`.
     pub fn fx_px(&self) -> f64 {
         self.focal_mm * 1000.0 / self.pixel_pitch_um[0]
