@@ -562,11 +562,10 @@ fn write_frame(
         let (Some(model), Some(renderer)) = (effective_camera(spec, opts.ideal), renderer) else {
             continue;
         };
-        let model = &model;
         let vehicle_from_camera = spec.vehicle_from_sensor();
-        let rendered = renderer.render(&scene, model, &scenario.lighting, &vehicle_from_camera)?;
+        let rendered = renderer.render(&scene, &model, &scenario.lighting, &vehicle_from_camera)?;
         let seed = seeds::derive(&[frame_seed, sensor_index as u64, stream::CAMERA]);
-        let image = camera::expose(&rendered, model, &spec.name, seed, opts.ideal)?;
+        let image = camera::expose(&rendered, &model, &spec.name, seed, opts.ideal)?;
         camera::write_png(&tmp.join(format!("{}.png", spec.name)), &image)?;
         if hooks.write_exr {
             camera::write_exr(&tmp.join(format!("{}.exr", spec.name)), &rendered)?;
@@ -582,7 +581,7 @@ fn write_frame(
                 .map(|p| DVec3::from_array(*p))
                 .collect();
             let board_label = camera::chessboard_labels(
-                model,
+                &model,
                 &vehicle_from_camera,
                 &rendered,
                 t.id,

@@ -650,11 +650,10 @@ fn chord_is_cut(
     if first.0 <= 0 || last.0 >= last_of_field {
         return true;
     }
-    scan.points.iter().any(|p| {
+    scan.points.iter().filter(|p| p.layer == layer).any(|p| {
         let b = beam_index(model, p.azimuth_deg);
-        p.layer == layer
-            && ((b == first.0 - 1 && p.range_m < first.1 - RANGE_JUMP_M)
-                || (b == last.0 + 1 && p.range_m < last.1 - RANGE_JUMP_M))
+        (b == first.0 - 1 && p.range_m < first.1 - RANGE_JUMP_M)
+            || (b == last.0 + 1 && p.range_m < last.1 - RANGE_JUMP_M)
     })
 }
 
