@@ -10,10 +10,12 @@ use thiserror::Error;
 use crate::dataset::shard::{self, Shard, ShardManifest};
 use crate::dataset::{
     self, pcd::PcdPoint, CaptureFrame, CaptureLog, CaptureTarget, DatasetError, FrameLabels,
-    GroundTruthRig, Manifest, NominalRig, SensorRecord, TargetLabel,
+    GroundTruthRig, Manifest, SensorRecord, TargetLabel,
 };
 use crate::geometry::{PoseDeg, RigidTransform};
-use crate::scenario::{CameraModel, Lighting, LoadedScenario, Scenario, SensorSpec, TargetKind};
+use crate::scenario::{
+    operator, CameraModel, Lighting, LoadedScenario, OperatorModel, Scenario, SensorSpec, TargetKind,
+};
 use crate::scene::build::{PlacedTarget, SceneBuilder, SceneError};
 use crate::scene::{gltf_io, models, Scene};
 use crate::seeds::{self, stream};
@@ -42,8 +44,10 @@ pub enum GenerateError {
 #[derive(Debug, Clone, Default)]
 pub struct GenerateOptions {
     pub seed: u64,
-    /// No noise, one ray per beam, no quantisation, no dropouts.
+    /// No noise, one ray per beam, no quantisation, no dropouts (the operator's errors stay).
     pub ideal: bool,
+    /// A perfect operator ([`OperatorModel::perfect`]) instead of the scenario's operator-error model.
+    pub perfect_operator: bool,
     /// Replace an existing dataset at the output path.
     pub overwrite: bool,
     /// Draw a progress bar on stderr.
@@ -154,6 +158,13 @@ pub fn generate_with(
             }
         }
     }
+    // The manifest (the operator's nominal rig, the truth) first; then everything simulates the drawn truth.
+    let manifest = manifest_for(&loaded.scenario, opts);
+    let truth = LoadedScenario {
+        scenario: operator_draw(&loaded.scenario, opts).truth,
+        ..loaded.clone()
+    };
+    let loaded = &truth;
     let builder = SceneBuilder::new(loaded)?;
     // The GPU device is created once per run, and before anything is written (no adapter ⇒ a clear error).
     let any_camera = loaded
@@ -171,7 +182,7 @@ pub fn generate_with(
         (None, r) => r.map(|r| r as &dyn CameraSource),
     };
     let prepared = prepare_output(out, opts.overwrite)?;
-    let result = generate_into(loaded, &builder, camera, out, opts, &hooks);
+    let result = generate_into(loaded, manifest, &builder, camera, out, opts, &hooks);
     if result.is_err() {
         prepared.cleanup(out);
     }
@@ -261,25 +272,35 @@ fn effective_camera(spec: &SensorSpec, ideal: bool) -> Option<crate::scenario::C
         .map(|m| if ideal { m.idealised() } else { m.clone() })
 }
 
-fn sensor_record(spec: &SensorSpec, pose: PoseDeg, ideal: bool, nominal: bool) -> SensorRecord {
-    let mut camera = effective_camera(spec, ideal);
-    if nominal {
-        if let (Some(cam), Some(f)) = (camera.as_mut(), spec.nominal_focal_mm()) {
-            cam.focal_mm = f;
-        }
-    }
+fn truth_record(spec: &SensorSpec, ideal: bool) -> SensorRecord {
     SensorRecord {
         name: spec.name.clone(),
         kind: spec.kind,
-        translation_m: pose.translation_m,
-        rotation_deg: pose.rotation_deg,
+        translation_m: spec.translation_m,
+        rotation_deg: spec.rotation_deg,
         lidar: effective_lidar(spec, ideal),
-        camera,
+        camera: effective_camera(spec, ideal),
     }
+}
+
+/// The scenario as a run records it: with a perfect operator when `opts` asks for one.
+pub fn recorded_scenario(scenario: &Scenario, opts: &GenerateOptions) -> Scenario {
+    let mut s = scenario.clone();
+    if opts.perfect_operator {
+        s.operator = OperatorModel::perfect();
+    }
+    s
+}
+
+/// The seeded operator draw of a run: the truth it simulates and the nominal rig the solver gets.
+pub fn operator_draw(scenario: &Scenario, opts: &GenerateOptions) -> operator::OperatorDraw {
+    let recorded = recorded_scenario(scenario, opts);
+    operator::draw(&recorded, &recorded.operator, opts.seed)
 }
 
 /// The manifest of a dataset generated from `scenario` (frames counted by the caller).
 pub fn manifest_for(scenario: &Scenario, opts: &GenerateOptions) -> Manifest {
+    let draw = operator_draw(scenario, opts);
     Manifest {
         format: dataset::FORMAT_NAME.into(),
         format_version: dataset::FORMAT_VERSION,
@@ -287,21 +308,14 @@ pub fn manifest_for(scenario: &Scenario, opts: &GenerateOptions) -> Manifest {
         seed: Some(opts.seed),
         ideal: opts.ideal,
         frame_count: scenario.frames.len(),
-        scenario: Some(scenario.clone()),
-        nominal: NominalRig {
-            sensors: scenario
-                .sensors
-                .iter()
-                .map(|s| sensor_record(s, s.nominal_pose(), opts.ideal, true))
-                .collect(),
-            targets: scenario.targets.clone(),
-            ground_height_m: scenario.ground.height_m,
-        },
+        scenario: Some(recorded_scenario(scenario, opts)),
+        nominal: draw.nominal,
         ground_truth: Some(GroundTruthRig {
-            sensors: scenario
+            sensors: draw
+                .truth
                 .sensors
                 .iter()
-                .map(|s| sensor_record(s, s.pose(), opts.ideal, false))
+                .map(|s| truth_record(s, opts.ideal))
                 .collect(),
         }),
     }
@@ -309,6 +323,7 @@ pub fn manifest_for(scenario: &Scenario, opts: &GenerateOptions) -> Manifest {
 
 fn generate_into(
     loaded: &LoadedScenario,
+    manifest: Manifest,
     builder: &SceneBuilder,
     renderer: Option<&dyn CameraSource>,
     out: &Path,
@@ -355,7 +370,6 @@ fn generate_into(
         &out.join(dataset::CAPTURE_LOG_FILE),
         &dataset::to_json_bytes(&log),
     )?;
-    let manifest = manifest_for(scenario, opts);
     match opts.shard {
         Some(s) => shard::write_shard_manifest(
             out,

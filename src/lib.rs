@@ -21,6 +21,7 @@ pub mod export;
 pub mod generate;
 pub mod geometry;
 pub mod pinhole;
+pub mod rig;
 pub mod scenario;
 pub mod scene;
 pub mod seeds;

@@ -37,9 +37,14 @@ enum Command {
         #[arg(long, default_value_t = 0)]
         seed: u64,
         /// No noise, one ray per beam, no quantisation, no dropouts, ≥ 256 camera samples per pixel: the floor for
-        /// verification.
+        /// verification. The operator's errors stay (see --perfect-operator).
         #[arg(long)]
         ideal: bool,
+        /// A perfect operator: the solver is told the true translations, principal point and distortion (the
+        /// rotations stay the design angles, the focal length the lens marking). For comparisons only; the
+        /// manifest records it.
+        #[arg(long)]
+        perfect_operator: bool,
         /// Replace a dataset already at `--out`.
         #[arg(long)]
         overwrite: bool,
@@ -244,27 +249,39 @@ fn run_solve(dataset: &Path, out: &Path, method: MethodArg) -> Result<()> {
 
 #[derive(clap::Args)]
 struct ToleranceArgs {
-    /// Per-axis rotation tolerance of every sensor, degrees.
-    #[arg(long, default_value_t = verify::DEFAULT_ROTATION_TOLERANCE_DEG)]
-    rotation_tol_deg: f64,
-    /// Translation tolerance of every sensor, metres.
-    #[arg(long, default_value_t = verify::DEFAULT_TRANSLATION_TOLERANCE_M)]
-    translation_tol_m: f64,
+    /// Rotation tolerance of every sensor pair's relative pose (total angle), degrees.
+    #[arg(long, default_value_t = verify::DEFAULT_RELATIVE_ROTATION_TOLERANCE_DEG)]
+    relative_rotation_tol_deg: f64,
+    /// Translation tolerance of every sensor pair's relative pose, metres.
+    #[arg(long, default_value_t = verify::DEFAULT_RELATIVE_TRANSLATION_TOLERANCE_M)]
+    relative_translation_tol_m: f64,
+    /// Height tolerance of every sensor, metres.
+    #[arg(long, default_value_t = verify::DEFAULT_HEIGHT_TOLERANCE_M)]
+    height_tol_m: f64,
     /// Focal-length tolerance, percent.
     #[arg(long, default_value_t = verify::DEFAULT_FOCAL_TOLERANCE_PCT)]
     focal_tol_pct: f64,
-    /// RMS reprojection tolerance of the ground-truth corners, pixels.
+    /// RMS tolerance of every lidar's target returns in the camera image, pixels.
+    #[arg(long, default_value_t = verify::DEFAULT_OVERLAY_TOLERANCE_PX)]
+    overlay_tol_px: f64,
+    /// RMS reprojection tolerance of the ground-truth corners with the gauge removed, pixels.
     #[arg(long, default_value_t = verify::DEFAULT_REPROJECTION_TOLERANCE_PX)]
     reprojection_tol_px: f64,
+    /// Absolute errors (each sensor's pose, the gauge) within this many of their stated 1σ.
+    #[arg(long, default_value_t = verify::DEFAULT_ABSOLUTE_SIGMAS)]
+    absolute_tol_sigmas: f64,
 }
 
 impl ToleranceArgs {
     fn tolerances(&self) -> verify::Tolerances {
         verify::Tolerances {
-            rotation_deg: self.rotation_tol_deg,
-            translation_m: self.translation_tol_m,
+            relative_rotation_deg: self.relative_rotation_tol_deg,
+            relative_translation_m: self.relative_translation_tol_m,
+            height_m: self.height_tol_m,
             focal_pct: self.focal_tol_pct,
+            overlay_rms_px: self.overlay_tol_px,
             reprojection_rms_px: self.reprojection_tol_px,
+            absolute_sigmas: self.absolute_tol_sigmas,
         }
     }
 }
@@ -386,6 +403,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             out,
             seed,
             ideal,
+            perfect_operator,
             overwrite,
             quiet,
             sensors,
@@ -395,6 +413,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             let opts = GenerateOptions {
                 seed,
                 ideal,
+                perfect_operator,
                 overwrite,
                 progress: !quiet,
                 sensors,
@@ -456,6 +475,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             let opts = GenerateOptions {
                 seed,
                 ideal,
+                perfect_operator: false,
                 overwrite: true,
                 progress: true,
                 sensors: None,

@@ -8,6 +8,7 @@
 use glam::DVec3;
 
 use crate::geometry::{RigidTransform, BODY_FROM_OPTICAL};
+use crate::rig::CameraDatasheet;
 use crate::scenario::CameraModel;
 
 /// Points nearer than this in front of the optical centre (metres along the optical axis) do not project.
@@ -42,6 +43,18 @@ impl Intrinsics {
             cx: m.principal_point_px[0],
             cy: m.principal_point_px[1],
             distortion: m.distortion,
+        }
+    }
+
+    /// The nominal intrinsics of a datasheet: the lens marking over the pixel pitch, the stated principal point
+    /// and distortion.
+    pub fn from_datasheet(d: &CameraDatasheet) -> Self {
+        Self {
+            fx: d.fx_px(),
+            fy: d.fy_px(),
+            cx: d.principal_point_px[0],
+            cy: d.principal_point_px[1],
+            distortion: d.distortion,
         }
     }
 

@@ -27,6 +27,7 @@ pub mod stream {
     pub const CAMERA: u64 = 2;
     pub const CAPTURE_LOG: u64 = 3;
     pub const CAMERA_FIXED_PATTERN: u64 = 4;
+    pub const OPERATOR: u64 = 5;
 }
 
 #[cfg(test)]

@@ -385,10 +385,15 @@ fn several_scans_per_frame_repeat_the_beams_with_fresh_noise() {
     );
     let (m4, frames4) = load(&d4);
     let (_, frames1) = load(&d1);
-    let model = m4.nominal.sensors[0].lidar.clone().unwrap();
+    let model = m4.ground_truth.as_ref().unwrap().sensors[0]
+        .lidar
+        .clone()
+        .unwrap();
+    let sheet = m4.nominal.sensors[0].lidar.clone().unwrap();
     assert_eq!(model.scans_per_frame, 4);
     let sigma =
         (model.range_noise_sigma_m.powi(2) + model.range_quantization_m.powi(2) / 12.0).sqrt();
+    let mut measured = Vec::new();
     let (mut sum_sq, mut dof, mut beams) = (0.0, 0usize, 0usize);
     for (f4, f1) in frames4.iter().zip(&frames1) {
         for ((name, pts4), (_, pts1)) in f4.scans.iter().zip(&f1.scans) {
@@ -406,7 +411,20 @@ fn several_scans_per_frame_repeat_the_beams_with_fresh_noise() {
                     .all(|&c| c.abs_diff(counts[0]) * 50 <= counts[0]),
                 "{counts:?}"
             );
-            let avg = rigcal::solve::scan_average::average_scans(pts4, &model);
+            let avg = rigcal::solve::scan_average::average_scans(pts4, &sheet);
+            let points: Vec<_> = avg
+                .iter()
+                .map(|p| rigcal::solve::ScanPoint {
+                    xyz: [p.x, p.y, p.z],
+                    intensity: p.intensity,
+                    layer: u32::from(p.layer),
+                    echo: u32::from(p.echo),
+                    azimuth_deg: p.azimuth_deg,
+                    elevation_deg: p.elevation_deg,
+                    range_m: p.range_m,
+                })
+                .collect();
+            measured.extend(rigcal::solve::noise::range_sigma(&points, &sheet));
             for p in pts4
                 .iter()
                 .filter(|p| p.scan == 0 && p.target != 0 && p.echo == 0)
@@ -437,5 +455,14 @@ fn several_scans_per_frame_repeat_the_beams_with_fresh_noise() {
     assert!(
         (spread / sigma - 1.0).abs() < 0.15,
         "spread {spread} vs σ {sigma}"
+    );
+    // The solver measures the averaged scans' noise from the data alone: σ/√4.
+    measured.sort_by(f64::total_cmp);
+    let median = measured[measured.len() / 2];
+    eprintln!("measured σ of the 4-scan averages {median:.4} m (σ/2 = {:.4} m)", sigma / 2.0);
+    assert!(
+        (median / (sigma / 2.0) - 1.0).abs() < 0.2,
+        "measured {median} vs σ/2 {}",
+        sigma / 2.0
     );
 }

@@ -25,12 +25,14 @@ use serde::{de::DeserializeOwned, Deserialize, Serialize};
 use thiserror::Error;
 
 use crate::geometry::PoseDeg;
-use crate::scenario::{
-    CameraModel, LidarModel, Scenario, SensorKind, TargetDimensions, TargetKind,
-};
+pub use crate::rig::RigDescription;
+use crate::rig::{SensorKind, TargetKind};
+use crate::scenario::{CameraModel, LidarModel, Scenario};
 
 pub const FORMAT_NAME: &str = "rigcal-dataset";
-pub const FORMAT_VERSION: u32 = 1;
+/// Version 2: `nominal` is a rig description (`crate::rig`) with a σ for every quantity and datasheets in
+/// place of the simulator's models.
+pub const FORMAT_VERSION: u32 = 2;
 pub const MANIFEST_FILE: &str = "manifest.json";
 pub const CAPTURE_LOG_FILE: &str = "capture_log.json";
 pub const LABELS_FILE: &str = "labels.json";
@@ -62,7 +64,7 @@ pub fn frame_dir_name(index: usize) -> String {
     format!("{index:06}")
 }
 
-/// One sensor as the manifest records it (nominal or ground truth).
+/// One sensor of the ground truth as the manifest records it: its true pose and simulated model.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SensorRecord {
@@ -86,16 +88,6 @@ impl SensorRecord {
     }
 }
 
-/// What the operator knows before calibrating: nominal poses and models, and the target dimensions.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct NominalRig {
-    pub sensors: Vec<SensorRecord>,
-    pub targets: TargetDimensions,
-    /// Height of the ground plane in the vehicle frame (z), metres.
-    pub ground_height_m: f64,
-}
-
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct GroundTruthRig {
@@ -117,7 +109,8 @@ pub struct Manifest {
     /// The scenario the dataset was generated from (absent for real recordings).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub scenario: Option<Scenario>,
-    pub nominal: NominalRig,
+    /// What the solver is told: the operator's rig description.
+    pub nominal: RigDescription,
     /// The true rig (absent for real recordings).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ground_truth: Option<GroundTruthRig>,
@@ -218,7 +211,7 @@ pub fn read_json<T: DeserializeOwned>(path: &Path) -> Result<T, DatasetError> {
 #[derive(Debug, Clone)]
 pub struct RecordedDataset {
     pub dir: PathBuf,
-    pub nominal: NominalRig,
+    pub nominal: RigDescription,
     pub capture_log: CaptureLog,
     /// Complete frame directories, by frame index.
     pub frames: Vec<(usize, PathBuf)>,
@@ -231,7 +224,7 @@ pub struct RecordedDataset {
 struct RecordedManifest {
     format: String,
     format_version: u32,
-    nominal: NominalRig,
+    nominal: serde_json::Value,
     #[serde(default)]
     ground_truth: Option<serde::de::IgnoredAny>,
 }
@@ -264,16 +257,23 @@ impl RecordedDataset {
                 path: manifest_path,
                 field: "format_version".into(),
                 message: format!(
-                    "is {}, this rigcal reads version {FORMAT_VERSION}",
-                    m.format_version
+                    "is {}, this rigcal reads version {FORMAT_VERSION}{}",
+                    m.format_version,
+                    if m.format_version == 1 {
+                        " (version 2 states every nominal quantity with its σ and a datasheet per sensor: \
+                         docs/dataset.md, docs/real-rig.md)"
+                    } else {
+                        ""
+                    }
                 ),
             });
         }
+        let nominal = rig_description(&manifest_path, m.nominal)?;
         let capture_log: CaptureLog = read_json(&dir.join(CAPTURE_LOG_FILE))?;
         let frames = list_frames(dir)?;
         Ok(Self {
             dir: dir.to_path_buf(),
-            nominal: m.nominal,
+            nominal,
             capture_log,
             frames,
             has_ground_truth: m.ground_truth.is_some(),
@@ -288,6 +288,27 @@ impl RecordedDataset {
     ) -> Result<Vec<pcd::PcdPoint>, DatasetError> {
         Ok(pcd::read(&frame_dir.join(format!("{sensor}.pcd")))?)
     }
+}
+
+/// The manifest's `nominal` as a [`RigDescription`], checked: errors name the field (`nominal.sensors[0]…`).
+pub fn rig_description(
+    manifest_path: &Path,
+    value: serde_json::Value,
+) -> Result<RigDescription, DatasetError> {
+    let rig: RigDescription =
+        serde_path_to_error::deserialize(value).map_err(|e| DatasetError::Json {
+            path: manifest_path.to_path_buf(),
+            field: format!("nominal.{}", e.path()),
+            message: e.inner().to_string(),
+        })?;
+    if let Some(p) = rig.problems().into_iter().next() {
+        return Err(DatasetError::Json {
+            path: manifest_path.to_path_buf(),
+            field: format!("nominal.{}", p.field),
+            message: p.message,
+        });
+    }
+    Ok(rig)
 }
 
 /// Complete frame directories (six-digit names) of a dataset, sorted.

@@ -25,9 +25,9 @@ use std::path::{Path, PathBuf};
 use glam::{DMat3, DQuat, DVec3};
 use thiserror::Error;
 
-use crate::dataset::{self, DatasetError, NominalRig};
+use crate::dataset::{self, DatasetError, RigDescription};
 use crate::geometry::{rpy_from_rotation, RigidTransform, BODY_FROM_OPTICAL};
-use crate::scenario::SensorKind;
+use crate::rig::SensorKind;
 use crate::verify::CalibrationFile;
 
 /// The parent of every sensor frame.
@@ -132,7 +132,7 @@ impl ExportRig {
     /// does not carry is the camera model's. `path` names the calibration in errors.
     pub fn new(
         calibration: &CalibrationFile,
-        nominal: &NominalRig,
+        nominal: &RigDescription,
         path: &Path,
     ) -> Result<Self, ExportError> {
         let field = |field: String, message: String| ExportError::Field {

@@ -8,7 +8,7 @@ use crate::verify::CalibratedSensor;
 use yaml_rust2::{Yaml, YamlLoader};
 
 /// The `small` preset's nominal rig (two lidars, one camera).
-fn nominal() -> NominalRig {
+fn nominal() -> crate::rig::RigDescription {
     let loaded = crate::scenario::LoadedScenario::load("small").unwrap();
     crate::generate::manifest_for(&loaded.scenario, &Default::default()).nominal
 }
@@ -24,6 +24,7 @@ fn calibration(camera_intrinsics: bool) -> CalibrationFile {
         fy_px: None,
         principal_point_px: None,
         distortion: None,
+        uncertainty: None,
     };
     let mut camera = sensor("camera", [1.9, 0.01, 1.55], [10.0, -20.0, 30.0]);
     if camera_intrinsics {
@@ -42,6 +43,8 @@ fn calibration(camera_intrinsics: bool) -> CalibrationFile {
             sensor("lidar_right", [3.55, -0.8, 0.5], [-35.0, 60.0, -120.0]),
             camera,
         ],
+        relative: Vec::new(),
+        gauge: None,
         warnings: Vec::new(),
     }
 }

@@ -5,6 +5,7 @@
 //! [`Scenario::validate`], whose errors name the file and the field.
 
 mod model;
+pub mod operator;
 
 pub use model::*;
 

@@ -3,6 +3,9 @@
 use serde::{Deserialize, Serialize};
 
 use crate::geometry::{PoseDeg, RigidTransform};
+pub use crate::rig::{
+    ChessboardTarget, SensorKind, TargetDimensions, TargetKind, TriangleTarget, VCornerTarget,
+};
 pub use crate::sensors::camera::ccd::CcdModel;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -17,6 +20,9 @@ pub struct Scenario {
     pub lighting: Lighting,
     /// The rig: every sensor's name, kind, pose in the vehicle frame and model parameters.
     pub sensors: Vec<SensorSpec>,
+    /// How the nominal rig handed to the solver is drawn from the truth (the operator's errors).
+    #[serde(default)]
+    pub operator: OperatorModel,
     /// Dimensions and materials of the three calibration targets.
     pub targets: TargetDimensions,
     /// Static background models present in every frame.
@@ -76,13 +82,6 @@ impl Default for Lighting {
     }
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum SensorKind {
-    Lidar,
-    Camera,
-}
-
 /// One sensor of the rig. `translation_m` / `rotation_deg` are the pose `vehicle_from_sensor`
 /// (sensor frame x forward, y left, z up; `R = Rz(yaw)·Ry(pitch)·Rx(roll)`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -99,24 +98,112 @@ pub struct SensorSpec {
     /// Model parameters when `kind = "camera"`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub camera: Option<CameraModel>,
-    /// What the operator knows before calibrating (design drawings, the lens marking). This, never the
-    /// true pose above, is what the solver is given.
+    /// What the operator states about this sensor, where it differs from what the scenario's operator-error
+    /// model ([`OperatorModel`]) would draw: any quantity the solver is given, each with its σ. This, never
+    /// the true values above, is what the solver is told.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub nominal: Option<NominalSpec>,
 }
 
-/// Nominal (design) values of a sensor. Omitted fields default to: translation = the true translation (the
-/// paper assumes translations are measured), rotation = `[0, 0, yaw rounded to 5°]`, focal length = the
-/// true focal length rounded to 0.5 mm.
+/// A sensor's nominal values as the operator states them; every field optional. An absent value is drawn by
+/// the scenario's [`OperatorModel`] (docs/scenario.md): translation = truth + tape error, rotation = the
+/// design angles `[0, 0, yaw rounded]`, focal length = the lens marking, principal point = the sensor centre,
+/// distortion = 0, pixel pitch, layer elevations and range accuracy = the datasheet's.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 #[serde(deny_unknown_fields)]
 pub struct NominalSpec {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub translation_m: Option<[f64; 3]>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub translation_sigma_m: Option<[f64; 3]>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rotation_deg: Option<[f64; 3]>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rotation_sigma_deg: Option<[f64; 3]>,
+    /// Camera: the lens marking and its σ.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub focal_mm: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub focal_sigma_mm: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub principal_point_px: Option<[f64; 2]>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub principal_point_sigma_px: Option<[f64; 2]>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub distortion: Option<[f64; 5]>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub distortion_sigma: Option<[f64; 5]>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pixel_pitch_um: Option<[f64; 2]>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pixel_pitch_sigma_um: Option<[f64; 2]>,
+    /// Lidar: the datasheet's layer elevations, their σ, and its range accuracy (1σ).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub layers_elevation_deg: Option<Vec<f64>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub layers_elevation_sigma_deg: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub range_accuracy_m: Option<f64>,
+}
+
+/// How the operator's knowledge is drawn from the truth (seeded by the dataset seed): a tape-measured rig, a
+/// datasheet and a lens marking. The defaults are the `paper` preset's.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OperatorModel {
+    /// 1σ of the tape per axis: the nominal translation is the truth plus N(0, σ²) per axis, stated with σ.
+    pub translation_sigma_m: f64,
+    /// The design mounting angles are roll = pitch = 0 and the true yaw rounded to this step, degrees.
+    pub yaw_rounding_deg: f64,
+    /// Stated 1σ of the design angles `[roll, pitch, yaw]`, degrees.
+    pub rotation_sigma_deg: [f64; 3],
+    /// The lens marking is the true focal length rounded to this step, mm; stated with `focal_sigma_mm`.
+    pub focal_rounding_mm: f64,
+    pub focal_sigma_mm: f64,
+    /// The true principal point is drawn N(0, σ²) per axis from the camera's `principal_point_px`; the nominal
+    /// is the sensor centre, stated with this σ (at least the offset the scenario puts it at).
+    pub principal_point_sigma_px: f64,
+    /// Stated 1σ of `[k1, k2, p1, p2, k3]` about a nominal of 0 for a lens that has distortion (the datasheet
+    /// gives none); a distortion-free lens is stated as 0 with σ 0.
+    pub distortion_sigma: [f64; 5],
+    /// The lidar datasheet's range accuracy (1σ), metres (the IBEO LUX states 0.1 m).
+    pub lidar_range_accuracy_m: f64,
+    /// 1σ of each true layer elevation about the datasheet's, degrees (drawn; stated with this σ).
+    pub layer_elevation_sigma_deg: f64,
+    /// A perfect operator: every nominal translation, principal point, distortion and layer elevation is the
+    /// truth (the rotation is still the design's and the focal length the lens marking). For comparisons
+    /// only; `rigcal generate --perfect-operator` sets it, and the manifest records it.
+    pub perfect: bool,
+}
+
+impl Default for OperatorModel {
+    fn default() -> Self {
+        Self {
+            translation_sigma_m: 0.01,
+            yaw_rounding_deg: 5.0,
+            rotation_sigma_deg: [2.0, 2.0, 2.5],
+            focal_rounding_mm: 0.5,
+            focal_sigma_mm: 0.25,
+            principal_point_sigma_px: 5.0,
+            distortion_sigma: [0.3, 0.3, 0.005, 0.005, 0.3],
+            lidar_range_accuracy_m: 0.1,
+            layer_elevation_sigma_deg: 0.0,
+            perfect: false,
+        }
+    }
+}
+
+impl OperatorModel {
+    /// The perfect operator of [`Self::perfect`], with stated σ of 1 mm and 0.5 px.
+    pub fn perfect() -> Self {
+        Self {
+            translation_sigma_m: 0.001,
+            principal_point_sigma_px: 0.5,
+            layer_elevation_sigma_deg: 0.0,
+            perfect: true,
+            ..Self::default()
+        }
+    }
 }
 
 impl SensorSpec {
@@ -129,30 +216,6 @@ impl SensorSpec {
 
     pub fn vehicle_from_sensor(&self) -> RigidTransform {
         self.pose().to_transform()
-    }
-
-    /// The nominal pose handed to the solver (see [`NominalSpec`]).
-    pub fn nominal_pose(&self) -> PoseDeg {
-        let n = self.nominal.clone().unwrap_or_default();
-        PoseDeg {
-            translation_m: n.translation_m.unwrap_or(self.translation_m),
-            rotation_deg: n.rotation_deg.unwrap_or([
-                0.0,
-                0.0,
-                (self.rotation_deg[2] / 5.0).round() * 5.0,
-            ]),
-        }
-    }
-
-    /// The nominal focal length (the lens marking), for cameras.
-    pub fn nominal_focal_mm(&self) -> Option<f64> {
-        let cam = self.camera.as_ref()?;
-        Some(
-            self.nominal
-                .as_ref()
-                .and_then(|n| n.focal_mm)
-                .unwrap_or((cam.focal_mm * 2.0).round() / 2.0),
-        )
     }
 }
 
@@ -314,59 +377,6 @@ impl CameraModel {
     }
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct TargetDimensions {
-    pub triangle: TriangleTarget,
-    pub v_corner: VCornerTarget,
-    pub chessboard: ChessboardTarget,
-}
-
-/// Target 1: a vertical triangle, base `base_m` (w_c) on the ground, apex `height_m` (h_c) above its midpoint.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct TriangleTarget {
-    pub base_m: f64,
-    pub height_m: f64,
-    pub nir_reflectivity: f64,
-    pub base_color: [f32; 3],
-}
-
-/// Target 2: two flat vertical faces of width `face_width_m` meeting at a vertical edge with `opening_deg`
-/// between them; the edge (the apex) points towards the sensor.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct VCornerTarget {
-    pub face_width_m: f64,
-    pub height_m: f64,
-    pub opening_deg: f64,
-    pub nir_reflectivity: f64,
-    pub base_color: [f32; 3],
-}
-
-/// Target 3: a chessboard with `inner_corners = [columns, rows]` inner corners, squares of `square_m`,
-/// a white margin, mounted above target 2's apex with its centre `centre_height_m` above the ground.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ChessboardTarget {
-    pub inner_corners: [u32; 2],
-    pub square_m: f64,
-    pub margin_m: f64,
-    pub centre_height_m: f64,
-    pub nir_reflectivity_white: f64,
-    pub nir_reflectivity_black: f64,
-}
-
-impl ChessboardTarget {
-    /// Board width and height in metres, margin included.
-    pub fn size_m(&self) -> [f64; 2] {
-        [
-            (self.inner_corners[0] + 1) as f64 * self.square_m + 2.0 * self.margin_m,
-            (self.inner_corners[1] + 1) as f64 * self.square_m + 2.0 * self.margin_m,
-        ]
-    }
-}
-
 /// A static model: a glTF file (relative to the scenario file) or `builtin:NAME` (see `rigcal assets`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -395,24 +405,6 @@ impl Clutter {
 pub struct FrameSpec {
     #[serde(default)]
     pub targets: Vec<TargetPlacement>,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum TargetKind {
-    Triangle,
-    VCorner,
-    Chessboard,
-}
-
-impl TargetKind {
-    pub fn as_str(self) -> &'static str {
-        match self {
-            TargetKind::Triangle => "triangle",
-            TargetKind::VCorner => "v_corner",
-            TargetKind::Chessboard => "chessboard",
-        }
-    }
 }
 
 /// One target standing on the ground. `position_m` is the `[x, y]` of its reference point in the vehicle

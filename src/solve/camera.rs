@@ -23,7 +23,7 @@ use serde::{Deserialize, Serialize};
 use super::lidar_tilt::{d_rot_x, d_rot_y, d_rot_z};
 use super::lm::Model;
 use crate::geometry::{rot_x, rot_y, rot_z, rotation_from_rpy, BODY_FROM_OPTICAL};
-use crate::scenario::{CameraModel, ChessboardTarget};
+use crate::rig::{CameraDatasheet, ChessboardTarget};
 
 /// Camera intrinsics the solver works with: pixel pitch and principal point known, focal length solved.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -33,7 +33,8 @@ pub struct Intrinsics {
 }
 
 impl Intrinsics {
-    pub fn from_model(m: &CameraModel) -> Self {
+    /// The datasheet's pixel pitch and nominal principal point.
+    pub fn from_datasheet(m: &CameraDatasheet) -> Self {
         Self {
             pitch_mm: [m.pixel_pitch_um[0] / 1000.0, m.pixel_pitch_um[1] / 1000.0],
             principal_px: m.principal_point_px,
@@ -320,7 +321,7 @@ mod tests {
     }
 
     fn intr() -> Intrinsics {
-        Intrinsics::from_model(&CameraModel::default())
+        Intrinsics::from_datasheet(&crate::rig::tests::camera())
     }
 
     #[test]

@@ -1,11 +1,12 @@
-//! What the solver is given — only what a real rig records: the nominal rig, the target dimensions, the
+//! What the solver is given — only what a real rig records: the operator's rig description
+//! ([`crate::rig`]: nominal poses and datasheets, each quantity with its σ), the target dimensions, the
 //! operator's capture log and, per frame, each lidar's scan and the camera's detected chessboard corners.
 //! The dataset reader (`crate::dataset`) fills these; tests build them analytically.
 
 use std::collections::BTreeMap;
 
-use crate::geometry::{PoseDeg, RigidTransform};
-use crate::scenario::{CameraModel, LidarModel, SensorKind, TargetDimensions, TargetKind};
+pub use crate::rig::SensorDescription as NominalSensor;
+use crate::rig::{TargetDimensions, TargetKind};
 
 /// One lidar return in the lidar frame (a PCD row without the simulator's `target` label).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -19,10 +20,13 @@ pub struct ScanPoint {
     pub range_m: f64,
 }
 
-/// One lidar's scan of one frame.
+/// One lidar's scan of one frame (a frame's several scans averaged into one).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct LidarScan {
     pub points: Vec<ScanPoint>,
+    /// 1σ of a return's range in this scan, measured from the data ([`super::noise`]); `None` where the scan
+    /// has too few smooth runs to tell (the steps then fall back to the datasheet's accuracy).
+    pub range_sigma_m: Option<f64>,
 }
 
 /// A capture-log entry: which target stands roughly where (±0.5 m), as an operator notes it.
@@ -47,22 +51,6 @@ pub struct FrameInput {
     pub board_corners_px: Option<Vec<[f64; 2]>>,
 }
 
-/// A sensor as the solver knows it before calibrating: nominal pose and model (camera: nominal focal).
-#[derive(Debug, Clone, PartialEq)]
-pub struct NominalSensor {
-    pub name: String,
-    pub kind: SensorKind,
-    pub pose: PoseDeg,
-    pub lidar: Option<LidarModel>,
-    pub camera: Option<CameraModel>,
-}
-
-impl NominalSensor {
-    pub fn vehicle_from_sensor(&self) -> RigidTransform {
-        self.pose.to_transform()
-    }
-}
-
 /// Everything one solve reads.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SolveInput {
@@ -71,4 +59,22 @@ pub struct SolveInput {
     /// Height of the ground plane in the vehicle frame (z), metres: the targets stand on it.
     pub ground_height_m: f64,
     pub frames: Vec<FrameInput>,
+}
+
+impl SolveInput {
+    /// 1σ of one return's range in `lidar`'s (averaged) scans, measured from the data: the median of the
+    /// frames' estimates ([`super::noise::range_sigma`]), or the datasheet's range accuracy and resolution
+    /// where no frame could tell.
+    pub fn range_sigma_m(&self, lidar: &NominalSensor) -> f64 {
+        let mut s: Vec<f64> = self
+            .frames
+            .iter()
+            .filter_map(|f| f.scans.get(&lidar.name)?.range_sigma_m)
+            .collect();
+        if s.is_empty() {
+            return lidar.lidar.as_ref().map_or(0.0, super::noise::datasheet_sigma);
+        }
+        s.sort_by(f64::total_cmp);
+        s[s.len() / 2]
+    }
 }

@@ -58,7 +58,7 @@ use super::{
     SensorUncertainty, SolveInput, Warning,
 };
 use crate::geometry::{rot_x, rot_y, rot_z, RigidTransform, BODY_FROM_OPTICAL};
-use crate::scenario::{CameraModel, LidarModel, SensorKind, TargetDimensions, TargetKind};
+use crate::rig::{CameraDatasheet, LidarDatasheet, SensorKind, TargetDimensions, TargetKind};
 
 /// Rays closer than this (cosine to a plane's normal) to running along the plane give no row.
 pub const MIN_RAY_INCIDENCE: f64 = 0.02;
@@ -75,14 +75,11 @@ fn edge_weight(sigma_m: f64) -> f64 {
         1.0
     }
 }
-/// 1σ of each nominal (measured) sensor translation, per axis, metres.
-pub const TRANSLATION_PRIOR_SIGMA_M: f64 = 0.002;
+/// A quantity the rig description states with σ = 0 ("known exactly") is held by a prior this tight (in its
+/// unit: metres, radians, pixels).
+pub const EXACT_PRIOR_SIGMA: f64 = 1e-6;
 /// 1σ of a straight-ahead V apex's lateral offset from its lidar's x-parallel line (a taped placement), metres.
 pub const APEX_LINE_PRIOR_SIGMA_M: f64 = 0.005;
-/// 1σ of the principal point about the nominal model's value, pixels.
-pub const PRINCIPAL_POINT_PRIOR_SIGMA_PX: f64 = 10.0;
-/// 1σ of `[k1, k2, p1, p2, k3]` about nominal when distortion is estimated.
-pub const DISTORTION_PRIOR_SIGMA: [f64; 5] = [0.5, 0.5, 0.01, 0.01, 0.5];
 /// Huber threshold in units of the group's σ.
 pub const HUBER_K: f64 = 1.345;
 /// Robust rounds (σ re-estimation + Huber weights, then a full LM solve).
@@ -122,9 +119,8 @@ pub enum LinearSolver {
 /// Options of the joint refinement.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct JointOptions {
-    /// Estimate Brown–Conrady distortion: `None` = when the nominal camera model has a nonzero one.
+    /// Estimate Brown–Conrady distortion: `None` = when the rig description leaves a term to estimate (a σ > 0).
     pub distortion: Option<bool>,
-    pub translation_prior_sigma_m: f64,
     pub apex_line_prior_sigma_m: f64,
     pub solver: LinearSolver,
 }
@@ -133,7 +129,6 @@ impl Default for JointOptions {
     fn default() -> Self {
         Self {
             distortion: None,
-            translation_prior_sigma_m: TRANSLATION_PRIOR_SIGMA_M,
             apex_line_prior_sigma_m: APEX_LINE_PRIOR_SIGMA_M,
             solver: LinearSolver::Sparse,
         }
@@ -226,7 +221,7 @@ struct CameraParams {
     name: String,
     offset: usize,
     distortion: bool,
-    model: CameraModel,
+    model: CameraDatasheet,
 }
 
 #[derive(Debug, Clone)]
@@ -801,12 +796,6 @@ impl Model for JointProblem {
     }
 }
 
-/// Range σ of a lidar (noise and quantisation combined).
-fn range_sigma(model: &LidarModel) -> f64 {
-    let q = model.range_quantization_m;
-    (model.range_noise_sigma_m.powi(2) + q * q / 12.0).sqrt()
-}
-
 /// Normal of each V face in the target's local frame (faces run from the apex along local −x ± half opening).
 fn v_face_normals(dims: &TargetDimensions) -> [(DVec3, DVec3); 2] {
     let half = (0.5 * dims.v_corner.opening_deg).to_radians();
@@ -854,7 +843,9 @@ impl Builder {
 struct LidarStart {
     index: usize,
     name: String,
-    model: LidarModel,
+    model: LidarDatasheet,
+    /// 1σ of a return's range in the averaged scans, measured from the data.
+    range_sigma: f64,
     /// Full vehicle frame (ground at `ground_height_m`).
     vehicle_from_lidar: RigidTransform,
 }
@@ -880,12 +871,13 @@ pub fn build(
             continue;
         };
         let rpy = c.rotation_deg.map(f64::to_radians);
-        let t = s.pose.translation_m;
+        let t = c.translation_m;
         let offset = b.alloc(&[t[0], t[1], t[2], rpy[0], rpy[1], rpy[2]]);
         starts.push(LidarStart {
             index: lidars.len(),
             name: s.name.clone(),
             model: model.clone(),
+            range_sigma: input.range_sigma_m(s),
             vehicle_from_lidar: RigidTransform::from_rpy(
                 DVec3::from_array(t),
                 rpy[0],
@@ -907,11 +899,9 @@ pub fn build(
         let nominal = input.sensors.iter().find(|s| s.name == report.sensor);
         if let (Some(ns), Some(c)) = (nominal, cal.sensor(&report.sensor)) {
             if let (Some(model), Some(fx), Some(fy)) = (ns.camera.as_ref(), c.fx_px, c.fy_px) {
-                let distortion = opts
-                    .distortion
-                    .unwrap_or(model.distortion.iter().any(|k| *k != 0.0));
+                let distortion = opts.distortion.unwrap_or(model.estimates_distortion());
                 let rpy = c.rotation_deg.map(f64::to_radians);
-                let t = ns.pose.translation_m;
+                let t = c.translation_m;
                 let pp = model.principal_point_px;
                 let mut v = vec![
                     t[0], t[1], t[2], rpy[0], rpy[1], rpy[2], fx, fy, pp[0], pp[1],
@@ -1046,9 +1036,7 @@ pub fn build(
                 let cam_xy = camera
                     .as_ref()
                     .and_then(|c| input.sensors.iter().find(|s| s.name == c.name))
-                    .map_or([0.0, 0.0], |s| {
-                        [s.pose.translation_m[0], s.pose.translation_m[1]]
-                    });
+                    .map_or([0.0, 0.0], |s| [s.translation_m[0], s.translation_m[1]]);
                 v.push(heading.unwrap_or((cam_xy[1] - pose[1]).atan2(cam_xy[0] - pose[0])));
             }
             let offset = b.alloc(&v);
@@ -1066,12 +1054,12 @@ pub fn build(
                 let Some(scan) = frame.scans.get(&s.name) else {
                     continue;
                 };
-                let band = (FACE_BAND_SIGMAS * range_sigma(&s.model)).max(FACE_BAND_MIN_M);
+                let band = (FACE_BAND_SIGMAS * s.range_sigma).max(FACE_BAND_MIN_M);
                 let group = b.group(
                     format!("{} target faces", s.name),
                     "m",
                     Kind::Faces,
-                    range_sigma(&s.model).max(SIGMA_FLOORS[0]),
+                    s.range_sigma.max(SIGMA_FLOORS[0]),
                 );
                 let reach = dims.triangle.base_m.max(dims.v_corner.face_width_m) + 0.5;
                 for p in &scan.points {
@@ -1222,7 +1210,7 @@ pub fn build(
             format!("{} ground", s.name),
             "m",
             Kind::Ground,
-            range_sigma(&s.model).max(SIGMA_FLOORS[2]),
+            s.range_sigma.max(SIGMA_FLOORS[2]),
         );
         for q in ground.into_iter().step_by(stride) {
             b.push(
@@ -1234,60 +1222,66 @@ pub fn build(
             );
         }
     }
-    // Priors: translations, principal point, distortion.
+    // Priors: every sensor's nominal pose and the camera's datasheet, each at the operator's σ.
     let tgroup = b.group("nominal translations (prior)".into(), "σ", Kind::Prior, 1.0);
-    let mut translation_priors = Vec::new();
-    for l in &lidars {
-        if let Some(ns) = input.sensors.iter().find(|s| s.name == l.name) {
-            translation_priors.push((l.offset, ns.pose.translation_m));
+    let rgroup = b.group("nominal rotations (prior)".into(), "σ", Kind::Prior, 1.0);
+    let posed = lidars
+        .iter()
+        .map(|l| (l.name.as_str(), l.offset))
+        .chain(camera.iter().map(|c| (c.name.as_str(), c.offset)));
+    let mut pose_priors = Vec::new();
+    for (name, o) in posed {
+        let Some(ns) = input.sensors.iter().find(|s| s.name == name) else {
+            continue;
+        };
+        for k in 0..3 {
+            pose_priors.push((o + k, ns.translation_m[k], ns.translation_sigma_m[k], tgroup));
+            pose_priors.push((
+                o + 3 + k,
+                ns.rotation_deg[k].to_radians(),
+                ns.rotation_sigma_deg[k].to_radians(),
+                rgroup,
+            ));
         }
     }
-    if let Some(c) = &camera {
-        if let Some(ns) = input.sensors.iter().find(|s| s.name == c.name) {
-            translation_priors.push((c.offset, ns.pose.translation_m));
-        }
-    }
-    for (o, t) in translation_priors {
-        for (k, v) in t.iter().enumerate() {
-            b.push(
-                Obs::Prior {
-                    index: o + k,
-                    value: *v,
-                    sigma: opts.translation_prior_sigma_m,
-                },
-                tgroup,
-            );
-        }
+    for (index, value, sigma, group) in pose_priors {
+        b.push(
+            Obs::Prior {
+                index,
+                value,
+                sigma: sigma.max(EXACT_PRIOR_SIGMA),
+            },
+            group,
+        );
     }
     if let Some(c) = &camera {
         let ig = b.group("nominal intrinsics (prior)".into(), "σ", Kind::Prior, 1.0);
+        let m = &c.model;
+        let mut priors = Vec::new();
+        let [sfx, sfy] = m.focal_sigma_px();
+        priors.push((c.offset + 6, m.fx_px(), sfx));
+        priors.push((c.offset + 7, m.fy_px(), sfy));
         for k in 0..2 {
+            priors.push((
+                c.offset + 8 + k,
+                m.principal_point_px[k],
+                m.principal_point_sigma_px[k],
+            ));
+        }
+        if c.distortion {
+            for k in 0..5 {
+                priors.push((c.offset + 10 + k, m.distortion[k], m.distortion_sigma[k]));
+            }
+        }
+        for (index, value, sigma) in priors {
             b.push(
                 Obs::Prior {
-                    index: c.offset + 8 + k,
-                    value: c.model.principal_point_px[k],
-                    sigma: PRINCIPAL_POINT_PRIOR_SIGMA_PX,
+                    index,
+                    value,
+                    sigma: sigma.max(EXACT_PRIOR_SIGMA),
                 },
                 ig,
             );
-        }
-        if c.distortion {
-            for (k, (value, sigma)) in c
-                .model
-                .distortion
-                .iter()
-                .zip(DISTORTION_PRIOR_SIGMA)
-                .enumerate()
-            {
-                b.push(
-                    Obs::Prior {
-                        index: c.offset + 10 + k,
-                        value: *value,
-                        sigma,
-                    },
-                    ig,
-                );
-            }
         }
     }
     let rows: usize = b.entries.iter().map(JointProblem::entry_rows).sum();
@@ -1650,7 +1644,7 @@ mod tests {
             name: "camera".into(),
             offset: 6,
             distortion: true,
-            model: CameraModel::default(),
+            model: crate::rig::tests::camera(),
         });
         let placements = vec![
             PlacementParams {

@@ -24,7 +24,7 @@ use serde::{Deserialize, Serialize};
 
 use super::lm::{self, LmSummary, Model};
 use crate::geometry::{rot_x, rot_y};
-use crate::scenario::TriangleTarget;
+use crate::rig::TriangleTarget;
 
 /// Fig. 9(a) shows the paper working on "layer 4", our top layer (index 3).
 pub const PAPER_LAYER: u32 = 3;

@@ -22,6 +22,7 @@ pub mod lidar_tilt;
 pub mod lidar_yaw;
 pub mod lines;
 pub mod lm;
+pub mod noise;
 pub mod preprocess;
 pub mod recorded;
 pub mod scan_average;
@@ -34,7 +35,7 @@ pub use input::{FrameInput, LidarScan, LoggedTarget, NominalSensor, ScanPoint, S
 pub use recorded::{solve_dataset, solve_dataset_with, BoardDetector, SubPixelDetector};
 
 use crate::geometry::{rot_z, RigidTransform};
-use crate::scenario::{SensorKind, TargetKind};
+use crate::rig::{SensorKind, TargetKind};
 use camera::{BoardView, CameraSubsetRow, CentreModel, Intrinsics, JointModel};
 use lidar_tilt::{
     ExactChord, ExactTiltModel, PairSolve, PaperTiltModel, TiltObservability, PAPER_LAYER,
@@ -295,7 +296,54 @@ pub struct Calibration {
     /// The joint refinement (`--method joint`): its residuals by kind of evidence.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub joint: Option<JointReport>,
+    /// Every sensor pair's relative pose with its 1σ — what the data determine, free of the gauge (joint).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub relative: Vec<RelativePose>,
+    /// What no target can fix — the rig's position in x, y and its heading — as the priors fixed it, with its
+    /// 1σ (joint).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gauge: Option<Gauge>,
     pub warnings: Vec<Warning>,
+}
+
+/// `parent_from_child` of two calibrated sensors and its 1σ.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RelativePose {
+    pub parent: String,
+    pub child: String,
+    pub translation_m: [f64; 3],
+    /// `[roll, pitch, yaw]` of `parent_from_child`, degrees.
+    pub rotation_deg: [f64; 3],
+    pub translation_sigma_m: [f64; 3],
+    pub rotation_sigma_deg: [f64; 3],
+}
+
+/// The gauge: the mean `[x, y]` of every calibrated sensor's position and the mean of their yaws (the rig's
+/// heading), with their 1σ. The data fix the rig only up to these three; `definition` says what fixed them.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Gauge {
+    pub definition: String,
+    pub position_m: [f64; 2],
+    pub heading_deg: f64,
+    pub position_sigma_m: [f64; 2],
+    pub heading_sigma_deg: f64,
+}
+
+/// The gauge quantities of a set of poses (`[x, y]`, yaw in radians): mean position and mean yaw (the
+/// yaws unwrapped about the first), as [`Gauge`] defines them.
+pub fn gauge_of(poses: &[RigidTransform]) -> Option<([f64; 2], f64)> {
+    let first = poses.first()?;
+    let y0 = first.rpy()[2];
+    let n = poses.len() as f64;
+    let mut xy = [0.0; 2];
+    let mut yaw = 0.0;
+    for p in poses {
+        xy[0] += p.translation.x / n;
+        xy[1] += p.translation.y / n;
+        let d = p.rpy()[2] - y0;
+        yaw += (d + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+    }
+    Some((xy, y0 + yaw / n))
 }
 
 /// The joint refinement's summary.
@@ -371,10 +419,11 @@ fn solve_tilt(
             kind: "lidar",
         })?;
     let vehicle_from_lidar = above_ground(sensor, input.ground_height_m);
+    let range_sigma = input.range_sigma_m(sensor);
     // Eq. 9's t_z: the lidar's height above the ground the targets stand on.
     let t_z = vehicle_from_lidar.translation.z;
     let dims = &input.targets.triangle;
-    let [roll0, pitch0, _] = sensor.pose.rotation_deg.map(f64::to_radians);
+    let [roll0, pitch0, _] = sensor.rotation_deg.map(f64::to_radians);
     let step = "lidar roll/pitch (target 1)".to_string();
     // Pass 1 with the nominal tilt; pass 2 re-selects the returns in the levelled frame of pass 1, where the
     // ground can be told from the target by height.
@@ -432,7 +481,7 @@ fn solve_tilt(
     {
         Method::Paper => tilt_paper(sensor, found, dims, t_z, warnings),
         Method::Exact | Method::Joint => {
-            tilt_exact(sensor, found, dims, t_z, roll0, pitch0, ground)
+            tilt_exact(sensor, range_sigma, found, dims, t_z, roll0, pitch0, ground)
         }
     };
     let first_report = solve_once(&first, Vec::new(), &mut Vec::new());
@@ -543,7 +592,7 @@ fn v3(a: [f64; 3]) -> DVec3 {
 fn tilt_paper(
     sensor: &NominalSensor,
     found: &[Found],
-    dims: &crate::scenario::TriangleTarget,
+    dims: &crate::rig::TriangleTarget,
     t_z: f64,
     warnings: &mut Vec<Warning>,
 ) -> Option<TiltReport> {
@@ -646,10 +695,12 @@ fn along_weight(plane_sigma_m: f64, end_sigma_m: f64) -> f64 {
     }
 }
 
+#[allow(clippy::too_many_arguments)]
 fn tilt_exact(
     sensor: &NominalSensor,
+    range_sigma_m: f64,
     found: &[Found],
-    dims: &crate::scenario::TriangleTarget,
+    dims: &crate::rig::TriangleTarget,
     t_z: f64,
     roll0: f64,
     pitch0: f64,
@@ -660,9 +711,7 @@ fn tilt_exact(
         .iter()
         .map(|f| vec![true; f.obs.chords.len()])
         .collect();
-    let plane_sigma = sensor.lidar.as_ref().map_or(PLANE_SIGMA_FLOOR_M, |m| {
-        preprocess::range_sigma(m).max(PLANE_SIGMA_FLOOR_M)
-    });
+    let plane_sigma = range_sigma_m.max(PLANE_SIGMA_FLOOR_M);
     let build = |keep: &[Vec<bool>], ground: Vec<DVec3>| ExactTiltModel {
         placements: found
             .iter()
@@ -875,9 +924,9 @@ fn solve_camera(
             kind: "camera",
         })?;
     let board = &input.targets.chessboard;
-    let intr = Intrinsics::from_model(cam_model);
+    let intr = Intrinsics::from_datasheet(cam_model);
     let nominal_focal = cam_model.focal_mm;
-    let cam_pos = v3(camera.pose.translation_m);
+    let cam_pos = v3(camera.translation_m);
     let step = "camera orientation (targets 2+3)".to_string();
     let mut apexes = Vec::new();
     let mut views = Vec::new();
@@ -923,7 +972,7 @@ fn solve_camera(
                         // Eq. 19/21: levelled → vehicle is Rz(yaw) plus the known translation.
                         let p = rot_z(rpy[2])
                             * DVec3::new(v.apex_levelled[0], v.apex_levelled[1], 0.0)
-                            + v3(s.pose.translation_m);
+                            + v3(s.translation_m);
                         apex = Some(Apex {
                             frame: frame.index,
                             target_id: t.id,
@@ -981,7 +1030,7 @@ fn solve_camera(
         .iter()
         .map(|v| camera::centre_pixel(board, &v.corners_px))
         .collect();
-    let x0 = nalgebra::DVector::from_vec(camera.pose.rotation_deg.map(f64::to_radians).to_vec());
+    let x0 = nalgebra::DVector::from_vec(camera.rotation_deg.map(f64::to_radians).to_vec());
     let centre_model = |focal: f64, idx: &[usize]| CentreModel {
         intr,
         focal_mm: focal,
@@ -1156,7 +1205,7 @@ fn solve_steps(input: &SolveInput, method: Method) -> Result<Calibration, SolveE
     let mut sensors = Vec::new();
     let mut calibrated_lidars = Vec::new();
     for s in input.sensors.iter().filter(|s| s.kind == SensorKind::Lidar) {
-        let [mut roll, mut pitch, mut yaw] = s.pose.rotation_deg.map(f64::to_radians);
+        let [mut roll, mut pitch, mut yaw] = s.rotation_deg.map(f64::to_radians);
         if let Some(t) = solve_tilt(input, s, method, &mut warnings)? {
             roll = t.roll_deg.to_radians();
             pitch = t.pitch_deg.to_radians();
@@ -1170,7 +1219,7 @@ fn solve_steps(input: &SolveInput, method: Method) -> Result<Calibration, SolveE
         sensors.push(SensorCalibration {
             name: s.name.clone(),
             kind: s.kind,
-            translation_m: s.pose.translation_m,
+            translation_m: s.translation_m,
             rotation_deg: rpy.map(f64::to_degrees),
             focal_mm: None,
             fx_px: None,
@@ -1194,12 +1243,12 @@ fn solve_steps(input: &SolveInput, method: Method) -> Result<Calibration, SolveE
         let model = s.camera.as_ref();
         let (rot, focal) = match &report {
             Some(r) => (r.rotation_deg, Some(r.focal_mm)),
-            None => (s.pose.rotation_deg, model.map(|m| m.focal_mm)),
+            None => (s.rotation_deg, model.map(|m| m.focal_mm)),
         };
         sensors.push(SensorCalibration {
             name: s.name.clone(),
             kind: s.kind,
-            translation_m: s.pose.translation_m,
+            translation_m: s.translation_m,
             rotation_deg: rot,
             focal_mm: focal,
             fx_px: focal
@@ -1223,6 +1272,8 @@ fn solve_steps(input: &SolveInput, method: Method) -> Result<Calibration, SolveE
         lidar_yaw,
         camera,
         joint: None,
+        relative: Vec::new(),
+        gauge: None,
         warnings,
     })
 }

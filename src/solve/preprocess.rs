@@ -3,9 +3,9 @@
 //! (RANSAC + least squares, so mixed edge echoes and stray returns fall out) and extract
 //! * target 1: per layer the regression points p_a (near) and p_b (far) — the fitted line at the first and
 //!   last beam on the target (the paper's "回归点") — and the sub-step chord ends from the echo energy of the
-//!   beams near each end ([`edge_from_coverage`]: a uniform footprint of the model's divergences across the
+//!   beams near each end ([`edge_from_coverage`]: a uniform footprint of the datasheet's divergences across the
 //!   slanted edge; the middle of the gap between the last filled and the first empty footprint when no beam
-//!   is partly filled; halfway to the first missing beam with one ray per beam or without intensities);
+//!   is partly filled; halfway to the first missing beam without intensities to measure against);
 //! * target 2: the two face lines in the levelled frame and their intersection p_c* (eq. 16's input).
 
 use std::collections::BTreeMap;
@@ -17,11 +17,16 @@ use super::input::{LidarScan, ScanPoint};
 use super::lines::{closest_on_line_to_ray, fit_line2, fit_line3, intersect, ransac_line2, Ransac};
 use super::v_template::{fit_v_template, heading_from_lines, VTemplateFit};
 use crate::geometry::{beam_direction, rot_z, RigidTransform};
-use crate::scenario::{LidarModel, TriangleTarget, VCornerTarget};
+use crate::rig::{LidarDatasheet, TriangleTarget, VCornerTarget};
 
 /// Returns farther than this from the logged position (beyond the target's own extent) are not the target:
 /// the log is good to ±0.5 m and the nominal yaw to ±2.5° (5° rounding) — at 20 m that is 0.9 m.
 pub const SEARCH_MARGIN_M: f64 = 1.5;
+/// A found target's reference point (triangle: its chords' middle; V: its apex) must lie within
+/// `ASSOCIATION_MARGIN_M + ASSOCIATION_MARGIN_PER_M · range` of its logged position (the log's ±0.5 m, the
+/// nominal pose's few degrees): otherwise the returns are another target's, and are not fitted.
+pub const ASSOCIATION_MARGIN_M: f64 = 0.6;
+pub const ASSOCIATION_MARGIN_PER_M: f64 = 0.05;
 /// Adjacent returns of one scan line whose ranges differ by more than this are different objects.
 pub const RANGE_JUMP_M: f64 = 0.35;
 /// Beams this far apart (in azimuth steps) still belong to one run: a single dropped return (a dropout, a
@@ -55,6 +60,8 @@ pub const PLANE_BAND_M: f64 = 0.03;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum NotFound {
     NoReturnsNearLoggedPosition,
+    /// The returns found near the logged position belong to something this far from it (another target).
+    FarFromLoggedPosition { distance_m: f64 },
     TooFewScanLines { found: usize },
     NoTwoFaces,
     FacesNotAtOpening { angle_deg: f64 },
@@ -66,6 +73,10 @@ impl std::fmt::Display for NotFound {
             NotFound::NoReturnsNearLoggedPosition => {
                 write!(f, "no returns near the logged position")
             }
+            NotFound::FarFromLoggedPosition { distance_m } => write!(
+                f,
+                "the returns found are {distance_m:.2} m from the logged position: another target's, not this one's"
+            ),
             NotFound::TooFewScanLines { found } => {
                 write!(f, "only {found} scan line(s) cross the target")
             }
@@ -116,14 +127,14 @@ pub struct VObservation {
     pub opening_deg: f64,
 }
 
-/// Range-noise σ, noise and quantisation combined.
-pub fn range_sigma(model: &LidarModel) -> f64 {
-    let q = model.range_quantization_m;
-    (model.range_noise_sigma_m.powi(2) + q * q / 12.0).sqrt()
+/// A return's range σ in `scan`: measured from the data ([`super::noise`]), else the datasheet's.
+pub fn range_sigma(scan: &LidarScan, sheet: &LidarDatasheet) -> f64 {
+    scan.range_sigma_m
+        .unwrap_or_else(|| super::noise::datasheet_sigma(sheet))
 }
 
-fn inlier_band(model: &LidarModel) -> f64 {
-    INLIER_SIGMAS * range_sigma(model) + INLIER_FLOOR_M
+fn inlier_band(scan: &LidarScan, sheet: &LidarDatasheet) -> f64 {
+    INLIER_SIGMAS * range_sigma(scan, sheet) + INLIER_FLOOR_M
 }
 
 fn to_vec(p: &ScanPoint) -> DVec3 {
@@ -161,14 +172,14 @@ pub fn levelled_vehicle_pose(
     )
 }
 
-fn beam_index(model: &LidarModel, azimuth_deg: f64) -> i64 {
-    ((azimuth_deg - model.azimuth_min_deg) / model.azimuth_step_deg).round() as i64
+fn beam_index(sheet: &LidarDatasheet, azimuth_deg: f64) -> i64 {
+    sheet.beam_index(azimuth_deg)
 }
 
 /// Split one scan line's returns into runs of adjacent beams without range jumps; every echo is a node, two
 /// nodes join when their beams are at most [`MAX_BEAM_GAP`] steps apart (one missing return bridged) and their
 /// ranges within [`RANGE_JUMP_M`].
-fn segments(model: &LidarModel, pts: &[ScanPoint]) -> Vec<Vec<ScanPoint>> {
+fn segments(sheet: &LidarDatasheet, pts: &[ScanPoint]) -> Vec<Vec<ScanPoint>> {
     let n = pts.len();
     let mut parent: Vec<usize> = (0..n).collect();
     fn find(p: &mut [usize], i: usize) -> usize {
@@ -186,7 +197,7 @@ fn segments(model: &LidarModel, pts: &[ScanPoint]) -> Vec<Vec<ScanPoint>> {
     }
     let beams: Vec<i64> = pts
         .iter()
-        .map(|p| beam_index(model, p.azimuth_deg))
+        .map(|p| beam_index(sheet, p.azimuth_deg))
         .collect();
     let mut order: Vec<usize> = (0..n).collect();
     order.sort_by_key(|&i| beams[i]);
@@ -212,7 +223,7 @@ fn segments(model: &LidarModel, pts: &[ScanPoint]) -> Vec<Vec<ScanPoint>> {
 /// Target 1 (eq. 9's inputs) from one scan. `vehicle_from_lidar` is the nominal pose.
 pub fn find_triangle(
     scan: &LidarScan,
-    model: &LidarModel,
+    sheet: &LidarDatasheet,
     vehicle_from_lidar: &RigidTransform,
     approx_xy: [f64; 2],
     dims: &TriangleTarget,
@@ -239,13 +250,13 @@ pub fn find_triangle(
     }
     let mut pts = Vec::new();
     for lp in by_layer.values() {
-        for seg in segments(model, lp) {
+        for seg in segments(sheet, lp) {
             if median(seg.iter().map(height).collect()) > ground_clearance_m {
                 pts.extend(seg);
             }
         }
     }
-    let band = inlier_band(model);
+    let band = inlier_band(scan, sheet);
     // The target's plane: a line in x–y shared by every layer (the ground is hit by one layer at a time).
     let xy: Vec<DVec2> = pts.iter().map(|p| to_vec(p).truncate()).collect();
     let groups: Vec<u32> = pts.iter().map(|p| p.layer).collect();
@@ -270,7 +281,7 @@ pub fn find_triangle(
     let mut chords = Vec::new();
     for (layer, lp) in by_layer {
         // One run of adjacent beams: the target's chord.
-        let Some(seg) = nearest_segment(segments(model, &lp), vehicle_from_lidar, approx_xy) else {
+        let Some(seg) = nearest_segment(segments(sheet, &lp), vehicle_from_lidar, approx_xy) else {
             continue;
         };
         let xy: Vec<DVec2> = seg.iter().map(|p| to_vec(p).truncate()).collect();
@@ -295,14 +306,14 @@ pub fn find_triangle(
         ) else {
             continue;
         };
-        let beams = (beam_index(model, last.azimuth_deg) - beam_index(model, first.azimuth_deg) + 1)
+        let beams = (beam_index(sheet, last.azimuth_deg) - beam_index(sheet, first.azimuth_deg) + 1)
             as usize;
-        let first_beam = beam_index(model, first.azimuth_deg);
-        let last_beam = beam_index(model, last.azimuth_deg);
+        let first_beam = beam_index(sheet, first.azimuth_deg);
+        let last_beam = beam_index(sheet, last.azimuth_deg);
         // A run that stops at the edge of the scan field or behind a nearer object is cut, not ended by the
         // triangle: its width is not the chord's (a cut end read as an edge once tilted a lidar by 0.5°).
         if chord_is_cut(
-            model,
+            sheet,
             scan,
             layer,
             (first_beam, first.range_m),
@@ -316,7 +327,7 @@ pub fn find_triangle(
         let filled: Vec<(f64, f64)> = inl
             .iter()
             .filter(|p| {
-                let b = beam_index(model, p.azimuth_deg);
+                let b = beam_index(sheet, p.azimuth_deg);
                 p.intensity > 0.0 && b >= first_beam + clear && b <= last_beam - clear
             })
             .map(|p| (p.azimuth_deg, p.intensity))
@@ -328,7 +339,7 @@ pub fn find_triangle(
                 let full = reference?.at(p.azimuth_deg);
                 (full > 0.0).then(|| {
                     (
-                        beam_index(model, p.azimuth_deg),
+                        beam_index(sheet, p.azimuth_deg),
                         snap_fraction(p.intensity / full),
                     )
                 })
@@ -342,14 +353,14 @@ pub fn find_triangle(
         };
         let slope = 0.5 * dims.base_m / dims.height_m;
         let footprint = |az_deg: f64| Footprint {
-            horizontal_deg: model.horizontal_divergence_deg,
-            vertical_deg: model.vertical_divergence_deg,
+            horizontal_deg: sheet.horizontal_divergence_deg,
+            vertical_deg: sheet.vertical_divergence_deg,
             edge_slope: slope * sin_sight(az_deg),
         };
-        let idealised =
-            model.sub_rays_horizontal <= 1 && model.sub_rays_vertical <= 1 || reference.is_none();
-        let azimuth_of = |b: i64| model.azimuth_min_deg + b as f64 * model.azimuth_step_deg;
-        let step = model.azimuth_step_deg;
+        // Without a filled beam's intensity to measure against, only the gap between two beams is known.
+        let idealised = reference.is_none();
+        let azimuth_of = |b: i64| sheet.azimuth_min_deg + b as f64 * sheet.azimuth_step_deg;
+        let step = sheet.azimuth_step_deg;
         let halfway = |az_deg: f64| EdgeEstimate {
             azimuth_deg: az_deg,
             sigma_deg: step / 12f64.sqrt(),
@@ -436,6 +447,17 @@ pub fn find_triangle(
             found: chords.len(),
         });
     }
+    // The chords' middle is above the base midpoint (an isosceles triangle), the logged reference point.
+    let middle = chords
+        .iter()
+        .map(|c| {
+            vehicle_from_lidar
+                .transform_point(0.5 * (DVec3::from_array(c.edge_a) + DVec3::from_array(c.edge_b)))
+                .truncate()
+        })
+        .sum::<DVec2>()
+        / chords.len() as f64;
+    check_association(vehicle_from_lidar, middle, approx_xy)?;
     Ok(TriangleObservation { chords })
 }
 
@@ -462,7 +484,7 @@ pub struct EdgeEstimate {
     pub sigma_deg: f64,
 }
 
-/// 1σ of an edge pinned by a partly filled beam, degrees: the continuous footprint model against a real
+/// 1σ of an edge pinned by a partly filled beam, degrees: the continuous footprint sheet against a real
 /// (or sub-ray-sampled) beam.
 pub const EDGE_MODEL_SIGMA_DEG: f64 = 0.005;
 /// Lines of sight more oblique than this to the chord are clamped (the along-chord σ grows as 1/sin).
@@ -555,7 +577,7 @@ impl Footprint {
 }
 
 /// Sub-step chord end from the echo energy of every beam near it: the edge azimuth at which the footprint
-/// model's covered fractions sum to the measured ones (`coverage`: beam index → intensity over the chord's
+/// sheet's covered fractions sum to the measured ones (`coverage`: beam index → intensity over the chord's
 /// median). Matching the sum, not one partial beam, keeps the estimate unbiased when the footprint is wider
 /// than the azimuth step (a tall beam across a slanted edge). Beams missing inside the chord (dropouts) are left
 /// out of both sums; beams past the end without a return count as empty.
@@ -640,21 +662,36 @@ pub fn edge_from_coverage(
 /// target: it reaches the first or last beam of the scan field, or the beam just outside an end returns an echo
 /// more than [`RANGE_JUMP_M`] nearer than that end (something stands in front of it).
 fn chord_is_cut(
-    model: &LidarModel,
+    sheet: &LidarDatasheet,
     scan: &LidarScan,
     layer: u32,
     first: (i64, f64),
     last: (i64, f64),
 ) -> bool {
-    let last_of_field = model.beams_per_layer() as i64 - 1;
+    let last_of_field = sheet.beams_per_layer() as i64 - 1;
     if first.0 <= 0 || last.0 >= last_of_field {
         return true;
     }
     scan.points.iter().filter(|p| p.layer == layer).any(|p| {
-        let b = beam_index(model, p.azimuth_deg);
+        let b = beam_index(sheet, p.azimuth_deg);
         (b == first.0 - 1 && p.range_m < first.1 - RANGE_JUMP_M)
             || (b == last.0 + 1 && p.range_m < last.1 - RANGE_JUMP_M)
     })
+}
+
+/// A target found at `found` (vehicle frame) is the logged one at `logged` only within the association margin.
+fn check_association(
+    vehicle_from_lidar: &RigidTransform,
+    found: DVec2,
+    logged: [f64; 2],
+) -> Result<(), NotFound> {
+    let logged = DVec2::from_array(logged);
+    let range = logged.distance(vehicle_from_lidar.translation.truncate());
+    let distance_m = found.distance(logged);
+    if distance_m > ASSOCIATION_MARGIN_M + ASSOCIATION_MARGIN_PER_M * range {
+        return Err(NotFound::FarFromLoggedPosition { distance_m });
+    }
+    Ok(())
 }
 
 /// Of the runs with at least [`MIN_POINTS_PER_LAYER`] returns, the one whose centroid (vehicle frame) is
@@ -701,7 +738,7 @@ pub enum VFit {
 #[allow(clippy::too_many_arguments)]
 pub fn find_v(
     scan: &LidarScan,
-    model: &LidarModel,
+    sheet: &LidarDatasheet,
     vehicle_from_lidar: &RigidTransform,
     levelled_from_lidar: &DMat3,
     approx_xy: [f64; 2],
@@ -734,7 +771,7 @@ pub fn find_v(
     let height = |p: &ScanPoint| levelled_pose.transform_point(to_vec(p)).z;
     for (layer, lp) in &by_layer {
         // Whole runs on the ground go; of the rest, the run nearest the logged apex.
-        let above: Vec<Vec<ScanPoint>> = segments(model, lp)
+        let above: Vec<Vec<ScanPoint>> = segments(sheet, lp)
             .into_iter()
             .filter(|s| median(s.iter().map(height).collect()) > GROUND_CLEARANCE_LEVELLED_M)
             .collect();
@@ -750,7 +787,7 @@ pub fn find_v(
     if layers == 0 {
         return Err(NotFound::TooFewScanLines { found: 0 });
     }
-    let band = inlier_band(model);
+    let band = inlier_band(scan, sheet);
     let cfg = Ransac {
         iterations: RANSAC_ITERATIONS,
         inlier_distance: band,
@@ -806,11 +843,16 @@ pub fn find_v(
         VFit::Template => {
             let heading = heading_from_lines(&first, &second, apex).ok_or(NotFound::NoTwoFaces)?;
             Some(
-                fit_v_template(&xy, dims, apex, heading, band, range_sigma(model))
+                fit_v_template(&xy, dims, apex, heading, band, range_sigma(scan, sheet))
                     .ok_or(NotFound::NoTwoFaces)?,
             )
         }
     };
+    let apex_used = template.as_ref().map_or(apex, |t| DVec2::from_array(t.apex_levelled));
+    let apex_vehicle = (rot_z(vehicle_from_lidar.rpy()[2]) * apex_used.extend(0.0)
+        + vehicle_from_lidar.translation)
+        .truncate();
+    check_association(vehicle_from_lidar, apex_vehicle, approx_xy)?;
     Ok(VObservation {
         apex_levelled: template
             .as_ref()
@@ -847,16 +889,13 @@ pub const MIN_GROUND_POINTS: usize = 20;
 
 /// A ground return is used only when the beam meets the ground at least this many beam divergences steep: at
 /// grazing incidence a divergent beam's footprint spans metres of range and its echo range is not the centre
-/// ray's (the plane would be biased). A pencil beam (one sub-ray, as `--ideal` simulates) always qualifies.
+/// ray's (the plane would be biased). The divergence is the datasheet's: the LUX's 0.8° beam at the 2–3° depression
+/// of its lower layers does not qualify, so the ground joins only for narrower beams or steeper mounts.
 pub const GROUND_MIN_DEPRESSION_PER_DIVERGENCE: f64 = 10.0;
 
-/// The beam's effective vertical divergence, radians (0 for a pencil beam).
-pub fn effective_vertical_divergence(model: &LidarModel) -> f64 {
-    if model.sub_rays_vertical <= 1 {
-        0.0
-    } else {
-        model.vertical_divergence_deg.to_radians()
-    }
+/// The beam's vertical divergence as the datasheet states it, radians.
+pub fn effective_vertical_divergence(sheet: &LidarDatasheet) -> f64 {
+    sheet.vertical_divergence_deg.to_radians()
 }
 
 /// Ground returns of `scans` (lidar frame): within `tol` of `z* = −t_z` in the levelled frame, within
@@ -864,14 +903,14 @@ pub fn effective_vertical_divergence(model: &LidarModel) -> f64 {
 /// first echo of a beam counts.
 pub fn select_ground(
     scans: &[&LidarScan],
-    model: &LidarModel,
+    sheet: &LidarDatasheet,
     levelled_from_lidar: &DMat3,
     t_z: f64,
     tol: GroundTolerance,
 ) -> Vec<DVec3> {
     let slope = tol.angle_deg.to_radians().tan();
     let min_depression =
-        GROUND_MIN_DEPRESSION_PER_DIVERGENCE * effective_vertical_divergence(model);
+        GROUND_MIN_DEPRESSION_PER_DIVERGENCE * effective_vertical_divergence(sheet);
     scans
         .iter()
         .flat_map(|s| s.points.iter())
@@ -889,8 +928,8 @@ pub fn select_ground(
 mod tests {
     use super::*;
 
-    fn point(model: &LidarModel, beam: i64, range_m: f64) -> ScanPoint {
-        let azimuth_deg = model.azimuth_min_deg + beam as f64 * model.azimuth_step_deg;
+    fn point(sheet: &LidarDatasheet, beam: i64, range_m: f64) -> ScanPoint {
+        let azimuth_deg = sheet.azimuth_min_deg + beam as f64 * sheet.azimuth_step_deg;
         ScanPoint {
             xyz: [range_m, 0.0, 0.0],
             intensity: 0.2,
@@ -902,27 +941,28 @@ mod tests {
         }
     }
 
-    fn runs(model: &LidarModel, beams: &[(i64, f64)]) -> Vec<usize> {
-        let pts: Vec<ScanPoint> = beams.iter().map(|&(b, r)| point(model, b, r)).collect();
-        let mut lens: Vec<usize> = segments(model, &pts).iter().map(Vec::len).collect();
+    fn runs(sheet: &LidarDatasheet, beams: &[(i64, f64)]) -> Vec<usize> {
+        let pts: Vec<ScanPoint> = beams.iter().map(|&(b, r)| point(sheet, b, r)).collect();
+        let mut lens: Vec<usize> = segments(sheet, &pts).iter().map(Vec::len).collect();
         lens.sort_unstable();
         lens
     }
 
     #[test]
     fn a_run_at_the_field_edge_or_behind_a_nearer_echo_is_cut() {
-        let model = LidarModel::default();
-        let last = model.beams_per_layer() as i64 - 1;
+        let sheet = crate::rig::tests::lidar();
+        let last = sheet.beams_per_layer() as i64 - 1;
         let scan = |beams: &[(i64, f64)]| LidarScan {
-            points: beams.iter().map(|&(b, r)| point(&model, b, r)).collect(),
+            points: beams.iter().map(|&(b, r)| point(&sheet, b, r)).collect(),
+            range_sigma_m: None,
         };
         let run: Vec<(i64, f64)> = (10..20).map(|b| (b, 7.0)).collect();
         // Ended by the target: nothing, or something farther, just outside either end.
         let mut behind = run.clone();
         behind.extend([(9, 20.0), (20, 9.0)]);
-        assert!(!chord_is_cut(&model, &scan(&run), 0, (10, 7.0), (19, 7.0)));
+        assert!(!chord_is_cut(&sheet, &scan(&run), 0, (10, 7.0), (19, 7.0)));
         assert!(!chord_is_cut(
-            &model,
+            &sheet,
             &scan(&behind),
             0,
             (10, 7.0),
@@ -931,11 +971,11 @@ mod tests {
         // A nearer echo just outside the high end, or the low end: something stands in front.
         let mut front = run.clone();
         front.push((20, 6.0));
-        assert!(chord_is_cut(&model, &scan(&front), 0, (10, 7.0), (19, 7.0)));
+        assert!(chord_is_cut(&sheet, &scan(&front), 0, (10, 7.0), (19, 7.0)));
         let mut front_low = run.clone();
         front_low.push((9, 5.0));
         assert!(chord_is_cut(
-            &model,
+            &sheet,
             &scan(&front_low),
             0,
             (10, 7.0),
@@ -943,38 +983,38 @@ mod tests {
         ));
         // The same echo on another layer does not count.
         assert!(!chord_is_cut(
-            &model,
+            &sheet,
             &scan(&front),
             1,
             (10, 7.0),
             (19, 7.0)
         ));
         // The run reaches the first or the last beam of the field.
-        assert!(chord_is_cut(&model, &scan(&run), 0, (0, 7.0), (19, 7.0)));
-        assert!(chord_is_cut(&model, &scan(&run), 0, (10, 7.0), (last, 7.0)));
+        assert!(chord_is_cut(&sheet, &scan(&run), 0, (0, 7.0), (19, 7.0)));
+        assert!(chord_is_cut(&sheet, &scan(&run), 0, (10, 7.0), (last, 7.0)));
     }
 
     #[test]
     fn one_dropped_return_does_not_split_a_run_but_two_or_a_range_jump_do() {
-        let model = LidarModel::default();
+        let sheet = crate::rig::tests::lidar();
         let line = |skip: &[i64]| -> Vec<(i64, f64)> {
             (10..20)
                 .filter(|b| !skip.contains(b))
                 .map(|b| (b, 7.0 + 0.1 * b as f64))
                 .collect()
         };
-        assert_eq!(runs(&model, &line(&[])), vec![10]);
-        assert_eq!(runs(&model, &line(&[14])), vec![9]);
-        assert_eq!(runs(&model, &line(&[14, 15])), vec![4, 4]);
+        assert_eq!(runs(&sheet, &line(&[])), vec![10]);
+        assert_eq!(runs(&sheet, &line(&[14])), vec![9]);
+        assert_eq!(runs(&sheet, &line(&[14, 15])), vec![4, 4]);
         let mut jump = line(&[]);
         for p in jump.iter_mut().skip(6) {
             p.1 += 1.0;
         }
-        assert_eq!(runs(&model, &jump), vec![4, 6]);
+        assert_eq!(runs(&sheet, &jump), vec![4, 6]);
     }
 
     /// Filled fraction of a beam at `beam_az` sampled on an `n × m` grid of rays (a finer beam than the
-    /// continuous model assumes nothing about), edge slope `slope`, target below `edge` (high end).
+    /// continuous sheet assumes nothing about), edge slope `slope`, target below `edge` (high end).
     fn sampled_coverage(fp: &Footprint, beam_az: f64, edge: f64, n: usize, m: usize) -> f64 {
         let mut hit = 0;
         for i in 0..n {

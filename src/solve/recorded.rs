@@ -6,10 +6,10 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use super::input::{FrameInput, LidarScan, LoggedTarget, NominalSensor, ScanPoint, SolveInput};
-use super::{scan_average, Calibration, Method, SolveError, Warning};
+use super::input::{FrameInput, LidarScan, LoggedTarget, ScanPoint, SolveInput};
+use super::{noise, scan_average, Calibration, Method, SolveError, Warning};
 use crate::dataset::{pcd::PcdPoint, RecordedDataset};
-use crate::scenario::{SensorKind, TargetKind};
+use crate::rig::{SensorKind, TargetKind};
 
 /// Finds a chessboard's inner corners (row-major) in a camera image — `solve::chessboard::detect` wrapped.
 pub trait BoardDetector {
@@ -50,24 +50,11 @@ pub fn load_scans(
     let ds = RecordedDataset::open(dir).map_err(|e| SolveError::Dataset(e.to_string()))?;
     let mut warnings = Vec::new();
     let ground = ds.nominal.ground_height_m;
-    let mut sensors: Vec<NominalSensor> = ds
-        .nominal
-        .sensors
-        .iter()
-        .map(|s| NominalSensor {
-            name: s.name.clone(),
-            kind: s.kind,
-            pose: s.pose(),
-            lidar: s.lidar.clone(),
-            camera: s.camera.clone(),
-        })
-        .collect();
+    let sensors = ds.nominal.sensors.clone();
     let frame_dirs: BTreeMap<usize, &Path> =
         ds.frames.iter().map(|(i, p)| (*i, p.as_path())).collect();
     let board = ds.nominal.targets.chessboard.inner_corners;
     let mut frames = Vec::new();
-    // Per lidar, the fewest scans any frame averaged: the noise the steps must allow for.
-    let mut scans_averaged: BTreeMap<String, usize> = BTreeMap::new();
     for logged in &ds.capture_log.frames {
         let Some(frame_dir) = frame_dirs.get(&logged.frame) else {
             warnings.push(Warning::StepSkipped {
@@ -82,17 +69,22 @@ pub fn load_scans(
             match ds.read_scan(frame_dir, &s.name) {
                 Ok(mut points) => {
                     points.retain(|p| usize::from(p.scan) < max_scans);
-                    let count = scan_average::scan_count(&points);
-                    let fewest = scans_averaged.entry(s.name.clone()).or_insert(count);
-                    *fewest = (*fewest).min(count);
-                    let points = match &s.lidar {
-                        Some(model) => scan_average::average_scans(&points, model),
-                        None => points,
+                    let (points, range_sigma_m) = match &s.lidar {
+                        Some(sheet) => {
+                            let points: Vec<ScanPoint> = scan_average::average_scans(&points, sheet)
+                                .iter()
+                                .map(scan_point)
+                                .collect();
+                            let sigma = noise::range_sigma(&points, sheet);
+                            (points, sigma)
+                        }
+                        None => (points.iter().map(scan_point).collect(), None),
                     };
                     scans.insert(
                         s.name.clone(),
                         LidarScan {
-                            points: points.iter().map(scan_point).collect(),
+                            points,
+                            range_sigma_m,
                         },
                     );
                 }
@@ -145,11 +137,6 @@ pub fn load_scans(
             scans,
             board_corners_px,
         });
-    }
-    for s in &mut sensors {
-        if let (Some(model), Some(&count)) = (&s.lidar, scans_averaged.get(&s.name)) {
-            s.lidar = Some(scan_average::effective_model(model, count));
-        }
     }
     Ok((
         SolveInput {

@@ -4,18 +4,18 @@
 //! The targets stand still while a lidar records `scans_per_frame` consecutive scans; each return is the
 //! same beam on the same surface with fresh range noise. Per layer and beam (the beam from the azimuth, so
 //! recordings without a `beam` field work too), the returns of all scans are sorted by range and split into
-//! echoes wherever two neighbours differ by more than half the model's echo separation. An echo seen in at
+//! echoes wherever two neighbours differ by more than half the datasheet's echo separation. An echo seen in at
 //! least half the scans becomes one return with the mean of every float field (position, intensity, angles,
 //! range); rarer ones (dropouts' neighbours, flicker at an edge) are dropped. A file with one scan passes
 //! through untouched.
 //!
-//! The averaged range noise is the single-scan noise over √S; [`effective_model`] says so to the steps that
-//! size their inlier bands from the model.
+//! The averaged range noise is the single-scan noise over √S; the steps measure it on the averaged scan
+//! ([`super::noise`]).
 
 use std::collections::BTreeMap;
 
 use crate::dataset::pcd::PcdPoint;
-use crate::scenario::LidarModel;
+use crate::rig::LidarDatasheet;
 
 /// An echo must appear in at least this fraction of the scans to be kept.
 pub const MIN_SCAN_FRACTION: f64 = 0.5;
@@ -30,31 +30,18 @@ pub fn scan_count(points: &[PcdPoint]) -> usize {
     ids.len()
 }
 
-/// `model` as seen through an average of `scans` scans: range noise and quantisation step over √scans (the
-/// quantisation, dithered by the noise, averages like noise).
-pub fn effective_model(model: &LidarModel, scans: usize) -> LidarModel {
-    let k = (scans.max(1) as f64).sqrt();
-    LidarModel {
-        range_noise_sigma_m: model.range_noise_sigma_m / k,
-        range_quantization_m: model.range_quantization_m / k,
-        ..model.clone()
-    }
-}
-
 /// One averaged scan from the returns of every scan of a frame (ordered by layer, beam, echo).
-pub fn average_scans(points: &[PcdPoint], model: &LidarModel) -> Vec<PcdPoint> {
+pub fn average_scans(points: &[PcdPoint], sheet: &LidarDatasheet) -> Vec<PcdPoint> {
     let scans = scan_count(points);
     if scans <= 1 {
         return points.to_vec();
     }
-    let beam_of = |p: &PcdPoint| {
-        ((p.azimuth_deg - model.azimuth_min_deg) / model.azimuth_step_deg).round() as i64
-    };
+    let beam_of = |p: &PcdPoint| sheet.beam_index(p.azimuth_deg);
     let mut by_beam: BTreeMap<(u8, i64), Vec<&PcdPoint>> = BTreeMap::new();
     for p in points {
         by_beam.entry((p.layer, beam_of(p))).or_default().push(p);
     }
-    let gap = SAME_ECHO_FRACTION * model.echo_separation_m;
+    let gap = SAME_ECHO_FRACTION * sheet.echo_separation_m;
     let min_count = (MIN_SCAN_FRACTION * scans as f64).ceil() as usize;
     let mut out = Vec::new();
     for mut returns in by_beam.into_values() {
@@ -117,12 +104,12 @@ mod tests {
     #[test]
     fn one_scan_passes_through_untouched() {
         let pts = vec![point(0, 0, 1.0, 5.0, 0.5), point(0, 0, 1.0, 5.7, 0.2)];
-        assert_eq!(average_scans(&pts, &LidarModel::default()), pts);
+        assert_eq!(average_scans(&pts, &crate::rig::tests::lidar()), pts);
     }
 
     #[test]
     fn each_echo_is_averaged_over_the_scans_that_saw_it() {
-        let model = LidarModel::default();
+        let model = crate::rig::tests::lidar();
         let mut pts = Vec::new();
         // Beam at 0°: a near echo in all four scans, a far echo in one (dropped).
         for (s, r) in [5.00, 5.04, 4.96, 5.08].iter().enumerate() {
@@ -143,14 +130,5 @@ mod tests {
         assert!((avg[1].range_m - 6.0).abs() < 1e-12);
         assert!((avg[2].range_m - 7.01).abs() < 1e-12);
         assert!(avg.iter().all(|p| p.layer == 1 && p.scan == 0));
-    }
-
-    #[test]
-    fn averaging_divides_the_range_noise_by_the_root_of_the_scan_count() {
-        let model = LidarModel::default();
-        let m = effective_model(&model, 16);
-        assert!((m.range_noise_sigma_m - model.range_noise_sigma_m / 4.0).abs() < 1e-15);
-        assert!((m.range_quantization_m - model.range_quantization_m / 4.0).abs() < 1e-15);
-        assert_eq!(effective_model(&model, 1), model);
     }
 }

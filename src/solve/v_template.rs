@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 
 use super::lines::Line2;
 use super::lm::{self, Model};
-use crate::scenario::VCornerTarget;
+use crate::rig::VCornerTarget;
 
 /// Returns farther than this many inlier bands from the started template are left out of the first fit.
 pub const TEMPLATE_GATE_BANDS: f64 = 2.0;

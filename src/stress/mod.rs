@@ -452,9 +452,6 @@ fn run_point(
     if let Err(e) = generate_with(&loaded, &dir, &gen, hooks) {
         return Ok(fail_all(Status::GenerateFailed, e.to_string()));
     }
-    if p.param == Param::LensK1 {
-        forget_distortion(&dir)?;
-    }
     let mut rows = Vec::with_capacity(opts.methods.len());
     let detector = SharedDetector::default();
     for &method in &opts.methods {
@@ -528,21 +525,6 @@ impl solve::BoardDetector for SharedDetector {
             .insert(key, r.clone());
         r
     }
-}
-
-/// The lens-distortion sweep: the true lens is distorted, the nominal camera handed to the solver is not.
-fn forget_distortion(dir: &Path) -> Result<(), StressError> {
-    let mut manifest = dataset::read_manifest(dir)?;
-    for s in &mut manifest.nominal.sensors {
-        if let Some(c) = s.camera.as_mut() {
-            c.distortion = [0.0; 5];
-        }
-    }
-    dataset::write_atomic(
-        &dir.join(dataset::MANIFEST_FILE),
-        &dataset::to_json_bytes(&manifest),
-    )?;
-    Ok(())
 }
 
 /// The grid values of each sweep with the rows that belong to them, for the report.

@@ -36,21 +36,21 @@ pub const METRICS: &[Metric] = &[
         title: "lidar roll/pitch error, worst (°)",
         name: "lidar roll/pitch error",
         unit: "°",
-        tolerance: |t| t.rotation_deg,
+        tolerance: |t| t.relative_rotation_deg,
     },
     Metric {
         column: results::LIDAR_YAW_MAX,
         title: "lidar yaw error, worst (°)",
         name: "lidar yaw error",
         unit: "°",
-        tolerance: |t| t.rotation_deg,
+        tolerance: |t| t.relative_rotation_deg,
     },
     Metric {
         column: results::CAMERA_ROT_MAX,
         title: "camera rotation error, worst axis (°)",
         name: "camera rotation error",
         unit: "°",
-        tolerance: |t| t.rotation_deg,
+        tolerance: |t| t.relative_rotation_deg,
     },
     Metric {
         column: results::FOCAL_ABS,
@@ -248,7 +248,7 @@ fn summary(
             .map(|&m| format!("`{}`", results::method_name(m)))
             .collect::<Vec<_>>()
             .join(", "),
-        t.rotation_deg,
+        t.relative_rotation_deg,
         t.focal_pct,
         t.reprojection_rms_px
     ));

@@ -6,6 +6,7 @@
 //! camera model) — so a calibration made by any tool in that shape can be verified.
 
 pub mod draw;
+pub mod errors;
 pub mod residuals;
 
 use std::collections::BTreeMap;
@@ -16,9 +17,11 @@ use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use crate::dataset::{self, pcd, DatasetError, FrameLabels, Manifest, SensorRecord};
+use crate::rig::SensorDescription;
 use crate::geometry::RigidTransform;
 use crate::pinhole::Intrinsics;
-use crate::scenario::{SensorKind, TargetKind};
+use crate::solve::{Gauge, RelativePose, SensorUncertainty};
+use crate::rig::{SensorKind, TargetKind};
 
 #[derive(Debug, Error)]
 pub enum VerifyError {
@@ -34,41 +37,59 @@ pub enum VerifyError {
     },
 }
 
-/// Pass/fail thresholds (`rigcal verify --help` shows the flags; defaults are issue 4's targets on
-/// default-noise data).
+/// Pass/fail thresholds (`rigcal verify --help` shows the flags): relative errors, heights and intrinsics
+/// against fixed tolerances, absolute errors against the calibration's own stated σ.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Tolerances {
-    /// Per-axis rotation error of every sensor, degrees.
-    pub rotation_deg: f64,
-    /// Translation error of every sensor (vector norm), metres.
-    pub translation_m: f64,
+    /// Rotation of every sensor pair's relative pose (total angle), degrees.
+    pub relative_rotation_deg: f64,
+    /// Translation of every sensor pair's relative pose (vector norm), metres.
+    pub relative_translation_m: f64,
+    /// Every sensor's height (z), metres.
+    pub height_m: f64,
     /// Focal-length error of the camera, percent.
     pub focal_pct: f64,
-    /// RMS reprojection error of the ground-truth corners, estimated vs true camera, pixels.
+    /// RMS of every lidar's target returns in the camera image, estimated vs true calibration, pixels.
+    pub overlay_rms_px: f64,
+    /// RMS reprojection error of the ground-truth corners with the gauge removed, estimated vs true camera,
+    /// pixels.
     pub reprojection_rms_px: f64,
+    /// Absolute errors (each sensor's pose, the gauge) within this many of the calibration's stated 1σ (only
+    /// where it states one).
+    pub absolute_sigmas: f64,
 }
 
 impl Default for Tolerances {
     fn default() -> Self {
         Self {
-            rotation_deg: DEFAULT_ROTATION_TOLERANCE_DEG,
-            translation_m: DEFAULT_TRANSLATION_TOLERANCE_M,
+            relative_rotation_deg: DEFAULT_RELATIVE_ROTATION_TOLERANCE_DEG,
+            relative_translation_m: DEFAULT_RELATIVE_TRANSLATION_TOLERANCE_M,
+            height_m: DEFAULT_HEIGHT_TOLERANCE_M,
             focal_pct: DEFAULT_FOCAL_TOLERANCE_PCT,
+            overlay_rms_px: DEFAULT_OVERLAY_TOLERANCE_PX,
             reprojection_rms_px: DEFAULT_REPROJECTION_TOLERANCE_PX,
+            absolute_sigmas: DEFAULT_ABSOLUTE_SIGMAS,
         }
     }
 }
 
-pub const DEFAULT_ROTATION_TOLERANCE_DEG: f64 = 0.05;
-/// The paper takes translations as measured; rigcal's nominal translations are exact, so 5 mm is generous.
-pub const DEFAULT_TRANSLATION_TOLERANCE_M: f64 = 0.005;
+pub const DEFAULT_RELATIVE_ROTATION_TOLERANCE_DEG: f64 = 0.02;
+pub const DEFAULT_RELATIVE_TRANSLATION_TOLERANCE_M: f64 = 0.003;
+pub const DEFAULT_HEIGHT_TOLERANCE_M: f64 = 0.003;
 pub const DEFAULT_FOCAL_TOLERANCE_PCT: f64 = 0.5;
-pub const DEFAULT_REPROJECTION_TOLERANCE_PX: f64 = 0.3;
+pub const DEFAULT_OVERLAY_TOLERANCE_PX: f64 = 0.2;
+pub const DEFAULT_REPROJECTION_TOLERANCE_PX: f64 = 0.1;
+pub const DEFAULT_ABSOLUTE_SIGMAS: f64 = 3.0;
 
 /// The part of a `calibration.json` that verify reads.
 #[derive(Debug, Clone, Deserialize)]
 pub struct CalibrationFile {
     pub sensors: Vec<CalibratedSensor>,
+    /// Relative poses with their 1σ, and the gauge as the calibration fixed it (rigcal's joint method).
+    #[serde(default)]
+    pub relative: Vec<RelativePose>,
+    #[serde(default)]
+    pub gauge: Option<Gauge>,
     #[serde(default)]
     pub warnings: Vec<serde_json::Value>,
 }
@@ -86,6 +107,8 @@ pub struct CalibratedSensor {
     pub principal_point_px: Option<[f64; 2]>,
     #[serde(default)]
     pub distortion: Option<[f64; 5]>,
+    #[serde(default)]
+    pub uncertainty: Option<SensorUncertainty>,
 }
 
 impl CalibratedSensor {
@@ -106,7 +129,13 @@ pub struct SensorErrors {
     pub rotation_error_deg: [f64; 3],
     /// Angle of `R_trueᵀ · R_est`, degrees.
     pub rotation_error_total_deg: f64,
+    /// Norm of the translation error, metres.
     pub translation_error_m: f64,
+    /// Estimated minus true `[x, y, z]`, metres (z: the height).
+    pub translation_error_xyz_m: [f64; 3],
+    /// `[x, y, z, roll, pitch, yaw]` errors over the calibration's stated 1σ (when it states them).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub normalised: Option<[f64; 6]>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub focal_error_pct: Option<f64>,
 }
@@ -232,16 +261,30 @@ pub struct VerifyReport {
     pub calibration: PathBuf,
     pub has_ground_truth: bool,
     pub tolerances: Tolerances,
+    /// Absolute errors of each sensor (gauge included).
     pub sensors: Vec<SensorErrors>,
-    /// Ground-truth chessboard corners projected with the estimated vs the true camera.
+    /// Relative errors of every sensor pair.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub pairs: Vec<errors::PairErrors>,
+    /// The gauge's error (the rig's x, y and heading), against the calibration's stated σ.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gauge: Option<errors::GaugeErrors>,
+    /// Ground-truth chessboard corners projected with the estimated camera, the gauge removed, vs the true one.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub reprojection: Option<PixelStats>,
+    /// The same with the gauge left in (absolute).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reprojection_absolute: Option<PixelStats>,
     /// The solver's chessboard detector on each `camera.png` against the labels' `corners_px` (visible corners).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub detector: Option<DetectorStats>,
     /// Every lidar's target returns projected into the camera with the estimated vs the true calibration.
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub lidar_to_camera: BTreeMap<String, PixelStats>,
+    /// Every lidar's target returns carried into each other lidar's frame with the estimated vs the true
+    /// calibration (`"a → b"`), metres.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub lidar_to_lidar: BTreeMap<String, PixelStats>,
     /// How well the calibrated rig explains the data (no ground truth needed; [`residuals`]).
     #[serde(default)]
     pub residuals: Vec<crate::solve::ResidualGroup>,
@@ -253,6 +296,9 @@ pub struct VerifyReport {
     pub residual_notes: Vec<String>,
     /// Warnings the calibration carried.
     pub calibration_warnings: Vec<serde_json::Value>,
+    /// Of those, the nominal values the data contradict (`nominal_contradicted`): what to re-measure.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub nominal_contradicted: Vec<serde_json::Value>,
     pub violations: Vec<String>,
     pub pictures: Vec<PathBuf>,
 }
@@ -267,10 +313,11 @@ fn wrap_deg(a: f64) -> f64 {
     (a + 180.0).rem_euclid(360.0) - 180.0
 }
 
-/// The camera model's intrinsics with whatever the calibration estimated in their place.
-fn intrinsics_with(model: &SensorRecord, est: &CalibratedSensor) -> Option<Intrinsics> {
-    let cam = model.camera.as_ref()?;
-    let mut k = Intrinsics::from_model(cam);
+/// The nominal camera's intrinsics (its datasheet, never the truth) with whatever the calibration estimated in
+/// their place.
+pub fn intrinsics_with(nominal: &SensorDescription, est: &CalibratedSensor) -> Option<Intrinsics> {
+    let cam = nominal.camera.as_ref()?;
+    let mut k = Intrinsics::from_datasheet(cam);
     if let (Some(fx), Some(fy)) = (est.fx_px, est.fy_px) {
         k.fx = fx;
         k.fy = fy;
@@ -293,17 +340,25 @@ struct FrameData {
 }
 
 /// Each lidar's scan in the frame directory `dir` (a lidar whose scan cannot be read is left out).
-fn read_scans(dir: &Path, sensors: &[SensorRecord]) -> BTreeMap<String, Vec<pcd::PcdPoint>> {
-    sensors
-        .iter()
-        .filter(|s| s.kind == SensorKind::Lidar)
-        .filter_map(|s| {
+fn read_scans<'a>(
+    dir: &Path,
+    lidars: impl Iterator<Item = &'a str>,
+) -> BTreeMap<String, Vec<pcd::PcdPoint>> {
+    lidars
+        .filter_map(|name| {
             Some((
-                s.name.clone(),
-                pcd::read(&dir.join(format!("{}.pcd", s.name))).ok()?,
+                name.to_string(),
+                pcd::read(&dir.join(format!("{name}.pcd"))).ok()?,
             ))
         })
         .collect()
+}
+
+fn lidar_names(sensors: &[SensorRecord]) -> impl Iterator<Item = &str> {
+    sensors
+        .iter()
+        .filter(|s| s.kind == SensorKind::Lidar)
+        .map(|s| s.name.as_str())
 }
 
 /// Verifies `calibration` against the ground truth of `dataset_dir`, writing pictures into `out_dir`.
@@ -325,13 +380,23 @@ pub fn verify(
         has_ground_truth: manifest.ground_truth.is_some(),
         tolerances: tolerances.clone(),
         sensors: Vec::new(),
+        pairs: Vec::new(),
+        gauge: None,
         reprojection: None,
+        reprojection_absolute: None,
         detector: None,
         lidar_to_camera: BTreeMap::new(),
+        lidar_to_lidar: BTreeMap::new(),
         residuals: Vec::new(),
         uncertainty: residuals::uncertainties(calibration_path),
         residual_notes: Vec::new(),
         calibration_warnings: calibration.warnings.clone(),
+        nominal_contradicted: calibration
+            .warnings
+            .iter()
+            .filter(|w| w.get("warning").and_then(|v| v.as_str()) == Some(NOMINAL_CONTRADICTED))
+            .cloned()
+            .collect(),
         violations: Vec::new(),
         pictures: Vec::new(),
     };
@@ -351,12 +416,13 @@ pub fn verify(
         .into_iter()
         .map(|(_, dir)| {
             let labels = dataset::read_json(&dir.join(dataset::LABELS_FILE))?;
-            let scans = read_scans(&dir, &truth.sensors);
+            let scans = read_scans(&dir, lidar_names(&truth.sensors));
             Ok(FrameData { dir, labels, scans })
         })
         .collect::<Result<_, DatasetError>>()?;
 
-    // Per-sensor pose and focal errors.
+    // Absolute per-sensor errors (gauge included), against the stated σ where there is one.
+    let mut posed = Vec::new();
     for t in &truth.sensors {
         let Some(est) = calibration.sensors.iter().find(|s| s.name == t.name) else {
             report
@@ -366,30 +432,18 @@ pub fn verify(
         };
         let true_pose = t.pose().to_transform();
         let est_pose = est.vehicle_from_sensor();
+        posed.push((t.name.clone(), est_pose, true_pose));
         let rotation_error_deg =
             [0, 1, 2].map(|i| wrap_deg(est.rotation_deg[i] - t.rotation_deg[i]));
-        let d = true_pose.rotation.transpose() * est_pose.rotation;
-        let total = ((d.x_axis.x + d.y_axis.y + d.z_axis.z - 1.0) / 2.0)
-            .clamp(-1.0, 1.0)
-            .acos()
-            .to_degrees();
-        let translation_error_m = (est_pose.translation - true_pose.translation).length();
+        let dt = est_pose.translation - true_pose.translation;
         let focal_error_pct = match (t.camera.as_ref(), est.fx_px) {
             (Some(cam), Some(fx)) => Some((fx / cam.fx_px() - 1.0) * 100.0),
             _ => None,
         };
-        for (i, axis) in ["roll", "pitch", "yaw"].iter().enumerate() {
-            if rotation_error_deg[i].abs() > tolerances.rotation_deg {
-                report.violations.push(format!(
-                    "{}: {axis} error {:+.4}° exceeds {}°",
-                    t.name, rotation_error_deg[i], tolerances.rotation_deg
-                ));
-            }
-        }
-        if translation_error_m > tolerances.translation_m {
+        if dt.z.abs() > tolerances.height_m {
             report.violations.push(format!(
-                "{}: translation error {:.4} m exceeds {} m",
-                t.name, translation_error_m, tolerances.translation_m
+                "{}: height error {:+.4} m exceeds {} m",
+                t.name, dt.z, tolerances.height_m
             ));
         }
         if let Some(f) = focal_error_pct {
@@ -400,15 +454,75 @@ pub fn verify(
                 ));
             }
         }
+        let normalised = est.uncertainty.as_ref().map(|u| {
+            let e = [dt.x, dt.y, dt.z];
+            let mut z = [0.0; 6];
+            for k in 0..3 {
+                z[k] = e[k] / u.translation_m[k];
+                z[k + 3] = rotation_error_deg[k] / u.rotation_deg[k];
+            }
+            z
+        });
+        if let Some(z) = normalised {
+            const AXES: [&str; 6] = ["x", "y", "z", "roll", "pitch", "yaw"];
+            for (k, v) in z.iter().enumerate() {
+                if !(v.abs() <= tolerances.absolute_sigmas) {
+                    report.violations.push(format!(
+                        "{}: absolute {} error is {v:+.2}σ of its stated uncertainty, beyond {}σ",
+                        t.name, AXES[k], tolerances.absolute_sigmas
+                    ));
+                }
+            }
+        }
         report.sensors.push(SensorErrors {
             name: t.name.clone(),
             kind: t.kind,
             rotation_error_deg,
-            rotation_error_total_deg: total,
-            translation_error_m,
+            rotation_error_total_deg: errors::angle_deg(
+                &(true_pose.rotation.transpose() * est_pose.rotation),
+            ),
+            translation_error_m: dt.length(),
+            translation_error_xyz_m: dt.to_array(),
+            normalised,
             focal_error_pct,
         });
     }
+    // Relative errors of every pair, and the gauge's.
+    report.pairs = errors::pair_errors(&posed, &calibration.relative);
+    for p in &report.pairs {
+        if p.rotation_error_total_deg > tolerances.relative_rotation_deg {
+            report.violations.push(format!(
+                "{} ↔ {}: relative rotation error {:.4}° exceeds {}°",
+                p.parent, p.child, p.rotation_error_total_deg, tolerances.relative_rotation_deg
+            ));
+        }
+        if p.translation_error_norm_m > tolerances.relative_translation_m {
+            report.violations.push(format!(
+                "{} ↔ {}: relative translation error {:.4} m exceeds {} m",
+                p.parent, p.child, p.translation_error_norm_m, tolerances.relative_translation_m
+            ));
+        }
+    }
+    let est_poses: Vec<RigidTransform> = posed.iter().map(|p| p.1).collect();
+    let true_poses: Vec<RigidTransform> = posed.iter().map(|p| p.2).collect();
+    report.gauge = errors::gauge_errors(&est_poses, &true_poses, calibration.gauge.clone());
+    if let Some(z) = report.gauge.as_ref().and_then(errors::GaugeErrors::normalised) {
+        for (k, v) in z.iter().enumerate() {
+            if !(v.abs() <= tolerances.absolute_sigmas) {
+                report.violations.push(format!(
+                    "gauge: {} error is {v:+.2}σ of its stated uncertainty, beyond {}σ",
+                    ["x", "y", "heading"][k],
+                    tolerances.absolute_sigmas
+                ));
+            }
+        }
+    }
+    let without_gauge: BTreeMap<String, RigidTransform> = posed
+        .iter()
+        .map(|p| p.0.clone())
+        .zip(errors::remove_gauge(&est_poses, &true_poses))
+        .collect();
+    report.lidar_to_lidar = lidar_to_lidar(&frames, &posed);
 
     // Camera: ground-truth corners under the estimated vs the true camera; lidar points in the image.
     for cam_truth in truth
@@ -423,42 +537,56 @@ pub fn verify(
         else {
             continue;
         };
+        let Some(cam_nominal) = manifest.nominal.sensor(&cam_truth.name) else {
+            report.violations.push(format!(
+                "{}: not in the dataset's nominal rig",
+                cam_truth.name
+            ));
+            continue;
+        };
         let (Some(k_true), Some(k_est)) = (
             cam_truth.camera.as_ref().map(Intrinsics::from_model),
-            intrinsics_with(cam_truth, est),
+            intrinsics_with(cam_nominal, est),
         ) else {
             continue;
         };
         let (pose_true, pose_est) = (cam_truth.pose().to_transform(), est.vehicle_from_sensor());
-        let mut errors = Vec::new();
-        for f in &frames {
-            for t in f
-                .labels
-                .targets
-                .iter()
-                .filter(|t| t.kind == TargetKind::Chessboard)
-            {
-                for p in &t.key_points_in_vehicle {
-                    let p = DVec3::from_array(*p);
-                    if let (Some(a), Some(b)) = (
-                        k_true.project_vehicle(&pose_true, p),
-                        k_est.project_vehicle(&pose_est, p),
-                    ) {
-                        errors.push(((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt());
+        let pose_relative = without_gauge
+            .get(&cam_truth.name)
+            .copied()
+            .unwrap_or(pose_est);
+        let corners_of = |pose_est: &RigidTransform| {
+            let mut errors = Vec::new();
+            for f in &frames {
+                for t in f
+                    .labels
+                    .targets
+                    .iter()
+                    .filter(|t| t.kind == TargetKind::Chessboard)
+                {
+                    for p in &t.key_points_in_vehicle {
+                        let p = DVec3::from_array(*p);
+                        if let (Some(a), Some(b)) = (
+                            k_true.project_vehicle(&pose_true, p),
+                            k_est.project_vehicle(pose_est, p),
+                        ) {
+                            errors.push((a[0] - b[0]).hypot(a[1] - b[1]));
+                        }
                     }
                 }
             }
-        }
-        if !errors.is_empty() {
-            let stats = PixelStats::from_errors(&errors);
+            (!errors.is_empty()).then(|| PixelStats::from_errors(&errors))
+        };
+        if let Some(stats) = corners_of(&pose_relative) {
             if stats.rms_px > tolerances.reprojection_rms_px {
                 report.violations.push(format!(
-                    "{}: ground-truth corners reproject with {:.3} px RMS, above {} px",
+                    "{}: ground-truth corners reproject with {:.3} px RMS (gauge removed), above {} px",
                     cam_truth.name, stats.rms_px, tolerances.reprojection_rms_px
                 ));
             }
             report.reprojection = Some(stats);
         }
+        report.reprojection_absolute = corners_of(&pose_est);
         report.detector = detector_stats(&frames, &cam_truth.name);
         for lidar_truth in truth.sensors.iter().filter(|s| s.kind == SensorKind::Lidar) {
             let Some(lidar_est) = calibration
@@ -488,9 +616,16 @@ pub fn verify(
                 }
             }
             if !errs.is_empty() {
+                let stats = PixelStats::from_errors(&errs);
+                if stats.rms_px > tolerances.overlay_rms_px {
+                    report.violations.push(format!(
+                        "{} returns in {}: {:.3} px RMS off where the true calibration puts them, above {} px",
+                        lidar_truth.name, cam_truth.name, stats.rms_px, tolerances.overlay_rms_px
+                    ));
+                }
                 report
                     .lidar_to_camera
-                    .insert(lidar_truth.name.clone(), PixelStats::from_errors(&errs));
+                    .insert(lidar_truth.name.clone(), stats);
             }
         }
         let with_board: Vec<&FrameData> = frames
@@ -502,11 +637,12 @@ pub fn verify(
                     .any(|t| t.kind == TargetKind::Chessboard)
             })
             .collect();
+        let lidars: Vec<&str> = lidar_names(&truth.sensors).collect();
         report.pictures.extend(pictures::camera_overlays(
             &with_board,
-            &truth.sensors,
+            &lidars,
             &calibration,
-            cam_truth,
+            cam_nominal,
             &k_est,
             out_dir,
         )?);
@@ -518,6 +654,40 @@ pub fn verify(
         out_dir,
     )?);
     Ok(report)
+}
+
+/// The warning a contradicted prior gives (`solve::Warning::NominalContradicted`).
+pub const NOMINAL_CONTRADICTED: &str = "nominal_contradicted";
+
+/// Every lidar's target returns of every frame carried into each other lidar's frame with the estimated and
+/// with the true calibration (`posed`: name, estimated, true `vehicle_from_lidar`): how far apart, metres.
+fn lidar_to_lidar(
+    frames: &[FrameData],
+    posed: &[(String, RigidTransform, RigidTransform)],
+) -> BTreeMap<String, PixelStats> {
+    let mut out = BTreeMap::new();
+    for (a, ea, ta) in posed {
+        for (b, eb, tb) in posed.iter().filter(|p| &p.0 != a) {
+            let (est, truth) = (eb.inverse().then(ea), tb.inverse().then(ta));
+            let mut d = Vec::new();
+            for f in frames {
+                let Some(points) = f.scans.get(a) else {
+                    continue;
+                };
+                if !f.scans.contains_key(b) {
+                    continue;
+                }
+                for p in points.iter().filter(|p| p.target != 0) {
+                    let q = DVec3::new(p.x, p.y, p.z);
+                    d.push((est.transform_point(q) - truth.transform_point(q)).length());
+                }
+            }
+            if !d.is_empty() {
+                out.insert(format!("{a} → {b}"), PixelStats::from_errors(&d));
+            }
+        }
+    }
+    out
 }
 
 /// Without ground truth: every lidar's returns on each camera's image of every frame whose capture log has a
@@ -541,7 +711,13 @@ fn overlays_without_truth(
         .into_iter()
         .filter(|(i, _)| board_frames.contains(i))
         .map(|(frame, dir)| {
-            let scans = read_scans(&dir, sensors);
+            let scans = read_scans(
+                &dir,
+                sensors
+                    .iter()
+                    .filter(|s| s.kind == SensorKind::Lidar)
+                    .map(|s| s.name.as_str()),
+            );
             FrameData {
                 dir,
                 labels: FrameLabels {
@@ -562,9 +738,14 @@ fn overlays_without_truth(
         let Some(k) = intrinsics_with(cam, est) else {
             continue;
         };
+        let lidars: Vec<&str> = sensors
+            .iter()
+            .filter(|s| s.kind == SensorKind::Lidar)
+            .map(|s| s.name.as_str())
+            .collect();
         out.extend(pictures::camera_overlays(
             &refs,
-            sensors,
+            &lidars,
             calibration,
             cam,
             &k,
@@ -682,9 +863,9 @@ mod pictures {
     /// coloured by range, for each frame with a chessboard.
     pub fn camera_overlays(
         frames: &[&FrameData],
-        truth: &[SensorRecord],
+        lidars: &[&str],
         calibration: &CalibrationFile,
-        camera: &SensorRecord,
+        camera: &SensorDescription,
         k_est: &Intrinsics,
         out_dir: &Path,
     ) -> Result<Vec<PathBuf>, VerifyError> {
@@ -706,12 +887,12 @@ mod pictures {
                     i
                 }
             };
-            for lidar in truth.iter().filter(|s| s.kind == SensorKind::Lidar) {
-                let Some(est) = calibration.sensors.iter().find(|s| s.name == lidar.name) else {
+            for lidar in lidars {
+                let Some(est) = calibration.sensors.iter().find(|s| s.name == *lidar) else {
                     continue;
                 };
                 let vehicle_from_lidar = est.vehicle_from_sensor();
-                let Some(points) = f.scans.get(&lidar.name) else {
+                let Some(points) = f.scans.get(*lidar) else {
                     continue;
                 };
                 for p in points {
@@ -761,16 +942,41 @@ pub fn to_markdown(r: &VerifyReport) -> String {
         "**Verdict: {}**\n\n",
         if r.passed() { "PASS" } else { "FAIL" }
     ));
-    s.push_str("| sensor | roll err (°) | pitch err (°) | yaw err (°) | total (°) | translation err (m) | focal err (%) |\n|---|---|---|---|---|---|---|\n");
+    let t = &r.tolerances;
+    s.push_str(&format!(
+        "## Relative errors (what the data determine)\nTolerances: {}° and {} mm per sensor pair, heights {} mm, overlay {} px RMS, ground-truth corners {} px RMS with the gauge removed.\n\n",
+        t.relative_rotation_deg,
+        t.relative_translation_m * 1000.0,
+        t.height_m * 1000.0,
+        t.overlay_rms_px,
+        t.reprojection_rms_px
+    ));
+    if !r.pairs.is_empty() {
+        s.push_str("| parent → child | roll, pitch, yaw err (°) | total (°) | x, y, z err (mm) | norm (mm) | max \\|err/σ\\| |\n|---|---|---|---|---|---|\n");
+        for p in &r.pairs {
+            let e = p.translation_error_m.map(|v| v * 1000.0);
+            s.push_str(&format!(
+                "| {} → {} | {:+.4}, {:+.4}, {:+.4} | {:.4} | {:+.2}, {:+.2}, {:+.2} | {:.2} | {} |\n",
+                p.parent,
+                p.child,
+                p.rotation_error_deg[0],
+                p.rotation_error_deg[1],
+                p.rotation_error_deg[2],
+                p.rotation_error_total_deg,
+                e[0],
+                e[1],
+                e[2],
+                p.translation_error_norm_m * 1000.0,
+                max_abs(p.normalised.as_ref())
+            ));
+        }
+    }
+    s.push_str("\n| sensor | height err (mm) | focal err (%) |\n|---|---|---|\n");
     for e in &r.sensors {
         s.push_str(&format!(
-            "| {} | {:+.4} | {:+.4} | {:+.4} | {:.4} | {:.4} | {} |\n",
+            "| {} | {:+.2} | {} |\n",
             e.name,
-            e.rotation_error_deg[0],
-            e.rotation_error_deg[1],
-            e.rotation_error_deg[2],
-            e.rotation_error_total_deg,
-            e.translation_error_m,
+            e.translation_error_xyz_m[2] * 1000.0,
             e.focal_error_pct
                 .map(|f| format!("{f:+.3}"))
                 .unwrap_or_else(|| "—".into())
@@ -778,14 +984,8 @@ pub fn to_markdown(r: &VerifyReport) -> String {
     }
     if let Some(p) = &r.reprojection {
         s.push_str(&format!(
-            "\nGround-truth corners, estimated vs true camera: **{:.3} px RMS**, {:.3} px max over {} corners.\n",
+            "\nGround-truth corners, estimated (gauge removed) vs true camera: **{:.3} px RMS**, {:.3} px max over {} corners.\n",
             p.rms_px, p.max_px, p.count
-        ));
-    }
-    if let Some(d) = &r.detector {
-        s.push_str(&format!(
-            "\nChessboard detector vs `corners_px`: {} of {} boards found, {:.4} px mean, {:.4} px RMS, {:.4} px max.\n",
-            d.boards_detected, d.boards_labelled, d.mean_px, d.rms_px, d.max_px
         ));
     }
     for (name, p) in &r.lidar_to_camera {
@@ -794,10 +994,64 @@ pub fn to_markdown(r: &VerifyReport) -> String {
             p.rms_px, p.max_px, p.count
         ));
     }
+    for (name, p) in &r.lidar_to_lidar {
+        s.push_str(&format!(
+            "\n{name}: target returns carried across, estimated vs true calibration: {:.2} mm RMS, {:.2} mm max ({} points).\n",
+            p.rms_px * 1000.0,
+            p.max_px * 1000.0,
+            p.count
+        ));
+    }
+    if let Some(d) = &r.detector {
+        s.push_str(&format!(
+            "\nChessboard detector vs `corners_px`: {} of {} boards found, {:.4} px mean, {:.4} px RMS, {:.4} px max.\n",
+            d.boards_detected, d.boards_labelled, d.mean_px, d.rms_px, d.max_px
+        ));
+    }
     s.push_str(&format!(
-        "\nTolerances: rotation {}° per axis, translation {} m, focal {} %, reprojection {} px RMS.\n",
-        r.tolerances.rotation_deg, r.tolerances.translation_m, r.tolerances.focal_pct, r.tolerances.reprojection_rms_px
+        "\n## Absolute errors (the gauge included)\nNo target fixes the rig's x, y and heading (the gauge): they are as good as the tape and the straight-ahead V lines, and are judged against the calibration's stated 1σ (within {}σ).\n\n",
+        t.absolute_sigmas
     ));
+    s.push_str("| sensor | roll err (°) | pitch err (°) | yaw err (°) | total (°) | x, y, z err (mm) | max \\|err/σ\\| |\n|---|---|---|---|---|---|---|\n");
+    for e in &r.sensors {
+        let d = e.translation_error_xyz_m.map(|v| v * 1000.0);
+        s.push_str(&format!(
+            "| {} | {:+.4} | {:+.4} | {:+.4} | {:.4} | {:+.2}, {:+.2}, {:+.2} | {} |\n",
+            e.name,
+            e.rotation_error_deg[0],
+            e.rotation_error_deg[1],
+            e.rotation_error_deg[2],
+            e.rotation_error_total_deg,
+            d[0],
+            d[1],
+            d[2],
+            max_abs(e.normalised.as_ref())
+        ));
+    }
+    if let Some(g) = &r.gauge {
+        s.push_str(&format!(
+            "\nGauge error: position {:+.2}, {:+.2} mm, heading {:+.4}°",
+            g.position_error_m[0] * 1000.0,
+            g.position_error_m[1] * 1000.0,
+            g.heading_error_deg
+        ));
+        match &g.stated {
+            Some(st) => s.push_str(&format!(
+                " against a stated 1σ of {:.2}, {:.2} mm and {:.4}° ({}).\n",
+                st.position_sigma_m[0] * 1000.0,
+                st.position_sigma_m[1] * 1000.0,
+                st.heading_sigma_deg,
+                st.definition
+            )),
+            None => s.push_str(" (the calibration states no gauge σ).\n"),
+        }
+    }
+    if let Some(p) = &r.reprojection_absolute {
+        s.push_str(&format!(
+            "\nGround-truth corners with the gauge left in: {:.3} px RMS, {:.3} px max.\n",
+            p.rms_px, p.max_px
+        ));
+    }
     if !r.violations.is_empty() {
         s.push_str("\n## Violations\n");
         for v in &r.violations {
@@ -820,6 +1074,11 @@ pub fn to_markdown(r: &VerifyReport) -> String {
 pub const NO_GROUND_TRUTH: &str = "**No ground truth: this dataset is a real recording (its manifest has no \
 `ground_truth`), so the calibration's errors cannot be measured and there is no PASS/FAIL verdict.** \
 Below are its residuals only: how well the calibrated rig explains the recorded scans and images.";
+
+fn max_abs<const N: usize>(z: Option<&[f64; N]>) -> String {
+    z.map(|z| format!("{:.2}", z.iter().fold(0.0f64, |m, v| m.max(v.abs()))))
+        .unwrap_or_else(|| "—".into())
+}
 
 fn residuals_markdown(s: &mut String, r: &VerifyReport) {
     if r.residuals.is_empty() && r.residual_notes.is_empty() && r.uncertainty.is_empty() {
@@ -862,6 +1121,21 @@ fn residuals_markdown(s: &mut String, r: &VerifyReport) {
 }
 
 fn warnings_markdown(s: &mut String, r: &VerifyReport) {
+    if !r.nominal_contradicted.is_empty() {
+        s.push_str("\n## Nominal values the data contradict\nRe-measure these (the data's estimate beside the nominal):\n\n");
+        for w in &r.nominal_contradicted {
+            let f = |k: &str| w.get(k).map(|v| v.to_string()).unwrap_or_default();
+            s.push_str(&format!(
+                "- {} {}: nominal {}, data {} ({}σ) {}\n",
+                f("sensor").trim_matches('"'),
+                f("quantity").trim_matches('"'),
+                f("nominal"),
+                f("estimate"),
+                f("normalised"),
+                f("detail").trim_matches('"'),
+            ));
+        }
+    }
     if !r.calibration_warnings.is_empty() {
         s.push_str("\n## Calibration warnings\n");
         for w in &r.calibration_warnings {

@@ -16,8 +16,8 @@ use std::path::Path;
 use glam::DVec3;
 
 use super::{intrinsics_with, CalibrationFile};
-use crate::dataset::{self, NominalRig};
-use crate::scenario::SensorKind;
+use crate::dataset::{self, RigDescription};
+use crate::rig::SensorKind;
 use crate::solve::{camera, chessboard, Calibration, ResidualGroup, SensorUncertainty};
 
 pub const UNIT_M: &str = "m";
@@ -56,7 +56,7 @@ pub fn residuals(
     dataset_dir: &Path,
     calibration_path: &Path,
     calibration: &CalibrationFile,
-    nominal: &NominalRig,
+    nominal: &RigDescription,
 ) -> (Vec<ResidualGroup>, Vec<String>) {
     let mut rows = Vec::new();
     let mut notes = Vec::new();
@@ -149,7 +149,7 @@ fn detected_corners(
     dataset_dir: &Path,
     full: &Calibration,
     calibration: &CalibrationFile,
-    nominal: &NominalRig,
+    nominal: &RigDescription,
 ) -> Result<Option<ResidualGroup>, String> {
     let Some(report) = &full.camera else {
         return Ok(None);
@@ -214,7 +214,7 @@ fn detected_corners(
 mod tests {
     use super::*;
 
-    fn nominal() -> NominalRig {
+    fn nominal() -> crate::rig::RigDescription {
         let loaded = crate::scenario::LoadedScenario::load("small").unwrap();
         crate::generate::manifest_for(&loaded.scenario, &Default::default()).nominal
     }
@@ -236,6 +236,8 @@ mod tests {
             lidar_tilt: Vec::new(),
             lidar_yaw: Vec::new(),
             camera: None,
+            relative: Vec::new(),
+            gauge: None,
             joint: Some(crate::solve::JointReport {
                 lm: None,
                 residuals: vec![ResidualGroup {
