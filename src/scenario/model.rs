@@ -161,7 +161,8 @@ pub struct OperatorModel {
     pub focal_rounding_mm: f64,
     pub focal_sigma_mm: f64,
     /// The true principal point is drawn N(0, σ²) per axis from the camera's `principal_point_px`; the nominal
-    /// is the sensor centre, stated with this σ (at least the offset the scenario puts it at).
+    /// is the sensor centre, stated with this σ (whatever offset the scenario itself puts the point at: the
+    /// operator is not told it).
     pub principal_point_sigma_px: f64,
     /// Stated 1σ of `[k1, k2, p1, p2, k3]` about a nominal of 0 for a lens that has distortion (the datasheet
     /// gives none); a distortion-free lens is stated as 0 with σ 0.

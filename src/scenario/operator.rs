@@ -40,7 +40,7 @@ fn normals(seed: u64, keys: &[u64], n: usize) -> Vec<f64> {
 pub fn draw(scenario: &Scenario, model: &OperatorModel, seed: u64) -> OperatorDraw {
     let mut truth = scenario.clone();
     let mut sensors = Vec::new();
-    for (index, (spec, stated)) in truth.sensors.iter_mut().zip(&scenario.sensors).enumerate() {
+    for (index, spec) in truth.sensors.iter_mut().enumerate() {
         let i = index as u64;
         let n = spec.nominal.clone().unwrap_or_default();
         // Truths a real rig draws: the principal point off its nominal, the layers off the datasheet's.
@@ -94,8 +94,7 @@ pub fn draw(scenario: &Scenario, model: &OperatorModel, seed: u64) -> OperatorDr
             camera: spec
                 .camera
                 .as_ref()
-                .zip(stated.camera.as_ref())
-                .map(|(c, stated)| camera_datasheet(c, stated, &n, model)),
+                .map(|c| camera_datasheet(c, &n, model)),
         });
     }
     OperatorDraw {
@@ -140,10 +139,9 @@ fn lidar_datasheet(
     }
 }
 
-/// `truth` is the drawn camera, `stated` the scenario's (whose principal point the draw started from).
+/// `truth` is the drawn camera.
 fn camera_datasheet(
     truth: &CameraModel,
-    stated: &CameraModel,
     n: &super::NominalSpec,
     op: &OperatorModel,
 ) -> CameraDatasheet {
@@ -160,11 +158,9 @@ fn camera_datasheet(
             [0.0; 5],
         )
     } else {
-        // The sensor centre; its σ covers the draw and any offset the scenario itself puts the point at.
-        let sigma = [0, 1].map(|k| {
-            op.principal_point_sigma_px
-                .hypot(stated.principal_point_px[k] - centre[k])
-        });
+        // The sensor centre, stated with the operator's σ — also where the scenario itself puts the true point
+        // off centre (an offset the operator was not told).
+        let sigma = [op.principal_point_sigma_px; 2];
         let dist_sigma = if has_distortion {
             op.distortion_sigma
         } else {
