@@ -3,12 +3,13 @@
 //! * `cargo bench --bench joint -- solvers DATASET [REPEATS]` — the same joint problem solved by LM on sparse
 //!   rows + dense `n × n` Cholesky (the default) and by the `levenberg-marquardt` crate on the dense Jacobian
 //!   (QR); prints both times, their ratio and the largest parameter difference.
-//! * `cargo bench --bench joint -- calibration DATASET...` — the covariance calibration test of issue 5: for
-//!   every dataset with a ground truth, solve `joint` and count, per estimated parameter (lidar and camera pose,
-//!   fx, fy, cx, cy), how often `|error| ≤ 3σ` (σ from calibration.json's `uncertainty`). Made cheap with
-//!   datasets generated at 4 camera samples per pixel, e.g.
-//!   `rigcal scenario paper | sed 's/^samples_per_pixel = 64/samples_per_pixel = 4/' > p4.toml` and
-//!   `for s in $(seq 100 139); do rigcal generate --scenario p4.toml --seed $s --quiet --out cov/s$s; done`,
+//! * `cargo bench --bench joint -- calibration DATASET...` — is the reported 1σ honest? For every dataset with a
+//!   ground truth (each seed its own operator draw: tape errors, a principal point off centre), solve `joint`
+//!   and, per gauge-free quantity — every sensor pair's relative pose (`relative`, six components), every
+//!   sensor's height, the camera's fx, fy, cx, cy — and per gauge quantity (the rig's mean x, y and heading,
+//!   `gauge`), count how often `|error| ≤ 3σ` and print the mean and RMS of `error/σ` (a mean beyond ±0.5 is a
+//!   bias the noise does not explain). E.g.
+//!   `for s in $(seq 100 139); do rigcal generate --scenario paper --seed $s --quiet --out cov/s$s; done`,
 //!   then `cargo bench --bench joint -- calibration cov/s*`.
 
 use std::path::PathBuf;
@@ -82,22 +83,57 @@ fn solvers(args: &[String]) {
     }
 }
 
-fn calibration(dirs: &[String]) {
-    // (name, within 3σ, total, Σ z²)
-    let mut stats: Vec<(String, usize, usize, f64)> = Vec::new();
-    let mut add = |name: String, err: f64, sigma: f64| {
+/// Per quantity: `(name, within 3σ, count, Σz, Σz²)`.
+#[derive(Default)]
+struct Scores(Vec<(String, usize, usize, f64, f64)>);
+
+impl Scores {
+    fn add(&mut self, name: String, err: f64, sigma: f64) {
         let z = err / sigma;
-        let i = match stats.iter().position(|s| s.0 == name) {
+        let i = match self.0.iter().position(|s| s.0 == name) {
             Some(i) => i,
             None => {
-                stats.push((name, 0, 0, 0.0));
-                stats.len() - 1
+                self.0.push((name, 0, 0, 0.0, 0.0));
+                self.0.len() - 1
             }
         };
-        stats[i].1 += usize::from(z.abs() <= 3.0);
-        stats[i].2 += 1;
-        stats[i].3 += z * z;
-    };
+        let s = &mut self.0[i];
+        s.1 += usize::from(z.abs() <= 3.0);
+        s.2 += 1;
+        s.3 += z;
+        s.4 += z * z;
+    }
+
+    fn print(&self, title: &str) {
+        let (mut inside, mut total) = (0, 0);
+        let mut worst_mean: f64 = 0.0;
+        println!("\n{title}\n| quantity | within 3σ | mean z | RMS z |\n|---|---|---|---|");
+        for (name, i, n, z, z2) in &self.0 {
+            let mean = z / *n as f64;
+            worst_mean = worst_mean.max(mean.abs());
+            println!(
+                "| {name} | {i}/{n} ({:.0} %) | {mean:+.2} | {:.2} |",
+                100.0 * *i as f64 / *n as f64,
+                (z2 / *n as f64).sqrt()
+            );
+            inside += i;
+            total += n;
+        }
+        println!(
+            "all: {inside}/{total} ({:.1} %) within 3σ; worst per-quantity fraction within 3σ {:.1} %; largest |mean z| {worst_mean:.2}",
+            100.0 * inside as f64 / total.max(1) as f64,
+            self.0
+                .iter()
+                .map(|s| 100.0 * s.1 as f64 / s.2 as f64)
+                .fold(100.0, f64::min)
+        );
+    }
+}
+
+fn calibration(dirs: &[String]) {
+    use glam::DVec3;
+    use rigcal::geometry::RigidTransform;
+    let (mut free, mut gauge) = (Scores::default(), Scores::default());
     for d in dirs {
         let dir = PathBuf::from(d);
         let Some(truth) = read_manifest(&dir).ok().and_then(|m| m.ground_truth) else {
@@ -112,29 +148,23 @@ fn calibration(dirs: &[String]) {
                 continue;
             }
         };
-        let mut line = format!("{d} ({:.1} s):", t.elapsed().as_secs_f64());
+        let mut posed = Vec::new();
         for s in &cal.sensors {
-            let (Some(tr), Some(u)) = (
-                truth.sensors.iter().find(|t| t.name == s.name),
-                s.uncertainty.as_ref(),
-            ) else {
+            let Some(tr) = truth.sensors.iter().find(|t| t.name == s.name) else {
                 continue;
             };
-            for k in 0..3 {
-                let e = s.rotation_deg[k] - tr.rotation_deg[k];
-                add(
-                    format!("{} {}", s.name, ["roll", "pitch", "yaw"][k]),
-                    e,
-                    u.rotation_deg[k],
-                );
-                line += &format!(" {:+.1}", e / u.rotation_deg[k]);
-                let e = s.translation_m[k] - tr.translation_m[k];
-                add(
-                    format!("{} t{}", s.name, ["x", "y", "z"][k]),
-                    e,
-                    u.translation_m[k],
-                );
-            }
+            let r = s.rotation_deg.map(f64::to_radians);
+            let est =
+                RigidTransform::from_rpy(DVec3::from_array(s.translation_m), r[0], r[1], r[2]);
+            posed.push((s.name.clone(), est, tr.pose().to_transform()));
+            let Some(u) = s.uncertainty.as_ref() else {
+                continue;
+            };
+            free.add(
+                format!("{} height", s.name),
+                s.translation_m[2] - tr.translation_m[2],
+                u.translation_m[2],
+            );
             if let Some(cam) = tr.camera.as_ref() {
                 for (name, est, sd, want) in [
                     ("fx", s.fx_px, u.fx_px, cam.fx_px()),
@@ -153,26 +183,39 @@ fn calibration(dirs: &[String]) {
                     ),
                 ] {
                     if let (Some(est), Some(sd)) = (est, sd) {
-                        add(format!("{} {name}", s.name), est - want, sd);
+                        free.add(format!("{} {name}", s.name), est - want, sd);
                     }
                 }
             }
         }
-        println!("{line}  (rotation z-scores)");
+        let mut line = format!("{d} ({:.1} s):", t.elapsed().as_secs_f64());
+        for p in rigcal::verify::errors::pair_errors(&posed, &cal.relative) {
+            let Some(z) = p.normalised else { continue };
+            const AXES: [&str; 6] = ["x", "y", "z", "roll", "pitch", "yaw"];
+            for (k, axis) in AXES.iter().enumerate() {
+                let err = if k < 3 {
+                    p.translation_error_m[k]
+                } else {
+                    p.rotation_error_deg[k - 3]
+                };
+                free.add(format!("{}→{} {axis}", p.parent, p.child), err, err / z[k]);
+            }
+            line += &format!(
+                " {}→{} {:.4}°",
+                p.parent, p.child, p.rotation_error_total_deg
+            );
+        }
+        let est: Vec<RigidTransform> = posed.iter().map(|p| p.1).collect();
+        let tru: Vec<RigidTransform> = posed.iter().map(|p| p.2).collect();
+        if let Some(g) = rigcal::verify::errors::gauge_errors(&est, &tru, cal.gauge.clone()) {
+            if let Some(st) = &g.stated {
+                gauge.add("x".into(), g.position_error_m[0], st.position_sigma_m[0]);
+                gauge.add("y".into(), g.position_error_m[1], st.position_sigma_m[1]);
+                gauge.add("heading".into(), g.heading_error_deg, st.heading_sigma_deg);
+            }
+        }
+        println!("{line}");
     }
-    let (mut inside, mut total) = (0, 0);
-    println!("| parameter | within 3σ | RMS z |\n|---|---|---|");
-    for (name, i, n, z2) in &stats {
-        println!(
-            "| {name} | {i}/{n} ({:.0} %) | {:.2} |",
-            100.0 * *i as f64 / *n as f64,
-            (z2 / *n as f64).sqrt()
-        );
-        inside += i;
-        total += n;
-    }
-    println!(
-        "all parameters: {inside}/{total} ({:.1} %) within 3σ",
-        100.0 * inside as f64 / total.max(1) as f64
-    );
+    free.print("Gauge-free quantities (relative poses, heights, intrinsics)");
+    gauge.print("The gauge (the rig's mean x, y and heading)");
 }

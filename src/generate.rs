@@ -14,7 +14,8 @@ use crate::dataset::{
 };
 use crate::geometry::{PoseDeg, RigidTransform};
 use crate::scenario::{
-    operator, CameraModel, Lighting, LoadedScenario, OperatorModel, Scenario, SensorSpec, TargetKind,
+    operator, CameraModel, Lighting, LoadedScenario, OperatorModel, Scenario, SensorSpec,
+    TargetKind,
 };
 use crate::scene::build::{PlacedTarget, SceneBuilder, SceneError};
 use crate::scene::{gltf_io, models, Scene};

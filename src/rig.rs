@@ -102,9 +102,10 @@ impl ChessboardTarget {
 }
 
 /// A multi-layer lidar as its datasheet describes it. Azimuth is measured in the sensor frame from +x,
-/// positive to the left; elevation positive up.
+/// positive to the left; elevation positive up. A field left out of a file is the IBEO LUX datasheet's
+/// ([`LidarDatasheet::default`]; the scan field is the left-hand mount's).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct LidarDatasheet {
     /// Centre elevation of each layer, degrees, bottom first (the PCD `layer` indexes this list).
     pub layers_elevation_deg: Vec<f64>,
@@ -128,6 +129,27 @@ pub struct LidarDatasheet {
     pub echo_separation_m: f64,
 }
 
+impl Default for LidarDatasheet {
+    /// The IBEO LUX datasheet: four layers 0.8° apart, 0.8° × 0.08° beams, 0.25° steps over −50° … +35°
+    /// (the left-hand mount), 0.3–200 m, accuracy 10 cm, resolution 4 cm, echoes 0.4 m apart.
+    fn default() -> Self {
+        Self {
+            layers_elevation_deg: vec![-1.2, -0.4, 0.4, 1.2],
+            layers_elevation_sigma_deg: 0.0,
+            vertical_divergence_deg: 0.8,
+            horizontal_divergence_deg: 0.08,
+            azimuth_min_deg: -50.0,
+            azimuth_max_deg: 35.0,
+            azimuth_step_deg: 0.25,
+            min_range_m: 0.3,
+            max_range_m: 200.0,
+            range_accuracy_m: 0.1,
+            range_resolution_m: 0.04,
+            echo_separation_m: 0.4,
+        }
+    }
+}
+
 impl LidarDatasheet {
     /// Beam index of an azimuth on the datasheet's grid.
     pub fn beam_index(&self, azimuth_deg: f64) -> i64 {
@@ -147,7 +169,8 @@ impl LidarDatasheet {
     }
 }
 
-/// A camera as its datasheet and lens marking describe it, each quantity with its 1σ.
+/// A camera as its datasheet and lens marking describe it, each quantity with its 1σ. The pixel pitch's σ and
+/// the distortion (with its σ) may be left out of a file: 0 (known exactly, no distortion).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CameraDatasheet {
@@ -159,12 +182,15 @@ pub struct CameraDatasheet {
     /// `[dy, dz]`: horizontal and vertical pixel pitch, micrometres, and their 1σ (a PAL frame grabber's
     /// sampling clock sets the effective horizontal pitch).
     pub pixel_pitch_um: [f64; 2],
+    #[serde(default)]
     pub pixel_pitch_sigma_um: [f64; 2],
     /// Principal point `[cx, cy]`, pixels ((0, 0) = centre of the top-left pixel), and its 1σ per axis.
     pub principal_point_px: [f64; 2],
     pub principal_point_sigma_px: [f64; 2],
     /// Brown–Conrady `[k1, k2, p1, p2, k3]` and their 1σ; a σ of 0 holds that term at its value.
+    #[serde(default)]
     pub distortion: [f64; 5],
+    #[serde(default)]
     pub distortion_sigma: [f64; 5],
 }
 
@@ -288,8 +314,16 @@ impl RigDescription {
             }
             v.bounded(&format!("{f}.translation_m"), &s.translation_m, 1000.0);
             v.bounded(&format!("{f}.rotation_deg"), &s.rotation_deg, 360.0);
-            v.sigmas(&format!("{f}.translation_sigma_m"), &s.translation_sigma_m, 10.0);
-            v.sigmas(&format!("{f}.rotation_sigma_deg"), &s.rotation_sigma_deg, 180.0);
+            v.sigmas(
+                &format!("{f}.translation_sigma_m"),
+                &s.translation_sigma_m,
+                10.0,
+            );
+            v.sigmas(
+                &format!("{f}.rotation_sigma_deg"),
+                &s.rotation_sigma_deg,
+                180.0,
+            );
             match (s.kind, &s.lidar, &s.camera) {
                 (SensorKind::Lidar, Some(l), None) => v.lidar(&format!("{f}.lidar"), l),
                 (SensorKind::Camera, None, Some(c)) => v.camera(&format!("{f}.camera"), c),
@@ -320,7 +354,11 @@ impl RigDescription {
             t.chessboard.centre_height_m,
         );
         v.finite("targets.chessboard.margin_m", &[t.chessboard.margin_m]);
-        if t.chessboard.inner_corners.iter().any(|&n| !(2..=100).contains(&n)) {
+        if t.chessboard
+            .inner_corners
+            .iter()
+            .any(|&n| !(2..=100).contains(&n))
+        {
             v.fail(
                 "targets.chessboard.inner_corners",
                 format!(
@@ -510,20 +548,53 @@ pub(crate) mod tests {
     use super::*;
 
     pub(crate) fn lidar() -> LidarDatasheet {
-        LidarDatasheet {
-            layers_elevation_deg: vec![-1.2, -0.4, 0.4, 1.2],
-            layers_elevation_sigma_deg: 0.0,
-            vertical_divergence_deg: 0.8,
-            horizontal_divergence_deg: 0.08,
-            azimuth_min_deg: -50.0,
-            azimuth_max_deg: 35.0,
-            azimuth_step_deg: 0.25,
-            min_range_m: 0.3,
-            max_range_m: 200.0,
-            range_accuracy_m: 0.1,
-            range_resolution_m: 0.04,
-            echo_separation_m: 0.4,
+        LidarDatasheet::default()
+    }
+
+    #[test]
+    fn a_lidar_datasheet_left_out_is_the_lux_and_a_camera_needs_its_lens() {
+        let l: LidarDatasheet =
+            serde_json::from_str(r#"{"azimuth_min_deg": -35, "azimuth_max_deg": 50}"#)
+                .unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!((l.azimuth_min_deg, l.range_accuracy_m), (-35.0, 0.1));
+        let e = serde_json::from_str::<CameraDatasheet>(r#"{"width_px": 720, "height_px": 576}"#)
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default();
+        assert!(e.contains("focal_mm"), "{e}");
+    }
+
+    /// The `paper` preset's targets.
+    pub(crate) fn targets() -> TargetDimensions {
+        TargetDimensions {
+            triangle: TriangleTarget {
+                base_m: 2.0,
+                height_m: 2.0,
+                nir_reflectivity: 0.85,
+                base_color: [0.8, 0.8, 0.78],
+            },
+            v_corner: VCornerTarget {
+                face_width_m: 1.0,
+                height_m: 0.65,
+                opening_deg: 90.0,
+                nir_reflectivity: 0.85,
+                base_color: [0.75, 0.75, 0.72],
+            },
+            chessboard: ChessboardTarget {
+                inner_corners: [7, 5],
+                square_m: 0.1,
+                margin_m: 0.05,
+                centre_height_m: 1.025,
+                nir_reflectivity_white: 0.8,
+                nir_reflectivity_black: 0.06,
+            },
         }
+    }
+
+    #[test]
+    fn the_test_targets_are_the_paper_presets() {
+        let paper = crate::scenario::LoadedScenario::load("paper").map(|l| l.scenario.targets);
+        assert_eq!(paper.ok(), Some(targets()));
     }
 
     pub(crate) fn camera() -> CameraDatasheet {
@@ -553,9 +624,7 @@ pub(crate) mod tests {
                 lidar: Some(lidar()),
                 camera: None,
             }],
-            targets: crate::scenario::LoadedScenario::load("paper")
-                .map(|l| l.scenario.targets)
-                .unwrap_or_else(|e| panic!("{e}")),
+            targets: targets(),
             ground_height_m: 0.0,
         }
     }
@@ -570,7 +639,10 @@ pub(crate) mod tests {
         let mut r = rig();
         r.sensors[0].translation_m[1] = 1e308;
         r.sensors[0].translation_sigma_m[2] = -0.01;
-        r.sensors[0].lidar.as_mut().map(|l| l.azimuth_step_deg = 0.0);
+        r.sensors[0]
+            .lidar
+            .as_mut()
+            .map(|l| l.azimuth_step_deg = 0.0);
         r.sensors.push(r.sensors[0].clone());
         r.sensors[1].kind = SensorKind::Camera;
         let fields: Vec<String> = r.problems().into_iter().map(|p| p.field).collect();

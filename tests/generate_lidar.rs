@@ -459,7 +459,10 @@ fn several_scans_per_frame_repeat_the_beams_with_fresh_noise() {
     // The solver measures the averaged scans' noise from the data alone: σ/√4.
     measured.sort_by(f64::total_cmp);
     let median = measured[measured.len() / 2];
-    eprintln!("measured σ of the 4-scan averages {median:.4} m (σ/2 = {:.4} m)", sigma / 2.0);
+    eprintln!(
+        "measured σ of the 4-scan averages {median:.4} m (σ/2 = {:.4} m)",
+        sigma / 2.0
+    );
     assert!(
         (median / (sigma / 2.0) - 1.0).abs() < 0.2,
         "measured {median} vs σ/2 {}",

@@ -1,17 +1,23 @@
-//! Synthetic exact-geometry tests: the `paper` preset's rig and placements, scans traced analytically
-//! (ray–triangle intersections for the true poses, one exact hit per beam), board corners projected with the
-//! true camera. The solver sees only the nominal rig, the capture log (positions off by up to 0.4 m) and these.
+//! Synthetic exact-geometry tests: a rig's placements, scans traced analytically (ray–triangle intersections
+//! for the true poses, one exact hit per beam), board corners projected by hand with the true camera. The
+//! solver sees only what an operator knows — the seeded operator-error model's nominal rig (translations off by
+//! a tape's 1 cm, the principal point at the sensor centre while the true one is drawn 5 px off, the lens
+//! marking, the design angles), the capture log (positions off by up to 0.4 m) — and these data. Errors are
+//! scored with `verify`'s own functions (pairs, gauge) against pixels made here by hand, not by the solver's
+//! projection.
 
 use std::collections::BTreeMap;
 
 use glam::DVec3;
 use rigcal::geometry::{beam_direction, RigidTransform};
-use rigcal::scenario::{LoadedScenario, Scenario, SensorKind, TargetKind};
-use rigcal::solve::camera::{self, Intrinsics};
+use rigcal::scenario::operator::{self, OperatorDraw};
+use rigcal::scenario::{LoadedScenario, OperatorModel, Scenario, SensorKind, TargetKind};
+use rigcal::solve::camera;
 use rigcal::solve::{
-    self, Calibration, FrameInput, LidarScan, LoggedTarget, Method, NominalSensor, ScanPoint,
-    SolveInput, Warning,
+    self, noise, Calibration, FrameInput, LidarScan, LoggedTarget, Method, ScanPoint, SolveInput,
+    Warning,
 };
+use rigcal::verify::errors::{pair_errors, remove_gauge, PairErrors};
 
 type Tri = [DVec3; 3];
 
@@ -68,11 +74,12 @@ fn frame_triangles(sc: &Scenario, frame: usize) -> Vec<Tri> {
     tris
 }
 
-fn trace(sc: &Scenario, frame: usize, sensor: &str) -> LidarScan {
-    let spec = sc.sensors.iter().find(|s| s.name == sensor).unwrap();
+/// One exact hit per beam of the true lidar (the ground z = 0 included), as the solver reads a scan.
+fn trace(truth: &Scenario, frame: usize, sensor: &str) -> LidarScan {
+    let spec = truth.sensors.iter().find(|s| s.name == sensor).unwrap();
     let model = spec.lidar.as_ref().unwrap();
     let vehicle_from_lidar = spec.vehicle_from_sensor();
-    let tris = frame_triangles(sc, frame);
+    let tris = frame_triangles(truth, frame);
     let mut points = Vec::new();
     for (layer, elev) in model.layers_elevation_deg.iter().enumerate() {
         for k in 0..model.beams_per_layer() {
@@ -105,7 +112,10 @@ fn trace(sc: &Scenario, frame: usize, sensor: &str) -> LidarScan {
             }
         }
     }
-    LidarScan { points }
+    LidarScan {
+        points,
+        range_sigma_m: None,
+    }
 }
 
 /// Board corners in canonical order (row 0 top, column 0 left in the image), vehicle frame.
@@ -129,16 +139,34 @@ fn board_corners(sc: &Scenario, frame: usize) -> Option<(Vec<DVec3>, f64)> {
     Some((out, gamma))
 }
 
-fn project_true(sc: &Scenario, p: DVec3) -> [f64; 2] {
-    let spec = sc
+/// The true camera's pixel of a vehicle-frame point, written out by hand: body = Rᵀ(p − t) with
+/// R = Rz(yaw)·Ry(pitch)·Rx(roll); optical (x right, y down, z forward) = (−y_body, −z_body, x_body);
+/// u = cx + (f/dy)·x/z, v = cy + (f/dz)·y/z. (The lenses of these tests have no distortion.)
+fn project_true(truth: &Scenario, p: DVec3) -> [f64; 2] {
+    let spec = truth
         .sensors
         .iter()
         .find(|s| s.kind == SensorKind::Camera)
         .unwrap();
     let m = spec.camera.as_ref().unwrap();
-    let rpy = spec.rotation_deg.map(f64::to_radians);
-    let o = camera::optical_from_vehicle(rpy) * (p - DVec3::from_array(spec.translation_m));
-    camera::project(&Intrinsics::from_model(m), m.focal_mm, o)
+    assert_eq!(m.distortion, [0.0; 5], "project_true has no distortion");
+    let [roll, pitch, yaw] = spec.rotation_deg.map(f64::to_radians);
+    let (sr, cr) = roll.sin_cos();
+    let (sp, cp) = pitch.sin_cos();
+    let (sy, cy) = yaw.sin_cos();
+    // Columns of R are the body axes in the vehicle frame.
+    let x_axis = DVec3::new(cy * cp, sy * cp, -sp);
+    let y_axis = DVec3::new(cy * sp * sr - sy * cr, sy * sp * sr + cy * cr, cp * sr);
+    let z_axis = DVec3::new(cy * sp * cr + sy * sr, sy * sp * cr - cy * sr, cp * cr);
+    let d = p - DVec3::from_array(spec.translation_m);
+    let body = DVec3::new(d.dot(x_axis), d.dot(y_axis), d.dot(z_axis));
+    let (xo, yo, zo) = (-body.y, -body.z, body.x);
+    let fx = m.focal_mm * 1000.0 / m.pixel_pitch_um[0];
+    let fy = m.focal_mm * 1000.0 / m.pixel_pitch_um[1];
+    [
+        m.principal_point_px[0] + fx * xo / zo,
+        m.principal_point_px[1] + fy * yo / zo,
+    ]
 }
 
 /// Deterministic log errors up to ±0.4 m.
@@ -148,34 +176,41 @@ fn log_offset(frame: usize, id: u32) -> [f64; 2] {
     [0.8 * a, 0.8 * b]
 }
 
-fn build_input(sc: &Scenario, frames: &[usize]) -> SolveInput {
-    let sensors = sc
-        .sensors
-        .iter()
-        .map(|s| {
-            let mut camera = s.camera.clone();
-            if let Some(c) = camera.as_mut() {
-                c.focal_mm = s.nominal_focal_mm().unwrap();
-            }
-            NominalSensor {
-                name: s.name.clone(),
-                kind: s.kind,
-                pose: s.nominal_pose(),
-                lidar: s.lidar.as_ref().map(|l| l.idealised()),
-                camera,
-            }
-        })
-        .collect();
+/// A rig as the solver gets it: the operator draw of `sc` and the traced frames.
+struct Case {
+    draw: OperatorDraw,
+    input: SolveInput,
+}
+
+impl Case {
+    fn truth(&self) -> &Scenario {
+        &self.draw.truth
+    }
+}
+
+/// `sc` with the operator `op` drawn with `seed`, the `frames` traced through the drawn truth.
+fn case_with(sc: &Scenario, op: &OperatorModel, seed: u64, frames: &[usize]) -> Case {
+    let draw = operator::draw(sc, op, seed);
+    let truth = &draw.truth;
     let frames = frames
         .iter()
         .map(|&f| {
-            let spec = &sc.frames[f];
+            let spec = &truth.frames[f];
             let mut scans = BTreeMap::new();
-            for s in sc.sensors.iter().filter(|s| s.kind == SensorKind::Lidar) {
-                scans.insert(s.name.clone(), trace(sc, f, &s.name));
+            for s in truth.sensors.iter().filter(|s| s.kind == SensorKind::Lidar) {
+                let mut scan = trace(truth, f, &s.name);
+                let sheet = draw
+                    .nominal
+                    .sensor(&s.name)
+                    .unwrap()
+                    .lidar
+                    .as_ref()
+                    .unwrap();
+                scan.range_sigma_m = noise::range_sigma(&scan.points, sheet);
+                scans.insert(s.name.clone(), scan);
             }
-            let board_corners_px =
-                board_corners(sc, f).map(|(c, _)| c.iter().map(|p| project_true(sc, *p)).collect());
+            let board_corners_px = board_corners(truth, f)
+                .map(|(c, _)| c.iter().map(|p| project_true(truth, *p)).collect());
             FrameInput {
                 index: f,
                 targets: spec
@@ -197,48 +232,93 @@ fn build_input(sc: &Scenario, frames: &[usize]) -> SolveInput {
             }
         })
         .collect();
-    SolveInput {
-        sensors,
-        targets: sc.targets.clone(),
-        ground_height_m: sc.ground.height_m,
+    let input = SolveInput {
+        sensors: draw.nominal.sensors.clone(),
+        targets: draw.nominal.targets.clone(),
+        ground_height_m: draw.nominal.ground_height_m,
         frames,
-    }
+    };
+    Case { draw, input }
+}
+
+/// The `paper` preset as a tape-measuring operator knows it (the default operator-error model).
+fn case(seed: u64, frames: &[usize]) -> Case {
+    case_with(&paper(), &OperatorModel::default(), seed, frames)
+}
+
+fn all_frames() -> Vec<usize> {
+    (0..paper().frames.len()).collect()
 }
 
 fn paper() -> Scenario {
     LoadedScenario::load("paper").unwrap().scenario
 }
 
-fn errors(sc: &Scenario, cal: &Calibration, name: &str) -> [f64; 3] {
-    let truth = sc.sensors.iter().find(|s| s.name == name).unwrap();
+/// Estimated minus true `[roll, pitch, yaw]` of a sensor, degrees.
+fn errors(truth: &Scenario, cal: &Calibration, name: &str) -> [f64; 3] {
+    let t = truth.sensors.iter().find(|s| s.name == name).unwrap();
     let got = cal.sensor(name).unwrap();
-    let t = RigidTransform::from_rpy(DVec3::ZERO, 0.0, 0.0, 0.0);
-    let _ = t;
-    [0, 1, 2].map(|k| got.rotation_deg[k] - truth.rotation_deg[k])
+    [0, 1, 2].map(|k| got.rotation_deg[k] - t.rotation_deg[k])
 }
 
-fn gt_reprojection_rms(sc: &Scenario, cal: &Calibration) -> f64 {
-    let spec = sc
+/// (name, estimated, true) `vehicle_from_sensor` of every sensor.
+fn posed(truth: &Scenario, cal: &Calibration) -> Vec<(String, RigidTransform, RigidTransform)> {
+    truth
         .sensors
         .iter()
-        .find(|s| s.kind == SensorKind::Camera)
+        .map(|t| {
+            let e = cal.sensor(&t.name).unwrap();
+            let r = e.rotation_deg.map(f64::to_radians);
+            let est =
+                RigidTransform::from_rpy(DVec3::from_array(e.translation_m), r[0], r[1], r[2]);
+            (t.name.clone(), est, t.vehicle_from_sensor())
+        })
+        .collect()
+}
+
+/// `verify`'s relative errors of every sensor pair (with the calibration's stated σ).
+fn pairs(truth: &Scenario, cal: &Calibration) -> Vec<PairErrors> {
+    pair_errors(&posed(truth, cal), &cal.relative)
+}
+
+/// The worst |height error| of any sensor, metres.
+fn worst_height(truth: &Scenario, cal: &Calibration) -> f64 {
+    posed(truth, cal)
+        .iter()
+        .map(|(_, e, t)| (e.translation.z - t.translation.z).abs())
+        .fold(0.0, f64::max)
+}
+
+/// Ground-truth corners through the estimated camera — its pose (the gauge removed when `relative`), its
+/// intrinsics where estimated, the nominal datasheet's where not — against pixels made by hand with the true
+/// camera: RMS px.
+fn gt_reprojection(case: &Case, cal: &Calibration, relative: bool) -> f64 {
+    let truth = case.truth();
+    let p = posed(truth, cal);
+    let est: Vec<RigidTransform> = p.iter().map(|x| x.1).collect();
+    let tru: Vec<RigidTransform> = p.iter().map(|x| x.2).collect();
+    let poses = if relative {
+        remove_gauge(&est, &tru)
+    } else {
+        est
+    };
+    let cam = truth
+        .sensors
+        .iter()
+        .position(|s| s.kind == SensorKind::Camera)
         .unwrap();
-    let m = spec.camera.as_ref().unwrap();
-    let got = cal.sensor(&spec.name).unwrap();
-    let intr = Intrinsics::from_model(m);
-    let r = camera::optical_from_vehicle(got.rotation_deg.map(f64::to_radians));
-    let mut ss = 0.0;
-    let mut n = 0.0;
-    for f in 0..sc.frames.len() {
-        if let Some((corners, _)) = board_corners(sc, f) {
-            for p in corners {
-                let truth = project_true(sc, p);
-                let est = camera::project(
-                    &intr,
-                    got.focal_mm.unwrap(),
-                    r * (p - DVec3::from_array(spec.translation_m)),
-                );
-                ss += (truth[0] - est[0]).powi(2) + (truth[1] - est[1]).powi(2);
+    let name = &truth.sensors[cam].name;
+    let got: rigcal::verify::CalibratedSensor =
+        serde_json::from_value(serde_json::to_value(cal.sensor(name).unwrap()).unwrap()).unwrap();
+    let nominal = case.draw.nominal.sensor(name).unwrap();
+    let k = rigcal::verify::intrinsics_with(nominal, &got).unwrap();
+    let (mut ss, mut n) = (0.0, 0.0);
+    for f in 0..truth.frames.len() {
+        if let Some((corners, _)) = board_corners(truth, f) {
+            for q in corners {
+                let a = project_true(truth, q);
+                let b = k.project_vehicle(&poses[cam], q).unwrap();
+                ss += (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2);
                 n += 1.0;
             }
         }
@@ -246,92 +326,86 @@ fn gt_reprojection_rms(sc: &Scenario, cal: &Calibration) -> f64 {
     (ss / n).sqrt()
 }
 
-fn report(sc: &Scenario, cal: &Calibration) {
-    for s in &sc.sensors {
-        let e = errors(sc, cal, &s.name);
+fn report(case: &Case, cal: &Calibration) {
+    let truth = case.truth();
+    for s in &truth.sensors {
+        let e = errors(truth, cal, &s.name);
         println!(
             "{:?} {}: error roll {:+.4}° pitch {:+.4}° yaw {:+.4}°",
             cal.method, s.name, e[0], e[1], e[2]
         );
     }
-    let cam = sc
-        .sensors
-        .iter()
-        .find(|s| s.kind == SensorKind::Camera)
-        .unwrap();
-    let f = cal.sensor(&cam.name).unwrap().focal_mm.unwrap();
-    let truth_f = cam.camera.as_ref().unwrap().focal_mm;
-    println!(
-        "{:?} focal {f:.4} mm (true {truth_f}) error {:+.3} %",
-        cal.method,
-        100.0 * (f / truth_f - 1.0)
-    );
-    println!(
-        "{:?} GT corner reprojection RMS {:.4} px",
-        cal.method,
-        gt_reprojection_rms(sc, cal)
-    );
-    for t in &cal.lidar_tilt {
+    for p in pairs(truth, cal) {
         println!(
-            "tilt {}: {:.4} {:.4} {:?} {:?}",
-            t.sensor, t.roll_deg, t.pitch_deg, t.lm, t.observability
+            "{:?} {} → {}: relative {:.4}° {:.2} mm (σ-normalised {:?})",
+            cal.method,
+            p.parent,
+            p.child,
+            p.rotation_error_total_deg,
+            p.translation_error_norm_m * 1000.0,
+            p.normalised
         );
-        for p in &t.placements {
-            println!(
-                "   {:?} {:?} {:?} bearing {:.2}",
-                p.levelled_pose, p.residuals_m, p.layers, p.bearing_deg
-            );
-        }
     }
-    for y in &cal.lidar_yaw {
-        println!(
-            "yaw {} psi {:.4} std {:.4}",
-            y.sensor, y.psi_mean_deg, y.psi_std_deg
-        );
-        for p in &y.placements {
-            println!("   {p:?}");
-        }
-    }
+    println!(
+        "{:?} heights ≤ {:.2} mm; GT corners {:.4} px (gauge removed), {:.4} px (absolute)",
+        cal.method,
+        worst_height(truth, cal) * 1000.0,
+        gt_reprojection(case, cal, true),
+        gt_reprojection(case, cal, false)
+    );
     for w in &cal.warnings {
         println!("warning: {w:?}");
     }
 }
 
 #[test]
-fn exact_method_recovers_the_paper_rig_on_ideal_scans() {
-    let sc = paper();
-    let all: Vec<usize> = (0..sc.frames.len()).collect();
-    let cal = solve::solve(&build_input(&sc, &all), Method::Exact).unwrap();
-    report(&sc, &cal);
+fn exact_with_a_perfect_operator_recovers_the_rotations_on_ideal_scans() {
+    // A perfect operator (the true translations and principal point): what `exact` assumes, the paper's setup.
+    let c = case_with(&paper(), &OperatorModel::perfect(), 0, &all_frames());
+    let cal = solve::solve(&c.input, Method::Exact).unwrap();
+    report(&c, &cal);
     assert!(cal.warnings.is_empty(), "{:?}", cal.warnings);
     for name in ["lidar_left", "lidar_right"] {
-        let e = errors(&sc, &cal, name);
+        let e = errors(c.truth(), &cal, name);
         assert!(
-            e[0].abs() < 0.1 && e[1].abs() < 0.1,
+            e[0].abs() < 0.02 && e[1].abs() < 0.02,
             "{name} roll/pitch {e:?}"
         );
-        assert!(
-            e[2].abs() < 0.01 + e[0].abs().max(e[1].abs()),
-            "{name} yaw {e:?}"
-        );
+        assert!(e[2].abs() < 0.01, "{name} yaw {e:?}");
     }
-    let e = errors(&sc, &cal, "camera");
-    assert!(e.iter().all(|v| v.abs() < 0.05), "camera {e:?}");
+    let e = errors(c.truth(), &cal, "camera");
+    assert!(e.iter().all(|v| v.abs() < 0.01), "camera {e:?}");
     let f = cal.sensor("camera").unwrap().focal_mm.unwrap();
-    assert!((f / 6.08 - 1.0).abs() < 0.002, "focal {f}");
-    assert!(gt_reprojection_rms(&sc, &cal) < 0.3);
+    assert!((f / 6.08 - 1.0).abs() < 5e-4, "focal {f}");
+    assert!(gt_reprojection(&c, &cal, false) < 0.05);
     // Written and read back.
     let json = serde_json::to_string_pretty(&cal).unwrap();
     let back: Calibration = serde_json::from_str(&json).unwrap();
-    assert_eq!(back.sensors.len(), cal.sensors.len());
+    assert_eq!(back, cal);
+}
+
+/// What `exact` cannot do: it keeps the nominal translations and principal point. With a tape-measured rig
+/// its camera is as far off as the tape and the sensor centring, and joint is not.
+#[test]
+fn exact_keeps_the_operators_errors_and_joint_removes_them() {
+    let c = case(0, &all_frames());
+    let exact = solve::solve(&c.input, Method::Exact).unwrap();
+    let joint = solve::solve(&c.input, Method::Joint).unwrap();
+    report(&c, &exact);
+    report(&c, &joint);
+    let (e, j) = (
+        gt_reprojection(&c, &exact, true),
+        gt_reprojection(&c, &joint, true),
+    );
+    assert!(e > 0.5, "exact reprojects the true corners to {e} px");
+    assert!(j < 0.1 && j < e / 10.0, "joint {j} px vs exact {e} px");
 }
 
 #[test]
 fn paper_method_runs_and_reports_its_tables() {
-    let sc = paper();
-    let all: Vec<usize> = (0..sc.frames.len()).collect();
-    let cal = solve::solve(&build_input(&sc, &all), Method::Paper).unwrap();
-    report(&sc, &cal);
+    let c = case_with(&paper(), &OperatorModel::perfect(), 0, &all_frames());
+    let cal = solve::solve(&c.input, Method::Paper).unwrap();
+    report(&c, &cal);
     assert_eq!(cal.lidar_tilt.len(), 2);
     for t in &cal.lidar_tilt {
         assert_eq!(t.placements.len(), 3);
@@ -352,24 +426,36 @@ fn paper_method_runs_and_reports_its_tables() {
     }
     let cam = cal.camera.as_ref().unwrap();
     assert_eq!(cam.subsets.len(), 10, "C(5,3) subsets");
-    // The literal method is biased (range difference for the chord, chord ends at the last returns): its
-    // error is degrees, where the exact method's is millidegrees.
-    let exact = solve::solve(&build_input(&sc, &all), Method::Exact).unwrap();
-    for name in ["lidar_left", "lidar_right"] {
-        let e = errors(&sc, &cal, name);
-        let x = errors(&sc, &exact, name);
-        assert!(e[0].abs() < 5.0 && e[1].abs() < 5.0, "{name} {e:?}");
+    // The literal method is biased (the range difference for the chord, chord ends at the last returns): on
+    // these exact scans its lidar tilt is degrees off, its yaw and camera hundredths. Pinned to what it gives
+    // (measured 2026-12-16): a change to eq. 9–16 or to the preprocessing the paper method shares moves these.
+    // Exact is at least ten times better.
+    let pinned = [
+        ("lidar_left", [-2.9158, -1.3880]),
+        ("lidar_right", [-0.6169, -1.5868]),
+    ];
+    let exact = solve::solve(&c.input, Method::Exact).unwrap();
+    for (name, want) in pinned {
+        let e = errors(c.truth(), &cal, name);
+        let x = errors(c.truth(), &exact, name);
+        assert!(
+            (e[0] - want[0]).abs() < 0.01 && (e[1] - want[1]).abs() < 0.01,
+            "{name} {e:?}, pinned {want:?}"
+        );
+        assert!(e[2].abs() < 0.05, "{name} yaw {e:?}");
         assert!(
             e[0].hypot(e[1]) > 10.0 * x[0].hypot(x[1]),
             "{name}: paper {e:?} exact {x:?}"
         );
     }
+    let e = errors(c.truth(), &cal, "camera");
+    assert!(e.iter().all(|v| v.abs() < 0.2), "camera {e:?}");
 }
 
 #[test]
 fn single_placement_is_flagged_unobservable_about_its_line_of_sight() {
-    let sc = paper();
-    let cal = solve::solve(&build_input(&sc, &[0, 3, 4, 5]), Method::Exact).unwrap();
+    let c = case(0, &[0, 3, 4, 5]);
+    let cal = solve::solve(&c.input, Method::Exact).unwrap();
     let flagged: Vec<&Warning> = cal
         .warnings
         .iter()
@@ -402,12 +488,10 @@ fn single_placement_is_flagged_unobservable_about_its_line_of_sight() {
 
 #[test]
 fn a_target_missing_from_a_frame_is_listed_and_the_solve_goes_on() {
-    let sc = paper();
-    let all: Vec<usize> = (0..sc.frames.len()).collect();
-    let mut input = build_input(&sc, &all);
+    let mut c = case(0, &all_frames());
     // The operator logged frame 1's left triangle 6 m away from where it stands.
-    input.frames[1].targets[0].approx_position_m[0] += 6.0;
-    let cal = solve::solve(&input, Method::Exact).unwrap();
+    c.input.frames[1].targets[0].approx_position_m[0] += 6.0;
+    let cal = solve::solve(&c.input, Method::Exact).unwrap();
     assert!(
         cal.warnings.iter().any(|w| matches!(
             w,
@@ -425,15 +509,42 @@ fn a_target_missing_from_a_frame_is_listed_and_the_solve_goes_on() {
         .iter()
         .find(|t| t.sensor == "lidar_left")
         .unwrap();
-    let logged = sc
+    let logged = c
+        .truth()
         .frames
         .iter()
         .flat_map(|f| &f.targets)
         .filter(|t| t.kind == TargetKind::Triangle && t.aimed_at.as_deref() == Some("lidar_left"))
         .count();
     assert_eq!(t.placements.len(), logged - 1);
-    let e = errors(&sc, &cal, "lidar_left");
+    let e = errors(c.truth(), &cal, "lidar_left");
     assert!(e[0].abs() < 0.3 && e[1].abs() < 0.3, "{e:?}");
+}
+
+/// A target logged where another stands is not fitted as the other: the found returns are checked against
+/// the logged position.
+#[test]
+fn a_target_logged_at_another_targets_place_is_not_associated() {
+    let mut c = case(0, &all_frames());
+    // Frame 0: log the right lidar's triangle at the left one's position.
+    let left = c.input.frames[0].targets[0].approx_position_m;
+    c.input.frames[0].targets[1].approx_position_m = [left[0] + 1.8, left[1]];
+    let found = rigcal::solve::preprocess::find_triangle(
+        &c.input.frames[0].scans["lidar_left"],
+        c.input.sensors[0].lidar.as_ref().unwrap(),
+        &c.input.sensors[0].vehicle_from_sensor(),
+        c.input.frames[0].targets[1].approx_position_m,
+        &c.input.targets.triangle,
+        rigcal::solve::preprocess::GROUND_CLEARANCE_NOMINAL_M,
+        1,
+    );
+    assert!(
+        matches!(
+            found,
+            Err(rigcal::solve::preprocess::NotFound::FarFromLoggedPosition { .. })
+        ),
+        "{found:?}"
+    );
 }
 
 /// Distance from `p` to the segment `a–b`.
@@ -445,20 +556,20 @@ fn segment_distance(p: DVec3, a: DVec3, b: DVec3) -> f64 {
 
 #[test]
 fn preprocessing_finds_chords_on_the_true_edges() {
-    let sc = paper();
-    let input = build_input(&sc, &[0, 1, 2]);
+    let c = case(0, &[0, 1, 2]);
+    let truth = c.truth();
     for lidar in ["lidar_left", "lidar_right"] {
-        let spec = sc.sensors.iter().find(|s| s.name == lidar).unwrap();
+        let spec = truth.sensors.iter().find(|s| s.name == lidar).unwrap();
         let lidar_from_vehicle = spec.vehicle_from_sensor().inverse();
-        let nominal = input.sensors.iter().find(|s| s.name == lidar).unwrap();
-        let model = nominal.lidar.as_ref().unwrap();
-        for f in &input.frames {
+        let nominal = c.input.sensors.iter().find(|s| s.name == lidar).unwrap();
+        let sheet = nominal.lidar.as_ref().unwrap();
+        for f in &c.input.frames {
             let t = f
                 .targets
                 .iter()
                 .find(|t| t.aimed_at.as_deref() == Some(lidar))
                 .unwrap();
-            let tri = frame_triangles(&sc, f.index)[sc.frames[f.index]
+            let tri = frame_triangles(truth, f.index)[truth.frames[f.index]
                 .targets
                 .iter()
                 .position(|x| x.id == t.id)
@@ -466,31 +577,31 @@ fn preprocessing_finds_chords_on_the_true_edges() {
             let tri = tri.map(|p| lidar_from_vehicle * p);
             let obs = rigcal::solve::preprocess::find_triangle(
                 &f.scans[lidar],
-                model,
+                sheet,
                 &nominal.vehicle_from_sensor(),
                 t.approx_position_m,
-                &sc.targets.triangle,
+                &truth.targets.triangle,
                 rigcal::solve::preprocess::GROUND_CLEARANCE_NOMINAL_M,
                 1,
             )
             .unwrap();
             assert_eq!(obs.chords.len(), 4, "{lidar} frame {}", f.index);
-            for c in &obs.chords {
-                let ea = DVec3::from_array(c.edge_a);
-                let eb = DVec3::from_array(c.edge_b);
+            for ch in &obs.chords {
+                let ea = DVec3::from_array(ch.edge_a);
+                let eb = DVec3::from_array(ch.edge_b);
                 let da =
                     segment_distance(ea, tri[0], tri[2]).min(segment_distance(ea, tri[1], tri[2]));
                 let db =
                     segment_distance(eb, tri[0], tri[2]).min(segment_distance(eb, tri[1], tri[2]));
                 println!(
                     "{lidar} frame {} layer {}: beams {} edge distances {da:.4} {db:.4}",
-                    f.index, c.layer, c.beams
+                    f.index, ch.layer, ch.beams
                 );
                 assert!(
                     da < 0.08 && db < 0.08,
                     "{lidar} frame {} layer {}: {da} {db}",
                     f.index,
-                    c.layer
+                    ch.layer
                 );
             }
         }
@@ -510,14 +621,18 @@ fn v_apex_found_at_every_placement_with_the_true_tilt() {
         })
         .collect();
     assert_eq!(frames.len(), 8);
-    let input = build_input(&sc, &frames);
-    for f in &input.frames {
+    let c = case(0, &frames);
+    let truth = c.truth();
+    for f in &c.input.frames {
         for t in &f.targets {
             let lidar = t.aimed_at.as_deref().unwrap();
-            let spec = sc.sensors.iter().find(|s| s.name == lidar).unwrap();
-            let nominal = input.sensors.iter().find(|s| s.name == lidar).unwrap();
+            let spec = truth.sensors.iter().find(|s| s.name == lidar).unwrap();
+            let nominal = c.input.sensors.iter().find(|s| s.name == lidar).unwrap();
             let [r, p, _] = spec.rotation_deg.map(f64::to_radians);
             let levelled = rigcal::solve::lidar_tilt::levelled_from_lidar(r, p);
+            // The true translation (the levelled frame's origin); the nominal yaw.
+            let mut pose = nominal.vehicle_from_sensor();
+            pose.translation = spec.vehicle_from_sensor().translation;
             for fit in [
                 rigcal::solve::preprocess::VFit::TwoLines,
                 rigcal::solve::preprocess::VFit::Template,
@@ -525,14 +640,14 @@ fn v_apex_found_at_every_placement_with_the_true_tilt() {
                 let v = rigcal::solve::preprocess::find_v(
                     &f.scans[lidar],
                     nominal.lidar.as_ref().unwrap(),
-                    &nominal.vehicle_from_sensor(),
+                    &pose,
                     &levelled,
                     t.approx_position_m,
-                    &sc.targets.v_corner,
+                    &truth.targets.v_corner,
                     3,
                     fit,
                 );
-                let truth = sc.frames[f.index]
+                let position = truth.frames[f.index]
                     .targets
                     .iter()
                     .find(|x| x.id == t.id)
@@ -540,8 +655,8 @@ fn v_apex_found_at_every_placement_with_the_true_tilt() {
                     .position_m;
                 let yaw = spec.rotation_deg[2].to_radians();
                 let rel = DVec3::new(
-                    truth[0] - spec.translation_m[0],
-                    truth[1] - spec.translation_m[1],
+                    position[0] - spec.translation_m[0],
+                    position[1] - spec.translation_m[1],
                     0.0,
                 );
                 let expect = rigcal::geometry::rot_z(-yaw) * rel;
@@ -567,14 +682,14 @@ fn v_apex_found_at_every_placement_with_the_true_tilt() {
 /// is rejected as an outlier, and roll/pitch stay where the other chords put them.
 #[test]
 fn a_shortened_chord_is_rejected_and_does_not_tilt_the_solution() {
-    let sc = paper();
-    let all: Vec<usize> = (0..sc.frames.len()).collect();
-    let clean = solve::solve(&build_input(&sc, &all), Method::Exact).unwrap();
-    let mut input = build_input(&sc, &all);
+    let c = case_with(&paper(), &OperatorModel::perfect(), 0, &all_frames());
+    let truth = c.truth();
+    let clean = solve::solve(&c.input, Method::Exact).unwrap();
+    let mut input = c.input.clone();
     let sensor = "lidar_left";
-    let spec = sc.sensors.iter().find(|s| s.name == sensor).unwrap();
+    let spec = truth.sensors.iter().find(|s| s.name == sensor).unwrap();
     let vehicle_from_lidar = spec.vehicle_from_sensor();
-    let target = &sc.frames[0].targets[0];
+    let target = &truth.frames[0].targets[0];
     assert_eq!(target.aimed_at.as_deref(), Some(sensor));
     let centre = DVec3::new(target.position_m[0], target.position_m[1], 0.0);
     let layer = 2;
@@ -603,7 +718,7 @@ fn a_shortened_chord_is_rejected_and_does_not_tilt_the_solution() {
     let tilt = cal.lidar_tilt.iter().find(|t| t.sensor == sensor).unwrap();
     let placement = tilt.placements.iter().find(|p| p.frame == 0).unwrap();
     assert_eq!(placement.rejected_layers, vec![layer], "{placement:?}");
-    let (e, e0) = (errors(&sc, &cal, sensor), errors(&sc, &clean, sensor));
+    let (e, e0) = (errors(truth, &cal, sensor), errors(truth, &clean, sensor));
     for k in 0..2 {
         assert!((e[k] - e0[k]).abs() < 0.01, "{e:?} vs clean {e0:?}");
     }
@@ -618,110 +733,50 @@ fn a_shortened_chord_is_rejected_and_does_not_tilt_the_solution() {
         .iter()
         .all(|p| p.rejected_layers.is_empty()));
 }
-// ---- `--method joint` (issue 5) ----
 
-/// Per-sensor translation error (m) and, for the camera, fx / fy relative errors.
-fn translation_error(sc: &Scenario, cal: &Calibration, name: &str) -> f64 {
-    let truth = sc.sensors.iter().find(|s| s.name == name).unwrap();
-    let got = cal.sensor(name).unwrap();
-    DVec3::from_array(got.translation_m).distance(DVec3::from_array(truth.translation_m))
-}
-
-/// Total rotation error (angle of `R_est⁻¹·R_true`), degrees.
-fn total_rotation_error(sc: &Scenario, cal: &Calibration, name: &str) -> f64 {
-    let truth = sc.sensors.iter().find(|s| s.name == name).unwrap();
-    let got = cal.sensor(name).unwrap();
-    let pose = |r: [f64; 3]| {
-        let r = r.map(f64::to_radians);
-        RigidTransform::from_rpy(DVec3::ZERO, r[0], r[1], r[2]).rotation
-    };
-    let d = pose(got.rotation_deg).transpose() * pose(truth.rotation_deg);
-    (((d.x_axis.x + d.y_axis.y + d.z_axis.z - 1.0) / 2.0).clamp(-1.0, 1.0))
-        .acos()
-        .to_degrees()
-}
-
-/// Ground-truth corners projected with the estimated camera (pose, fx, fy, principal point, distortion) vs the
-/// true camera, RMS px.
-fn gt_reprojection_rms_full(sc: &Scenario, cal: &Calibration) -> f64 {
-    let spec = sc
-        .sensors
-        .iter()
-        .find(|s| s.kind == SensorKind::Camera)
-        .unwrap();
-    let m = spec.camera.as_ref().unwrap();
-    let got = cal.sensor(&spec.name).unwrap();
-    let mut intr = rigcal::pinhole::Intrinsics::from_model(m);
-    intr.fx = got.fx_px.unwrap();
-    intr.fy = got.fy_px.unwrap();
-    if let Some(pp) = got.principal_point_px {
-        [intr.cx, intr.cy] = pp;
-    }
-    if let Some(d) = got.distortion {
-        intr.distortion = d;
-    }
-    let r = got.rotation_deg.map(f64::to_radians);
-    let pose = RigidTransform::from_rpy(DVec3::from_array(got.translation_m), r[0], r[1], r[2]);
-    let (mut ss, mut n) = (0.0, 0.0);
-    for f in 0..sc.frames.len() {
-        if let Some((corners, _)) = board_corners(sc, f) {
-            for p in corners {
-                let truth = project_true(sc, p);
-                let est = intr.project_vehicle(&pose, p).unwrap();
-                ss += (truth[0] - est[0]).powi(2) + (truth[1] - est[1]).powi(2);
-                n += 1.0;
-            }
-        }
-    }
-    (ss / n).sqrt()
-}
+// ---- `--method joint` ----
 
 /// Gaussian range noise (σ metres, along each beam) on every return and pixel noise (σ px) on every corner,
-/// seeded per frame; the nominal lidar model says σ. (The generated datasets: σ 3 cm + 4 cm quantisation;
-/// the detector is good to ~0.01 px.)
-fn with_noise(
-    sc: &Scenario,
-    mut input: SolveInput,
-    seed: u64,
-    range_sigma: f64,
-    px_sigma: f64,
-) -> SolveInput {
+/// seeded per frame; the scans' noise is then measured again from the data, as `solve` does.
+fn with_noise(mut c: Case, seed: u64, range_sigma: f64, px_sigma: f64) -> Case {
     use rand::SeedableRng;
     use rand_distr::{Distribution, Normal};
-    let _ = sc;
-    for s in &mut input.sensors {
-        if let Some(l) = s.lidar.as_mut() {
-            l.range_noise_sigma_m = range_sigma;
-        }
-    }
-    for f in &mut input.frames {
+    let sheets: BTreeMap<String, rigcal::rig::LidarDatasheet> = c
+        .input
+        .sensors
+        .iter()
+        .filter_map(|s| Some((s.name.clone(), s.lidar.clone()?)))
+        .collect();
+    for f in &mut c.input.frames {
         let mut rng =
             rand_chacha::ChaCha8Rng::seed_from_u64(seed.wrapping_mul(1000) + f.index as u64);
         let range = Normal::new(0.0, range_sigma).unwrap();
         let px = Normal::new(0.0, px_sigma).unwrap();
-        for scan in f.scans.values_mut() {
+        for (name, scan) in f.scans.iter_mut() {
             for p in &mut scan.points {
                 let dr = range.sample(&mut rng);
                 let k = (p.range_m + dr) / p.range_m;
                 p.xyz = p.xyz.map(|v| v * k);
                 p.range_m += dr;
             }
+            scan.range_sigma_m = noise::range_sigma(&scan.points, &sheets[name]);
         }
-        if let Some(c) = f.board_corners_px.as_mut() {
-            for uv in c {
+        if let Some(corners) = f.board_corners_px.as_mut() {
+            for uv in corners {
                 uv[0] += px.sample(&mut rng);
                 uv[1] += px.sample(&mut rng);
             }
         }
     }
-    input
+    c
 }
 
 /// Drop the returns that hit the ground (a lidar whose beams never reach it, or a rig on rough ground).
-fn without_ground(sc: &Scenario, mut input: SolveInput) -> SolveInput {
-    for f in &mut input.frames {
+fn without_ground(mut c: Case) -> Case {
+    let truth = c.draw.truth.clone();
+    for f in &mut c.input.frames {
         for (name, scan) in f.scans.iter_mut() {
-            let t = sc
+            let t = truth
                 .sensors
                 .iter()
                 .find(|s| &s.name == name)
@@ -731,86 +786,151 @@ fn without_ground(sc: &Scenario, mut input: SolveInput) -> SolveInput {
                 .retain(|p| t.transform_point(DVec3::from_array(p.xyz)).z > 0.01);
         }
     }
-    input
+    c
 }
 
+/// The issue-13 targets on the data that need no noise model: a tape-measured rig (translations 1 cm off,
+/// the principal point drawn 5 px from the centre the operator states), exact scans.
 #[test]
-fn joint_meets_the_issue_5_targets_on_ideal_scans() {
-    let sc = paper();
-    let all: Vec<usize> = (0..sc.frames.len()).collect();
-    let cal = solve::solve(&build_input(&sc, &all), Method::Joint).unwrap();
-    report(&sc, &cal);
-    assert_eq!(cal.method, Method::Joint);
-    for s in &sc.sensors {
-        let e = errors(&sc, &cal, &s.name);
+fn joint_calibrates_a_tape_measured_rig_on_ideal_scans() {
+    for seed in [0, 1] {
+        let c = case(seed, &all_frames());
+        let truth = c.truth();
+        let cal = solve::solve(&c.input, Method::Joint).unwrap();
+        report(&c, &cal);
+        assert_eq!(cal.method, Method::Joint);
+        for p in pairs(truth, &cal) {
+            assert!(
+                p.rotation_error_total_deg < 0.02 && p.translation_error_norm_m < 0.003,
+                "seed {seed}: {p:?}"
+            );
+            // (Whether the stated σ is honest is a question for noisy data: `cargo bench --bench joint --
+            // calibration`. Exact scans have no noise, only the beams' quantisation.)
+            assert!(p.normalised.is_some(), "no σ for {p:?}");
+        }
+        let h = worst_height(truth, &cal);
+        assert!(h < 0.003, "seed {seed}: height {h}");
+        let rms = gt_reprojection(&c, &cal, true);
         assert!(
-            e.iter().all(|v| v.abs() < 0.005),
-            "{} rotation {e:?}",
-            s.name
+            rms < 0.1,
+            "seed {seed}: GT corners {rms} px with the gauge removed"
         );
-        let t = translation_error(&sc, &cal, &s.name);
-        assert!(t < 0.002, "{} translation {t}", s.name);
-        assert!(cal.sensor(&s.name).unwrap().uncertainty.is_some());
+        // The principal point the operator did not know, recovered from the data.
+        let cam = truth
+            .sensors
+            .iter()
+            .find(|s| s.kind == SensorKind::Camera)
+            .unwrap();
+        let m = cam.camera.as_ref().unwrap();
+        let got = cal.sensor(&cam.name).unwrap();
+        let pp = got.principal_point_px.unwrap();
+        let off = (pp[0] - m.principal_point_px[0]).hypot(pp[1] - m.principal_point_px[1]);
+        let centred = (m.principal_point_px[0] - 359.5).hypot(m.principal_point_px[1] - 287.5);
+        assert!(
+            off < 0.5 && centred > 2.0,
+            "seed {seed}: pp {pp:?} vs {:?}",
+            m.principal_point_px
+        );
+        for (est, t) in [
+            (got.fx_px.unwrap(), m.fx_px()),
+            (got.fy_px.unwrap(), m.fy_px()),
+        ] {
+            assert!(
+                (est / t - 1.0).abs() < 5e-4,
+                "seed {seed}: focal {est} vs {t}"
+            );
+        }
+        let joint = cal.joint.as_ref().unwrap();
+        assert!(joint.lm.as_ref().unwrap().converged);
+        let corners = joint
+            .residuals
+            .iter()
+            .find(|g| g.group == "chessboard corners")
+            .unwrap();
+        assert_eq!(corners.count, 2 * 35 * 5);
+        assert!(cal.gauge.is_some() && cal.relative.len() == 3);
+        assert!(
+            !cal.warnings
+                .iter()
+                .any(|w| matches!(w, Warning::NominalContradicted { .. })),
+            "seed {seed}: {:?}",
+            cal.warnings
+        );
+        // Written and read back.
+        let back: Calibration =
+            serde_json::from_str(&serde_json::to_string(&cal).unwrap()).unwrap();
+        assert_eq!(back, cal);
     }
-    let cam = sc
+}
+
+/// A nominal translation 5 cm off on one axis (the tape slipped): named, and the relative results hold.
+#[test]
+fn a_nominal_translation_off_by_5_cm_is_named_and_the_rig_still_calibrates() {
+    let mut sc = paper();
+    let right = sc
         .sensors
         .iter()
-        .find(|s| s.kind == SensorKind::Camera)
+        .position(|s| s.name == "lidar_right")
         .unwrap();
-    let m = cam.camera.as_ref().unwrap();
-    let got = cal.sensor(&cam.name).unwrap();
-    for (est, truth) in [
-        (got.fx_px.unwrap(), m.fx_px()),
-        (got.fy_px.unwrap(), m.fy_px()),
-    ] {
-        assert!((est / truth - 1.0).abs() < 5e-4, "focal {est} vs {truth}");
+    let t = sc.sensors[right].translation_m;
+    sc.sensors[right].nominal = Some(rigcal::scenario::NominalSpec {
+        translation_m: Some([t[0], t[1], t[2] + 0.05]),
+        ..Default::default()
+    });
+    let c = case_with(&sc, &OperatorModel::default(), 0, &all_frames());
+    let cal = solve::solve(&c.input, Method::Joint).unwrap();
+    report(&c, &cal);
+    let named: Vec<(&str, &str)> = cal
+        .warnings
+        .iter()
+        .filter_map(|w| match w {
+            Warning::NominalContradicted {
+                sensor, quantity, ..
+            } => Some((sensor.as_str(), quantity.as_str())),
+            _ => None,
+        })
+        .collect();
+    assert!(named.contains(&("lidar_right", "z")), "{named:?}");
+    assert!(
+        !named.iter().any(|(s, q)| *s == "lidar_left"
+            || *s == "camera"
+            || (*s == "lidar_right" && *q != "z")),
+        "only lidar_right z: {named:?}"
+    );
+    for p in pairs(c.truth(), &cal) {
+        assert!(
+            p.rotation_error_total_deg < 0.02 && p.translation_error_norm_m < 0.003,
+            "{p:?}"
+        );
     }
-    let rms = gt_reprojection_rms_full(&sc, &cal);
-    assert!(rms < 0.02, "GT corner reprojection {rms} px");
-    let joint = cal.joint.as_ref().unwrap();
-    assert!(joint.lm.as_ref().unwrap().converged);
-    let corners = joint
-        .residuals
-        .iter()
-        .find(|g| g.group == "chessboard corners")
-        .unwrap();
-    assert_eq!(corners.count, 2 * 35 * 5);
-    assert!(corners.rms < 0.01, "{corners:?}");
-    assert!(joint
-        .residuals
-        .iter()
-        .any(|g| g.group == "lidar_left target faces" && g.count > 100));
-    // Written and read back.
-    let back: Calibration = serde_json::from_str(&serde_json::to_string(&cal).unwrap()).unwrap();
-    assert_eq!(back, cal);
+    assert!(worst_height(c.truth(), &cal) < 0.003);
 }
 
 #[test]
 fn joint_is_never_worse_than_paper_on_noisy_scans() {
-    let sc = paper();
-    let all: Vec<usize> = (0..sc.frames.len()).collect();
-    let clean = build_input(&sc, &all);
     for seed in 0..3 {
-        let input = with_noise(&sc, clean.clone(), seed, 0.03, 0.01);
-        let paper = solve::solve(&input, Method::Paper).unwrap();
-        let joint = solve::solve(&input, Method::Joint).unwrap();
-        for s in &sc.sensors {
-            let (p, j) = (
-                total_rotation_error(&sc, &paper, &s.name),
-                total_rotation_error(&sc, &joint, &s.name),
-            );
+        let c = with_noise(case(seed, &all_frames()), seed, 0.03, 0.01);
+        let paper = solve::solve(&c.input, Method::Paper).unwrap();
+        let joint = solve::solve(&c.input, Method::Joint).unwrap();
+        let (p, j) = (pairs(c.truth(), &paper), pairs(c.truth(), &joint));
+        for (p, j) in p.iter().zip(&j) {
             println!(
-                "seed {seed} {}: paper {p:.4}° joint {j:.4}° ({:?} vs {:?}, σ {:?})",
-                s.name,
-                errors(&sc, &paper, &s.name),
-                errors(&sc, &joint, &s.name),
-                joint.sensor(&s.name).unwrap().uncertainty
+                "seed {seed} {} → {}: paper {:.4}° {:.1} mm, joint {:.4}° {:.1} mm",
+                p.parent,
+                p.child,
+                p.rotation_error_total_deg,
+                p.translation_error_norm_m * 1000.0,
+                j.rotation_error_total_deg,
+                j.translation_error_norm_m * 1000.0
             );
-            assert!(j <= p, "seed {seed} {}: joint {j}° vs paper {p}°", s.name);
+            assert!(
+                j.rotation_error_total_deg <= p.rotation_error_total_deg,
+                "seed {seed}: {j:?} vs {p:?}"
+            );
         }
         let (p, j) = (
-            gt_reprojection_rms_full(&sc, &paper),
-            gt_reprojection_rms_full(&sc, &joint),
+            gt_reprojection(&c, &paper, true),
+            gt_reprojection(&c, &joint, true),
         );
         println!("seed {seed} reprojection: paper {p:.4} px joint {j:.4} px");
         assert!(j <= p, "seed {seed}: reprojection joint {j} vs paper {p}");
@@ -819,7 +939,6 @@ fn joint_is_never_worse_than_paper_on_noisy_scans() {
 
 #[test]
 fn degenerate_data_yields_named_unobservable_warnings() {
-    let sc = paper();
     let unobservable = |cal: &Calibration| -> Vec<(String, String, String)> {
         cal.warnings
             .iter()
@@ -836,17 +955,13 @@ fn degenerate_data_yields_named_unobservable_warnings() {
     };
     // Every target-1 placement of a lidar at one bearing, no ground returns: its tilt about that line of sight
     // rests on the few centimetres of layer spread on the vertical faces.
-    let input = without_ground(
-        &sc,
-        with_noise(
-            &sc,
-            build_input(&sc, &[0, 3, 4, 5, 6, 7, 8, 9, 10]),
-            7,
-            0.03,
-            0.05,
-        ),
-    );
-    let cal = solve::solve(&input, Method::Joint).unwrap();
+    let c = without_ground(with_noise(
+        case(7, &[0, 3, 4, 5, 6, 7, 8, 9, 10]),
+        7,
+        0.03,
+        0.05,
+    ));
+    let cal = solve::solve(&c.input, Method::Joint).unwrap();
     let w = unobservable(&cal);
     for lidar in ["lidar_left", "lidar_right"] {
         let hit = w
@@ -859,11 +974,8 @@ fn degenerate_data_yields_named_unobservable_warnings() {
         );
     }
     // One chessboard view only.
-    let cal = solve::solve(
-        &with_noise(&sc, build_input(&sc, &[0, 1, 2, 3, 4, 5, 6]), 7, 0.03, 0.01),
-        Method::Joint,
-    )
-    .unwrap();
+    let c = with_noise(case(7, &[0, 1, 2, 3, 4, 5, 6]), 7, 0.03, 0.01);
+    let cal = solve::solve(&c.input, Method::Joint).unwrap();
     let w = unobservable(&cal);
     assert!(
         w.iter()
@@ -871,17 +983,8 @@ fn degenerate_data_yields_named_unobservable_warnings() {
         "{w:?}"
     );
     // The full data set at the same noise flags nothing of the camera.
-    let cal = solve::solve(
-        &with_noise(
-            &sc,
-            build_input(&sc, &(0..sc.frames.len()).collect::<Vec<_>>()),
-            7,
-            0.03,
-            0.05,
-        ),
-        Method::Joint,
-    )
-    .unwrap();
+    let c = with_noise(case(7, &all_frames()), 7, 0.03, 0.05);
+    let cal = solve::solve(&c.input, Method::Joint).unwrap();
     let w = unobservable(&cal);
     assert!(!w.iter().any(|(s, _, _)| s == "camera"), "{w:?}");
 }

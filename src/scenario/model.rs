@@ -153,8 +153,9 @@ pub struct NominalSpec {
 pub struct OperatorModel {
     /// 1σ of the tape per axis: the nominal translation is the truth plus N(0, σ²) per axis, stated with σ.
     pub translation_sigma_m: f64,
-    /// The design mounting angles are roll = pitch = 0 and the true yaw rounded to this step, degrees.
-    pub yaw_rounding_deg: f64,
+    /// The design mounting angles are the true roll, pitch and yaw rounded to this step, degrees (a lidar
+    /// tilted 1.4° by its bracket is drawn level, one yawed 42.6° at 45°).
+    pub rotation_rounding_deg: f64,
     /// Stated 1σ of the design angles `[roll, pitch, yaw]`, degrees.
     pub rotation_sigma_deg: [f64; 3],
     /// The lens marking is the true focal length rounded to this step, mm; stated with `focal_sigma_mm`.
@@ -181,7 +182,7 @@ impl Default for OperatorModel {
     fn default() -> Self {
         Self {
             translation_sigma_m: 0.01,
-            yaw_rounding_deg: 5.0,
+            rotation_rounding_deg: 5.0,
             rotation_sigma_deg: [2.0, 2.0, 2.5],
             focal_rounding_mm: 0.5,
             focal_sigma_mm: 0.25,

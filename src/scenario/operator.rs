@@ -48,16 +48,12 @@ pub fn draw(scenario: &Scenario, model: &OperatorModel, seed: u64) -> OperatorDr
         if !model.perfect {
             if let Some(cam) = spec.camera.as_mut() {
                 let z = normals(seed, &[i, quantity::PRINCIPAL_POINT], 2);
-                for k in 0..2 {
-                    cam.principal_point_px[k] += model.principal_point_sigma_px * z[k];
+                for (p, z) in cam.principal_point_px.iter_mut().zip(z) {
+                    *p += model.principal_point_sigma_px * z;
                 }
             }
             if let Some(l) = spec.lidar.as_mut() {
-                let z = normals(
-                    seed,
-                    &[i, quantity::LAYERS],
-                    l.layers_elevation_deg.len(),
-                );
+                let z = normals(seed, &[i, quantity::LAYERS], l.layers_elevation_deg.len());
                 for (e, z) in l.layers_elevation_deg.iter_mut().zip(z) {
                     *e += model.layer_elevation_sigma_deg * z;
                 }
@@ -72,11 +68,10 @@ pub fn draw(scenario: &Scenario, model: &OperatorModel, seed: u64) -> OperatorDr
         let translation_m = n
             .translation_m
             .unwrap_or([0, 1, 2].map(|k| spec.translation_m[k] + tape[k]));
-        let rotation_deg = n.rotation_deg.unwrap_or([
-            0.0,
-            0.0,
-            round_to(spec.rotation_deg[2], model.yaw_rounding_deg),
-        ]);
+        let rotation_deg = n.rotation_deg.unwrap_or(
+            spec.rotation_deg
+                .map(|a| round_to(a, model.rotation_rounding_deg)),
+        );
         sensors.push(SensorDescription {
             name: spec.name.clone(),
             kind: spec.kind,
@@ -91,10 +86,7 @@ pub fn draw(scenario: &Scenario, model: &OperatorModel, seed: u64) -> OperatorDr
                 .as_ref()
                 .zip(datasheet_layers)
                 .map(|(l, layers)| lidar_datasheet(l, layers, &n, model)),
-            camera: spec
-                .camera
-                .as_ref()
-                .map(|c| camera_datasheet(c, &n, model)),
+            camera: spec.camera.as_ref().map(|c| camera_datasheet(c, &n, model)),
         });
     }
     OperatorDraw {
@@ -273,6 +265,10 @@ mod tests {
         assert_eq!(s.translation_m, [1.0, 2.0, 3.0]);
         assert_eq!(s.translation_sigma_m, [0.05; 3]);
         assert_eq!(s.lidar.as_ref().map(|l| l.range_accuracy_m), Some(0.02));
-        assert!(d.nominal.problems().is_empty(), "{:?}", d.nominal.problems());
+        assert!(
+            d.nominal.problems().is_empty(),
+            "{:?}",
+            d.nominal.problems()
+        );
     }
 }

@@ -72,7 +72,10 @@ impl SolveInput {
             .filter_map(|f| f.scans.get(&lidar.name)?.range_sigma_m)
             .collect();
         if s.is_empty() {
-            return lidar.lidar.as_ref().map_or(0.0, super::noise::datasheet_sigma);
+            return lidar
+                .lidar
+                .as_ref()
+                .map_or(0.0, super::noise::datasheet_sigma);
         }
         s.sort_by(f64::total_cmp);
         s[s.len() / 2]

@@ -25,12 +25,18 @@
 //!   against the slanted edges, weighed by [`EDGE_SIGMA_REF_M`] over the end's own σ;
 //! * ground returns the preprocessing selects (pencil beams only) against `z = ground`.
 //!
-//! Gauge and priors (the data cannot fix the rig's translation in the vehicle frame nor the vehicle's heading):
-//! nominal translations, σ [`TRANSLATION_PRIOR_SIGMA_M`] per axis (the paper measures them); the apex of every
-//! straight-ahead V aimed at a lidar lies on the line through that lidar parallel to the vehicle x axis
-//! (fig. 14), σ [`APEX_LINE_PRIOR_SIGMA_M`]; the principal point at the nominal model's value, σ
-//! [`PRINCIPAL_POINT_PRIOR_SIGMA_PX`] (sensor centring); distortion (when estimated) at nominal, σ
-//! [`DISTORTION_PRIOR_SIGMA`]. Nothing is taken from ground truth.
+//! Priors: every quantity the rig description states, at the operator's σ — each sensor's nominal translation
+//! and rotation, the camera's fx, fy (lens marking and pixel pitch), principal point and (when any of its σ is
+//! above 0) distortion; a σ of 0 holds the quantity ([`EXACT_PRIOR_SIGMA`]). They are weak where the data speak
+//! (heights, relative poses, intrinsics) and decide only the gauge — what no target can fix (docs/conventions.md):
+//! the rig's mean x, y (the taped translations, σ/√n) and its heading, for which the apex of every
+//! straight-ahead V aimed at a lidar lies on the line through that lidar parallel to the vehicle x axis (fig. 14),
+//! σ [`APEX_LINE_PRIOR_SIGMA_M`]. The result carries the gauge ([`super::Gauge`]) and every sensor pair's
+//! relative pose ([`super::RelativePose`]), each with its 1σ. A prior the data contradict (standardised
+//! residual over [`PRIOR_CONTRADICTED_SIGMAS`], or its group failing a χ² test at 0.3 %) is a
+//! [`Warning::NominalContradicted`] naming the sensor, the quantity, the nominal and the data's estimate.
+//! Nothing is taken from ground truth or from the simulator's settings: the range σ of each lidar is measured
+//! from its scans ([`super::noise`]).
 //!
 //! Robust loss: Huber by iteratively reweighted least squares — [`IRLS_ROUNDS`] rounds; before each round
 //! every evidence group's σ is re-estimated as 1.4826·median|r| (floored, [`SIGMA_FLOORS`]) and a row with
@@ -98,10 +104,14 @@ pub const MAX_GROUND_POINTS: usize = 1500;
 /// LM on the normal equations: iterations and the relative cost change that ends them.
 pub const LM_MAX_ITERATIONS: usize = 200;
 pub const LM_RELATIVE_COST_TOLERANCE: f64 = 1e-13;
+/// A prior whose standardised residual exceeds this is contradicted by the data.
+pub const PRIOR_CONTRADICTED_SIGMAS: f64 = 3.0;
+/// One-sided normal quantile of the χ² test's tail (0.3 %).
+pub const PRIOR_TAIL_Z: f64 = 2.748;
 /// Warning thresholds on 1σ.
 pub const WARN_ROTATION_SIGMA_DEG: f64 = 0.05;
 pub const WARN_TRANSLATION_SIGMA_M: f64 = 0.02;
-pub const WARN_FOCAL_SIGMA_REL: f64 = 5e-4;
+pub const WARN_FOCAL_SIGMA_REL: f64 = 1e-3;
 pub const WARN_PRINCIPAL_POINT_SIGMA_PX: f64 = 2.0;
 /// Eigenvalues of the unit-diagonal information matrix below this are near-null directions.
 pub const NEAR_SINGULAR_EIGENVALUE: f64 = 1e-9;
@@ -1235,7 +1245,12 @@ pub fn build(
             continue;
         };
         for k in 0..3 {
-            pose_priors.push((o + k, ns.translation_m[k], ns.translation_sigma_m[k], tgroup));
+            pose_priors.push((
+                o + k,
+                ns.translation_m[k],
+                ns.translation_sigma_m[k],
+                tgroup,
+            ));
             pose_priors.push((
                 o + 3 + k,
                 ns.rotation_deg[k].to_radians(),
@@ -1420,6 +1435,8 @@ pub struct JointOutcome {
     pub summary: LmSummary,
     /// 1σ of every parameter (internal units: metres, radians, pixels).
     pub sigma: DVector<f64>,
+    /// `s²·(JᵀWJ)⁻¹`, the parameters' covariance (internal units).
+    pub covariance: DMatrix<f64>,
     pub residual_groups: Vec<ResidualGroup>,
     pub warnings: Vec<Warning>,
 }
@@ -1455,6 +1472,11 @@ pub fn refine_problem(problem: &mut JointProblem, solver: LinearSolver) -> Joint
         let Some(threshold) = info.threshold else {
             continue;
         };
+        // A pose's x, y and yaw carry the gauge, which no data fix (their σ is the gauge's; the relative poses
+        // are checked in their place, [`relative_unobservable`]).
+        if problem.is_pose_gauge_direction(i) {
+            continue;
+        }
         let sd = (warn_scale * inv[(i, i)]).max(0.0).sqrt() * info.to_unit;
         if sd > threshold || sd.is_nan() {
             warned.insert(i);
@@ -1493,17 +1515,109 @@ pub fn refine_problem(problem: &mut JointProblem, solver: LinearSolver) -> Joint
             });
         }
     }
+    let covariance = inv * s2;
+    warnings.extend(problem.contradicted_priors(&x, &covariance));
     let residual_groups = problem.residual_groups(&x);
     JointOutcome {
         x,
         summary,
         sigma,
+        covariance,
         residual_groups,
         warnings,
     }
 }
 
+/// The upper 0.3 % point of the χ² distribution with `k` degrees of freedom (Wilson–Hilferty).
+pub fn chi2_upper(k: usize) -> f64 {
+    let k = k.max(1) as f64;
+    let a = 2.0 / (9.0 * k);
+    k * (1.0 - a + PRIOR_TAIL_Z * a.sqrt()).powi(3)
+}
+
 impl JointProblem {
+    /// The priors the data contradict ([`Warning::NominalContradicted`]): a prior whose standardised residual
+    /// `(x̂ − nominal)/√(σ² − C_ii)` exceeds [`PRIOR_CONTRADICTED_SIGMAS`] (tested only where the data carry at
+    /// least half of the information: `C_ii < σ²/2`), and a prior group whose Σz² fails the χ² test at 0.3 %.
+    fn contradicted_priors(&self, x: &DVector<f64>, cov: &DMatrix<f64>) -> Vec<Warning> {
+        let mut out = Vec::new();
+        let mut groups: BTreeMap<usize, (f64, usize)> = BTreeMap::new();
+        for e in &self.entries {
+            let Obs::Prior {
+                index,
+                value,
+                sigma,
+            } = e.obs
+            else {
+                continue;
+            };
+            if sigma <= EXACT_PRIOR_SIGMA {
+                continue;
+            }
+            let c = cov[(index, index)];
+            let rest = sigma * sigma - c;
+            if !(c < 0.5 * sigma * sigma) || rest <= 0.0 {
+                continue;
+            }
+            let z = (x[index] - value) / rest.sqrt();
+            let g = groups.entry(e.group).or_insert((0.0, 0));
+            g.0 += z * z;
+            g.1 += 1;
+            if z.abs() > PRIOR_CONTRADICTED_SIGMAS {
+                let info = self.param_info(index, x);
+                out.push(Warning::NominalContradicted {
+                    sensor: info.sensor.clone(),
+                    quantity: info.parameter.to_string(),
+                    nominal: value * info.to_unit,
+                    estimate: x[index] * info.to_unit,
+                    sigma: sigma * info.to_unit,
+                    normalised: z,
+                    unit: info.unit.to_string(),
+                    detail: format!(
+                        "the data put {} {} at {:.4} {u}, the nominal says {:.4} ± {:.4} {u}: re-measure it",
+                        info.sensor,
+                        info.parameter,
+                        x[index] * info.to_unit,
+                        value * info.to_unit,
+                        sigma * info.to_unit,
+                        u = info.unit
+                    ),
+                });
+            }
+        }
+        for (g, (chi2, k)) in groups {
+            let limit = chi2_upper(k);
+            if chi2 > limit {
+                let name = self.groups[g].name.clone();
+                out.push(Warning::NominalContradicted {
+                    sensor: String::new(),
+                    quantity: name.clone(),
+                    nominal: 0.0,
+                    estimate: chi2,
+                    sigma: limit,
+                    normalised: (chi2 / k as f64).sqrt(),
+                    unit: "χ²".into(),
+                    detail: format!(
+                        "the {name} together: χ² = {chi2:.1} over {k} priors, above the 0.3 % limit {limit:.1} — \
+                         the nominal values are off by more than their stated σ, a little everywhere"
+                    ),
+                });
+            }
+        }
+        out
+    }
+}
+
+impl JointProblem {
+    /// Whether parameter `i` is a sensor's x, y or yaw (the directions the gauge moves).
+    fn is_pose_gauge_direction(&self, i: usize) -> bool {
+        self.lidars
+            .iter()
+            .map(|l| l.offset)
+            .chain(self.camera.iter().map(|c| c.offset))
+            .any(|o| [o, o + 1, o + 5].contains(&i))
+    }
+
     /// Bearing (lidar frame, degrees) of every triangle placement each lidar has edges on.
     fn triangle_bearings(&self, x: &DVector<f64>) -> BTreeMap<String, Vec<f64>> {
         let mut out: BTreeMap<String, Vec<f64>> = BTreeMap::new();
@@ -1550,6 +1664,133 @@ impl JointProblem {
             })
             .collect()
     }
+}
+
+/// `vehicle_from_sensor` of the pose parameters at `o`.
+fn pose_at(x: &[f64]) -> RigidTransform {
+    RigidTransform::from_rpy(DVec3::new(x[0], x[1], x[2]), x[3], x[4], x[5])
+}
+
+/// `f(x)` of a function of some parameters `idx`, and its 1σ per output through `cov` (central differences).
+fn propagate<const M: usize>(
+    x: &DVector<f64>,
+    idx: &[usize],
+    cov: &DMatrix<f64>,
+    f: impl Fn(&[f64]) -> [f64; M],
+) -> ([f64; M], [f64; M]) {
+    let x0: Vec<f64> = idx.iter().map(|&i| x[i]).collect();
+    let y0 = f(&x0);
+    let mut jac = vec![[0.0; M]; idx.len()];
+    for (k, row) in jac.iter_mut().enumerate() {
+        let h = 1e-7 * (1.0 + x0[k].abs());
+        let (mut a, mut b) = (x0.clone(), x0.clone());
+        a[k] += h;
+        b[k] -= h;
+        let (fa, fb) = (f(&a), f(&b));
+        for m in 0..M {
+            row[m] = (fa[m] - fb[m]) / (2.0 * h);
+        }
+    }
+    let mut sigma = [0.0; M];
+    for (m, s) in sigma.iter_mut().enumerate() {
+        let mut v = 0.0;
+        for (a, ia) in idx.iter().enumerate() {
+            for (b, ib) in idx.iter().enumerate() {
+                v += jac[a][m] * cov[(*ia, *ib)] * jac[b][m];
+            }
+        }
+        *s = v.max(0.0).sqrt();
+    }
+    (y0, sigma)
+}
+
+/// Every pair's `parent_from_child` with its 1σ (the sensors in `posed` order: lidars, then the camera).
+fn relative_poses(
+    posed: &[(String, usize)],
+    x: &DVector<f64>,
+    cov: &DMatrix<f64>,
+) -> Vec<super::RelativePose> {
+    let mut out = Vec::new();
+    for (i, (parent, op)) in posed.iter().enumerate() {
+        for (child, oc) in &posed[i + 1..] {
+            let idx: Vec<usize> = (*op..op + 6).chain(*oc..oc + 6).collect();
+            let (y, s) = propagate(x, &idx, cov, |v| {
+                let rel = pose_at(&v[..6]).inverse().then(&pose_at(&v[6..]));
+                let [r, p, w] = rel.rpy();
+                let t = rel.translation;
+                [t.x, t.y, t.z, r, p, w]
+            });
+            let deg = 1f64.to_degrees();
+            out.push(super::RelativePose {
+                parent: parent.clone(),
+                child: child.clone(),
+                translation_m: [y[0], y[1], y[2]],
+                rotation_deg: [y[3] * deg, y[4] * deg, y[5] * deg],
+                translation_sigma_m: [s[0], s[1], s[2]],
+                rotation_sigma_deg: [s[3] * deg, s[4] * deg, s[5] * deg],
+            });
+        }
+    }
+    out
+}
+
+/// A relative pose whose 1σ is above [`WARN_TRANSLATION_SIGMA_M`] or [`WARN_ROTATION_SIGMA_DEG`] on an axis:
+/// the data do not tie the two sensors together (no target both see well enough).
+fn relative_unobservable(relative: &[super::RelativePose]) -> Vec<Warning> {
+    const AXES: [&str; 6] = ["x", "y", "z", "roll", "pitch", "yaw"];
+    let mut out = Vec::new();
+    for r in relative {
+        for k in 0..6 {
+            let (sigma, threshold, unit) = if k < 3 {
+                (r.translation_sigma_m[k], WARN_TRANSLATION_SIGMA_M, "m")
+            } else {
+                (r.rotation_sigma_deg[k - 3], WARN_ROTATION_SIGMA_DEG, "°")
+            };
+            if sigma > threshold || sigma.is_nan() {
+                out.push(Warning::Unobservable {
+                    sensor: format!("{} → {}", r.parent, r.child),
+                    parameter: format!("relative {}", AXES[k]),
+                    sigma,
+                    unit: unit.into(),
+                    hint: format!(
+                        "{} of {} relative to {} rests on the priors: add placements both see (a V or a triangle in \
+                         both fields of view; a board above a V for a camera)",
+                        AXES[k], r.child, r.parent
+                    ),
+                });
+            }
+        }
+    }
+    out
+}
+
+/// The gauge ([`super::Gauge`]): mean position and mean yaw of the posed sensors, with their 1σ.
+fn gauge(
+    posed: &[(String, usize)],
+    x: &DVector<f64>,
+    cov: &DMatrix<f64>,
+    opts: &JointOptions,
+) -> Option<super::Gauge> {
+    if posed.is_empty() {
+        return None;
+    }
+    let idx: Vec<usize> = posed.iter().flat_map(|(_, o)| *o..o + 6).collect();
+    let (y, s) = propagate(x, &idx, cov, |v| {
+        let poses: Vec<RigidTransform> = v.chunks(6).map(pose_at).collect();
+        super::gauge_of(&poses).map_or([0.0; 3], |(xy, yaw)| [xy[0], xy[1], yaw])
+    });
+    Some(super::Gauge {
+        definition: format!(
+            "no target fixes the rig's x, y and heading: its mean x, y rests on every sensor's nominal (taped) \
+             translation prior, its heading on the straight-ahead V apexes lying on their lidar's x-parallel \
+             line (σ {:.0} mm each) and the nominal yaws",
+            opts.apex_line_prior_sigma_m * 1000.0
+        ),
+        position_m: [y[0], y[1]],
+        heading_deg: y[2].to_degrees(),
+        position_sigma_m: [s[0], s[1]],
+        heading_sigma_deg: s[2].to_degrees(),
+    })
 }
 
 /// Refine the exact pipeline's `cal` in place (see the module docs); warnings go into `cal.warnings`.
@@ -1610,6 +1851,15 @@ pub fn refine(input: &SolveInput, cal: &mut Calibration, opts: &JointOptions) {
             });
         }
     }
+    let posed: Vec<(String, usize)> = problem
+        .lidars
+        .iter()
+        .map(|l| (l.name.clone(), l.offset))
+        .chain(problem.camera.iter().map(|c| (c.name.clone(), c.offset)))
+        .collect();
+    cal.relative = relative_poses(&posed, x, &out.covariance);
+    warnings.extend(relative_unobservable(&cal.relative));
+    cal.gauge = gauge(&posed, x, &out.covariance, opts);
     if !out.summary.converged {
         warnings.push(Warning::NotConverged {
             sensor: String::new(),
@@ -1628,13 +1878,12 @@ pub fn refine(input: &SolveInput, cal: &mut Calibration, opts: &JointOptions) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::scenario::LoadedScenario;
     use crate::solve::lm::Problem;
     use levenberg_marquardt::differentiate_numerically;
 
     /// A lidar, a camera with distortion, a triangle and a board-carrying V; one observation of every kind.
     fn problem() -> JointProblem {
-        let targets = LoadedScenario::load("paper").unwrap().scenario.targets;
+        let targets = crate::rig::tests::targets();
         let faces = v_face_normals(&targets);
         let lidars = vec![LidarParams {
             name: "lidar".into(),

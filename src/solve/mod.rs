@@ -111,6 +111,18 @@ pub enum Warning {
         unit: String,
         hint: String,
     },
+    /// A nominal value (a prior of the joint refinement) the data contradict: its standardised residual is
+    /// over 3σ, or its group fails a χ² test (then `sensor` is empty and `quantity` names the group).
+    NominalContradicted {
+        sensor: String,
+        quantity: String,
+        nominal: f64,
+        estimate: f64,
+        sigma: f64,
+        normalised: f64,
+        unit: String,
+        detail: String,
+    },
     /// The step did not run; the sensor keeps its nominal value for what it would have solved.
     StepSkipped {
         sensor: String,

@@ -14,8 +14,9 @@ use crate::rig::LidarDatasheet;
 
 /// Fewer triples than this and a scan's noise is not estimated.
 pub const MIN_TRIPLES: usize = 30;
-/// Triples whose second difference exceeds this are not the same smooth surface (before the robust scale).
-pub const MAX_SECOND_DIFFERENCE_M: f64 = 0.5;
+/// Triples whose second difference exceeds this are not the same smooth surface (before the robust scale; a
+/// bound well above any lidar's noise, so it does not clip the distribution the scale is read from).
+pub const MAX_SECOND_DIFFERENCE_M: f64 = 2.0;
 
 /// 1σ of one return's range in `points` (the first echo of every beam), or `None` with too few triples.
 pub fn range_sigma(points: &[ScanPoint], sheet: &LidarDatasheet) -> Option<f64> {
@@ -82,7 +83,11 @@ mod tests {
                 let noise: f64 = rng.sample(StandardNormal);
                 let range_m = r + sigma * noise;
                 out.push(ScanPoint {
-                    xyz: [range_m * az.to_radians().cos(), range_m * az.to_radians().sin(), 0.0],
+                    xyz: [
+                        range_m * az.to_radians().cos(),
+                        range_m * az.to_radians().sin(),
+                        0.0,
+                    ],
                     intensity: 0.5,
                     layer,
                     echo: 0,
@@ -105,8 +110,9 @@ mod tests {
 
     #[test]
     fn a_noise_free_plane_measures_next_to_nothing_and_a_short_scan_nothing() {
+        // A plane's own curvature over two 0.25° steps: a fraction of a millimetre.
         let s = range_sigma(&scan(0.0, 0), &sheet()).unwrap_or(f64::NAN);
-        assert!(s < 1e-4, "{s}");
+        assert!(s < 5e-4, "{s}");
         assert_eq!(range_sigma(&scan(0.03, 0)[..20], &sheet()), None);
         assert!((datasheet_sigma(&sheet()) - (0.01f64 + 0.0016 / 12.0).sqrt()).abs() < 1e-12);
     }

@@ -61,10 +61,16 @@ pub const PLANE_BAND_M: f64 = 0.03;
 pub enum NotFound {
     NoReturnsNearLoggedPosition,
     /// The returns found near the logged position belong to something this far from it (another target).
-    FarFromLoggedPosition { distance_m: f64 },
-    TooFewScanLines { found: usize },
+    FarFromLoggedPosition {
+        distance_m: f64,
+    },
+    TooFewScanLines {
+        found: usize,
+    },
     NoTwoFaces,
-    FacesNotAtOpening { angle_deg: f64 },
+    FacesNotAtOpening {
+        angle_deg: f64,
+    },
 }
 
 impl std::fmt::Display for NotFound {
@@ -357,7 +363,13 @@ pub fn find_triangle(
             vertical_deg: sheet.vertical_divergence_deg,
             edge_slope: slope * sin_sight(az_deg),
         };
-        // Without a filled beam's intensity to measure against, only the gap between two beams is known.
+        // Without a filled beam's intensity to measure against, or where no beam near an end is partly filled
+        // (pencil beams: the data contradict the datasheet's footprint), only the gap between two beams is
+        // known.
+        let reach = (footprint(first.azimuth_deg).transition_deg() / sheet.azimuth_step_deg).ceil() as i64 + 1;
+        let partly_filled = |end: i64| {
+            (end - reach..=end + reach).any(|b| coverage.get(&b).is_some_and(|&f| f > 0.0 && f < 1.0))
+        };
         let idealised = reference.is_none();
         let azimuth_of = |b: i64| sheet.azimuth_min_deg + b as f64 * sheet.azimuth_step_deg;
         let step = sheet.azimuth_step_deg;
@@ -366,7 +378,7 @@ pub fn find_triangle(
             sigma_deg: step / 12f64.sqrt(),
         };
         // Edge at the low-azimuth end: target on the high side of the edge.
-        let low_edge = if idealised {
+        let low_edge = if idealised || !partly_filled(first_beam) {
             halfway(first.azimuth_deg - 0.5 * step)
         } else {
             edge_from_coverage(
@@ -379,7 +391,7 @@ pub fn find_triangle(
                 azimuth_of,
             )
         };
-        let high_edge = if idealised {
+        let high_edge = if idealised || !partly_filled(last_beam) {
             halfway(last.azimuth_deg + 0.5 * step)
         } else {
             edge_from_coverage(
@@ -848,7 +860,9 @@ pub fn find_v(
             )
         }
     };
-    let apex_used = template.as_ref().map_or(apex, |t| DVec2::from_array(t.apex_levelled));
+    let apex_used = template
+        .as_ref()
+        .map_or(apex, |t| DVec2::from_array(t.apex_levelled));
     let apex_vehicle = (rot_z(vehicle_from_lidar.rpy()[2]) * apex_used.extend(0.0)
         + vehicle_from_lidar.translation)
         .truncate();

@@ -71,10 +71,11 @@ pub fn load_scans(
                     points.retain(|p| usize::from(p.scan) < max_scans);
                     let (points, range_sigma_m) = match &s.lidar {
                         Some(sheet) => {
-                            let points: Vec<ScanPoint> = scan_average::average_scans(&points, sheet)
-                                .iter()
-                                .map(scan_point)
-                                .collect();
+                            let points: Vec<ScanPoint> =
+                                scan_average::average_scans(&points, sheet)
+                                    .iter()
+                                    .map(scan_point)
+                                    .collect();
                             let sigma = noise::range_sigma(&points, sheet);
                             (points, sigma)
                         }

@@ -22,12 +22,11 @@ fn wrap_deg(a: f64) -> f64 {
     (a + 180.0).rem_euclid(360.0) - 180.0
 }
 
-/// The angle of a rotation, degrees.
+/// The angle of a rotation, degrees (from its quaternion: exact for the small angles verify measures, where
+/// `acos((trace − 1)/2)` loses half its digits).
 pub fn angle_deg(r: &DMat3) -> f64 {
-    ((r.x_axis.x + r.y_axis.y + r.z_axis.z - 1.0) / 2.0)
-        .clamp(-1.0, 1.0)
-        .acos()
-        .to_degrees()
+    let q = glam::DQuat::from_mat3(r).normalize();
+    (2.0 * q.xyz().length().atan2(q.w.abs())).to_degrees()
 }
 
 /// One sensor pair: `parent_from_child` estimated against true.
@@ -150,7 +149,8 @@ mod tests {
     #[test]
     fn a_moved_and_turned_rig_has_only_gauge_errors() {
         let truth = rig();
-        let g = RigidTransform::from_rpy(DVec3::new(0.02, -0.01, 0.0), 0.0, 0.0, 0.3f64.to_radians());
+        let g =
+            RigidTransform::from_rpy(DVec3::new(0.02, -0.01, 0.0), 0.0, 0.0, 0.3f64.to_radians());
         let est: Vec<RigidTransform> = truth.iter().map(|p| g.then(p)).collect();
         let e = gauge_errors(&est, &truth, None).unwrap_or_else(|| panic!("no gauge"));
         assert!((e.heading_error_deg - 0.3).abs() < 1e-9, "{e:?}");
@@ -161,11 +161,26 @@ mod tests {
             .map(|(i, (a, b))| (format!("s{i}"), *a, *b))
             .collect();
         for p in pair_errors(&named, &[]) {
-            assert!(p.rotation_error_total_deg < 1e-6 && p.translation_error_norm_m < 1e-12, "{p:?}");
+            assert!(
+                p.rotation_error_total_deg < 1e-9 && p.translation_error_norm_m < 1e-12,
+                "{p:?}"
+            );
         }
         for (a, b) in remove_gauge(&est, &truth).iter().zip(&truth) {
             assert!((a.translation - b.translation).length() < 1e-12);
-            assert!(angle_deg(&(a.rotation.transpose() * b.rotation)) < 1e-6);
+            assert!(angle_deg(&(a.rotation.transpose() * b.rotation)) < 1e-9);
+        }
+    }
+
+    #[test]
+    fn small_angles_are_measured_to_the_last_digits() {
+        for a in [1e-9f64, 1e-6, 0.01, 1.0, 179.0] {
+            let r = rot_z(a.to_radians());
+            assert!(
+                (angle_deg(&r) / a - 1.0).abs() < 1e-6,
+                "{a}: {}",
+                angle_deg(&r)
+            );
         }
     }
 

@@ -17,11 +17,11 @@ use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use crate::dataset::{self, pcd, DatasetError, FrameLabels, Manifest, SensorRecord};
-use crate::rig::SensorDescription;
 use crate::geometry::RigidTransform;
 use crate::pinhole::Intrinsics;
-use crate::solve::{Gauge, RelativePose, SensorUncertainty};
+use crate::rig::SensorDescription;
 use crate::rig::{SensorKind, TargetKind};
+use crate::solve::{Gauge, RelativePose, SensorUncertainty};
 
 #[derive(Debug, Error)]
 pub enum VerifyError {
@@ -466,7 +466,7 @@ pub fn verify(
         if let Some(z) = normalised {
             const AXES: [&str; 6] = ["x", "y", "z", "roll", "pitch", "yaw"];
             for (k, v) in z.iter().enumerate() {
-                if !(v.abs() <= tolerances.absolute_sigmas) {
+                if v.is_nan() || v.abs() > tolerances.absolute_sigmas {
                     report.violations.push(format!(
                         "{}: absolute {} error is {v:+.2}σ of its stated uncertainty, beyond {}σ",
                         t.name, AXES[k], tolerances.absolute_sigmas
@@ -506,9 +506,13 @@ pub fn verify(
     let est_poses: Vec<RigidTransform> = posed.iter().map(|p| p.1).collect();
     let true_poses: Vec<RigidTransform> = posed.iter().map(|p| p.2).collect();
     report.gauge = errors::gauge_errors(&est_poses, &true_poses, calibration.gauge.clone());
-    if let Some(z) = report.gauge.as_ref().and_then(errors::GaugeErrors::normalised) {
+    if let Some(z) = report
+        .gauge
+        .as_ref()
+        .and_then(errors::GaugeErrors::normalised)
+    {
         for (k, v) in z.iter().enumerate() {
-            if !(v.abs() <= tolerances.absolute_sigmas) {
+            if v.is_nan() || v.abs() > tolerances.absolute_sigmas {
                 report.violations.push(format!(
                     "gauge: {} error is {v:+.2}σ of its stated uncertainty, beyond {}σ",
                     ["x", "y", "heading"][k],
