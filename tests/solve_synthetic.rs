@@ -826,6 +826,10 @@ fn joint_calibrates_a_tape_measured_rig_on_ideal_scans() {
         let pp = got.principal_point_px.unwrap();
         let off = (pp[0] - m.principal_point_px[0]).hypot(pp[1] - m.principal_point_px[1]);
         let centred = (m.principal_point_px[0] - 359.5).hypot(m.principal_point_px[1] - 287.5);
+        println!(
+            "seed {seed}: principal point {pp:?}, true {:?}, error {off:.3} px",
+            m.principal_point_px
+        );
         assert!(
             off < 0.5 && centred > 2.0,
             "seed {seed}: pp {pp:?} vs {:?}",

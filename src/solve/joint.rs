@@ -38,7 +38,8 @@
 //! Nothing is taken from ground truth or from the simulator's settings: the range σ of each lidar is measured
 //! from its scans ([`super::noise`]).
 //!
-//! Robust loss: Huber by iteratively reweighted least squares — [`IRLS_ROUNDS`] rounds; before each round
+//! Robust loss: Huber by iteratively reweighted least squares — a first solve at the groups' starting σ, then
+//! [`IRLS_ROUNDS`] rounds; before each round
 //! every evidence group's σ is re-estimated as 1.4826·median|r| (floored, [`SIGMA_FLOORS`]) and a row with
 //! `|r| > 1.345·σ` gets the weight `1.345·σ/|r|`.
 //!
@@ -1443,8 +1444,11 @@ pub struct JointOutcome {
 
 /// Run the robust rounds on `problem` and compute the covariance.
 pub fn refine_problem(problem: &mut JointProblem, solver: LinearSolver) -> JointOutcome {
-    let mut x = problem.x0.clone();
-    let mut summary = None;
+    // A first solve at the groups' starting σ (the measured range σ, the corners' CORNER_SIGMA_START_PX) with
+    // unit weights: re-estimating σ at a start far from the solution (a taped camera 10 cm off) would inflate
+    // the corners' σ to the start's residuals and leave them too weak against the priors to pull it home.
+    let (mut x, first) = problem.solve_with(problem.x0.clone(), solver);
+    let mut summary = Some(first);
     for _ in 0..IRLS_ROUNDS {
         problem.reweight(&x);
         let (xn, s) = problem.solve_with(x, solver);
