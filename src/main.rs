@@ -160,7 +160,8 @@ enum Command {
         #[command(subcommand)]
         command: DatasetCommand,
     },
-    /// Write the bundled glTF assets (targets at the `paper` dimensions, clutter) into a directory.
+    /// Write the bundled glTF assets (targets at the `paper` dimensions, clutter) and the generated rigs
+    /// (`scenarios/<rig>.toml`) into a directory.
     Assets {
         #[arg(long, default_value = "assets")]
         out: PathBuf,
@@ -606,6 +607,14 @@ fn run(cli: Cli) -> Result<ExitCode> {
                         .with_context(|| format!("creating {}", dir.display()))?;
                 }
                 rigcal::dataset::write_atomic(&path, &bytes)?;
+                println!("{}", path.display());
+            }
+            // The generated rigs (src/scenario/rigs.rs, docs/scenario.md "Placement rules").
+            let dir = out.join("scenarios");
+            std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+            for (file, text) in rigcal::scenario::rigs::generated() {
+                let path = dir.join(file);
+                rigcal::dataset::write_atomic(&path, text.as_bytes())?;
                 println!("{}", path.display());
             }
             Ok(ExitCode::SUCCESS)

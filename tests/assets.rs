@@ -1,5 +1,5 @@
-//! The committed glTF assets are exactly what the code generates (regenerate with
-//! `cargo run -- assets --out assets`), and glTF files made elsewhere load as clutter.
+//! The committed glTF assets and generated rigs (`assets/scenarios/<rig>.toml`) are exactly what the code
+//! generates (regenerate with `cargo run -- assets --out assets`), and glTF files made elsewhere load as clutter.
 
 use std::path::Path;
 
@@ -21,6 +21,25 @@ fn committed_assets_match_the_generator() {
         let scene = gltf_io::read_glb(&committed, &rel).unwrap();
         assert!(scene.triangle_count() > 0);
         assert!(scene.materials.iter().all(|m| m.nir_reflectivity > 0.0));
+    }
+}
+
+#[test]
+fn committed_rigs_match_the_generator() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenarios");
+    let rigs = rigcal::scenario::rigs::generated();
+    assert!(rigs.len() >= 3);
+    for (file, text) in rigs {
+        let committed = std::fs::read_to_string(root.join(file))
+            .unwrap_or_else(|e| panic!("assets/scenarios/{file}: {e}"));
+        assert!(
+            committed == text,
+            "assets/scenarios/{file} is stale: run `cargo run -- assets --out assets` and commit the result"
+        );
+        // And it loads by name, like the presets.
+        let name = file.trim_end_matches(".toml");
+        let loaded = LoadedScenario::load(name).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!(loaded.scenario.name, name);
     }
 }
 
