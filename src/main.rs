@@ -113,7 +113,7 @@ enum Command {
         /// `PARAM=START:STOP:STEPS[:log]`, one parameter per sweep (repeatable); `--list` names the parameters.
         #[arg(long = "sweep")]
         sweeps: Vec<String>,
-        /// Built-in sweeps (repeatable): noise, reflectivity, camera, placement, or all.
+        /// Built-in sweeps (repeatable): noise, reflectivity, camera, placement, operator, or all.
         #[arg(long = "preset")]
         presets: Vec<String>,
         /// Seeds per grid point (0..K).
@@ -341,7 +341,7 @@ fn run_stress(a: StressArgs) -> Result<ExitCode> {
         println!("parameters (--sweep PARAM=START:STOP:STEPS[:log]):");
         for p in stress::ALL_PARAMS {
             let unit = if p.unit().is_empty() { "—" } else { p.unit() };
-            println!("  {:<22} [{unit}] {}", p.name(), p.description());
+            println!("  {:<26} [{unit}] {}", p.name(), p.description());
         }
         println!("presets (--preset NAME, or all):");
         for p in stress::PRESETS {

@@ -85,20 +85,21 @@ pub const PRESETS: &[Preset] = &[
     },
     Preset {
         name: "reflectivity",
-        description: "target NIR reflectivity down to black rubber, and lidar beam divergence",
+        description: "target NIR reflectivity down to 0.2 % (whole targets drop out), lidar placements up to \
+                      3× farther, lidar beam divergence",
         sweeps: &[
-            "target_reflectivity=0.02:0.85:5:log",
+            "target_reflectivity=0.002:0.85:7:log",
+            "placement_range_factor=1:3:5",
             "beam_divergence_deg=0.2:1.6:4",
         ],
     },
     Preset {
         name: "camera",
-        description: "CCD read noise, exposure from dark to saturated, PSF blur, uncalibrated lens distortion",
+        description: "CCD read noise, exposure from dark to saturated, PSF blur",
         sweeps: &[
             "read_noise_e=10:1000:4:log",
             "exposure_ms=0.25:16:5:log",
             "psf_sigma_px=0:3:4",
-            "lens_k1=-0.2:0.2:5",
         ],
     },
     Preset {
@@ -108,6 +109,16 @@ pub const PRESETS: &[Preset] = &[
             "board_slant_deg=0:60:4",
             "placements=1:5:5",
             "v_apex_offset_m=0:0.05:6",
+        ],
+    },
+    Preset {
+        name: "operator",
+        description: "what the operator gets wrong: the tape σ of the nominal translations, a principal point \
+                      off the sensor centre, uncalibrated lens distortion",
+        sweeps: &[
+            "translation_sigma_m=0:0.05:6",
+            "principal_point_offset_px=0:20:5",
+            "lens_k1=-0.4:0.4:5",
         ],
     },
 ];
@@ -210,13 +221,32 @@ impl Point {
     }
 }
 
+/// The version of the rows a point file holds: a point file of another version (an earlier run's metrics,
+/// before verify reported relative errors) is run again. Bump it whenever `Row::measured` changes what it
+/// records.
+pub const POINT_VERSION: u32 = 2;
+
 /// A point file: the rows of one (point, seed), every method.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 struct PointFile {
+    /// [`POINT_VERSION`] of the code that wrote it (absent = 1).
+    #[serde(default = "first_point_version")]
+    version: u32,
     param: Param,
     value: f64,
     seed: u64,
     rows: Vec<Row>,
+}
+
+fn first_point_version() -> u32 {
+    1
+}
+
+/// The rows of a finished point file of this version with every method's row, if there is one at `path`.
+fn read_point(path: &Path, methods: usize) -> Option<PointFile> {
+    dataset::read_json::<PointFile>(path)
+        .ok()
+        .filter(|f| f.version == POINT_VERSION && f.rows.len() == methods)
 }
 
 fn out_err(path: &Path, e: impl std::fmt::Display) -> StressError {
@@ -290,10 +320,7 @@ pub fn run(opts: &StressOptions) -> Result<StressSummary, StressError> {
         std::fs::remove_dir_all(&work).map_err(|e| out_err(&work, e))?;
     }
     let point_path = |p: &Point| out.join(POINTS_DIR).join(format!("{}.json", p.stem()));
-    let done = |p: &Point| {
-        dataset::read_json::<PointFile>(&point_path(p))
-            .is_ok_and(|f| f.rows.len() == opts.methods.len())
-    };
+    let done = |p: &Point| read_point(&point_path(p), opts.methods.len()).is_some();
     let pending: Vec<Point> = points.iter().copied().filter(|p| !done(p)).collect();
     let skipped = points.len() - pending.len();
 
@@ -352,6 +379,7 @@ pub fn run(opts: &StressOptions) -> Result<StressSummary, StressError> {
                 let camera = cache.as_ref().map(|c| c as &dyn CameraSource);
                 let result = run_point(opts, &base_loaded, &p, camera).and_then(|rows| {
                     let file = PointFile {
+                        version: POINT_VERSION,
                         param: p.param,
                         value: p.value,
                         seed: p.seed,
@@ -387,14 +415,14 @@ pub fn run(opts: &StressOptions) -> Result<StressSummary, StressError> {
     let mut rows = Vec::new();
     let mut complete = true;
     for p in &points {
-        match dataset::read_json::<PointFile>(&point_path(p)) {
-            Ok(f) if f.rows.len() == opts.methods.len() => {
+        match read_point(&point_path(p), opts.methods.len()) {
+            Some(f) => {
                 rows.extend(f.rows.into_iter().map(|mut r| {
                     r.derive_metrics(base);
                     r
                 }));
             }
-            _ => complete = false,
+            None => complete = false,
         }
     }
     let mut files = Vec::new();

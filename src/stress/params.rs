@@ -3,7 +3,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::StressError;
-use crate::scenario::{Scenario, SensorKind, TargetKind};
+use crate::scenario::{operator, Scenario, SensorKind, TargetKind};
 
 /// A condition `rigcal stress` can sweep. Every other parameter keeps the scenario's value.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
@@ -33,8 +33,19 @@ pub enum Param {
     /// through its lidar parallel to the vehicle axis, where the paper places it by hand and the solver assumes
     /// it is, metres.
     VApexOffsetM,
-    /// Radial distortion k1 of the true lens; the nominal camera the solver gets has none (dimensionless, on normalised image coordinates).
+    /// Radial distortion k1 of the true lens, uncalibrated: the operator states distortion 0 with the
+    /// operator model's σ (dimensionless, on normalised image coordinates).
     LensK1,
+    /// The operator's tape: 1σ per axis of every nominal translation about the truth, and the σ it is stated
+    /// with (`operator.translation_sigma_m`), metres.
+    TranslationSigmaM,
+    /// The true principal point moved this far from the sensor centre (+u and +v by offset/√2 each, before the
+    /// operator model's own draw about it); the operator still states the centre with its usual σ, pixels.
+    PrincipalPointOffsetPx,
+    /// Every lidar placement (target-1 triangles and yaw-step Vs, not the boards) moved this many times
+    /// farther from its lidar along the line from the lidar, the clutter and the ground's extent scaled alike
+    /// about the vehicle origin so the background stays behind the targets (dimensionless, ≥ 1).
+    PlacementRangeFactor,
 }
 
 /// Every parameter, in the order of docs/stress.md.
@@ -51,6 +62,9 @@ pub const ALL_PARAMS: &[Param] = &[
     Param::Placements,
     Param::VApexOffsetM,
     Param::LensK1,
+    Param::TranslationSigmaM,
+    Param::PrincipalPointOffsetPx,
+    Param::PlacementRangeFactor,
 ];
 
 impl Param {
@@ -69,17 +83,23 @@ impl Param {
             Param::Placements => "placements",
             Param::VApexOffsetM => "v_apex_offset_m",
             Param::LensK1 => "lens_k1",
+            Param::TranslationSigmaM => "translation_sigma_m",
+            Param::PrincipalPointOffsetPx => "principal_point_offset_px",
+            Param::PlacementRangeFactor => "placement_range_factor",
         }
     }
 
     pub fn unit(self) -> &'static str {
         match self {
-            Param::RangeNoiseM | Param::RangeQuantizationM | Param::VApexOffsetM => "m",
-            Param::TargetReflectivity | Param::LensK1 => "",
+            Param::RangeNoiseM
+            | Param::RangeQuantizationM
+            | Param::VApexOffsetM
+            | Param::TranslationSigmaM => "m",
+            Param::TargetReflectivity | Param::LensK1 | Param::PlacementRangeFactor => "",
             Param::BeamDivergenceDeg | Param::BoardSlantDeg => "°",
             Param::ReadNoiseE => "e⁻",
             Param::ExposureMs => "ms",
-            Param::PsfSigmaPx => "px",
+            Param::PsfSigmaPx | Param::PrincipalPointOffsetPx => "px",
             Param::Placements | Param::ScansPerFrame => "",
         }
     }
@@ -99,6 +119,9 @@ impl Param {
             Param::Placements => "placements per kind",
             Param::VApexOffsetM => "V apex offset",
             Param::LensK1 => "k1",
+            Param::TranslationSigmaM => "tape σ",
+            Param::PrincipalPointOffsetPx => "principal point offset",
+            Param::PlacementRangeFactor => "range factor",
         }
     }
 
@@ -111,7 +134,7 @@ impl Param {
                 "scans every lidar records per frame, averaged by the solver (`scans_per_frame`)"
             }
             Param::TargetReflectivity => {
-                "NIR reflectivity of targets 1 and 2 (0.02: black rubber, returns drop out)"
+                "NIR reflectivity of targets 1 and 2 (0.02: black rubber; below, whole targets drop out)"
             }
             Param::BeamDivergenceDeg => {
                 "every lidar's vertical full beam divergence (`vertical_divergence_deg`)"
@@ -129,7 +152,16 @@ impl Param {
                 "yaw-step V targets moved to the left off the lidar's axis line the solver assumes them on"
             }
             Param::LensK1 => {
-                "radial distortion k1 of the true lens; the solver's nominal camera has no distortion"
+                "radial distortion k1 of the true lens, uncalibrated: the operator states distortion 0 with a σ"
+            }
+            Param::TranslationSigmaM => {
+                "the operator's tape: every nominal translation drawn with this 1σ per axis about the truth and stated with it (`operator.translation_sigma_m`)"
+            }
+            Param::PrincipalPointOffsetPx => {
+                "the true principal point moved this far off the sensor centre (+u, +v by offset/√2); the operator still states the centre ± its σ"
+            }
+            Param::PlacementRangeFactor => {
+                "every triangle and yaw-step V placement moved this many times farther from its lidar (boards stay; clutter and ground scaled alike)"
             }
         }
     }
@@ -147,7 +179,11 @@ impl Param {
     pub fn changes_camera_geometry(self) -> bool {
         matches!(
             self,
-            Param::BoardSlantDeg | Param::VApexOffsetM | Param::LensK1
+            Param::BoardSlantDeg
+                | Param::VApexOffsetM
+                | Param::LensK1
+                | Param::PrincipalPointOffsetPx
+                | Param::PlacementRangeFactor
         )
     }
 
@@ -185,7 +221,15 @@ impl Param {
             Param::ReadNoiseE => cameras(&mut s, &|m| m.ccd.read_noise_e = value),
             Param::ExposureMs => cameras(&mut s, &|m| m.ccd.exposure_time_s = value / 1000.0),
             Param::PsfSigmaPx => cameras(&mut s, &|m| m.ccd.psf_sigma_px = value),
-            Param::LensK1 => cameras(&mut s, &|m| m.distortion = [value, 0.0, 0.0, 0.0, 0.0]),
+            Param::LensK1 => {
+                if !(-MAX_ABS_K1..=MAX_ABS_K1).contains(&value) {
+                    return Err(self.out_of_range(
+                        value,
+                        &format!("must lie in [-{MAX_ABS_K1}, {MAX_ABS_K1}]"),
+                    ));
+                }
+                cameras(&mut s, &|m| m.distortion = [value, 0.0, 0.0, 0.0, 0.0])
+            }
             Param::BoardSlantDeg => {
                 let camera = s
                     .sensors
@@ -219,6 +263,89 @@ impl Param {
                     }
                 }
             }
+            Param::TranslationSigmaM => {
+                if !(0.0..=MAX_TAPE_SIGMA_M).contains(&value) {
+                    return Err(self.out_of_range(
+                        value,
+                        &format!("must be a 1σ in [0, {MAX_TAPE_SIGMA_M}] m"),
+                    ));
+                }
+                s.operator.translation_sigma_m = value;
+            }
+            Param::PrincipalPointOffsetPx => {
+                if value.is_nan() || value < 0.0 {
+                    return Err(self.out_of_range(value, "must be a distance ≥ 0 px"));
+                }
+                let d = value / std::f64::consts::SQRT_2;
+                for spec in &mut s.sensors {
+                    let Some(m) = spec.camera.as_mut() else {
+                        continue;
+                    };
+                    let centre = sensor_centre_px(m);
+                    let pp = [centre[0] + d, centre[1] + d];
+                    // Inside the image by a margin of the operator model's own 3σ draw about it.
+                    let margin = 3.0 * s.operator.principal_point_sigma_px;
+                    let (w, h) = (f64::from(m.width_px), f64::from(m.height_px));
+                    if pp[0] + margin > w - 1.0 || pp[1] + margin > h - 1.0 {
+                        return Err(self.out_of_range(
+                            value,
+                            &format!(
+                                "moves {}'s principal point to ({:.1}, {:.1}) px, within {margin} px \
+                                 (3σ of the operator's draw) of the {}×{} image's edge",
+                                spec.name, pp[0], pp[1], m.width_px, m.height_px
+                            ),
+                        ));
+                    }
+                    m.principal_point_px = pp;
+                }
+            }
+            Param::PlacementRangeFactor => {
+                if !(1.0..=MAX_RANGE_FACTOR).contains(&value) {
+                    return Err(self.out_of_range(
+                        value,
+                        &format!("must be a factor in [1, {MAX_RANGE_FACTOR}]"),
+                    ));
+                }
+                let lidars: Vec<(String, [f64; 2])> = s
+                    .lidars()
+                    .map(|(spec, _)| {
+                        (
+                            spec.name.clone(),
+                            [spec.translation_m[0], spec.translation_m[1]],
+                        )
+                    })
+                    .collect();
+                if lidars.is_empty() {
+                    return Err(StressError::Sweep {
+                        param: self.name().into(),
+                        message: "the scenario has no lidar".into(),
+                    });
+                }
+                for frame in &mut s.frames {
+                    for t in frame.targets.iter_mut().filter(|t| t.chessboard.is_none()) {
+                        let p = t.position_m;
+                        let dist2 = |l: &[f64; 2]| (p[0] - l[0]).powi(2) + (p[1] - l[1]).powi(2);
+                        // The lidar it is aimed at, else the nearest one.
+                        let aimed = t
+                            .aimed_at
+                            .as_ref()
+                            .and_then(|a| lidars.iter().find(|(n, _)| n == a));
+                        let nearest = || {
+                            lidars
+                                .iter()
+                                .min_by(|a, b| dist2(&a.1).total_cmp(&dist2(&b.1)))
+                        };
+                        if let Some((_, l)) = aimed.or_else(nearest) {
+                            t.position_m = [0, 1].map(|k| l[k] + value * (p[k] - l[k]));
+                        }
+                    }
+                }
+                for c in &mut s.clutter {
+                    c.translation_m[0] *= value;
+                    c.translation_m[1] *= value;
+                }
+                s.ground.extent_m *= value;
+            }
             Param::Placements => {
                 if value < 1.0 || value.fract() != 0.0 {
                     return Err(StressError::Sweep {
@@ -246,7 +373,41 @@ impl Param {
                 param: self.name().into(),
                 message: e.to_string(),
             })?;
+        // What the operator would state about this scenario must be a valid rig description too (the
+        // scenario's validation does not reach the operator model).
+        let drawn = operator::draw(&s, &s.operator, 0);
+        if let Some(p) = drawn.nominal.problems().into_iter().next() {
+            return Err(StressError::Sweep {
+                param: self.name().into(),
+                message: format!("{} = {value}: the operator's nominal rig: {p}", self.name()),
+            });
+        }
         Ok(s)
+    }
+}
+
+/// Largest tape σ a `translation_sigma_m` sweep may set, metres.
+pub const MAX_TAPE_SIGMA_M: f64 = 1.0;
+/// Largest |k1| a `lens_k1` sweep may set.
+pub const MAX_ABS_K1: f64 = 1.0;
+/// Largest `placement_range_factor`.
+pub const MAX_RANGE_FACTOR: f64 = 10.0;
+
+/// The centre of a camera's sensor in pixels (the pixel convention of docs/conventions.md): where the operator
+/// puts the nominal principal point.
+pub fn sensor_centre_px(m: &crate::scenario::CameraModel) -> [f64; 2] {
+    [
+        (f64::from(m.width_px) - 1.0) / 2.0,
+        (f64::from(m.height_px) - 1.0) / 2.0,
+    ]
+}
+
+impl Param {
+    fn out_of_range(self, value: f64, message: &str) -> StressError {
+        StressError::Sweep {
+            param: self.name().into(),
+            message: format!("{message} (got {value})"),
+        }
     }
 }
 
@@ -421,6 +582,7 @@ mod tests {
                 Param::Placements => 1.0,
                 Param::TargetReflectivity => 0.02,
                 Param::LensK1 => -0.1,
+                Param::PlacementRangeFactor => 2.0,
                 _ => 0.123,
             };
             let changed = p.apply(&base, v).unwrap();
@@ -430,6 +592,150 @@ mod tests {
         assert!(Param::Placements.apply(&base, 0.0).is_err());
         let one = Param::Placements.apply(&base, 1.0).unwrap();
         assert_eq!(one.frames.len(), 3, "one frame of each of the three kinds");
+    }
+
+    /// `a` and `b` equal but for what `edit` does to a copy of `a`.
+    fn only_changed(a: &Scenario, b: &Scenario, edit: impl Fn(&mut Scenario)) {
+        let mut expected = a.clone();
+        edit(&mut expected);
+        assert_eq!(&expected, b);
+    }
+
+    #[test]
+    fn the_operator_params_change_exactly_their_field() {
+        let base = LoadedScenario::load("paper").unwrap().scenario;
+        let s = Param::TranslationSigmaM.apply(&base, 0.03).unwrap();
+        assert_eq!(s.operator.translation_sigma_m, 0.03);
+        only_changed(&base, &s, |x| x.operator.translation_sigma_m = 0.03);
+        // The tape σ reaches the nominal rig: drawn with it and stated with it.
+        let drawn = operator::draw(&s, &s.operator, 0);
+        assert!(drawn
+            .nominal
+            .sensors
+            .iter()
+            .all(|n| n.translation_sigma_m == [0.03; 3]));
+
+        let s = Param::PrincipalPointOffsetPx.apply(&base, 10.0).unwrap();
+        let (_, cam) = s.cameras().next().unwrap();
+        let centre = sensor_centre_px(cam);
+        let d = [0, 1].map(|k| cam.principal_point_px[k] - centre[k]);
+        assert!((d[0].hypot(d[1]) - 10.0).abs() < 1e-12, "{d:?}");
+        assert!((d[0] - d[1]).abs() < 1e-12 && d[0] > 0.0, "{d:?}");
+        let pp = cam.principal_point_px;
+        only_changed(&base, &s, |x| {
+            for spec in &mut x.sensors {
+                if let Some(c) = spec.camera.as_mut() {
+                    c.principal_point_px = pp;
+                }
+            }
+        });
+        // The operator is not told: the nominal is still the centre, stated with the default σ.
+        let drawn = operator::draw(&s, &s.operator, 0);
+        let nominal = drawn
+            .nominal
+            .sensor("camera")
+            .and_then(|c| c.camera.clone())
+            .unwrap();
+        assert_eq!(nominal.principal_point_px, centre);
+        assert_eq!(nominal.principal_point_sigma_px, [5.0; 2]);
+        assert_eq!(
+            Param::PrincipalPointOffsetPx.apply(&base, 0.0).unwrap(),
+            base,
+            "paper's principal point is the centre"
+        );
+
+        let s = Param::LensK1.apply(&base, 0.25).unwrap();
+        let (_, cam) = s.cameras().next().unwrap();
+        assert_eq!(cam.distortion, [0.25, 0.0, 0.0, 0.0, 0.0]);
+        let drawn = operator::draw(&s, &s.operator, 0);
+        let nominal = drawn
+            .nominal
+            .sensor("camera")
+            .and_then(|c| c.camera.clone())
+            .unwrap();
+        assert_eq!(nominal.distortion, [0.0; 5], "uncalibrated: stated as none");
+        assert!(nominal.estimates_distortion(), "… with a σ");
+
+        for p in [
+            Param::TranslationSigmaM,
+            Param::PrincipalPointOffsetPx,
+            Param::PlacementRangeFactor,
+            Param::LensK1,
+        ] {
+            assert!(!p.integer());
+            assert_eq!(
+                p.changes_camera_geometry(),
+                p != Param::TranslationSigmaM,
+                "{}",
+                p.name()
+            );
+        }
+    }
+
+    #[test]
+    fn out_of_range_values_are_rejected() {
+        let base = LoadedScenario::load("paper").unwrap().scenario;
+        for (p, v) in [
+            (Param::TranslationSigmaM, -0.01),
+            (Param::TranslationSigmaM, 2.0),
+            (Param::TranslationSigmaM, f64::NAN),
+            (Param::PrincipalPointOffsetPx, -1.0),
+            // (359.5 + 400/√2, 287.5 + 400/√2) is outside the 720 × 576 image.
+            (Param::PrincipalPointOffsetPx, 400.0),
+            (Param::PlacementRangeFactor, 0.5),
+            (Param::PlacementRangeFactor, 11.0),
+            (Param::LensK1, 1.5),
+            (Param::TargetReflectivity, -0.001),
+        ] {
+            let e = p.apply(&base, v).err();
+            let e = e.unwrap_or_else(|| panic!("{} = {v} was accepted", p.name()));
+            assert!(e.to_string().contains(p.name()), "{e}");
+        }
+        // The edges of the presets' grids are fine.
+        for (p, v) in [
+            (Param::TranslationSigmaM, 0.0),
+            (Param::TranslationSigmaM, 0.05),
+            (Param::PrincipalPointOffsetPx, 20.0),
+            (Param::PlacementRangeFactor, 3.0),
+            (Param::TargetReflectivity, 0.002),
+            (Param::LensK1, -0.4),
+        ] {
+            p.apply(&base, v)
+                .unwrap_or_else(|e| panic!("{} = {v}: {e}", p.name()));
+        }
+    }
+
+    #[test]
+    fn the_range_factor_moves_lidar_placements_along_their_line_and_not_the_boards() {
+        let base = LoadedScenario::load("paper").unwrap().scenario;
+        let s = Param::PlacementRangeFactor.apply(&base, 3.0).unwrap();
+        for (fb, fs) in base.frames.iter().zip(&s.frames) {
+            for (tb, ts) in fb.targets.iter().zip(&fs.targets) {
+                if tb.chessboard.is_some() {
+                    assert_eq!(tb, ts, "a board moved");
+                    continue;
+                }
+                let l = base
+                    .sensor(tb.aimed_at.as_deref().unwrap())
+                    .unwrap()
+                    .translation_m;
+                let (db, ds) = (
+                    [tb.position_m[0] - l[0], tb.position_m[1] - l[1]],
+                    [ts.position_m[0] - l[0], ts.position_m[1] - l[1]],
+                );
+                for k in 0..2 {
+                    assert!((ds[k] - 3.0 * db[k]).abs() < 1e-9, "{tb:?} → {ts:?}");
+                }
+                assert_eq!(tb.yaw_deg, ts.yaw_deg, "still facing its lidar");
+            }
+        }
+        // The nearest triangle is 6 m from its lidar: now 18 m, the farthest V 42 m, still before the wall.
+        assert_eq!(
+            s.clutter[0].translation_m[0],
+            3.0 * base.clutter[0].translation_m[0]
+        );
+        assert_eq!(s.ground.extent_m, 3.0 * base.ground.extent_m);
+        assert_eq!(s.sensors, base.sensors);
     }
 
     #[test]

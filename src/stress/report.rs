@@ -16,7 +16,9 @@ use crate::verify::Tolerances;
 /// The font every plot's text is set in (DejaVu Sans, Bitstream Vera licence: assets/fonts/).
 const FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
 const FONT_FAMILY: &str = "sans-serif";
-const FIGURE_SIZE: (u32, u32) = (1500, 860);
+const FIGURE_SIZE: (u32, u32) = (1800, 900);
+/// Panels per figure, rows × columns (one per metric, the last left empty).
+const PANELS: (usize, usize) = (2, 4);
 /// Errors below this are drawn on the floor of the log axis (an exact solve of noise-free data).
 const LOG_FLOOR: f64 = 1e-5;
 
@@ -28,29 +30,51 @@ pub struct Metric {
     pub name: &'static str,
     pub unit: &'static str,
     pub tolerance: fn(&Tolerances) -> f64,
+    /// Measured only by some methods (a verified row without it is left out, not counted as outside).
+    pub optional: bool,
 }
 
+/// The plotted and judged metrics: `rigcal verify`'s relative checks, then the absolute one.
 pub const METRICS: &[Metric] = &[
     Metric {
-        column: results::LIDAR_TILT_MAX,
-        title: "lidar roll/pitch error, worst (°)",
-        name: "lidar roll/pitch error",
+        column: results::REL_ROT_MAX,
+        title: "relative rotation error, worst sensor pair (°)",
+        name: "relative rotation",
         unit: "°",
         tolerance: |t| t.relative_rotation_deg,
+        optional: false,
     },
     Metric {
-        column: results::LIDAR_YAW_MAX,
-        title: "lidar yaw error, worst (°)",
-        name: "lidar yaw error",
-        unit: "°",
-        tolerance: |t| t.relative_rotation_deg,
+        column: results::REL_TRANS_MAX,
+        title: "relative translation error, worst sensor pair (m)",
+        name: "relative translation",
+        unit: " m",
+        tolerance: |t| t.relative_translation_m,
+        optional: false,
     },
     Metric {
-        column: results::CAMERA_ROT_MAX,
-        title: "camera rotation error, worst axis (°)",
-        name: "camera rotation error",
-        unit: "°",
-        tolerance: |t| t.relative_rotation_deg,
+        column: results::HEIGHT_MAX,
+        title: "|height error|, worst sensor (m)",
+        name: "height",
+        unit: " m",
+        tolerance: |t| t.height_m,
+        optional: false,
+    },
+    Metric {
+        column: results::OVERLAY_MAX,
+        title: "lidar returns in the image vs truth, worst lidar RMS (px)",
+        name: "lidar-to-camera overlay",
+        unit: " px",
+        tolerance: |t| t.overlay_rms_px,
+        optional: false,
+    },
+    Metric {
+        column: results::REPROJECTION_RMS,
+        title: "corner reprojection RMS, gauge removed (px)",
+        name: "reprojection RMS",
+        unit: " px",
+        tolerance: |t| t.reprojection_rms_px,
+        optional: false,
     },
     Metric {
         column: results::FOCAL_ABS,
@@ -58,15 +82,26 @@ pub const METRICS: &[Metric] = &[
         name: "focal error",
         unit: " %",
         tolerance: |t| t.focal_pct,
+        optional: false,
     },
     Metric {
-        column: results::REPROJECTION_RMS,
-        title: "corner reprojection RMS, estimated vs true camera (px)",
-        name: "reprojection RMS",
-        unit: " px",
-        tolerance: |t| t.reprojection_rms_px,
+        column: results::ABS_SIGMA_MAX,
+        title: "absolute error / stated σ, worst (σ; methods that state σ)",
+        name: "absolute error",
+        unit: "σ",
+        tolerance: |t| t.absolute_sigmas,
+        optional: true,
     },
 ];
+
+/// Whether `method` measured `metric` in any verified row of `rows` (an optional metric of a method that
+/// states no σ is left out of the plot and the summary).
+fn measures<'a>(rows: impl IntoIterator<Item = &'a Row>, method: Method, metric: &Metric) -> bool {
+    !metric.optional
+        || rows.into_iter().any(|r| {
+            r.method == method && r.status == Status::Ok && r.errors.contains_key(metric.column)
+        })
+}
 
 fn method_colour(m: Method) -> RGBColor {
     match results::method_name(m).as_str() {
@@ -93,13 +128,14 @@ fn register_font() -> Result<(), StressError> {
 }
 
 /// A metric's values over seeds at one grid value for one method; a row that did not get through (or did not
-/// measure the metric) counts as `+∞`.
-fn seed_values(rows: &[&Row], method: Method, column: &str) -> Vec<f64> {
+/// measure a metric that is not optional) counts as `+∞`, as does a value stored as `f64::MAX` (not finite).
+fn seed_values(rows: &[&Row], method: Method, metric: &Metric) -> Vec<f64> {
     rows.iter()
         .filter(|r| r.method == method)
-        .map(|r| match (r.status, r.errors.get(column)) {
-            (Status::Ok, Some(v)) if v.is_finite() => *v,
-            _ => f64::INFINITY,
+        .filter_map(|r| match (r.status, r.errors.get(metric.column)) {
+            (Status::Ok, Some(v)) if v.is_finite() && *v < f64::MAX => Some(*v),
+            (Status::Ok, None) if metric.optional => None,
+            _ => Some(f64::INFINITY),
         })
         .collect()
 }
@@ -231,8 +267,11 @@ fn summary(
     s.push_str(&format!(
         "# rigcal stress: `{}`\n\nOne parameter changed at a time, every other at {}; {} seed{} per \
          grid point; methods {}. Breaking points are judged on the **worst seed** at each grid value (a solve that \
-         failed counts as outside). Tolerances: rotation {}° per axis, focal {} %, reprojection {} px RMS \
-         (`rigcal verify`'s defaults). Columns and parameters: docs/stress.md.\n\n",
+         failed counts as outside). Tolerances (`rigcal verify`'s): relative errors of every sensor pair {}° \
+         (total angle) and {} m, every sensor's height {} m, each lidar's returns in the image {} px RMS off the \
+         truth's, ground-truth corners {} px RMS with the gauge (the rig's mean x, y and heading) removed, focal \
+         length {} %; absolute errors (each sensor's pose, the gauge) within {}σ of the σ the calibration states \
+         (only methods that state one). Columns and parameters: docs/stress.md.\n\n",
         opts.scenario.scenario.name,
         match opts.base {
             super::Base::Scenario => format!("the scenario's value ({})", opts.scenario.origin),
@@ -249,14 +288,30 @@ fn summary(
             .collect::<Vec<_>>()
             .join(", "),
         t.relative_rotation_deg,
+        t.relative_translation_m,
+        t.height_m,
+        t.overlay_rms_px,
+        t.reprojection_rms_px,
         t.focal_pct,
-        t.reprojection_rms_px
+        t.absolute_sigmas
     ));
     if !complete {
         s.push_str("**Incomplete run**: some grid points have no results yet; rerun the same command to finish.\n\n");
     }
     for (sweep, by_value) in grouped {
         let p = sweep.param;
+        let all_rows: Vec<&Row> = by_value.values().flatten().copied().collect();
+        let shown: Vec<(Method, Vec<&Metric>)> = opts
+            .methods
+            .iter()
+            .map(|&m| {
+                let metrics = METRICS
+                    .iter()
+                    .filter(|metric| measures(all_rows.iter().copied(), m, metric))
+                    .collect();
+                (m, metrics)
+            })
+            .collect();
         s.push_str(&format!(
             "## {} (`{}`{})\n\n{}. Grid: {}.\n\n",
             p.symbol(),
@@ -274,16 +329,17 @@ fn summary(
                 .collect::<Vec<_>>()
                 .join(", ")
         ));
-        for &m in &opts.methods {
+        for (m, metrics) in &shown {
+            let m = *m;
             s.push_str(&format!("- **{}**:", results::method_name(m)));
             let mut parts = Vec::new();
-            for metric in METRICS {
+            for metric in metrics {
                 let tol = (metric.tolerance)(t);
                 let worst: Vec<f64> = (0..sweep.values.len())
                     .map(|i| {
                         by_value
                             .get(&i)
-                            .map(|r| seed_values(r, m, metric.column))
+                            .map(|r| seed_values(r, m, metric))
                             .filter(|v| !v.is_empty())
                             .map_or(f64::NAN, |v| v.iter().copied().fold(f64::MIN, f64::max))
                     })
@@ -303,21 +359,23 @@ fn summary(
         // The medians, one row per grid value.
         s.push_str("\n| ");
         s.push_str(p.symbol());
-        for &m in &opts.methods {
-            for metric in METRICS {
-                s.push_str(&format!(" | {} {}", results::method_name(m), metric.name));
+        for (m, metrics) in &shown {
+            for metric in metrics {
+                s.push_str(&format!(" | {} {}", results::method_name(*m), metric.name));
             }
-            s.push_str(&format!(" | {} warnings", results::method_name(m)));
+            s.push_str(&format!(" | {} warnings", results::method_name(*m)));
         }
         s.push_str(" |\n|---");
-        s.push_str(&"|---".repeat(opts.methods.len() * (METRICS.len() + 1)));
+        let columns: usize = shown.iter().map(|(_, metrics)| metrics.len() + 1).sum();
+        s.push_str(&"|---".repeat(columns));
         s.push_str("|\n");
         for (i, &v) in sweep.values.iter().enumerate() {
             let rows = by_value.get(&i).cloned().unwrap_or_default();
             s.push_str(&format!("| {}", fmt_value(p, v)));
-            for &m in &opts.methods {
-                for metric in METRICS {
-                    let vals = seed_values(&rows, m, metric.column);
+            for (m, metrics) in &shown {
+                let m = *m;
+                for metric in metrics {
+                    let vals = seed_values(&rows, m, metric);
                     s.push_str(&format!(
                         " | {}",
                         if vals.is_empty() {
@@ -457,7 +515,7 @@ fn draw_figure<DB: DrawingBackend>(
         if opts.seeds == 1 { "" } else { "s" }
     );
     let root = root.titled(&title, (FONT_FAMILY, 22))?;
-    let panels = root.split_evenly((2, 3));
+    let panels = root.split_evenly(PANELS);
     let xs: Vec<f64> = sweep
         .values
         .iter()
@@ -483,10 +541,11 @@ fn draw_figure<DB: DrawingBackend>(
         let series: Vec<(Method, Vec<SeedPoint>)> = opts
             .methods
             .iter()
+            .filter(|&&m| measures(by_value.values().flatten().copied(), m, metric))
             .map(|&m| {
                 let pts = (0..sweep.values.len())
                     .filter_map(|i| {
-                        let vals = seed_values(by_value.get(&i)?, m, metric.column);
+                        let vals = seed_values(by_value.get(&i)?, m, metric);
                         (!vals.is_empty()).then(|| {
                             (
                                 xs[i],
@@ -643,7 +702,7 @@ mod tests {
                 Status::Ok,
                 String::new(),
             );
-            r.errors.insert(results::LIDAR_TILT_MAX.into(), 0.01);
+            r.errors.insert(results::REL_ROT_MAX.into(), 0.01);
             r
         };
         let bad = Row::failed(
@@ -654,8 +713,27 @@ mod tests {
             Status::SolveFailed,
             "x".into(),
         );
-        let v = seed_values(&[&ok, &bad], Method::Paper, results::LIDAR_TILT_MAX);
+        let v = seed_values(&[&ok, &bad], Method::Paper, &METRICS[0]);
         assert_eq!(v, vec![0.01, f64::INFINITY]);
+        // An optional metric (absolute error over the stated σ) a verified row lacks is left out; a failed
+        // row still counts as outside; a non-finite value stored as f64::MAX too.
+        let abs = METRICS
+            .iter()
+            .find(|m| m.column == results::ABS_SIGMA_MAX)
+            .unwrap();
+        assert!(abs.optional);
+        assert_eq!(
+            seed_values(&[&ok, &bad], Method::Paper, abs),
+            vec![f64::INFINITY]
+        );
+        assert!(!measures([&ok, &bad], Method::Paper, abs));
+        let mut huge = ok.clone();
+        huge.errors.insert(results::ABS_SIGMA_MAX.into(), f64::MAX);
+        assert_eq!(
+            seed_values(&[&huge], Method::Paper, abs),
+            vec![f64::INFINITY]
+        );
+        assert!(measures([&huge], Method::Paper, abs));
         assert_eq!(median(&[3.0, 1.0, 2.0]), 2.0);
         assert_eq!(median(&[1.0, 2.0]), 1.5);
     }
