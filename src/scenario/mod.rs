@@ -264,6 +264,12 @@ impl Validator {
             }
         }
         self.check_targets(&s.targets);
+        self.check_operator(&s.operator);
+        for (i, sensor) in s.sensors.iter().enumerate() {
+            if let Some(n) = &sensor.nominal {
+                self.check_nominal(&format!("sensors[{i}].nominal"), n);
+            }
+        }
         for (i, c) in s.clutter.iter().enumerate() {
             let f = format!("clutter[{i}]");
             if c.model.trim().is_empty() {
@@ -319,6 +325,72 @@ impl Validator {
                     }
                     self.finite(&format!("{f}.chessboard.yaw_deg"), &[board.yaw_deg]);
                 }
+            }
+        }
+    }
+
+    fn check_operator(&mut self, o: &OperatorModel) {
+        self.range("operator.translation_sigma_m", o.translation_sigma_m, 0.0, 1.0);
+        self.range("operator.rotation_rounding_deg", o.rotation_rounding_deg, 0.0, 90.0);
+        for (i, v) in o.rotation_sigma_deg.iter().enumerate() {
+            self.range(&format!("operator.rotation_sigma_deg[{i}]"), *v, 0.0, 180.0);
+        }
+        self.range("operator.focal_rounding_mm", o.focal_rounding_mm, 0.0, 10.0);
+        self.range("operator.focal_sigma_mm", o.focal_sigma_mm, 0.0, 100.0);
+        self.range(
+            "operator.principal_point_sigma_px",
+            o.principal_point_sigma_px,
+            0.0,
+            100.0,
+        );
+        for (i, v) in o.distortion_sigma.iter().enumerate() {
+            self.range(&format!("operator.distortion_sigma[{i}]"), *v, 0.0, 10.0);
+        }
+        self.range(
+            "operator.lidar_range_accuracy_m",
+            o.lidar_range_accuracy_m,
+            0.0,
+            10.0,
+        );
+        self.range(
+            "operator.layer_elevation_sigma_deg",
+            o.layer_elevation_sigma_deg,
+            0.0,
+            10.0,
+        );
+    }
+
+    /// Finiteness of what a `nominal` states (the ranges are checked on the drawn rig description).
+    fn check_nominal(&mut self, f: &str, n: &NominalSpec) {
+        let arrays: [(&str, Option<&[f64]>); 11] = [
+            ("translation_m", n.translation_m.as_ref().map(|v| &v[..])),
+            ("translation_sigma_m", n.translation_sigma_m.as_ref().map(|v| &v[..])),
+            ("rotation_deg", n.rotation_deg.as_ref().map(|v| &v[..])),
+            ("rotation_sigma_deg", n.rotation_sigma_deg.as_ref().map(|v| &v[..])),
+            ("principal_point_px", n.principal_point_px.as_ref().map(|v| &v[..])),
+            (
+                "principal_point_sigma_px",
+                n.principal_point_sigma_px.as_ref().map(|v| &v[..]),
+            ),
+            ("distortion", n.distortion.as_ref().map(|v| &v[..])),
+            ("distortion_sigma", n.distortion_sigma.as_ref().map(|v| &v[..])),
+            ("pixel_pitch_um", n.pixel_pitch_um.as_ref().map(|v| &v[..])),
+            ("pixel_pitch_sigma_um", n.pixel_pitch_sigma_um.as_ref().map(|v| &v[..])),
+            ("layers_elevation_deg", n.layers_elevation_deg.as_deref()),
+        ];
+        for (name, values) in arrays {
+            if let Some(v) = values {
+                self.finite(&format!("{f}.{name}"), v);
+            }
+        }
+        for (name, value) in [
+            ("focal_mm", n.focal_mm),
+            ("focal_sigma_mm", n.focal_sigma_mm),
+            ("layers_elevation_sigma_deg", n.layers_elevation_sigma_deg),
+            ("range_accuracy_m", n.range_accuracy_m),
+        ] {
+            if let Some(v) = value {
+                self.finite(&format!("{f}.{name}"), &[v]);
             }
         }
     }

@@ -38,6 +38,10 @@ pub const SHALLOW_PLACEMENTS: [(f64, f64); 3] = [(6.0, -12.0), (7.0, 4.0), (8.0,
 pub const STEEP_PLACEMENTS: [(f64, f64); 2] = [(6.0, 20.0), (7.0, -35.0)];
 /// Target 1 near and steep (the lidar's height against its pitch); the ranges are not scaled.
 pub const NEAR_PLACEMENTS: [(f64, f64); 2] = [(3.5, -30.0), (3.5, 15.0)];
+/// Target 1 steep at middle ranges and more bearings (the lidars' roll, pitch and height); not scaled.
+pub const MIDDLE_PLACEMENTS: [(f64, f64); 4] = [(4.5, -10.0), (4.5, 18.0), (5.0, -20.0), (5.0, 5.0)];
+/// Scans per frame of the generated rigs' lidars (8 s of a standing target at the LUX's 12.5 Hz).
+pub const SCANS_PER_FRAME: u32 = 100;
 /// Target 2 straight ahead, one frame each: `(range ahead of the lidar m, yaw jitter °)` of lidar_left's V
 /// and of lidar_right's V in the same frame (the `paper` preset's). Ranges are scaled.
 pub const V_AHEAD: [[(f64, f64); 2]; 3] = [
@@ -222,8 +226,8 @@ pub struct RigSpec {
     pub range_scale: f64,
 }
 
-/// The LUX-like lidar of the generated rigs: 25 scans per frame, the left-hand scan field (−50° … +35°) or
-/// its mirror.
+/// The LUX-like lidar of the generated rigs: [`SCANS_PER_FRAME`] scans per frame, the left-hand scan field
+/// (−50° … +35°) or its mirror.
 pub fn lux(right_hand: bool) -> LidarModel {
     let (lo, hi) = if right_hand {
         (-35.0, 50.0)
@@ -231,7 +235,7 @@ pub fn lux(right_hand: bool) -> LidarModel {
         (-50.0, 35.0)
     };
     LidarModel {
-        scans_per_frame: 25,
+        scans_per_frame: SCANS_PER_FRAME,
         azimuth_min_deg: lo,
         azimuth_max_deg: hi,
         ..LidarModel::default()
@@ -959,6 +963,13 @@ fn plan(spec: &RigSpec) -> Result<Planned, RigError> {
         STEEP_TO_LINE_OF_SIGHT_DEG,
         "near and steep",
     ));
+    frames.extend(triangle_group(
+        &left,
+        &right,
+        &MIDDLE_PLACEMENTS,
+        STEEP_TO_LINE_OF_SIGHT_DEG,
+        "steep, middle range",
+    ));
 
     let scenario = Scenario {
         name: spec.name.to_string(),
@@ -1531,7 +1542,7 @@ fn write_toml(spec: &RigSpec, p: &Planned) -> String {
         if let Some(m) = &sensor.lidar {
             push("[sensors.lidar]".into());
             push(format!(
-                "scans_per_frame = {}   # 2 s of a static target at the LUX's 12.5 Hz; the solver averages them",
+                "scans_per_frame = {}   # 8 s of a static target at the LUX's 12.5 Hz; the solver averages them",
                 m.scans_per_frame
             ));
             push(format!("azimuth_min_deg = {}", num(m.azimuth_min_deg)));
@@ -1688,7 +1699,7 @@ mod tests {
             }
             // Every sensor's design angle is the operator model's: no stated nominal.
             assert!(a.sensors.iter().all(|s| s.nominal.is_none()));
-            assert!(a.lidars().all(|(_, m)| m.scans_per_frame == 25));
+            assert!(a.lidars().all(|(_, m)| m.scans_per_frame == SCANS_PER_FRAME));
         }
         // The wide rig's lens has real distortion.
         let wide = &rigs[2];

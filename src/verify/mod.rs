@@ -555,6 +555,10 @@ pub fn verify(
             continue;
         };
         let (pose_true, pose_est) = (cam_truth.pose().to_transform(), est.vehicle_from_sensor());
+        let image_size = cam_truth
+            .camera
+            .as_ref()
+            .map_or([0.0; 2], |m| [f64::from(m.width_px), f64::from(m.height_px)]);
         let pose_relative = without_gauge
             .get(&cam_truth.name)
             .copied()
@@ -611,11 +615,15 @@ pub fn verify(
                 };
                 for p in points.iter().filter(|p| p.target != 0) {
                     let q = DVec3::new(p.x, p.y, p.z);
+                    // Only where the true camera sees the return: outside the image a distortion polynomial is
+                    // extrapolated, not calibrated.
                     if let (Some(a), Some(b)) = (
                         k_true.project_vehicle(&pose_true, l_true.transform_point(q)),
                         k_est.project_vehicle(&pose_est, l_est.transform_point(q)),
                     ) {
-                        errs.push(((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt());
+                        if in_image(a, image_size) {
+                            errs.push((a[0] - b[0]).hypot(a[1] - b[1]));
+                        }
                     }
                 }
             }
@@ -658,6 +666,11 @@ pub fn verify(
         out_dir,
     )?);
     Ok(report)
+}
+
+/// Whether pixel `uv` lies in an image of `size` = `[width, height]` (pixel centres at integers).
+fn in_image(uv: [f64; 2], size: [f64; 2]) -> bool {
+    (-0.5..size[0] - 0.5).contains(&uv[0]) && (-0.5..size[1] - 0.5).contains(&uv[1])
 }
 
 /// The warning a contradicted prior gives (`solve::Warning::NominalContradicted`).
