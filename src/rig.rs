@@ -566,29 +566,7 @@ pub(crate) mod tests {
 
     /// The `paper` preset's targets.
     pub(crate) fn targets() -> TargetDimensions {
-        TargetDimensions {
-            triangle: TriangleTarget {
-                base_m: 2.0,
-                height_m: 2.0,
-                nir_reflectivity: 0.85,
-                base_color: [0.8, 0.8, 0.78],
-            },
-            v_corner: VCornerTarget {
-                face_width_m: 1.0,
-                height_m: 0.65,
-                opening_deg: 90.0,
-                nir_reflectivity: 0.85,
-                base_color: [0.75, 0.75, 0.72],
-            },
-            chessboard: ChessboardTarget {
-                inner_corners: [7, 5],
-                square_m: 0.1,
-                margin_m: 0.05,
-                centre_height_m: 1.025,
-                nir_reflectivity_white: 0.8,
-                nir_reflectivity_black: 0.06,
-            },
-        }
+        crate::scenario::rigs::paper_targets()
     }
 
     #[test]
@@ -639,10 +617,9 @@ pub(crate) mod tests {
         let mut r = rig();
         r.sensors[0].translation_m[1] = 1e308;
         r.sensors[0].translation_sigma_m[2] = -0.01;
-        r.sensors[0]
-            .lidar
-            .as_mut()
-            .map(|l| l.azimuth_step_deg = 0.0);
+        if let Some(l) = r.sensors[0].lidar.as_mut() {
+            l.azimuth_step_deg = 0.0;
+        }
         r.sensors.push(r.sensors[0].clone());
         r.sensors[1].kind = SensorKind::Camera;
         let fields: Vec<String> = r.problems().into_iter().map(|p| p.field).collect();

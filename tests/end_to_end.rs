@@ -31,8 +31,11 @@ fn max_abs(v: &serde_json::Value) -> f64 {
         .fold(0.0, f64::max)
 }
 
+/// `--ideal` switches off the sensors' noise, not the operator's: the solver gets a tape-measured rig (1 cm per
+/// axis) and a principal point it does not know, and the default tolerances hold (relative errors, heights,
+/// overlay, corners with the gauge removed, absolute errors within 3σ).
 #[test]
-fn ideal_small_dataset_calibrates_within_the_issue_4_targets() {
+fn ideal_small_dataset_calibrates_a_tape_measured_rig() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("small-ideal");
     let d = dir.to_str().unwrap();
@@ -59,6 +62,27 @@ fn ideal_small_dataset_calibrates_within_the_issue_4_targets() {
     );
     assert!(stdout.contains("PASS"));
     let r = report(&dir);
+    let manifest: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("manifest.json")).unwrap()).unwrap();
+    let (nominal, truth) = (
+        &manifest["nominal"]["sensors"][0]["translation_m"],
+        &manifest["ground_truth"]["sensors"][0]["translation_m"],
+    );
+    assert!(
+        (0..3).any(|k| (nominal[k].as_f64().unwrap() - truth[k].as_f64().unwrap()).abs() > 1e-3),
+        "the nominal translation is the truth: {nominal} {truth}"
+    );
+    for p in r["pairs"].as_array().unwrap() {
+        assert!(
+            p["rotation_error_total_deg"].as_f64().unwrap() < 0.01
+                && p["translation_error_norm_m"].as_f64().unwrap() < 0.002,
+            "{p}"
+        );
+    }
+    for s in r["sensors"].as_array().unwrap() {
+        let z = s["translation_error_xyz_m"][2].as_f64().unwrap();
+        assert!(z.abs() < 0.002, "{} height {z}", s["name"]);
+    }
     for lidar in ["lidar_left", "lidar_right"] {
         let yaw = sensor(&r, lidar)["rotation_error_deg"][2].as_f64().unwrap();
         assert!(yaw.abs() < 0.01, "{lidar} yaw error {yaw}°");
@@ -106,7 +130,21 @@ fn verify_fails_a_wrong_calibration_and_rejects_bad_input() {
     // The ground truth itself passes; the truth with 0.2° of yaw added fails with exit code 1.
     let manifest: serde_json::Value =
         serde_json::from_slice(&std::fs::read(dir.join("manifest.json")).unwrap()).unwrap();
-    let mut cal = serde_json::json!({"sensors": manifest["ground_truth"]["sensors"]});
+    // The truth's poses, and its intrinsics stated as a calibration states them (verify fills any left out
+    // from the nominal datasheet, never from the truth).
+    let mut sensors = manifest["ground_truth"]["sensors"].clone();
+    for s in sensors.as_array_mut().unwrap() {
+        if let Some(m) = s.get("camera").cloned() {
+            let f = m["focal_mm"].as_f64().unwrap();
+            let pitch = &m["pixel_pitch_um"];
+            s["fx_px"] = serde_json::json!(f * 1000.0 / pitch[0].as_f64().unwrap());
+            s["fy_px"] = serde_json::json!(f * 1000.0 / pitch[1].as_f64().unwrap());
+            s["principal_point_px"] = m["principal_point_px"].clone();
+            s["focal_mm"] = m["focal_mm"].clone();
+            s["distortion"] = m["distortion"].clone();
+        }
+    }
+    let mut cal = serde_json::json!({ "sensors": sensors });
     std::fs::write(dir.join("truth.json"), cal.to_string()).unwrap();
     let o = rigcal(&[
         "verify",
@@ -130,7 +168,11 @@ fn verify_fails_a_wrong_calibration_and_rejects_bad_input() {
         dir.join("wrong.json").to_str().unwrap(),
     ]);
     assert_eq!(o.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&o.stdout).contains("lidar_left: yaw error +0.2000°"));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        stdout.contains("lidar_left ↔ lidar_right: relative rotation error 0.2000°"),
+        "{stdout}"
+    );
     // A calibration file with a missing field is bad input: exit code 2, the file and field named.
     std::fs::write(
         dir.join("broken.json"),
@@ -151,10 +193,10 @@ fn verify_fails_a_wrong_calibration_and_rejects_bad_input() {
     );
 }
 
-/// Default noise (σ 3 cm, 4 cm steps, 3 scans per frame): the lidars' angles from targets 1 and 2 (`exact`; this
-/// lidar-only `small` dataset has no steep placements, and joint's roll reaches 0.17° on seed 1). Before the
-/// chord ends were weighed by their σ and the face returns measured along their rays, roll reached 0.53° and
-/// one yaw 2.4° on these seeds.
+/// Default noise (σ 3 cm, 4 cm steps, 3 scans per frame): the lidars' angles from targets 1 and 2 (`exact`, with a
+/// perfect operator: exact keeps the nominal translations, and a taped height 1 cm off tilts its pitch by
+/// ≈ 0.08° at 7 m). Before the chord ends were weighed by their σ and the face returns measured along their rays,
+/// roll reached 0.53° and one yaw 2.4° on these seeds.
 #[test]
 fn noisy_small_lidars_roll_pitch_yaw_stay_within_0_15_0_1_and_0_05_deg() {
     let tmp = tempfile::tempdir().unwrap();
@@ -168,6 +210,7 @@ fn noisy_small_lidars_roll_pitch_yaw_stay_within_0_15_0_1_and_0_05_deg() {
             "--seed",
             seed,
             "--quiet",
+            "--perfect-operator",
             "--sensors",
             "lidar_left,lidar_right",
             "--out",

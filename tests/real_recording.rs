@@ -109,7 +109,7 @@ fn stripped_dataset_solves_verifies_without_truth_and_exports() {
             .iter()
             .filter(|f| f.extension().unwrap() == "png")
             .count(),
-        6
+        8
     );
     // A second strip into the same place is refused, naming the directory.
     let o = rigcal(&["dataset", "strip-truth", g, r]);
@@ -147,7 +147,9 @@ fn stripped_dataset_solves_verifies_without_truth_and_exports() {
     }
     let corners = residual(&report, "detected corners");
     assert_eq!(corners["count"], 105);
-    assert!(corners["rms"].as_f64().unwrap() < 0.1, "{corners}");
+    // Step 3's boards carry its single-image board heading (several degrees off at 4.5–8.5 m): 0.25 px on
+    // noise-free data; a lidar or camera pose centimetres or a degree off gives pixels.
+    assert!(corners["rms"].as_f64().unwrap() < 0.5, "{corners}");
     for lidar in ["lidar_left", "lidar_right"] {
         let r = residual(&report, &format!("{lidar} step 1"));
         assert!(r["rms"].as_f64().unwrap() < 0.05, "{r}");

@@ -78,7 +78,7 @@ fn three_shards_merged_equal_the_unsharded_dataset_byte_for_byte() {
         // A shard is not a dataset: the solver refuses it and names the fix.
         assert!(!dir.join("manifest.json").exists() && dir.join("shard.json").exists());
     }
-    // Shard 1 of the 6 frames holds frames 1 and 4, under their global ids.
+    // Shard 1 of the 8 frames holds frames 1, 4 and 7, under their global ids.
     let s1: Vec<PathBuf> = files_under(&shards[1].join("frames"))
         .into_iter()
         .filter(|p| p.ends_with("labels.json"))
@@ -87,7 +87,8 @@ fn three_shards_merged_equal_the_unsharded_dataset_byte_for_byte() {
         s1,
         [
             PathBuf::from("000001/labels.json"),
-            "000004/labels.json".into()
+            "000004/labels.json".into(),
+            "000007/labels.json".into()
         ]
     );
     let o = rigcal().arg("solve").arg(&shards[0]).output().unwrap();
@@ -215,6 +216,6 @@ fn shard_sets_that_do_not_belong_together_are_refused() {
     // A one-shard "split" merges into a dataset with every frame.
     let one = t.join("one");
     ok(merge(&[&full], &one), "merge of 0/1");
-    assert_eq!(rigcal::dataset::list_frames(&one).unwrap().len(), 6);
+    assert_eq!(rigcal::dataset::list_frames(&one).unwrap().len(), 8);
     assert!(rigcal::dataset::RecordedDataset::open(&one).is_ok());
 }

@@ -330,8 +330,18 @@ impl Validator {
     }
 
     fn check_operator(&mut self, o: &OperatorModel) {
-        self.range("operator.translation_sigma_m", o.translation_sigma_m, 0.0, 1.0);
-        self.range("operator.rotation_rounding_deg", o.rotation_rounding_deg, 0.0, 90.0);
+        self.range(
+            "operator.translation_sigma_m",
+            o.translation_sigma_m,
+            0.0,
+            1.0,
+        );
+        self.range(
+            "operator.rotation_rounding_deg",
+            o.rotation_rounding_deg,
+            0.0,
+            90.0,
+        );
         for (i, v) in o.rotation_sigma_deg.iter().enumerate() {
             self.range(&format!("operator.rotation_sigma_deg[{i}]"), *v, 0.0, 180.0);
         }
@@ -364,18 +374,33 @@ impl Validator {
     fn check_nominal(&mut self, f: &str, n: &NominalSpec) {
         let arrays: [(&str, Option<&[f64]>); 11] = [
             ("translation_m", n.translation_m.as_ref().map(|v| &v[..])),
-            ("translation_sigma_m", n.translation_sigma_m.as_ref().map(|v| &v[..])),
+            (
+                "translation_sigma_m",
+                n.translation_sigma_m.as_ref().map(|v| &v[..]),
+            ),
             ("rotation_deg", n.rotation_deg.as_ref().map(|v| &v[..])),
-            ("rotation_sigma_deg", n.rotation_sigma_deg.as_ref().map(|v| &v[..])),
-            ("principal_point_px", n.principal_point_px.as_ref().map(|v| &v[..])),
+            (
+                "rotation_sigma_deg",
+                n.rotation_sigma_deg.as_ref().map(|v| &v[..]),
+            ),
+            (
+                "principal_point_px",
+                n.principal_point_px.as_ref().map(|v| &v[..]),
+            ),
             (
                 "principal_point_sigma_px",
                 n.principal_point_sigma_px.as_ref().map(|v| &v[..]),
             ),
             ("distortion", n.distortion.as_ref().map(|v| &v[..])),
-            ("distortion_sigma", n.distortion_sigma.as_ref().map(|v| &v[..])),
+            (
+                "distortion_sigma",
+                n.distortion_sigma.as_ref().map(|v| &v[..]),
+            ),
             ("pixel_pitch_um", n.pixel_pitch_um.as_ref().map(|v| &v[..])),
-            ("pixel_pitch_sigma_um", n.pixel_pitch_sigma_um.as_ref().map(|v| &v[..])),
+            (
+                "pixel_pitch_sigma_um",
+                n.pixel_pitch_sigma_um.as_ref().map(|v| &v[..]),
+            ),
             ("layers_elevation_deg", n.layers_elevation_deg.as_deref()),
         ];
         for (name, values) in arrays {

@@ -39,7 +39,8 @@ pub const STEEP_PLACEMENTS: [(f64, f64); 2] = [(6.0, 20.0), (7.0, -35.0)];
 /// Target 1 near and steep (the lidar's height against its pitch); the ranges are not scaled.
 pub const NEAR_PLACEMENTS: [(f64, f64); 2] = [(3.5, -30.0), (3.5, 15.0)];
 /// Target 1 steep at middle ranges and more bearings (the lidars' roll, pitch and height); not scaled.
-pub const MIDDLE_PLACEMENTS: [(f64, f64); 4] = [(4.5, -10.0), (4.5, 18.0), (5.0, -20.0), (5.0, 5.0)];
+pub const MIDDLE_PLACEMENTS: [(f64, f64); 4] =
+    [(4.5, -10.0), (4.5, 18.0), (5.0, -20.0), (5.0, 5.0)];
 /// Scans per frame of the generated rigs' lidars (8 s of a standing target at the LUX's 12.5 Hz).
 pub const SCANS_PER_FRAME: u32 = 100;
 /// Target 2 straight ahead, one frame each: `(range ahead of the lidar m, yaw jitter °)` of lidar_left's V
@@ -1655,7 +1656,7 @@ mod tests {
             assert!(violations(&s).is_empty(), "{:?}", violations(&s));
             assert!(text.starts_with("# rigcal scenario"), "{file}");
             assert!(!text.contains("[operator]"), "{file}");
-            assert_eq!(s.frames.len(), 15, "{file}");
+            assert_eq!(s.frames.len(), 19, "{file}");
         }
     }
 
@@ -1699,7 +1700,9 @@ mod tests {
             }
             // Every sensor's design angle is the operator model's: no stated nominal.
             assert!(a.sensors.iter().all(|s| s.nominal.is_none()));
-            assert!(a.lidars().all(|(_, m)| m.scans_per_frame == SCANS_PER_FRAME));
+            assert!(a
+                .lidars()
+                .all(|(_, m)| m.scans_per_frame == SCANS_PER_FRAME));
         }
         // The wide rig's lens has real distortion.
         let wide = &rigs[2];

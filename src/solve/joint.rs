@@ -34,7 +34,9 @@
 //! σ [`APEX_LINE_PRIOR_SIGMA_M`]. The result carries the gauge ([`super::Gauge`]) and every sensor pair's
 //! relative pose ([`super::RelativePose`]), each with its 1σ. A prior the data contradict (standardised
 //! residual over [`PRIOR_CONTRADICTED_SIGMAS`], or its group failing a χ² test at 0.3 %) is a
-//! [`Warning::NominalContradicted`] naming the sensor, the quantity, the nominal and the data's estimate.
+//! [`Warning::NominalContradicted`] naming the sensor, the quantity, the nominal and the data's estimate; a
+//! single contradicted prior is then set aside (σ × [`CONTRADICTED_PRIOR_RELEASE`]) and the problem solved
+//! again, so that a slipped tape does not pull its quantity by σ_data²/σ_prior² of the slip.
 //! Nothing is taken from ground truth or from the simulator's settings: the range σ of each lidar is measured
 //! from its scans ([`super::noise`]).
 //!
@@ -48,9 +50,12 @@
 //! alternative feeds the full Jacobian to the `levenberg-marquardt` crate ([`LinearSolver::Dense`]).
 //! `cargo bench --bench joint -- DATASET` times both on the same problem.
 //!
-//! Uncertainty: `C = s²·(JᵀWJ)⁻¹`, `s² = SSR/(m − n)`; its diagonal gives every parameter's 1σ. A parameter
-//! whose 1σ (with `s² ≥ 1`, so noise-free data cannot hide a weak direction) is above its threshold, or a
-//! near-null direction of the normalised information matrix, gives [`Warning::Unobservable`].
+//! Uncertainty: `C = s²·(JᵀWJ)⁻¹` with `s² = max(1, SSR/(m − n))` (the groups' σ are already re-estimated
+//! from their residuals; the factor only inflates, so noise-free data cannot shrink what the priors alone fix
+//! below the operator's σ); its diagonal gives every parameter's 1σ, and the relative poses' and the gauge's
+//! follow by propagation. A parameter whose 1σ is above its threshold (a pose's x, y and yaw excepted: the
+//! gauge; the relative poses are checked instead), or a near-null direction of the normalised information
+//! matrix, gives [`Warning::Unobservable`].
 
 use std::collections::BTreeMap;
 
@@ -109,6 +114,9 @@ pub const LM_RELATIVE_COST_TOLERANCE: f64 = 1e-13;
 pub const PRIOR_CONTRADICTED_SIGMAS: f64 = 3.0;
 /// One-sided normal quantile of the χ² test's tail (0.3 %).
 pub const PRIOR_TAIL_Z: f64 = 2.748;
+/// A prior the data contradict is set aside for the final solve: its σ is multiplied by this (the data then
+/// decide the quantity; the warning still names it).
+pub const CONTRADICTED_PRIOR_RELEASE: f64 = 30.0;
 /// Warning thresholds on 1σ.
 pub const WARN_ROTATION_SIGMA_DEG: f64 = 0.05;
 pub const WARN_TRANSLATION_SIGMA_M: f64 = 0.02;
@@ -1436,7 +1444,7 @@ pub struct JointOutcome {
     pub summary: LmSummary,
     /// 1σ of every parameter (internal units: metres, radians, pixels).
     pub sigma: DVector<f64>,
-    /// `s²·(JᵀWJ)⁻¹`, the parameters' covariance (internal units).
+    /// `s²·(JᵀWJ)⁻¹` (`s² ≥ 1`), the parameters' covariance (internal units).
     pub covariance: DMatrix<f64>,
     pub residual_groups: Vec<ResidualGroup>,
     pub warnings: Vec<Warning>,
@@ -1455,19 +1463,32 @@ pub fn refine_problem(problem: &mut JointProblem, solver: LinearSolver) -> Joint
         x = xn;
         summary = Some(s);
     }
-    let summary = summary.unwrap_or_else(|| problem.summary(&x, "no rounds".into(), false, 0));
-    let (h, _, cost) = problem.normal_equations(&x);
-    let dof = problem.rows.saturating_sub(problem.n).max(1);
-    let s2 = 2.0 * cost / dof as f64;
+    let mut summary = summary.unwrap_or_else(|| problem.summary(&x, "no rounds".into(), false, 0));
+    // A prior the data contradict (a slipped tape) would still pull its quantity by σ_data²/σ_prior² of the
+    // offset: name it, set it aside, and solve again so that the data decide it.
+    let (_, first_cov) = covariance(problem, &x);
+    let first = problem.contradicted_priors(&x, &first_cov);
+    let released: Vec<usize> = first.iter().filter_map(|c| c.entry).collect();
+    if !released.is_empty() {
+        for &e in &released {
+            if let Obs::Prior { sigma, .. } = &mut problem.entries[e].obs {
+                *sigma *= CONTRADICTED_PRIOR_RELEASE;
+            }
+        }
+        problem.reweight(&x);
+        let (xn, s) = problem.solve_with(x, solver);
+        x = xn;
+        summary = s;
+    }
+    let (h, _, _) = problem.normal_equations(&x);
+    // The groups' σ are re-estimated from their residuals (floored), so `(JᵀWJ)⁻¹` is the covariance; the
+    // variance factor only ever inflates it (residuals above the model's σ), never shrinks it: on noise-free
+    // data s² ≪ 1 would shrink the σ of what the priors alone fix (the gauge) below the operator's σ.
+    let (s2, covariance) = covariance(problem, &x);
+    let inv = &covariance / s2;
     let n = problem.n;
-    let inv = h
-        .clone()
-        .cholesky()
-        .map(|c| c.inverse())
-        .or_else(|| h.clone().pseudo_inverse(1e-300).ok())
-        .unwrap_or_else(|| DMatrix::from_element(n, n, f64::INFINITY));
     let sigma = DVector::from_iterator(n, (0..n).map(|i| (s2 * inv[(i, i)]).max(0.0).sqrt()));
-    let warn_scale = s2.max(1.0);
+    let warn_scale = s2;
     let mut warnings = Vec::new();
     let bearings = problem.triangle_bearings(&x);
     let mut warned = std::collections::BTreeSet::new();
@@ -1519,8 +1540,11 @@ pub fn refine_problem(problem: &mut JointProblem, solver: LinearSolver) -> Joint
             });
         }
     }
-    let covariance = inv * s2;
-    warnings.extend(problem.contradicted_priors(&x, &covariance));
+    // The contradictions found before the release, with the final estimate (now the data's).
+    warnings.extend(first.into_iter().map(|c| match c.entry {
+        Some(e) => problem.released_prior_warning(e, &x, c.normalised),
+        None => c.warning,
+    }));
     let residual_groups = problem.residual_groups(&x);
     JointOutcome {
         x,
@@ -1530,6 +1554,29 @@ pub fn refine_problem(problem: &mut JointProblem, solver: LinearSolver) -> Joint
         residual_groups,
         warnings,
     }
+}
+
+/// `(s², s²·(JᵀWJ)⁻¹)` at `x`, `s² = max(1, SSR/dof)` (as [`refine_problem`] reports it).
+fn covariance(problem: &JointProblem, x: &DVector<f64>) -> (f64, DMatrix<f64>) {
+    let (h, _, cost) = problem.normal_equations(x);
+    let dof = problem.rows.saturating_sub(problem.n).max(1);
+    let s2 = (2.0 * cost / dof as f64).max(1.0);
+    let n = problem.n;
+    let inv = h
+        .clone()
+        .cholesky()
+        .map(|c| c.inverse())
+        .or_else(|| h.clone().pseudo_inverse(1e-300).ok())
+        .unwrap_or_else(|| DMatrix::from_element(n, n, f64::INFINITY));
+    (s2, inv * s2)
+}
+
+/// One contradiction [`JointProblem::contradicted_priors`] found: a single prior (`entry`, its standardised
+/// residual) or a prior group's χ² (`entry` None).
+struct Contradiction {
+    entry: Option<usize>,
+    normalised: f64,
+    warning: Warning,
 }
 
 /// The upper 0.3 % point of the χ² distribution with `k` degrees of freedom (Wilson–Hilferty).
@@ -1543,10 +1590,10 @@ impl JointProblem {
     /// The priors the data contradict ([`Warning::NominalContradicted`]): a prior whose standardised residual
     /// `(x̂ − nominal)/√(σ² − C_ii)` exceeds [`PRIOR_CONTRADICTED_SIGMAS`] (tested only where the data carry at
     /// least half of the information: `C_ii < σ²/2`), and a prior group whose Σz² fails the χ² test at 0.3 %.
-    fn contradicted_priors(&self, x: &DVector<f64>, cov: &DMatrix<f64>) -> Vec<Warning> {
+    fn contradicted_priors(&self, x: &DVector<f64>, cov: &DMatrix<f64>) -> Vec<Contradiction> {
         let mut out = Vec::new();
         let mut groups: BTreeMap<usize, (f64, usize)> = BTreeMap::new();
-        for e in &self.entries {
+        for (entry, e) in self.entries.iter().enumerate() {
             let Obs::Prior {
                 index,
                 value,
@@ -1560,40 +1607,28 @@ impl JointProblem {
             }
             let c = cov[(index, index)];
             let rest = sigma * sigma - c;
-            if !(c < 0.5 * sigma * sigma) || rest <= 0.0 {
+            if c.is_nan() || c >= 0.5 * sigma * sigma || rest <= 0.0 {
                 continue;
             }
             let z = (x[index] - value) / rest.sqrt();
-            let g = groups.entry(e.group).or_insert((0.0, 0));
-            g.0 += z * z;
-            g.1 += 1;
             if z.abs() > PRIOR_CONTRADICTED_SIGMAS {
-                let info = self.param_info(index, x);
-                out.push(Warning::NominalContradicted {
-                    sensor: info.sensor.clone(),
-                    quantity: info.parameter.to_string(),
-                    nominal: value * info.to_unit,
-                    estimate: x[index] * info.to_unit,
-                    sigma: sigma * info.to_unit,
+                // Named on its own (and left out of its group's χ², which tests the rest).
+                out.push(Contradiction {
+                    entry: Some(entry),
                     normalised: z,
-                    unit: info.unit.to_string(),
-                    detail: format!(
-                        "the data put {} {} at {:.4} {u}, the nominal says {:.4} ± {:.4} {u}: re-measure it",
-                        info.sensor,
-                        info.parameter,
-                        x[index] * info.to_unit,
-                        value * info.to_unit,
-                        sigma * info.to_unit,
-                        u = info.unit
-                    ),
+                    warning: self.prior_warning(index, value, sigma, x[index], z),
                 });
+            } else {
+                let g = groups.entry(e.group).or_insert((0.0, 0));
+                g.0 += z * z;
+                g.1 += 1;
             }
         }
         for (g, (chi2, k)) in groups {
             let limit = chi2_upper(k);
             if chi2 > limit {
                 let name = self.groups[g].name.clone();
-                out.push(Warning::NominalContradicted {
+                let warning = Warning::NominalContradicted {
                     sensor: String::new(),
                     quantity: name.clone(),
                     nominal: 0.0,
@@ -1605,10 +1640,64 @@ impl JointProblem {
                         "the {name} together: χ² = {chi2:.1} over {k} priors, above the 0.3 % limit {limit:.1} — \
                          the nominal values are off by more than their stated σ, a little everywhere"
                     ),
+                };
+                out.push(Contradiction {
+                    entry: None,
+                    normalised: (chi2 / k as f64).sqrt(),
+                    warning,
                 });
             }
         }
         out
+    }
+
+    /// The warning for one contradicted prior on parameter `index` (`value ± sigma`, internal units).
+    fn prior_warning(
+        &self,
+        index: usize,
+        value: f64,
+        sigma: f64,
+        estimate: f64,
+        z: f64,
+    ) -> Warning {
+        let info = self.param_info(index, &DVector::zeros(self.n));
+        Warning::NominalContradicted {
+            sensor: info.sensor.clone(),
+            quantity: info.parameter.to_string(),
+            nominal: value * info.to_unit,
+            estimate: estimate * info.to_unit,
+            sigma: sigma * info.to_unit,
+            normalised: z,
+            unit: info.unit.to_string(),
+            detail: format!(
+                "the data put {} {} at {:.4} {u}, the nominal says {:.4} ± {:.4} {u}: re-measure it (the solve set \
+                 this nominal aside)",
+                info.sensor,
+                info.parameter,
+                estimate * info.to_unit,
+                value * info.to_unit,
+                sigma * info.to_unit,
+                u = info.unit
+            ),
+        }
+    }
+
+    /// [`Self::prior_warning`] for a prior set aside by [`CONTRADICTED_PRIOR_RELEASE`], at the final `x`.
+    fn released_prior_warning(&self, entry: usize, x: &DVector<f64>, z: f64) -> Warning {
+        match self.entries[entry].obs {
+            Obs::Prior {
+                index,
+                value,
+                sigma,
+            } => self.prior_warning(
+                index,
+                value,
+                sigma / CONTRADICTED_PRIOR_RELEASE,
+                x[index],
+                z,
+            ),
+            _ => unreachable!("only priors are released"),
+        }
     }
 }
 
@@ -1744,7 +1833,7 @@ fn relative_unobservable(relative: &[super::RelativePose]) -> Vec<Warning> {
     const AXES: [&str; 6] = ["x", "y", "z", "roll", "pitch", "yaw"];
     let mut out = Vec::new();
     for r in relative {
-        for k in 0..6 {
+        for (k, axis) in AXES.iter().enumerate() {
             let (sigma, threshold, unit) = if k < 3 {
                 (r.translation_sigma_m[k], WARN_TRANSLATION_SIGMA_M, "m")
             } else {
@@ -1753,13 +1842,13 @@ fn relative_unobservable(relative: &[super::RelativePose]) -> Vec<Warning> {
             if sigma > threshold || sigma.is_nan() {
                 out.push(Warning::Unobservable {
                     sensor: format!("{} → {}", r.parent, r.child),
-                    parameter: format!("relative {}", AXES[k]),
+                    parameter: format!("relative {axis}"),
                     sigma,
                     unit: unit.into(),
                     hint: format!(
                         "{} of {} relative to {} rests on the priors: add placements both see (a V or a triangle in \
                          both fields of view; a board above a V for a camera)",
-                        AXES[k], r.child, r.parent
+                        axis, r.child, r.parent
                     ),
                 });
             }

@@ -55,20 +55,7 @@ mod tests {
     use rand_distr::StandardNormal;
 
     fn sheet() -> LidarDatasheet {
-        LidarDatasheet {
-            layers_elevation_deg: vec![-1.2, -0.4, 0.4, 1.2],
-            layers_elevation_sigma_deg: 0.0,
-            vertical_divergence_deg: 0.8,
-            horizontal_divergence_deg: 0.08,
-            azimuth_min_deg: -50.0,
-            azimuth_max_deg: 35.0,
-            azimuth_step_deg: 0.25,
-            min_range_m: 0.3,
-            max_range_m: 200.0,
-            range_accuracy_m: 0.1,
-            range_resolution_m: 0.04,
-            echo_separation_m: 0.4,
-        }
+        LidarDatasheet::default()
     }
 
     /// A wall 10 m ahead and a box 3 m in front of part of it, ranges with noise `sigma`.

@@ -366,9 +366,12 @@ pub fn find_triangle(
         // Without a filled beam's intensity to measure against, or where no beam near an end is partly filled
         // (pencil beams: the data contradict the datasheet's footprint), only the gap between two beams is
         // known.
-        let reach = (footprint(first.azimuth_deg).transition_deg() / sheet.azimuth_step_deg).ceil() as i64 + 1;
+        let reach = (footprint(first.azimuth_deg).transition_deg() / sheet.azimuth_step_deg).ceil()
+            as i64
+            + 1;
         let partly_filled = |end: i64| {
-            (end - reach..=end + reach).any(|b| coverage.get(&b).is_some_and(|&f| f > 0.0 && f < 1.0))
+            (end - reach..=end + reach)
+                .any(|b| coverage.get(&b).is_some_and(|&f| f > 0.0 && f < 1.0))
         };
         let idealised = reference.is_none();
         let azimuth_of = |b: i64| sheet.azimuth_min_deg + b as f64 * sheet.azimuth_step_deg;

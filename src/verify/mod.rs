@@ -555,10 +555,9 @@ pub fn verify(
             continue;
         };
         let (pose_true, pose_est) = (cam_truth.pose().to_transform(), est.vehicle_from_sensor());
-        let image_size = cam_truth
-            .camera
-            .as_ref()
-            .map_or([0.0; 2], |m| [f64::from(m.width_px), f64::from(m.height_px)]);
+        let image_size = cam_truth.camera.as_ref().map_or([0.0; 2], |m| {
+            [f64::from(m.width_px), f64::from(m.height_px)]
+        });
         let pose_relative = without_gauge
             .get(&cam_truth.name)
             .copied()

@@ -17,6 +17,7 @@ use glam::DVec3;
 
 use super::{intrinsics_with, CalibrationFile};
 use crate::dataset::{self, RigDescription};
+use crate::geometry::RigidTransform;
 use crate::rig::SensorKind;
 use crate::solve::{camera, chessboard, Calibration, ResidualGroup, SensorUncertainty};
 
@@ -143,8 +144,41 @@ pub fn residuals(
     (rows, notes)
 }
 
+/// Step 3's board centre and right-hand direction (vehicle frame, through the exact pipeline's pose of
+/// `lidar`: its tilt and yaw, the nominal translation) re-placed through the calibrated pose of `lidar` (x, y
+/// and heading; the height is the V's on the ground plus the board's above it). As given where the calibration lacks the exact pipeline's reports or the lidar.
+fn through_calibrated_lidar(
+    lidar: &str,
+    centre: DVec3,
+    right: DVec3,
+    full: &Calibration,
+    calibration: &CalibrationFile,
+    nominal: &RigDescription,
+) -> (DVec3, DVec3) {
+    let tilt = full.lidar_tilt.iter().find(|t| t.sensor == lidar);
+    let yaw = full.lidar_yaw.iter().find(|y| y.sensor == lidar);
+    let taped = nominal.sensors.iter().find(|s| s.name == lidar);
+    let est = calibration.sensors.iter().find(|s| s.name == lidar);
+    let (Some(tilt), Some(yaw), Some(taped), Some(est)) = (tilt, yaw, taped, est) else {
+        return (centre, right);
+    };
+    let exact = RigidTransform::from_rpy(
+        DVec3::from_array(taped.translation_m),
+        tilt.roll_deg.to_radians(),
+        tilt.pitch_deg.to_radians(),
+        yaw.yaw_deg.to_radians(),
+    );
+    let vehicle_from_exact = est.vehicle_from_sensor().then(&exact.inverse());
+    let r = vehicle_from_exact.transform_vector(right);
+    // The board hangs vertically: keep its heading, not the tilt difference.
+    let r = DVec3::new(r.x, r.y, 0.0).normalize_or(right);
+    // The V stands on the ground: only the board's x, y rest on the lidar, its height does not.
+    let c = vehicle_from_exact.transform_point(centre);
+    (DVec3::new(c.x, c.y, centre.z), r)
+}
+
 /// Distances between the corners detected in each placement's image and the board (lidar centre + fitted
-/// heading) projected with the calibrated camera.
+/// heading, through the calibrated lidar) projected with the calibrated camera.
 fn detected_corners(
     dataset_dir: &Path,
     full: &Calibration,
@@ -189,8 +223,16 @@ fn detected_corners(
         let Some(corners) = camera::canonical_corners(board, &found.corners_px) else {
             continue;
         };
-        let centre = DVec3::from_array(p.centre_vehicle_m);
-        let right = camera::board_right(heading_deg.to_radians());
+        // The board as its lidar measured it (step 3 placed it through the exact pipeline's lidar pose: the
+        // nominal translation), carried into the vehicle frame by the calibrated lidar.
+        let (centre, right) = through_calibrated_lidar(
+            &p.lidar,
+            DVec3::from_array(p.centre_vehicle_m),
+            camera::board_right(heading_deg.to_radians()),
+            full,
+            calibration,
+            nominal,
+        );
         for (i, px) in corners.iter().enumerate() {
             let (a, b) = camera::corner_offset(board, i as u32 % cols, i as u32 / cols);
             let corner = centre + right * a + DVec3::Z * b;
