@@ -1450,7 +1450,9 @@ pub struct JointOutcome {
     pub warnings: Vec<Warning>,
 }
 
-/// Run the robust rounds on `problem` and compute the covariance.
+/// Run the robust rounds on `problem` and compute the covariance. Leaves `problem` at its final weights and σ:
+/// the groups' re-estimated σ, and any contradicted prior loosened by [`CONTRADICTED_PRIOR_RELEASE`] (solve a
+/// clone to start again from the same problem).
 pub fn refine_problem(problem: &mut JointProblem, solver: LinearSolver) -> JointOutcome {
     // A first solve at the groups' starting σ (the measured range σ, the corners' CORNER_SIGMA_START_PX) with
     // unit weights: re-estimating σ at a start far from the solution (a taped camera 10 cm off) would inflate
