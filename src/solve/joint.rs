@@ -1468,8 +1468,8 @@ pub fn refine_problem(problem: &mut JointProblem, solver: LinearSolver) -> Joint
     let mut summary = summary.unwrap_or_else(|| problem.summary(&x, "no rounds".into(), false, 0));
     // A prior the data contradict (a slipped tape) would still pull its quantity by σ_data²/σ_prior² of the
     // offset: name it, set it aside, and solve again so that the data decide it.
-    let (_, first_cov) = covariance(problem, &x);
-    let first = problem.contradicted_priors(&x, &first_cov);
+    let (mut h, mut covariance) = covariance_at(problem, &x);
+    let first = problem.contradicted_priors(&x, &covariance);
     let released: Vec<usize> = first.iter().filter_map(|c| c.entry).collect();
     if !released.is_empty() {
         for &e in &released {
@@ -1481,16 +1481,11 @@ pub fn refine_problem(problem: &mut JointProblem, solver: LinearSolver) -> Joint
         let (xn, s) = problem.solve_with(x, solver);
         x = xn;
         summary = s;
+        (h, covariance) = covariance_at(problem, &x);
     }
-    let (h, _, _) = problem.normal_equations(&x);
-    // The groups' σ are re-estimated from their residuals (floored), so `(JᵀWJ)⁻¹` is the covariance; the
-    // variance factor only ever inflates it (residuals above the model's σ), never shrinks it: on noise-free
-    // data s² ≪ 1 would shrink the σ of what the priors alone fix (the gauge) below the operator's σ.
-    let (s2, covariance) = covariance(problem, &x);
-    let inv = &covariance / s2;
     let n = problem.n;
-    let sigma = DVector::from_iterator(n, (0..n).map(|i| (s2 * inv[(i, i)]).max(0.0).sqrt()));
-    let warn_scale = s2;
+    let sd_of = |i: usize| covariance[(i, i)].max(0.0).sqrt();
+    let sigma = DVector::from_iterator(n, (0..n).map(sd_of));
     let mut warnings = Vec::new();
     let bearings = problem.triangle_bearings(&x);
     let mut warned = std::collections::BTreeSet::new();
@@ -1504,7 +1499,7 @@ pub fn refine_problem(problem: &mut JointProblem, solver: LinearSolver) -> Joint
         if problem.is_pose_gauge_direction(i) {
             continue;
         }
-        let sd = (warn_scale * inv[(i, i)]).max(0.0).sqrt() * info.to_unit;
+        let sd = sd_of(i) * info.to_unit;
         if sd > threshold || sd.is_nan() {
             warned.insert(i);
             warnings.push(Warning::Unobservable {
@@ -1532,7 +1527,7 @@ pub fn refine_problem(problem: &mut JointProblem, solver: LinearSolver) -> Joint
             .unwrap_or(0);
         if warned.insert(i) {
             let info = problem.param_info(i, &x);
-            let sd = (warn_scale * inv[(i, i)]).max(0.0).sqrt() * info.to_unit;
+            let sd = sd_of(i) * info.to_unit;
             warnings.push(Warning::Unobservable {
                 sensor: info.sensor.clone(),
                 parameter: info.parameter.to_string(),
@@ -1558,8 +1553,11 @@ pub fn refine_problem(problem: &mut JointProblem, solver: LinearSolver) -> Joint
     }
 }
 
-/// `(s², s²·(JᵀWJ)⁻¹)` at `x`, `s² = max(1, SSR/dof)` (as [`refine_problem`] reports it).
-fn covariance(problem: &JointProblem, x: &DVector<f64>) -> (f64, DMatrix<f64>) {
+/// `(JᵀWJ, s²·(JᵀWJ)⁻¹)` at `x`, `s² = max(1, SSR/dof)`. The groups' σ are re-estimated from their residuals
+/// (floored), so `(JᵀWJ)⁻¹` is the covariance; the variance factor only ever inflates it (residuals above the
+/// model's σ), never shrinks it: on noise-free data s² ≪ 1 would shrink the σ of what the priors alone fix (the
+/// gauge) below the operator's σ.
+fn covariance_at(problem: &JointProblem, x: &DVector<f64>) -> (DMatrix<f64>, DMatrix<f64>) {
     let (h, _, cost) = problem.normal_equations(x);
     let dof = problem.rows.saturating_sub(problem.n).max(1);
     let s2 = (2.0 * cost / dof as f64).max(1.0);
@@ -1570,7 +1568,7 @@ fn covariance(problem: &JointProblem, x: &DVector<f64>) -> (f64, DMatrix<f64>) {
         .map(|c| c.inverse())
         .or_else(|| h.clone().pseudo_inverse(1e-300).ok())
         .unwrap_or_else(|| DMatrix::from_element(n, n, f64::INFINITY));
-    (s2, inv * s2)
+    (h, inv * s2)
 }
 
 /// One contradiction [`JointProblem::contradicted_priors`] found: a single prior (`entry`, its standardised
@@ -1618,7 +1616,7 @@ impl JointProblem {
                 out.push(Contradiction {
                     entry: Some(entry),
                     normalised: z,
-                    warning: self.prior_warning(index, value, sigma, x[index], z),
+                    warning: self.prior_warning(x, index, value, sigma, z),
                 });
             } else {
                 let g = groups.entry(e.group).or_insert((0.0, 0));
@@ -1653,16 +1651,17 @@ impl JointProblem {
         out
     }
 
-    /// The warning for one contradicted prior on parameter `index` (`value ± sigma`, internal units).
+    /// The warning for one contradicted prior on parameter `index` (`value ± sigma`, internal units) at `x`.
     fn prior_warning(
         &self,
+        x: &DVector<f64>,
         index: usize,
         value: f64,
         sigma: f64,
-        estimate: f64,
         z: f64,
     ) -> Warning {
-        let info = self.param_info(index, &DVector::zeros(self.n));
+        let info = self.param_info(index, x);
+        let estimate = x[index];
         Warning::NominalContradicted {
             sensor: info.sensor.clone(),
             quantity: info.parameter.to_string(),
@@ -1691,13 +1690,7 @@ impl JointProblem {
                 index,
                 value,
                 sigma,
-            } => self.prior_warning(
-                index,
-                value,
-                sigma / CONTRADICTED_PRIOR_RELEASE,
-                x[index],
-                z,
-            ),
+            } => self.prior_warning(x, index, value, sigma / CONTRADICTED_PRIOR_RELEASE, z),
             _ => unreachable!("only priors are released"),
         }
     }
@@ -1761,7 +1754,7 @@ impl JointProblem {
     }
 }
 
-/// `vehicle_from_sensor` of the pose parameters at `o`.
+/// `vehicle_from_sensor` of six pose parameters `[x, y, z, roll, pitch, yaw]`.
 fn pose_at(x: &[f64]) -> RigidTransform {
     RigidTransform::from_rpy(DVec3::new(x[0], x[1], x[2]), x[3], x[4], x[5])
 }

@@ -144,9 +144,11 @@ pub fn residuals(
     (rows, notes)
 }
 
-/// Step 3's board centre and right-hand direction (vehicle frame, through the exact pipeline's pose of
-/// `lidar`: its tilt and yaw, the nominal translation) re-placed through the calibrated pose of `lidar` (x, y
-/// and heading; the height is the V's on the ground plus the board's above it). As given where the calibration lacks the exact pipeline's reports or the lidar.
+/// Step 3's board centre and right-hand direction (vehicle frame, through the exact pipeline's pose of `lidar`:
+/// the nominal translation, roll and pitch from its tilt step and yaw from its yaw step, each the nominal where
+/// the step did not run) re-placed through the calibrated pose of `lidar` (x, y and heading; the height is the
+/// V's on the ground plus the board's above it). As given where the lidar is not in the nominal rig or the
+/// calibration.
 fn through_calibrated_lidar(
     lidar: &str,
     centre: DVec3,
@@ -155,18 +157,23 @@ fn through_calibrated_lidar(
     calibration: &CalibrationFile,
     nominal: &RigDescription,
 ) -> (DVec3, DVec3) {
-    let tilt = full.lidar_tilt.iter().find(|t| t.sensor == lidar);
-    let yaw = full.lidar_yaw.iter().find(|y| y.sensor == lidar);
     let taped = nominal.sensors.iter().find(|s| s.name == lidar);
     let est = calibration.sensors.iter().find(|s| s.name == lidar);
-    let (Some(tilt), Some(yaw), Some(taped), Some(est)) = (tilt, yaw, taped, est) else {
+    let (Some(taped), Some(est)) = (taped, est) else {
         return (centre, right);
     };
+    let [mut roll, mut pitch, mut yaw] = taped.rotation_deg;
+    if let Some(t) = full.lidar_tilt.iter().find(|t| t.sensor == lidar) {
+        (roll, pitch) = (t.roll_deg, t.pitch_deg);
+    }
+    if let Some(y) = full.lidar_yaw.iter().find(|y| y.sensor == lidar) {
+        yaw = y.yaw_deg;
+    }
     let exact = RigidTransform::from_rpy(
         DVec3::from_array(taped.translation_m),
-        tilt.roll_deg.to_radians(),
-        tilt.pitch_deg.to_radians(),
-        yaw.yaw_deg.to_radians(),
+        roll.to_radians(),
+        pitch.to_radians(),
+        yaw.to_radians(),
     );
     let vehicle_from_exact = est.vehicle_from_sensor().then(&exact.inverse());
     let r = vehicle_from_exact.transform_vector(right);
