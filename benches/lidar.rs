@@ -66,7 +66,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut rays = Vec::new();
     // Beams as bundles: (origin, first ray, ray count, t_min, t_max).
     let mut beams: Vec<(Vec3, usize, usize, f32, f32)> = Vec::new();
-    for (_, model, pose) in &lidars {
+    for (i, (_, model, pose)) in lidars.iter().enumerate() {
         let (min_r, max_r) = (model.min_range_m as f32, model.max_range_m as f32);
         let per_beam = (model.sub_rays_horizontal * model.sub_rays_vertical) as usize;
         let first = rays.len();
@@ -81,7 +81,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             )
         }));
         rays.extend(
-            scan_rays(model, pose)?
+            scan_rays(model, pose, i as u64)?
                 .into_iter()
                 .map(|r| (r.origin_in_vehicle, r.direction_in_vehicle, min_r, max_r)),
         );

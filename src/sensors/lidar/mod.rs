@@ -4,10 +4,15 @@
 //! * Beams: for every layer `l` (elevation `layers_elevation_deg[l]`) and every beam `k` of the field
 //!   (`azimuth_min_deg + k·azimuth_step_deg`, [`LidarModel::beams_per_layer`]), in the lidar frame
 //!   (azimuth from +x, positive left; [`geometry::beam_direction`]).
-//! * Footprint: a beam is a bundle of `sub_rays_horizontal × sub_rays_vertical` sub-rays through the cell
-//!   centres of its rectangular footprint, `horizontal_divergence_deg` wide in azimuth and
-//!   `vertical_divergence_deg` tall in elevation, each of weight `1 / (h·v)`. Every sub-ray is traced from the
-//!   lidar origin through the frame's [`SceneTracer`] for `min_range_m ≤ t ≤ max_range_m`.
+//! * Footprint: a beam is a bundle of `sub_rays_horizontal × sub_rays_vertical` sub-rays over its rectangular
+//!   footprint, `horizontal_divergence_deg` wide in azimuth and `vertical_divergence_deg` tall in elevation,
+//!   each of weight `1 / (h·v)`. The footprint is split into `h × v` equal cells and each sub-ray passes
+//!   through a point drawn uniformly inside its cell, afresh for every beam of every scan (stratified
+//!   sampling, [`footprint_seed`]): the bundle's expected coverage of an edge is then the continuous
+//!   footprint's, where fixed cell centres would quantise it to steps of `1/v` (at 3 × 7 that moved a
+//!   lidar's fitted pitch by 0.01–0.02° and its height by 1–2 mm). An axis with a single sub-ray keeps the
+//!   beam's axis (`--ideal` traces one central ray). Every sub-ray is traced from the lidar origin through
+//!   the frame's [`SceneTracer`] for `min_range_m ≤ t ≤ max_range_m`.
 //! * Echoes: the sub-ray hits are sorted by range and split wherever two consecutive ranges differ by more
 //!   than `echo_separation_m`. An echo's power is `P = Σ wᵢ·ρᵢ·|cos θᵢ| / rᵢ²` (ρ the NIR reflectivity,
 //!   θ the angle between the sub-ray and the triangle normal), its range the P-weighted mean of its sub-ray
@@ -30,9 +35,10 @@
 //! ## Determinism
 //! Beams are traced in parallel (rayon). Each beam draws from its own ChaCha8 generator seeded with
 //! [`beam_seed`]`(seed, layer, beam)`, and always draws the same numbers whatever is detected (one uniform
-//! for dropout and one standard normal for noise per echo candidate), so the output, ordered by layer, then
+//! for dropout and one standard normal for noise per echo candidate); its footprint draws come from a second
+//! generator seeded with [`footprint_seed`], two uniforms per sub-ray. The output, ordered by layer, then
 //! beam, then echo, is identical for a given seed whatever the thread count. The caller passes one seed per
-//! (frame, sensor).
+//! scan.
 
 mod tracer;
 
@@ -186,6 +192,14 @@ pub fn beam_seed(seed: u64, layer: u8, beam: u32) -> u64 {
     splitmix64(splitmix64(seed) ^ ((u64::from(layer) << 32) | u64::from(beam)))
 }
 
+/// The seed of beam `(layer, beam)`'s footprint generator (the sub-rays' positions in their cells), a stream
+/// apart from [`beam_seed`]'s: `splitmix64(beam_seed(seed, layer, beam) ^ FOOTPRINT_STREAM)`.
+pub fn footprint_seed(seed: u64, layer: u8, beam: u32) -> u64 {
+    /// "footprnt" in ASCII.
+    const FOOTPRINT_STREAM: u64 = 0x666f_6f74_7072_6e74;
+    splitmix64(beam_seed(seed, layer, beam) ^ FOOTPRINT_STREAM)
+}
+
 /// One sub-ray of a scan, in scan order (layer, beam, then sub-ray: vertical-major, bottom row first).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ScanRay {
@@ -198,9 +212,11 @@ pub struct ScanRay {
 
 /// Precomputed beam-independent geometry of a scan.
 struct ScanGeometry {
-    /// Per layer, per sub-ray: `beam_direction(Δaz, el + Δel)`; a beam at azimuth `az` traces
-    /// `Rz(az) · u` (exact, since `beam_direction(a, e) = Rz(a)·(cos e, 0, sin e)`).
-    sub_dirs: Vec<Vec<DVec3>>,
+    /// Sub-rays per beam along the scan (azimuth) and across it (elevation).
+    nh: u32,
+    nv: u32,
+    horizontal_divergence_deg: f64,
+    vertical_divergence_deg: f64,
     weight: f64,
     origin: Vec3,
     vehicle_from_lidar_rotation: DMat3,
@@ -211,26 +227,11 @@ impl ScanGeometry {
     fn new(model: &LidarModel, vehicle_from_lidar: &RigidTransform) -> Self {
         let nh = model.sub_rays_horizontal;
         let nv = model.sub_rays_vertical;
-        // Cell centres of an n-cell split of [-div/2, div/2].
-        let offset =
-            |i: u32, n: u32, div_deg: f64| ((f64::from(i) + 0.5) / f64::from(n) - 0.5) * div_deg;
-        let sub_dirs = model
-            .layers_elevation_deg
-            .iter()
-            .map(|&el| {
-                let mut dirs = Vec::with_capacity((nh * nv) as usize);
-                for iv in 0..nv {
-                    for ih in 0..nh {
-                        let daz = offset(ih, nh, model.horizontal_divergence_deg);
-                        let del = offset(iv, nv, model.vertical_divergence_deg);
-                        dirs.push(beam_direction(daz.to_radians(), (el + del).to_radians()));
-                    }
-                }
-                dirs
-            })
-            .collect();
         Self {
-            sub_dirs,
+            nh,
+            nv,
+            horizontal_divergence_deg: model.horizontal_divergence_deg,
+            vertical_divergence_deg: model.vertical_divergence_deg,
             weight: 1.0 / f64::from(nh * nv),
             origin: vehicle_from_lidar.translation.as_vec3(),
             vehicle_from_lidar_rotation: vehicle_from_lidar.rotation,
@@ -242,24 +243,62 @@ impl ScanGeometry {
     fn beam_rotation(&self, model: &LidarModel, beam: usize) -> DMat3 {
         self.vehicle_from_lidar_rotation * rot_z(model.beam_azimuth_deg(beam).to_radians())
     }
+
+    /// Appends beam `(layer, beam)`'s sub-ray directions in the vehicle frame to `dirs`, in sub-ray order
+    /// (vertical-major, bottom row first), each at a point drawn uniformly in its footprint cell (module docs).
+    fn beam_directions(
+        &self,
+        model: &LidarModel,
+        layer: usize,
+        beam: usize,
+        seed: u64,
+        dirs: &mut Vec<Vec3>,
+    ) {
+        let m = self.beam_rotation(model, beam);
+        let elevation_deg = model.layers_elevation_deg[layer];
+        let mut rng = ChaCha8Rng::seed_from_u64(footprint_seed(seed, layer as u8, beam as u32));
+        // Offset of a point at `frac` ∈ [0, 1) of cell `i` of an n-cell split of [-div/2, div/2]; a single
+        // cell is the axis itself.
+        let offset = |i: u32, n: u32, div_deg: f64, frac: f64| {
+            if n == 1 {
+                0.0
+            } else {
+                ((f64::from(i) + frac) / f64::from(n) - 0.5) * div_deg
+            }
+        };
+        for iv in 0..self.nv {
+            for ih in 0..self.nh {
+                // Both draws always, so the stream does not depend on the split.
+                let (fh, fv): (f64, f64) = (rng.gen(), rng.gen());
+                let daz = offset(ih, self.nh, self.horizontal_divergence_deg, fh);
+                let del = offset(iv, self.nv, self.vertical_divergence_deg, fv);
+                // beam_direction(az + Δaz, e) = Rz(az)·beam_direction(Δaz, e).
+                let u = beam_direction(daz.to_radians(), (elevation_deg + del).to_radians());
+                dirs.push((m * u).as_vec3());
+            }
+        }
+    }
 }
 
-/// Every sub-ray `scan` traces, in scan order (for benchmarks and external re-tracing).
+/// Every sub-ray `scan(…, seed)` traces, in scan order (for benchmarks and external re-tracing).
 pub fn scan_rays(
     model: &LidarModel,
     vehicle_from_lidar: &RigidTransform,
+    seed: u64,
 ) -> Result<Vec<ScanRay>, LidarError> {
     validate_model(model)?;
     let geo = ScanGeometry::new(model, vehicle_from_lidar);
     let mut rays = Vec::with_capacity(rays_per_scan(model));
-    for (layer, dirs) in geo.sub_dirs.iter().enumerate() {
+    let mut dirs = Vec::new();
+    for layer in 0..model.layers_elevation_deg.len() {
         for beam in 0..geo.beams_per_layer {
-            let m = geo.beam_rotation(model, beam);
-            rays.extend(dirs.iter().map(|&u| ScanRay {
+            dirs.clear();
+            geo.beam_directions(model, layer, beam, seed, &mut dirs);
+            rays.extend(dirs.iter().map(|&d| ScanRay {
                 layer: layer as u8,
                 beam: beam as u32,
                 origin_in_vehicle: geo.origin,
-                direction_in_vehicle: (m * u).as_vec3(),
+                direction_in_vehicle: d,
             }));
         }
     }
@@ -335,13 +374,10 @@ fn trace_beam(
     scratch: &mut Scratch,
     out: &mut Vec<LidarReturn>,
 ) {
-    let m = geo.beam_rotation(model, beam);
     let t_min = model.min_range_m as f32;
     let t_max = model.max_range_m as f32;
     scratch.dirs.clear();
-    scratch
-        .dirs
-        .extend(geo.sub_dirs[layer].iter().map(|&u| (m * u).as_vec3()));
+    geo.beam_directions(model, layer, beam, seed, &mut scratch.dirs);
     scratch.ray_hits.resize(scratch.dirs.len(), None);
     tracer.trace_bundle(
         geo.origin,

@@ -530,7 +530,7 @@ fn invalid_models_are_rejected() {
 #[test]
 fn scan_rays_match_the_scan_order_and_count() {
     let model = LidarModel::default();
-    let rays = scan_rays(&model, &left_pose()).expect("rays");
+    let rays = scan_rays(&model, &left_pose(), 5).expect("rays");
     assert_eq!(rays.len(), rays_per_scan(&model));
     assert_eq!(rays.len(), 4 * 341 * 21);
     assert_eq!((rays[0].layer, rays[0].beam), (0, 0));
@@ -540,13 +540,89 @@ fn scan_rays_match_the_scan_order_and_count() {
     for r in &rays {
         assert!((r.direction_in_vehicle.length() - 1.0).abs() < 1e-6);
     }
-    // The centre sub-ray (index 10 of 3 × 7) of beam 0 layer 0 is the nominal direction.
-    let nominal =
-        left_pose().rotation * beam_direction((-50f64).to_radians(), (-1.2f64).to_radians());
-    assert!(rays[10]
-        .direction_in_vehicle
-        .as_dvec3()
-        .abs_diff_eq(nominal, 1e-6));
+    // Sub-ray j = iv·3 + ih of a beam passes through its own cell of the 3 × 7 split of the footprint.
+    let lidar_from_vehicle = left_pose().rotation.transpose();
+    let (nh, nv) = (3, 7);
+    for (k, r) in rays.iter().enumerate().take(21 * 341 * 2).step_by(7) {
+        let j = k % 21;
+        let (ih, iv) = ((j % nh) as f64, (j / nh) as f64);
+        let (az, el) = azimuth_elevation(lidar_from_vehicle * r.direction_in_vehicle.as_dvec3());
+        let daz = az.to_degrees() - model.beam_azimuth_deg(r.beam as usize);
+        let del = el.to_degrees() - model.layers_elevation_deg[r.layer as usize];
+        let (h, v) = (
+            model.horizontal_divergence_deg,
+            model.vertical_divergence_deg,
+        );
+        let cell_h = (ih / nh as f64 - 0.5) * h..=((ih + 1.0) / nh as f64 - 0.5) * h;
+        let cell_v = (iv / nv as f64 - 0.5) * v..=((iv + 1.0) / nv as f64 - 0.5) * v;
+        let tol = 1e-4;
+        assert!(
+            daz >= cell_h.start() - tol && daz <= cell_h.end() + tol,
+            "ray {k}: Δaz {daz}° outside {cell_h:?}"
+        );
+        assert!(
+            del >= cell_v.start() - tol && del <= cell_v.end() + tol,
+            "ray {k}: Δel {del}° outside {cell_v:?}"
+        );
+    }
+    // The draw is the scan's: the same seed gives the same rays, another seed other rays.
+    assert_eq!(rays, scan_rays(&model, &left_pose(), 5).expect("rays"));
+    let other = scan_rays(&model, &left_pose(), 6).expect("rays");
+    let moved = rays.iter().zip(&other).filter(|(a, b)| a != b).count();
+    assert!(
+        moved > rays.len() * 99 / 100,
+        "{moved} of {} moved",
+        rays.len()
+    );
+    // One sub-ray per beam is the beam's axis, whatever the seed.
+    let ideal = model.idealised();
+    let axis = left_pose().rotation * beam_direction((-50f64).to_radians(), (-1.2f64).to_radians());
+    for seed in [0, 1, 2] {
+        let r = scan_rays(&ideal, &left_pose(), seed).expect("rays")[0];
+        assert!(r.direction_in_vehicle.as_dvec3().abs_diff_eq(axis, 1e-6));
+    }
+}
+
+/// Mean apparent reflectivity over `scans` seeds of one beam (3 × 7 sub-rays, ρ = 1 wall at 10 m) whose
+/// footprint a horizontal edge cuts at `covered` of its height from the bottom (the wall below the edge).
+fn mean_covered_fraction(covered: f64, scans: u64) -> f64 {
+    let model = LidarModel {
+        detection_reflectivity: 0.0,
+        ..single_beam(3, 7)
+    };
+    let half = model.vertical_divergence_deg / 2.0;
+    let edge_z = 10.0
+        * (-half + covered * model.vertical_divergence_deg)
+            .to_radians()
+            .tan();
+    let tracer = tracer_with(&rect_x(10.0, -5.0, 5.0, -5.0, edge_z, 1, 0), &[1.0]);
+    let total: f64 = (0..scans)
+        .map(|seed| {
+            let r = scan(&tracer, &model, &RigidTransform::IDENTITY, seed).expect("scan");
+            r.first().map_or(0.0, |r| f64::from(r.intensity))
+        })
+        .sum();
+    total / scans as f64
+}
+
+#[test]
+fn a_footprint_cut_by_an_edge_returns_its_covered_fraction_on_average() {
+    // The edge 0.3 of the way into the fourth of seven rows: the footprint is 3.3/7 = 0.471 covered. Fixed
+    // cell centres would return 3/7 = 0.429 on every scan; the drawn sub-rays return the continuous
+    // fraction on average (σ of one scan ≈ √(0.3·0.7)/7 = 0.065, of the mean of 400 ≈ 0.003).
+    let covered = 3.3 / 7.0;
+    let mean = mean_covered_fraction(covered, 400);
+    assert!(
+        (mean - covered).abs() < 0.012,
+        "mean covered fraction {mean:.4}, the footprint's {covered:.4}"
+    );
+    // Near a row boundary too (0.9 of the way into the second row).
+    let covered = 1.9 / 7.0;
+    let mean = mean_covered_fraction(covered, 400);
+    assert!(
+        (mean - covered).abs() < 0.012,
+        "mean covered fraction {mean:.4}, the footprint's {covered:.4}"
+    );
 }
 
 #[test]
