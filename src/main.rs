@@ -1,6 +1,8 @@
 //! The `rigcal` command line. Library errors carry the file and field; this binary adds context and
-//! decides exit codes: 0 success, 1 `verify` outside tolerance, 2 bad input or failure. `verify` on a dataset
-//! without ground truth (a real recording) reports residuals only and exits 0 (docs/real-rig.md).
+//! decides exit codes: 0 success, 1 `verify` outside tolerance (or a sensor not calibrated), 2 bad input or
+//! failure, 3 `solve` wrote a calibration in which a sensor is not calibrated ([`solve::EXIT_NOT_CALIBRATED`]).
+//! `verify` on a dataset without ground truth (a real recording) reports residuals only and exits 0 unless a
+//! sensor is not calibrated (docs/real-rig.md).
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -154,6 +156,10 @@ enum Command {
         /// Output directory [default: DATASET/export].
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Export a calibration in which a sensor is not calibrated (`"calibrated": false`): its pose is then
+        /// the nominal, and every file says so beside it.
+        #[arg(long)]
+        allow_uncalibrated: bool,
     },
     /// Dataset tools.
     Dataset {
@@ -220,7 +226,8 @@ impl From<MethodArg> for solve::Method {
 }
 
 /// Solves `dataset` and writes the calibration to `out`; prints a summary.
-fn run_solve(dataset: &Path, out: &Path, method: MethodArg) -> Result<()> {
+/// Solves `dataset` into `out`; `Ok(false)` when a sensor of the written calibration is not calibrated.
+fn run_solve(dataset: &Path, out: &Path, method: MethodArg) -> Result<bool> {
     let spinner = indicatif::ProgressBar::new_spinner();
     spinner.set_message(format!("solving {}", dataset.display()));
     spinner.enable_steady_tick(std::time::Duration::from_millis(120));
@@ -228,24 +235,46 @@ fn run_solve(dataset: &Path, out: &Path, method: MethodArg) -> Result<()> {
     spinner.finish_and_clear();
     let cal = cal.with_context(|| format!("solving {}", dataset.display()))?;
     rigcal::dataset::write_atomic(out, &rigcal::dataset::to_json_bytes(&cal))?;
-    println!("| sensor | roll (°) | pitch (°) | yaw (°) | focal (mm) |\n|---|---|---|---|---|");
+    println!(
+        "| sensor | roll (°) | pitch (°) | yaw (°) | focal (mm) | calibrated |\n|---|---|---|---|---|---|"
+    );
     for s in &cal.sensors {
         println!(
-            "| {} | {:.4} | {:.4} | {:.4} | {} |",
+            "| {} | {:.4} | {:.4} | {:.4} | {} | {} |",
             s.name,
             s.rotation_deg[0],
             s.rotation_deg[1],
             s.rotation_deg[2],
             s.focal_mm
                 .map(|f| format!("{f:.4}"))
-                .unwrap_or_else(|| "—".into())
+                .unwrap_or_else(|| "—".into()),
+            if s.calibrated {
+                "yes"
+            } else {
+                "**NO** (not a result)"
+            }
         );
     }
     for w in &cal.warnings {
         println!("warning: {}", serde_json::to_string(w).unwrap_or_default());
     }
     println!("calibration: {}", out.display());
-    Ok(())
+    let mut all = true;
+    for s in cal.uncalibrated() {
+        all = false;
+        eprintln!(
+            "error: {} is NOT calibrated: {}",
+            s.name,
+            s.not_calibrated.join("; ")
+        );
+    }
+    if !all {
+        eprintln!(
+            "calibration.json marks it `\"calibrated\": false`; its pose there is not a result (exit code {})",
+            solve::EXIT_NOT_CALIBRATED
+        );
+    }
+    Ok(all)
 }
 
 #[derive(clap::Args)]
@@ -318,7 +347,8 @@ fn run_verify(
     for p in &report.pictures {
         println!("picture: {}", p.display());
     }
-    Ok(report.passed() || !report.has_ground_truth)
+    // Without ground truth only a sensor the solve could not calibrate fails the run.
+    Ok(report.passed() || (!report.has_ground_truth && report.not_calibrated.is_empty()))
 }
 
 struct StressArgs {
@@ -458,8 +488,11 @@ fn run(cli: Cli) -> Result<ExitCode> {
             method,
         } => {
             let out = out.unwrap_or_else(|| dataset.join("calibration.json"));
-            run_solve(&dataset, &out, method)?;
-            Ok(ExitCode::SUCCESS)
+            Ok(if run_solve(&dataset, &out, method)? {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::from(solve::EXIT_NOT_CALIBRATED)
+            })
         }
         Command::Demo {
             scenario,
@@ -491,6 +524,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 .with_context(|| format!("generating {}", out.display()))?;
             eprintln!("2/3 solve");
             let calibration = out.join("calibration.json");
+            // A sensor left uncalibrated fails verify, which says why.
             run_solve(&out, &calibration, method)?;
             eprintln!("3/3 verify");
             let passed = run_verify(
@@ -554,19 +588,27 @@ fn run(cli: Cli) -> Result<ExitCode> {
             dataset,
             calibration,
             out,
+            allow_uncalibrated,
         } => {
             let calibration = calibration.unwrap_or_else(|| dataset.join("calibration.json"));
             let out = out.unwrap_or_else(|| dataset.join("export"));
-            let rig =
-                rigcal::export::ExportRig::load(&calibration, &dataset).with_context(|| {
-                    format!(
-                        "exporting {} (rig of {})",
-                        calibration.display(),
-                        dataset.display()
-                    )
-                })?;
+            let rig = rigcal::export::ExportRig::load(&calibration, &dataset, allow_uncalibrated)
+                .with_context(|| {
+                format!(
+                    "exporting {} (rig of {})",
+                    calibration.display(),
+                    dataset.display()
+                )
+            })?;
             for p in rig.write_all(&out)? {
                 println!("{}", p.display());
+            }
+            for s in rig.uncalibrated() {
+                println!(
+                    "warning: {} is NOT calibrated; exported at the pose the solve was left with (the nominal), \
+                     marked so in every file",
+                    s.name
+                );
             }
             Ok(ExitCode::SUCCESS)
         }

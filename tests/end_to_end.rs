@@ -217,10 +217,26 @@ fn noisy_small_lidars_roll_pitch_yaw_stay_within_0_15_0_1_and_0_05_deg() {
             d,
         ]);
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        // No images: the camera cannot be calibrated, and the solve says so (exit 3) rather than pass its
+        // nominal off as a result; verify lists it as not calibrated (exit 1) and measures the lidars.
         let o = rigcal(&["solve", d, "--method", "exact"]);
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        rigcal(&["verify", d]);
+        assert_eq!(
+            o.status.code(),
+            Some(i32::from(rigcal::solve::EXIT_NOT_CALIBRATED)),
+            "{}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        assert!(String::from_utf8_lossy(&o.stderr).contains("camera is NOT calibrated"));
+        let o = rigcal(&["verify", d]);
+        assert_eq!(
+            o.status.code(),
+            Some(1),
+            "{}",
+            String::from_utf8_lossy(&o.stdout)
+        );
         let r = report(&dir);
+        let uncalibrated: Vec<&String> = r["not_calibrated"].as_object().unwrap().keys().collect();
+        assert_eq!(uncalibrated, ["camera"]);
         for lidar in ["lidar_left", "lidar_right"] {
             let e: Vec<f64> = sensor(&r, lidar)["rotation_error_deg"]
                 .as_array()

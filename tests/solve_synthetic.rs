@@ -517,6 +517,8 @@ fn a_target_missing_from_a_frame_is_listed_and_the_solve_goes_on() {
         .filter(|t| t.kind == TargetKind::Triangle && t.aimed_at.as_deref() == Some("lidar_left"))
         .count();
     assert_eq!(t.placements.len(), logged - 1);
+    // One placement fewer still calibrates the lidar.
+    assert!(cal.sensor("lidar_left").is_some_and(|s| s.calibrated));
     let e = errors(c.truth(), &cal, "lidar_left");
     assert!(e[0].abs() < 0.3 && e[1].abs() < 0.3, "{e:?}");
 }
@@ -799,6 +801,8 @@ fn joint_calibrates_a_tape_measured_rig_on_ideal_scans() {
         let cal = solve::solve(&c.input, Method::Joint).unwrap();
         report(&c, &cal);
         assert_eq!(cal.method, Method::Joint);
+        let uncalibrated: Vec<_> = cal.uncalibrated().collect();
+        assert!(uncalibrated.is_empty(), "seed {seed}: {uncalibrated:?}");
         for p in pairs(truth, &cal) {
             assert!(
                 p.rotation_error_total_deg < 0.02 && p.translation_error_norm_m < 0.003,

@@ -45,6 +45,17 @@ pub enum ExportError {
         field: String,
         message: String,
     },
+    #[error(
+        "{path}: {} not calibrated ({}): its pose there is not a result; refusing to export it (pass \
+         --allow-uncalibrated to export it anyway, marked as such)",
+        .sensors.iter().map(|(n, _)| n.as_str()).collect::<Vec<_>>().join(", "),
+        .sensors.iter().map(|(n, why)| format!("{n}: {}", why.join("; "))).collect::<Vec<_>>().join(" | ")
+    )]
+    NotCalibrated {
+        path: PathBuf,
+        /// Each sensor the calibration marks not calibrated, with its reasons.
+        sensors: Vec<(String, Vec<String>)>,
+    },
     #[error("{path}: {source}")]
     Io {
         path: PathBuf,
@@ -94,6 +105,9 @@ pub struct ExportSensor {
     pub vehicle_from_sensor: RigidTransform,
     /// Cameras only.
     pub intrinsics: Option<CameraIntrinsics>,
+    /// `false`: the calibration marks the sensor not calibrated (exported only with `--allow-uncalibrated`;
+    /// every file then says so beside it).
+    pub calibrated: bool,
 }
 
 impl ExportSensor {
@@ -129,17 +143,31 @@ pub fn body_from_optical() -> RigidTransform {
 
 impl ExportRig {
     /// Every sensor of `nominal`, posed and (cameras) with the intrinsics of `calibration`; what the calibration
-    /// does not carry is the camera model's. `path` names the calibration in errors.
+    /// does not carry is the camera model's. `path` names the calibration in errors. A sensor the calibration
+    /// marks not calibrated is refused ([`ExportError::NotCalibrated`]) unless `allow_uncalibrated`.
     pub fn new(
         calibration: &CalibrationFile,
         nominal: &RigDescription,
         path: &Path,
+        allow_uncalibrated: bool,
     ) -> Result<Self, ExportError> {
         let field = |field: String, message: String| ExportError::Field {
             path: path.to_path_buf(),
             field,
             message,
         };
+        let uncalibrated: Vec<(String, Vec<String>)> = calibration
+            .sensors
+            .iter()
+            .filter(|s| !s.calibrated)
+            .map(|s| (s.name.clone(), s.not_calibrated.clone()))
+            .collect();
+        if !uncalibrated.is_empty() && !allow_uncalibrated {
+            return Err(ExportError::NotCalibrated {
+                path: path.to_path_buf(),
+                sensors: uncalibrated,
+            });
+        }
         for (i, s) in calibration.sensors.iter().enumerate() {
             if !nominal.sensors.iter().any(|n| n.name == s.name) {
                 return Err(field(
@@ -213,16 +241,39 @@ impl ExportRig {
                 kind: n.kind,
                 vehicle_from_sensor: s.vehicle_from_sensor(),
                 intrinsics,
+                calibrated: s.calibrated,
             });
         }
         Ok(Self { sensors })
     }
 
-    /// Reads `calibration_path` and the nominal rig of `dataset_dir`.
-    pub fn load(calibration_path: &Path, dataset_dir: &Path) -> Result<Self, ExportError> {
+    /// Reads `calibration_path` and the nominal rig of `dataset_dir` ([`ExportRig::new`]).
+    pub fn load(
+        calibration_path: &Path,
+        dataset_dir: &Path,
+        allow_uncalibrated: bool,
+    ) -> Result<Self, ExportError> {
         let calibration: CalibrationFile = dataset::read_json(calibration_path)?;
         let nominal = dataset::RecordedDataset::open(dataset_dir)?.nominal;
-        Self::new(&calibration, &nominal, calibration_path)
+        Self::new(&calibration, &nominal, calibration_path, allow_uncalibrated)
+    }
+
+    /// The sensors exported although not calibrated (`--allow-uncalibrated`).
+    pub fn uncalibrated(&self) -> impl Iterator<Item = &ExportSensor> {
+        self.sensors.iter().filter(|s| !s.calibrated)
+    }
+
+    /// One comment line per sensor not calibrated, after `prefix` (`"# "`, `"<!-- "`…`" -->"`).
+    fn uncalibrated_comments(&self, prefix: &str, suffix: &str) -> String {
+        self.uncalibrated()
+            .map(|s| {
+                format!(
+                    "{prefix}NOT CALIBRATED: {} — its pose is what the solve was left with (the nominal), not a \
+                     result{suffix}\n",
+                    s.name
+                )
+            })
+            .collect()
     }
 
     /// The frame tree, parents before children: each sensor's link under `base_link`, each camera's optical
@@ -367,6 +418,10 @@ pub fn tf_static_yaml(rig: &ExportRig) -> String {
          #   /tf_static tf2_msgs/msg/TFMessage \"$(cat tf_static.yaml)\"\n\
          transforms:\n",
     );
+    let warn = rig.uncalibrated_comments("# ", "");
+    if let Some(at) = s.rfind("transforms:\n") {
+        s.insert_str(at, &warn);
+    }
     for t in rig.transforms() {
         let p = t.parent_from_child.translation;
         let q = quaternion(&t.parent_from_child.rotation);
@@ -398,6 +453,7 @@ pub fn urdf(rig: &ExportRig) -> String {
          It is declared here so that the file is a robot on its own; in your robot, keep your base_link and\n     \
          paste the links and joints below. origin rpy is fixed-axis roll, pitch, yaw (R = Rz·Ry·Rx), radians. -->\n",
     );
+    s.push_str(&rig.uncalibrated_comments("<!-- ", " -->"));
     s.push_str("<robot name=\"rigcal_sensors\">\n");
     let _ = writeln!(s, "  <link name=\"{}\"/>", xml_attr(BASE_FRAME));
     for t in rig.transforms() {
@@ -442,6 +498,18 @@ fn opencv_matrix(s: &mut String, name: &str, rows: usize, cols: usize, data: &[f
     );
 }
 
+/// A YAML comment line when `camera` is exported although not calibrated.
+fn not_calibrated_comment(s: &mut String, camera: &ExportSensor) {
+    if !camera.calibrated {
+        let _ = writeln!(
+            s,
+            "# NOT CALIBRATED: {} — this pose and these intrinsics are what the solve was left with (the nominal), \
+             not a result.",
+            camera.name
+        );
+    }
+}
+
 /// `<camera>.opencv.yaml`: an OpenCV `FileStorage` file (`cv::FileStorage(path, READ)["camera_matrix"]`).
 /// Besides K, the distortion and the image size it carries `optical_from_vehicle` (4×4), so
 /// `cv::projectPoints(points_in_vehicle, rvec = Rodrigues(R), tvec = t, K, dist)` gives rigcal's pixels.
@@ -452,6 +520,7 @@ pub fn opencv_yaml(camera: &ExportSensor, k: &CameraIntrinsics) -> String {
         "# rigcal calibration of camera {:?}: pixel (0, 0) is the centre of the top-left pixel (OpenCV's convention).",
         camera.name
     );
+    not_calibrated_comment(&mut s, camera);
     let _ = writeln!(s, "image_width: {}", k.width_px);
     let _ = writeln!(s, "image_height: {}", k.height_px);
     opencv_matrix(&mut s, "camera_matrix", 3, 3, &k.camera_matrix());
@@ -508,6 +577,7 @@ pub fn camera_info_yaml(camera: &ExportSensor, k: &CameraIntrinsics) -> String {
         camera.name,
         camera.optical_frame()
     );
+    not_calibrated_comment(&mut s, camera);
     let _ = writeln!(s, "image_width: {}", k.width_px);
     let _ = writeln!(s, "image_height: {}", k.height_px);
     let _ = writeln!(s, "camera_name: {}", yaml_str(&camera.name));

@@ -25,6 +25,8 @@ fn calibration(camera_intrinsics: bool) -> CalibrationFile {
         principal_point_px: None,
         distortion: None,
         uncertainty: None,
+        calibrated: true,
+        not_calibrated: Vec::new(),
     };
     let mut camera = sensor("camera", [1.9, 0.01, 1.55], [10.0, -20.0, 30.0]);
     if camera_intrinsics {
@@ -54,6 +56,7 @@ fn rig(camera_intrinsics: bool) -> ExportRig {
         &calibration(camera_intrinsics),
         &nominal(),
         Path::new("calibration.json"),
+        false,
     )
     .unwrap()
 }
@@ -365,7 +368,7 @@ fn intrinsics_not_estimated_are_the_camera_models() {
 fn a_calibration_that_does_not_match_the_rig_names_the_field() {
     let mut c = calibration(true);
     c.sensors.remove(1);
-    let e = ExportRig::new(&c, &nominal(), Path::new("cal.json"))
+    let e = ExportRig::new(&c, &nominal(), Path::new("cal.json"), false)
         .unwrap_err()
         .to_string();
     assert!(
@@ -374,7 +377,7 @@ fn a_calibration_that_does_not_match_the_rig_names_the_field() {
     );
     let mut c = calibration(true);
     c.sensors[1].name = "lidar_middle".into();
-    let e = ExportRig::new(&c, &nominal(), Path::new("cal.json"))
+    let e = ExportRig::new(&c, &nominal(), Path::new("cal.json"), false)
         .unwrap_err()
         .to_string();
     assert!(
@@ -383,7 +386,7 @@ fn a_calibration_that_does_not_match_the_rig_names_the_field() {
     );
     let mut c = calibration(true);
     c.sensors[2].fx_px = Some(-1.0);
-    let e = ExportRig::new(&c, &nominal(), Path::new("cal.json"))
+    let e = ExportRig::new(&c, &nominal(), Path::new("cal.json"), false)
         .unwrap_err()
         .to_string();
     assert!(e.contains("sensors[2].fx_px"), "{e}");
@@ -409,4 +412,44 @@ fn write_all_writes_every_file() {
     for p in &written {
         assert!(std::fs::metadata(p).unwrap().len() > 100, "{}", p.display());
     }
+}
+
+#[test]
+fn a_sensor_not_calibrated_is_refused_unless_allowed_and_then_marked_in_every_file() {
+    let mut c = calibration(true);
+    c.sensors[2].calibrated = false;
+    c.sensors[2].not_calibrated = vec!["camera (steps 3–4): no board found".into()];
+    let e = ExportRig::new(&c, &nominal(), Path::new("cal.json"), false)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("cal.json")
+            && e.contains("camera not calibrated")
+            && e.contains("no board found")
+            && e.contains("--allow-uncalibrated"),
+        "{e}"
+    );
+    let rig = ExportRig::new(&c, &nominal(), Path::new("cal.json"), true).unwrap();
+    let names: Vec<&str> = rig.uncalibrated().map(|s| s.name.as_str()).collect();
+    assert_eq!(names, ["camera"]);
+    let dir = tempfile::tempdir().unwrap();
+    for p in rig.write_all(dir.path()).unwrap() {
+        let text = std::fs::read_to_string(&p).unwrap();
+        assert!(
+            text.contains("NOT CALIBRATED: camera"),
+            "{} does not say the camera is not calibrated",
+            p.display()
+        );
+        assert!(!text.contains("NOT CALIBRATED: lidar"), "{}", p.display());
+    }
+    // The files still parse: the marks are comments.
+    let tf = tf_static_yaml(&rig);
+    let docs = YamlLoader::load_from_str(&tf).unwrap();
+    assert_eq!(docs[0]["transforms"].as_vec().unwrap().len(), 4);
+    // A calibrated rig carries no mark.
+    assert!(!tf_static_yaml(&rig_of(&calibration(true))).contains("NOT CALIBRATED"));
+}
+
+fn rig_of(c: &CalibrationFile) -> ExportRig {
+    ExportRig::new(c, &nominal(), Path::new("calibration.json"), false).unwrap()
 }

@@ -253,6 +253,24 @@ struct PlacementParams {
 }
 
 /// The assembled problem: parameter layout, observations, groups and per-row robust weights.
+/// A sensor pose parameter whose 1σ after the joint solve is over this fraction of its prior's rests on the
+/// prior: at 1/√2 the data carry less information about it than the nominal does, and the sensor is then not
+/// calibrated. Data that determine a parameter at all shrink it far below: a 5°-rounded nominal angle
+/// (σ ≈ 1.4–2.5°) ends at 0.005–0.06°, a taped height (σ 1 cm) at 0.1–1 mm on the presets and 5 mm on the
+/// 8-frame `small`.
+pub const RESTS_ON_PRIOR_FRACTION: f64 = std::f64::consts::FRAC_1_SQRT_2;
+
+/// A sensor pose parameter the data do not determine ([`JointProblem::resting_on_priors`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RestingOnPrior {
+    pub sensor: String,
+    pub parameter: String,
+    /// 1σ after and before (the prior's) the solve, in `unit`.
+    pub posterior_sigma: f64,
+    pub prior_sigma: f64,
+    pub unit: String,
+}
+
 #[derive(Debug, Clone)]
 pub struct JointProblem {
     lidars: Vec<LidarParams>,
@@ -886,7 +904,11 @@ pub fn build(
     let mut lidars = Vec::new();
     let mut starts = Vec::new();
     for s in input.sensors.iter().filter(|s| s.kind == SensorKind::Lidar) {
-        let (Some(model), Some(c)) = (s.lidar.as_ref(), cal.sensor(&s.name)) else {
+        // A lidar the steps could not calibrate stays out: its nominal pose would associate the wrong returns.
+        let (Some(model), Some(c)) = (
+            s.lidar.as_ref(),
+            cal.sensor(&s.name).filter(|c| c.calibrated),
+        ) else {
             continue;
         };
         let rpy = c.rotation_deg.map(f64::to_radians);
@@ -916,7 +938,8 @@ pub fn build(
     let mut camera = None;
     if let Some(report) = cal.camera.as_ref() {
         let nominal = input.sensors.iter().find(|s| s.name == report.sensor);
-        if let (Some(ns), Some(c)) = (nominal, cal.sensor(&report.sensor)) {
+        if let (Some(ns), Some(c)) = (nominal, cal.sensor(&report.sensor).filter(|c| c.calibrated))
+        {
             if let (Some(model), Some(fx), Some(fy)) = (ns.camera.as_ref(), c.fx_px, c.fy_px) {
                 let distortion = opts.distortion.unwrap_or(model.estimates_distortion());
                 let rpy = c.rotation_deg.map(f64::to_radians);
@@ -1651,6 +1674,51 @@ impl JointProblem {
         out
     }
 
+    /// Every sensor's height, roll, pitch and yaw whose 1σ after the solve (`sigma`, internal units) is over
+    /// [`RESTS_ON_PRIOR_FRACTION`] of its prior's: the data hardly moved it from the nominal. (A pose's x and y
+    /// rest on the taped nominal by design: the gauge.)
+    pub fn resting_on_priors(&self, x: &DVector<f64>, sigma: &DVector<f64>) -> Vec<RestingOnPrior> {
+        let poses: Vec<usize> = self
+            .lidars
+            .iter()
+            .map(|l| l.offset)
+            .chain(self.camera.iter().map(|c| c.offset))
+            .collect();
+        let mut out: Vec<RestingOnPrior> = Vec::new();
+        for e in &self.entries {
+            let Obs::Prior {
+                index,
+                sigma: prior,
+                ..
+            } = e.obs
+            else {
+                continue;
+            };
+            // z, roll, pitch, yaw of a sensor pose.
+            if !poses.iter().any(|&o| (o + 2..o + 6).contains(&index)) {
+                continue;
+            }
+            let post = sigma[index];
+            if post.is_nan() || post > RESTS_ON_PRIOR_FRACTION * prior {
+                let info = self.param_info(index, x);
+                if out
+                    .iter()
+                    .any(|r| r.sensor == info.sensor && r.parameter == info.parameter)
+                {
+                    continue;
+                }
+                out.push(RestingOnPrior {
+                    sensor: info.sensor.clone(),
+                    parameter: info.parameter.to_string(),
+                    posterior_sigma: post * info.to_unit,
+                    prior_sigma: prior * info.to_unit,
+                    unit: info.unit.to_string(),
+                });
+            }
+        }
+        out
+    }
+
     /// The warning for one contradicted prior on parameter `index` (`value ± sigma`, internal units) at `x`.
     fn prior_warning(
         &self,
@@ -1954,6 +2022,27 @@ pub fn refine(input: &SolveInput, cal: &mut Calibration, opts: &JointOptions) {
             step: "joint refinement".into(),
             termination: out.summary.termination.clone(),
         });
+        for (name, _) in &posed {
+            if let Some(s) = cal.sensors.iter_mut().find(|s| &s.name == name) {
+                s.mark_not_calibrated(format!(
+                    "joint refinement: did not converge ({})",
+                    out.summary.termination
+                ));
+            }
+        }
+    }
+    // A pose angle or height the data barely move from its prior is the nominal, not a result.
+    for r in problem.resting_on_priors(x, sig) {
+        if let Some(s) = cal.sensors.iter_mut().find(|s| s.name == r.sensor) {
+            s.mark_not_calibrated(format!(
+                "joint refinement: {} rests on its prior (1σ {:.4} {u} after the solve, {:.4} {u} before: the data \
+                 do not determine it)",
+                r.parameter,
+                r.posterior_sigma,
+                r.prior_sigma,
+                u = r.unit
+            ));
+        }
     }
     warnings.extend(out.warnings);
     cal.warnings.extend(warnings);
@@ -2079,6 +2168,56 @@ mod tests {
             targets,
             x0,
         }
+    }
+
+    #[test]
+    fn a_sensor_pose_the_data_do_not_shrink_rests_on_its_prior() {
+        let mut pr = problem();
+        let deg = 1f64.to_radians();
+        // The lidar's height and angles (indices 2–5) and the camera's pitch (10) at their operator σ; a
+        // placement's x (21) too, which is not a sensor's.
+        for (index, sigma) in [
+            (2, 0.01),
+            (3, 2.0 * deg),
+            (4, 2.0 * deg),
+            (5, 2.5 * deg),
+            (10, 2.0 * deg),
+            (21, 0.3),
+        ] {
+            pr.entries.push(Entry {
+                obs: Obs::Prior {
+                    index,
+                    value: pr.x0[index],
+                    sigma,
+                },
+                group: 0,
+            });
+        }
+        let x = pr.x0.clone();
+        let mut sigma = DVector::from_element(x.len(), 1e-4);
+        // The lidar's pitch barely moved from its 2° prior; the camera's pitch at 40 % of it is data;
+        // the placement's x and the camera's cx (a prior at index 14) at their priors are not sensor poses.
+        sigma[4] = 1.5 * deg;
+        sigma[10] = 0.8 * deg;
+        sigma[21] = 0.3;
+        sigma[14] = 10.0;
+        let r = pr.resting_on_priors(&x, &sigma);
+        assert_eq!(r.len(), 1, "{r:?}");
+        assert_eq!(
+            (r[0].sensor.as_str(), r[0].parameter.as_str()),
+            ("lidar", "pitch")
+        );
+        assert!((r[0].posterior_sigma - 1.5).abs() < 1e-9 && (r[0].prior_sigma - 2.0).abs() < 1e-9);
+        // A height at 0.6 of its prior's σ is data; at 0.9 of it, the prior.
+        sigma[2] = 0.006;
+        assert_eq!(pr.resting_on_priors(&x, &sigma).len(), 1);
+        sigma[2] = 0.009;
+        let r = pr.resting_on_priors(&x, &sigma);
+        assert!(r.iter().any(|r| r.parameter == "z"), "{r:?}");
+        // NaN (a singular information matrix) rests on the prior.
+        sigma[3] = f64::NAN;
+        let r = pr.resting_on_priors(&x, &sigma);
+        assert!(r.iter().any(|r| r.parameter == "roll"), "{r:?}");
     }
 
     #[test]

@@ -154,6 +154,35 @@ pub struct SensorCalibration {
     /// 1σ of every estimated parameter (when the method estimates it).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub uncertainty: Option<SensorUncertainty>,
+    /// Whether the data determined this sensor. `false`: a step could not run, did not converge, or the result
+    /// rests on its prior, and [`SensorCalibration::not_calibrated`] says why; the pose fields then hold what the
+    /// solve was left with (the nominal for what it could not solve), **not a result** — `export` refuses such
+    /// a calibration unless told otherwise, `verify` reports the sensor as not calibrated, and `solve` exits
+    /// with [`EXIT_NOT_CALIBRATED`]. Absent (a hand-written file) reads as `true`.
+    #[serde(default = "calibrated_by_default")]
+    pub calibrated: bool,
+    /// Why the sensor is not calibrated, one reason per failed step (empty when it is).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub not_calibrated: Vec<String>,
+}
+
+fn calibrated_by_default() -> bool {
+    true
+}
+
+/// `rigcal solve`'s exit code when it wrote `calibration.json` but some sensor in it is not calibrated
+/// ([`SensorCalibration::calibrated`]); bad input is 2, as for every command.
+pub const EXIT_NOT_CALIBRATED: u8 = 3;
+
+impl SensorCalibration {
+    /// Marks the sensor not calibrated, for `reason`.
+    pub fn mark_not_calibrated(&mut self, reason: impl Into<String>) {
+        self.calibrated = false;
+        let reason = reason.into();
+        if !self.not_calibrated.contains(&reason) {
+            self.not_calibrated.push(reason);
+        }
+    }
 }
 
 /// 1σ of a sensor's estimated parameters, in the units of the estimate (metres, degrees, pixels). A parameter the
@@ -381,6 +410,11 @@ pub struct ResidualGroup {
 impl Calibration {
     pub fn sensor(&self, name: &str) -> Option<&SensorCalibration> {
         self.sensors.iter().find(|s| s.name == name)
+    }
+
+    /// The sensors the data did not determine ([`SensorCalibration::calibrated`]).
+    pub fn uncalibrated(&self) -> impl Iterator<Item = &SensorCalibration> {
+        self.sensors.iter().filter(|s| !s.calibrated)
     }
 }
 
@@ -1210,22 +1244,60 @@ pub fn solve_joint(
     Ok(cal)
 }
 
+/// The reason of the last [`Warning::StepSkipped`] `warnings` holds for `sensor` since index `from`.
+fn skip_reason(warnings: &[Warning], from: usize, sensor: &str) -> Option<String> {
+    warnings[from.min(warnings.len())..]
+        .iter()
+        .rev()
+        .find_map(|w| match w {
+            Warning::StepSkipped {
+                sensor: s,
+                step,
+                reason,
+            } if s == sensor => Some(format!("{step}: {reason}")),
+            _ => None,
+        })
+}
+
 fn solve_steps(input: &SolveInput, method: Method) -> Result<Calibration, SolveError> {
     let mut warnings = Vec::new();
     let mut lidar_tilt = Vec::new();
     let mut lidar_yaw = Vec::new();
     let mut sensors = Vec::new();
     let mut calibrated_lidars = Vec::new();
+    let mut lidars = 0;
     for s in input.sensors.iter().filter(|s| s.kind == SensorKind::Lidar) {
+        lidars += 1;
         let [mut roll, mut pitch, mut yaw] = s.rotation_deg.map(f64::to_radians);
-        if let Some(t) = solve_tilt(input, s, method, &mut warnings)? {
-            roll = t.roll_deg.to_radians();
-            pitch = t.pitch_deg.to_radians();
-            lidar_tilt.push(t);
+        let mut not_calibrated = Vec::new();
+        let from = warnings.len();
+        match solve_tilt(input, s, method, &mut warnings)? {
+            Some(t) => {
+                roll = t.roll_deg.to_radians();
+                pitch = t.pitch_deg.to_radians();
+                if !t.lm.converged {
+                    not_calibrated.push(format!(
+                        "roll and pitch (step 1): Levenberg–Marquardt did not converge ({})",
+                        t.lm.termination
+                    ));
+                }
+                lidar_tilt.push(t);
+            }
+            None => not_calibrated.push(
+                skip_reason(&warnings, from, &s.name)
+                    .unwrap_or_else(|| "roll and pitch (step 1) did not run".into()),
+            ),
         }
-        if let Some(y) = solve_yaw(input, s, roll, pitch, method, &mut warnings)? {
-            yaw = y.yaw_deg.to_radians();
-            lidar_yaw.push(y);
+        let from = warnings.len();
+        match solve_yaw(input, s, roll, pitch, method, &mut warnings)? {
+            Some(y) => {
+                yaw = y.yaw_deg.to_radians();
+                lidar_yaw.push(y);
+            }
+            None => not_calibrated.push(
+                skip_reason(&warnings, from, &s.name)
+                    .unwrap_or_else(|| "yaw (step 2) did not run".into()),
+            ),
         }
         let rpy = [roll, pitch, yaw];
         sensors.push(SensorCalibration {
@@ -1239,10 +1311,15 @@ fn solve_steps(input: &SolveInput, method: Method) -> Result<Calibration, SolveE
             principal_point_px: None,
             distortion: None,
             uncertainty: None,
+            calibrated: not_calibrated.is_empty(),
+            not_calibrated: not_calibrated.clone(),
         });
-        calibrated_lidars.push((s.clone(), rpy));
+        // Only a calibrated lidar places the boards for the camera.
+        if not_calibrated.is_empty() {
+            calibrated_lidars.push((s.clone(), rpy));
+        }
     }
-    if calibrated_lidars.is_empty() {
+    if lidars == 0 {
         return Err(SolveError::NoSensor("lidar"));
     }
     let mut camera = None;
@@ -1251,7 +1328,29 @@ fn solve_steps(input: &SolveInput, method: Method) -> Result<Calibration, SolveE
         .iter()
         .filter(|s| s.kind == SensorKind::Camera)
     {
-        let report = solve_camera(input, s, &calibrated_lidars, method, &mut warnings)?;
+        let from = warnings.len();
+        let report = if calibrated_lidars.is_empty() {
+            warnings.push(Warning::StepSkipped {
+                sensor: s.name.clone(),
+                step: "camera (steps 3–4)".into(),
+                reason: "no lidar is calibrated, so no board's position is known".into(),
+            });
+            None
+        } else {
+            solve_camera(input, s, &calibrated_lidars, method, &mut warnings)?
+        };
+        let mut not_calibrated = Vec::new();
+        match &report {
+            Some(r) if !r.lm.converged => not_calibrated.push(format!(
+                "orientation and focal length (steps 3–4): Levenberg–Marquardt did not converge ({})",
+                r.lm.termination
+            )),
+            Some(_) => {}
+            None => not_calibrated.push(
+                skip_reason(&warnings, from, &s.name)
+                    .unwrap_or_else(|| "camera (steps 3–4) did not run".into()),
+            ),
+        }
         let model = s.camera.as_ref();
         let (rot, focal) = match &report {
             Some(r) => (r.rotation_deg, Some(r.focal_mm)),
@@ -1272,6 +1371,8 @@ fn solve_steps(input: &SolveInput, method: Method) -> Result<Calibration, SolveE
             principal_point_px: None,
             distortion: None,
             uncertainty: None,
+            calibrated: not_calibrated.is_empty(),
+            not_calibrated,
         });
         if camera.is_none() {
             camera = report;

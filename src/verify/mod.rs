@@ -109,6 +109,16 @@ pub struct CalibratedSensor {
     pub distortion: Option<[f64; 5]>,
     #[serde(default)]
     pub uncertainty: Option<SensorUncertainty>,
+    /// `false` when the solve could not determine the sensor (`crate::solve::SensorCalibration::calibrated`;
+    /// absent reads as `true`): verify lists it as not calibrated and measures nothing of it.
+    #[serde(default = "yes")]
+    pub calibrated: bool,
+    #[serde(default)]
+    pub not_calibrated: Vec<String>,
+}
+
+fn yes() -> bool {
+    true
 }
 
 impl CalibratedSensor {
@@ -299,6 +309,10 @@ pub struct VerifyReport {
     /// Of those, the nominal values the data contradict (`nominal_contradicted`): what to re-measure.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub nominal_contradicted: Vec<serde_json::Value>,
+    /// Sensors the calibration marks not calibrated, with its reasons: no error is measured for them (their
+    /// pose is not a result), and each is a violation.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub not_calibrated: BTreeMap<String, Vec<String>>,
     pub violations: Vec<String>,
     pub pictures: Vec<PathBuf>,
 }
@@ -370,6 +384,21 @@ pub fn verify(
 ) -> Result<VerifyReport, VerifyError> {
     let manifest: Manifest = dataset::read_manifest(dataset_dir)?;
     let calibration: CalibrationFile = dataset::read_json(calibration_path)?;
+    // A sensor the solve could not determine is reported as such, and measured nowhere below.
+    let not_calibrated: BTreeMap<String, Vec<String>> = calibration
+        .sensors
+        .iter()
+        .filter(|s| !s.calibrated)
+        .map(|s| (s.name.clone(), s.not_calibrated.clone()))
+        .collect();
+    let calibration = CalibrationFile {
+        sensors: calibration
+            .sensors
+            .into_iter()
+            .filter(|s| s.calibrated)
+            .collect(),
+        ..calibration
+    };
     std::fs::create_dir_all(out_dir).map_err(|source| VerifyError::Io {
         path: out_dir.to_path_buf(),
         source,
@@ -397,7 +426,17 @@ pub fn verify(
             .filter(|w| w.get("warning").and_then(|v| v.as_str()) == Some(NOMINAL_CONTRADICTED))
             .cloned()
             .collect(),
-        violations: Vec::new(),
+        violations: not_calibrated
+            .iter()
+            .map(|(name, why)| {
+                if why.is_empty() {
+                    format!("{name}: not calibrated")
+                } else {
+                    format!("{name}: not calibrated ({})", why.join("; "))
+                }
+            })
+            .collect(),
+        not_calibrated,
         pictures: Vec::new(),
     };
     let (rows, notes) = residuals::residuals(
@@ -425,9 +464,11 @@ pub fn verify(
     let mut posed = Vec::new();
     for t in &truth.sensors {
         let Some(est) = calibration.sensors.iter().find(|s| s.name == t.name) else {
-            report
-                .violations
-                .push(format!("{}: not in the calibration", t.name));
+            if !report.not_calibrated.contains_key(&t.name) {
+                report
+                    .violations
+                    .push(format!("{}: not in the calibration", t.name));
+            }
             continue;
         };
         let true_pose = t.pose().to_transform();
@@ -934,6 +975,26 @@ mod pictures {
 }
 
 /// The report as Markdown.
+/// The sensors the calibration marks not calibrated, with its reasons.
+fn not_calibrated_markdown(s: &mut String, r: &VerifyReport) {
+    if r.not_calibrated.is_empty() {
+        return;
+    }
+    s.push_str(
+        "## Not calibrated\nThe solve could not determine these sensors; their poses in the calibration are not \
+         results, and nothing below measures them.\n\n| sensor | why |\n|---|---|\n",
+    );
+    for (name, why) in &r.not_calibrated {
+        let why = if why.is_empty() {
+            "(no reason given)".to_string()
+        } else {
+            why.join("; ")
+        };
+        s.push_str(&format!("| {name} | {} |\n", why.replace('|', "\\|")));
+    }
+    s.push('\n');
+}
+
 pub fn to_markdown(r: &VerifyReport) -> String {
     let mut s = String::new();
     s.push_str(&format!(
@@ -943,6 +1004,7 @@ pub fn to_markdown(r: &VerifyReport) -> String {
     ));
     if !r.has_ground_truth {
         s.push_str(&format!("{NO_GROUND_TRUTH}\n"));
+        not_calibrated_markdown(&mut s, r);
         residuals_markdown(&mut s, r);
         warnings_markdown(&mut s, r);
         if !r.pictures.is_empty() {
@@ -958,6 +1020,7 @@ pub fn to_markdown(r: &VerifyReport) -> String {
         "**Verdict: {}**\n\n",
         if r.passed() { "PASS" } else { "FAIL" }
     ));
+    not_calibrated_markdown(&mut s, r);
     let t = &r.tolerances;
     s.push_str(&format!(
         "## Relative errors (what the data determine)\nTolerances: {}° and {} mm per sensor pair, heights {} mm, overlay {} px RMS, ground-truth corners {} px RMS with the gauge removed.\n\n",

@@ -329,6 +329,8 @@ mod tests {
                 fx_px: Some(0.5),
                 ..Default::default()
             }),
+            calibrated: true,
+            not_calibrated: Vec::new(),
         });
         std::fs::write(&path, dataset::to_json_bytes(&with_sigma)).unwrap();
         let u = uncertainties(&path);

@@ -1,0 +1,214 @@
+//! A result is either calibrated or marked as not (issue 19): through the binary, on the `small` preset, the
+//! solve never exits 0 with a sensor left at its nominal — a lidar's nominal yaw 40° off, a lidar that sees none
+//! of its targets, a camera that sees no board — and `verify` and `export` say so.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use rigcal::dataset::pcd;
+
+/// `rigcal solve` wrote a calibration in which a sensor is not calibrated.
+const NOT_CALIBRATED: i32 = rigcal::solve::EXIT_NOT_CALIBRATED as i32;
+
+fn rigcal(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_rigcal"))
+        .args(args)
+        .output()
+        .expect("the rigcal binary runs")
+}
+
+fn text(o: &Output) -> String {
+    format!(
+        "exit {:?}\nstdout:\n{}\nstderr:\n{}",
+        o.status.code(),
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap()
+}
+
+fn copy_dir(src: &Path, dst: &Path) {
+    std::fs::create_dir_all(dst).unwrap();
+    for e in std::fs::read_dir(src).unwrap() {
+        let e = e.unwrap();
+        let to = dst.join(e.file_name());
+        if e.file_type().unwrap().is_dir() {
+            copy_dir(&e.path(), &to);
+        } else {
+            std::fs::copy(e.path(), &to).unwrap();
+        }
+    }
+}
+
+fn frames(dir: &Path) -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir.join("frames"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    v.sort();
+    v
+}
+
+/// `(calibrated, reasons)` of `name` in `dir/calibration.json`.
+fn calibrated(dir: &Path, name: &str) -> (bool, String) {
+    let c = json(&dir.join("calibration.json"));
+    let s = c["sensors"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["name"] == name)
+        .unwrap_or_else(|| panic!("{name} missing from the calibration"))
+        .clone();
+    (
+        s["calibrated"].as_bool().expect("`calibrated` is written"),
+        s["not_calibrated"].to_string(),
+    )
+}
+
+/// Solves `dir` and checks that exactly `uncalibrated` are marked not calibrated, each with a reason
+/// containing the matching fragment, that the exit code says so, and that verify and export follow.
+fn solve_expecting(dir: &Path, uncalibrated: &[(&str, &str)]) {
+    let d = dir.to_str().unwrap();
+    let o = rigcal(&["solve", d]);
+    assert_eq!(o.status.code(), Some(NOT_CALIBRATED), "{}", text(&o));
+    let err = String::from_utf8_lossy(&o.stderr);
+    for name in ["lidar_left", "lidar_right", "camera"] {
+        let (ok, why) = calibrated(dir, name);
+        match uncalibrated.iter().find(|(n, _)| *n == name) {
+            Some((_, fragment)) => {
+                assert!(!ok, "{name} is marked calibrated: {}", text(&o));
+                assert!(why.contains(fragment), "{name}: reasons {why}");
+                assert!(
+                    err.contains(&format!("{name} is NOT calibrated")),
+                    "{}",
+                    text(&o)
+                );
+            }
+            None => assert!(ok, "{name} is marked not calibrated: {why}"),
+        }
+    }
+    // verify: not measured against the truth, listed as not calibrated, and a FAIL.
+    let o = rigcal(&["verify", d]);
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    let report = json(&dir.join("verify/report.json"));
+    for (name, _) in uncalibrated {
+        assert!(
+            report["not_calibrated"].get(name).is_some(),
+            "{name}: {}",
+            report["not_calibrated"]
+        );
+        assert!(
+            report["sensors"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .all(|s| s["name"] != *name),
+            "{name} was measured against the truth"
+        );
+        let md = std::fs::read_to_string(dir.join("verify/report.md")).unwrap();
+        assert!(md.contains("## Not calibrated") && md.contains(&format!("| {name} |")));
+    }
+    // export: refused, then allowed and named.
+    let out = dir.join("export");
+    let o = rigcal(&["export", d, "--out", out.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("--allow-uncalibrated"),
+        "{}",
+        text(&o)
+    );
+    assert!(
+        !out.join("tf_static.yaml").exists(),
+        "a refused export wrote files"
+    );
+    let o = rigcal(&[
+        "export",
+        d,
+        "--out",
+        out.to_str().unwrap(),
+        "--allow-uncalibrated",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    let tf = std::fs::read_to_string(out.join("tf_static.yaml")).unwrap();
+    for (name, _) in uncalibrated {
+        assert!(
+            String::from_utf8_lossy(&o.stdout).contains(&format!("{name} is NOT calibrated")),
+            "{}",
+            text(&o)
+        );
+        assert!(tf.contains(&format!("NOT CALIBRATED: {name}")), "{tf}");
+    }
+}
+
+#[test]
+fn the_solve_never_exits_0_with_a_sensor_at_its_nominal() {
+    let tmp = tempfile::tempdir().unwrap();
+    let base = tmp.path().join("small");
+    let b = base.to_str().unwrap();
+    let o = rigcal(&["generate", "--scenario", "small", "--quiet", "--out", b]);
+    assert!(o.status.success(), "{}", text(&o));
+    for f in frames(&base) {
+        // Not read by the solve; smaller copies.
+        let _ = std::fs::remove_file(f.join("camera.exr"));
+        let _ = std::fs::remove_file(f.join("scene.glb"));
+    }
+
+    // The untouched dataset calibrates: exit 0, every sensor calibrated (what the cases below are told apart from).
+    let o = rigcal(&["solve", b]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    for name in ["lidar_left", "lidar_right", "camera"] {
+        assert!(calibrated(&base, name).0, "{name}: {}", text(&o));
+    }
+
+    // 1. lidar_left's nominal yaw 40° off: none of its targets is where the nominal rig puts it.
+    let dir = tmp.path().join("yaw40");
+    copy_dir(&base, &dir);
+    let path = dir.join("manifest.json");
+    let mut m = json(&path);
+    let s = m["nominal"]["sensors"]
+        .as_array_mut()
+        .unwrap()
+        .iter_mut()
+        .find(|s| s["name"] == "lidar_left")
+        .unwrap();
+    let yaw = s["rotation_deg"][2].as_f64().unwrap();
+    s["rotation_deg"][2] = serde_json::json!(yaw + 40.0);
+    std::fs::write(&path, serde_json::to_vec_pretty(&m).unwrap()).unwrap();
+    solve_expecting(&dir, &[("lidar_left", "target-1")]);
+
+    // 2. lidar_right sees none of its targets: every target return taken out of its scans.
+    let dir = tmp.path().join("blind-lidar");
+    copy_dir(&base, &dir);
+    for f in frames(&dir) {
+        let p = f.join("lidar_right.pcd");
+        let points: Vec<pcd::PcdPoint> = pcd::read(&p)
+            .unwrap()
+            .into_iter()
+            .filter(|q| q.target == 0)
+            .collect();
+        pcd::write(&p, &points).unwrap();
+    }
+    // The `small` boards stand on Vs only lidar_right places, so the camera has no board position either:
+    // it is not calibrated, for that reason, rather than solved against a nominal lidar.
+    solve_expecting(
+        &dir,
+        &[("lidar_right", "target-1"), ("camera", "lidar apex")],
+    );
+
+    // 3. The camera sees no board: every image a flat grey.
+    let dir = tmp.path().join("blind-camera");
+    copy_dir(&base, &dir);
+    for f in frames(&dir) {
+        let p = f.join("camera.png");
+        if p.exists() {
+            let (w, h) = image::image_dimensions(&p).unwrap();
+            image::GrayImage::from_pixel(w, h, image::Luma([96]))
+                .save(&p)
+                .unwrap();
+        }
+    }
+    solve_expecting(&dir, &[("camera", "board")]);
+}
