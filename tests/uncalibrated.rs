@@ -1,6 +1,7 @@
-//! A result is either calibrated or marked as not (issue 19): through the binary, on the `small` preset, the
-//! solve never exits 0 with a sensor left at its nominal — a lidar's nominal yaw 40° off, a lidar that sees none
-//! of its targets, a camera that sees no board — and `verify` and `export` say so.
+//! A result is either calibrated or marked as not (issue 19): through the binary, on the `small` preset, a
+//! lidar's nominal yaw 22° off still calibrates (the yaw search, `solve::yaw_search`), and the solve never exits
+//! 0 with a sensor left at its nominal — a lidar's nominal yaw 40° off, a lidar that sees none of its targets, a
+//! camera that sees no board — and `verify` and `export` say so.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -163,20 +164,59 @@ fn the_solve_never_exits_0_with_a_sensor_at_its_nominal() {
         assert!(calibrated(&base, name).0, "{name}: {}", text(&o));
     }
 
-    // 1. lidar_left's nominal yaw 40° off: none of its targets is where the nominal rig puts it.
-    let dir = tmp.path().join("yaw40");
-    copy_dir(&base, &dir);
-    let path = dir.join("manifest.json");
-    let mut m = json(&path);
-    let s = m["nominal"]["sensors"]
-        .as_array_mut()
+    let yaw_of = |dir: &Path, name: &str| {
+        json(&dir.join("calibration.json"))["sensors"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|s| s["name"] == name)
+            .unwrap()["rotation_deg"][2]
+            .as_f64()
+            .unwrap()
+    };
+    let turned = |name: &str, by_deg: f64| {
+        let dir = tmp.path().join(format!("{name}-yaw{by_deg}"));
+        copy_dir(&base, &dir);
+        let path = dir.join("manifest.json");
+        let mut m = json(&path);
+        let s = m["nominal"]["sensors"]
+            .as_array_mut()
+            .unwrap()
+            .iter_mut()
+            .find(|s| s["name"] == name)
+            .unwrap();
+        let yaw = s["rotation_deg"][2].as_f64().unwrap();
+        s["rotation_deg"][2] = serde_json::json!(yaw + by_deg);
+        std::fs::write(&path, serde_json::to_vec_pretty(&m).unwrap()).unwrap();
+        dir
+    };
+
+    // 0. Inside the basin: lidar_right's nominal yaw 22° off. The search finds its targets where they stand,
+    // the solve calibrates it as from the right nominal, and says the nominal is contradicted.
+    let dir = turned("lidar_right", -22.0);
+    let o = rigcal(&["solve", dir.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    for name in ["lidar_left", "lidar_right", "camera"] {
+        assert!(calibrated(&dir, name).0, "{name}: {}", text(&o));
+    }
+    let (a, b) = (yaw_of(&base, "lidar_right"), yaw_of(&dir, "lidar_right"));
+    assert!(
+        (a - b).abs() < 0.02,
+        "yaw {b}° against {a}° from the right nominal"
+    );
+    let warned = json(&dir.join("calibration.json"))["warnings"]
+        .as_array()
         .unwrap()
-        .iter_mut()
-        .find(|s| s["name"] == "lidar_left")
-        .unwrap();
-    let yaw = s["rotation_deg"][2].as_f64().unwrap();
-    s["rotation_deg"][2] = serde_json::json!(yaw + 40.0);
-    std::fs::write(&path, serde_json::to_vec_pretty(&m).unwrap()).unwrap();
+        .iter()
+        .any(|w| {
+            w["warning"] == "nominal_contradicted"
+                && w["sensor"] == "lidar_right"
+                && w["quantity"] == "yaw"
+        });
+    assert!(warned, "{}", text(&o));
+
+    // 1. lidar_left's nominal yaw 40° off, beyond the ±30° searched: none of its targets is found.
+    let dir = turned("lidar_left", 40.0);
     solve_expecting(&dir, &[("lidar_left", "target-1")]);
 
     // 2. lidar_right sees none of its targets: every target return taken out of its scans.

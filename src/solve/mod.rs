@@ -27,6 +27,7 @@ pub mod preprocess;
 pub mod recorded;
 pub mod scan_average;
 pub mod v_template;
+pub mod yaw_search;
 
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
@@ -1244,6 +1245,50 @@ pub fn solve_joint(
     Ok(cal)
 }
 
+/// `nominal` with its yaw turned to where [`yaw_search`] found the targets, when it found them unambiguously
+/// more than [`yaw_search::APPLY_ABOVE_DEG`] away (a `nominal_contradicted` warning says so); else `nominal`.
+fn start_yaw(
+    input: &SolveInput,
+    nominal: &NominalSensor,
+    warnings: &mut Vec<Warning>,
+) -> NominalSensor {
+    let mut s = nominal.clone();
+    let Some(found) = yaw_search::search(input, nominal) else {
+        return s;
+    };
+    let Some(offset) = found.correction_deg() else {
+        return s;
+    };
+    let sigma = nominal.rotation_sigma_deg[2];
+    s.rotation_deg[2] += offset;
+    warnings.push(Warning::NominalContradicted {
+        sensor: nominal.name.clone(),
+        quantity: "yaw".into(),
+        nominal: nominal.rotation_deg[2],
+        estimate: s.rotation_deg[2],
+        sigma,
+        normalised: if sigma > 0.0 {
+            offset / sigma
+        } else {
+            f64::INFINITY
+        },
+        unit: "°".into(),
+        detail: format!(
+            "the targets stand {offset:+.2}° from where the nominal yaw {:.2}° puts them ({} of {} logged targets \
+             found, {} layer hits against {} at the nominal and {} at the next-best yaw): the steps start from \
+             {:.2}°; re-measure the mounting",
+            nominal.rotation_deg[2],
+            found.matched_targets,
+            found.logged_targets,
+            found.score,
+            found.score_at_nominal,
+            found.runner_up,
+            s.rotation_deg[2]
+        ),
+    });
+    s
+}
+
 /// The reason of the last [`Warning::StepSkipped`] `warnings` holds for `sensor` since index `from`.
 fn skip_reason(warnings: &[Warning], from: usize, sensor: &str) -> Option<String> {
     warnings[from.min(warnings.len())..]
@@ -1266,8 +1311,10 @@ fn solve_steps(input: &SolveInput, method: Method) -> Result<Calibration, SolveE
     let mut sensors = Vec::new();
     let mut calibrated_lidars = Vec::new();
     let mut lidars = 0;
-    for s in input.sensors.iter().filter(|s| s.kind == SensorKind::Lidar) {
+    for nominal in input.sensors.iter().filter(|s| s.kind == SensorKind::Lidar) {
         lidars += 1;
+        // Where the targets are found far from the nominal yaw, the steps start from where they are.
+        let s = &start_yaw(input, nominal, &mut warnings);
         let [mut roll, mut pitch, mut yaw] = s.rotation_deg.map(f64::to_radians);
         let mut not_calibrated = Vec::new();
         let from = warnings.len();

@@ -273,6 +273,11 @@ impl Row {
         for w in &cal.warnings {
             *warnings.entry(warning_name(w)).or_insert(0) += 1;
         }
+        // A sensor the solve could not determine: loud, and measured nowhere.
+        let uncalibrated = cal.uncalibrated().count();
+        if uncalibrated > 0 {
+            warnings.insert("not_calibrated".into(), uncalibrated);
+        }
         let mut errors = BTreeMap::new();
         let mut put = |key: String, v: f64| {
             errors.insert(key, storable(v));
