@@ -288,6 +288,16 @@ impl RecordedDataset {
     ) -> Result<Vec<pcd::PcdPoint>, DatasetError> {
         Ok(pcd::read(&frame_dir.join(format!("{sensor}.pcd")))?)
     }
+
+    /// The lidar scan of `sensor` in frame directory `frame_dir`, with the number of "no return" points (NaN
+    /// or infinite coordinates) the reader left out, for a caller that reports them.
+    pub fn read_scan_cloud(
+        &self,
+        frame_dir: &Path,
+        sensor: &str,
+    ) -> Result<pcd::PcdCloud, DatasetError> {
+        Ok(pcd::read_cloud(&frame_dir.join(format!("{sensor}.pcd")))?)
+    }
 }
 
 /// The manifest's `nominal` as a [`RigDescription`], checked: errors name the field (`nominal.sensors[0]…`).

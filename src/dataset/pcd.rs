@@ -4,8 +4,17 @@
 //! `binary` files with any field order and any extra fields, so recordings from other tools load too.
 //! Only `x y z` and `layer` are required; `azimuth_deg`, `elevation_deg` and `range_m` are derived from
 //! `x y z` when absent, `echo`/`beam`/`scan` default to 0, `intensity` to NaN and `target` to 0 (no ground truth).
+//!
+//! **No return.** A point whose `x`, `y` or `z` is NaN or infinite is PCL's mark for a beam that saw nothing (an
+//! organised cloud keeps one point per beam). It is not a measurement: the reader leaves it out of the points and
+//! counts it ([`PcdCloud::no_return`]).
+//!
+//! **Bounded.** The reader allocates nothing in proportion to a header value before the body is known to hold
+//! it: sizes use checked arithmetic, `POINTS` is bounded by the body (binary: bytes; ascii: lines), `WIDTH ×
+//! HEIGHT` must equal `POINTS` and every `COUNT` is at least 1. Each error names the file, the field and what
+//! the field may be.
 
-use std::io::{BufRead, Read, Write};
+use std::io::{BufRead, Write};
 use std::path::Path;
 
 use thiserror::Error;
@@ -62,12 +71,26 @@ pub enum PcdError {
         field: String,
         message: String,
     },
-    #[error("{path}: point {point}: {message}")]
+    #[error("{path}: point {point}: field `{field}`: {message}")]
     Data {
         path: String,
         point: usize,
+        field: String,
         message: String,
     },
+}
+
+/// What a PCD file holds: its returns, and how many of its points were PCL's mark for "no return".
+///
+/// PCL (and every driver that writes organised clouds) stores a beam that saw nothing as a point whose `x`, `y`
+/// or `z` is NaN (or ±inf). Such a point is not a measurement: it is kept out of [`PcdCloud::points`] and only
+/// counted in [`PcdCloud::no_return`], so a caller can report how many beams came back empty.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct PcdCloud {
+    /// The returns with finite coordinates, in file order.
+    pub points: Vec<PcdPoint>,
+    /// Points left out because a coordinate was NaN or infinite ("no return").
+    pub no_return: usize,
 }
 
 /// Encodes points as a binary PCD v0.7 file.
@@ -139,29 +162,68 @@ struct Field {
     count: usize,
 }
 
-/// Reads a PCD file (ascii or binary).
+/// Reads a PCD file (ascii or binary): its returns, without the "no return" points ([`read_cloud`] counts
+/// them).
 pub fn read(path: &Path) -> Result<Vec<PcdPoint>, PcdError> {
+    read_cloud(path).map(|c| c.points)
+}
+
+/// Reads a PCD file (ascii or binary): its returns and the number of "no return" points left out.
+pub fn read_cloud(path: &Path) -> Result<PcdCloud, PcdError> {
     let bytes = std::fs::read(path).map_err(|source| PcdError::Io {
         path: path.display().to_string(),
         source,
     })?;
-    decode(&bytes, &path.display().to_string())
+    decode_cloud(&bytes, &path.display().to_string())
+}
+
+/// Decodes a PCD file's bytes, without the "no return" points; `origin` names it in errors.
+pub fn decode(bytes: &[u8], origin: &str) -> Result<Vec<PcdPoint>, PcdError> {
+    decode_cloud(bytes, origin).map(|c| c.points)
+}
+
+/// The header lines of a PCD file, as read before any point is.
+#[derive(Default)]
+struct Header {
+    names: Vec<String>,
+    sizes: Vec<usize>,
+    types: Vec<char>,
+    counts: Option<Vec<usize>>,
+    width: Option<usize>,
+    height: Option<usize>,
+    points: Option<usize>,
+    data: Option<String>,
+}
+
+/// A non-negative integer of the header, or an error naming `field` and what it must be.
+fn count_value(
+    s: &str,
+    field: &str,
+    what: &str,
+    err: &dyn Fn(&str, String) -> PcdError,
+) -> Result<usize, PcdError> {
+    s.parse::<usize>().map_err(|_| {
+        err(
+            field,
+            format!("{s:?} is not {what} (an integer 0 … {})", usize::MAX),
+        )
+    })
 }
 
 /// Decodes a PCD file's bytes; `origin` names it in errors.
-pub fn decode(bytes: &[u8], origin: &str) -> Result<Vec<PcdPoint>, PcdError> {
+///
+/// Nothing is allocated in proportion to a number the header states before the body is known to hold that
+/// much: every size is computed with checked arithmetic, `POINTS` must fit the body (binary: `POINTS ×
+/// bytes per point ≤ bytes after the header`; ascii: one non-empty line per point), `WIDTH × HEIGHT` must equal
+/// `POINTS`, and every `COUNT` is at least 1.
+pub fn decode_cloud(bytes: &[u8], origin: &str) -> Result<PcdCloud, PcdError> {
     let header_err = |field: &str, message: String| PcdError::Header {
         path: origin.to_string(),
         field: field.to_string(),
         message,
     };
     let mut cursor = std::io::Cursor::new(bytes);
-    let mut names = Vec::new();
-    let mut sizes = Vec::new();
-    let mut types = Vec::new();
-    let mut counts = Vec::new();
-    let mut points: Option<usize> = None;
-    let mut data = None;
+    let mut h = Header::default();
     let mut line = String::new();
     loop {
         line.clear();
@@ -179,74 +241,112 @@ pub fn decode(bytes: &[u8], origin: &str) -> Result<Vec<PcdPoint>, PcdError> {
         let mut it = l.split_whitespace();
         let key = it.next().unwrap_or("");
         let rest: Vec<&str> = it.collect();
+        let single = |what: &str| -> Result<usize, PcdError> {
+            match rest.as_slice() {
+                [v] => count_value(v, key, what, &header_err),
+                _ => Err(header_err(
+                    key,
+                    format!("takes one value ({what}), found {}", rest.len()),
+                )),
+            }
+        };
         match key {
-            "VERSION" | "VIEWPOINT" | "WIDTH" | "HEIGHT" => {}
-            "FIELDS" => names = rest.iter().map(|s| s.to_string()).collect(),
+            "VERSION" | "VIEWPOINT" => {}
+            "WIDTH" => h.width = Some(single("a width")?),
+            "HEIGHT" => h.height = Some(single("a height")?),
+            "POINTS" => h.points = Some(single("a point count")?),
+            "FIELDS" => h.names = rest.iter().map(|s| s.to_string()).collect(),
             "SIZE" => {
-                sizes = rest
+                h.sizes = rest
                     .iter()
-                    .map(|s| s.parse::<usize>())
-                    .collect::<Result<_, _>>()
-                    .map_err(|e| header_err("SIZE", e.to_string()))?
+                    .map(|s| count_value(s, "SIZE", "a size in bytes", &header_err))
+                    .collect::<Result<_, _>>()?
             }
             "TYPE" => {
-                types = rest
+                h.types = rest
                     .iter()
-                    .map(|s| s.chars().next().unwrap_or('?'))
-                    .collect()
+                    .map(|s| match *s {
+                        "F" | "U" | "I" => Ok(s.chars().next().unwrap_or('?')),
+                        other => Err(header_err(
+                            "TYPE",
+                            format!("{other:?} is not a PCD type (F, U or I)"),
+                        )),
+                    })
+                    .collect::<Result<_, _>>()?
             }
             "COUNT" => {
-                counts = rest
-                    .iter()
-                    .map(|s| s.parse::<usize>())
-                    .collect::<Result<_, _>>()
-                    .map_err(|e| header_err("COUNT", e.to_string()))?
-            }
-            "POINTS" => {
-                points = Some(
-                    rest.first()
-                        .unwrap_or(&"")
-                        .parse()
-                        .map_err(|_| header_err("POINTS", format!("is not a count: {rest:?}")))?,
+                h.counts = Some(
+                    rest.iter()
+                        .map(|s| count_value(s, "COUNT", "an element count", &header_err))
+                        .collect::<Result<_, _>>()?,
                 )
             }
             "DATA" => {
-                data = Some(rest.first().unwrap_or(&"").to_string());
+                h.data = Some(rest.first().unwrap_or(&"").to_string());
                 break;
             }
             other => return Err(header_err(other, "is not a PCD v0.7 header line".into())),
         }
     }
-    let data = data.ok_or_else(|| header_err("DATA", "is missing".into()))?;
-    let n = points.ok_or_else(|| header_err("POINTS", "is missing".into()))?;
-    if counts.is_empty() {
-        counts = vec![1; names.len()];
-    }
+    let data = h
+        .data
+        .ok_or_else(|| header_err("DATA", "is missing (ascii or binary)".into()))?;
+    let n = h
+        .points
+        .ok_or_else(|| header_err("POINTS", "is missing".into()))?;
+    let names = h.names;
+    let counts = h.counts.unwrap_or_else(|| vec![1; names.len()]);
     if names.is_empty()
-        || sizes.len() != names.len()
-        || types.len() != names.len()
+        || h.sizes.len() != names.len()
+        || h.types.len() != names.len()
         || counts.len() != names.len()
     {
         return Err(header_err(
             "FIELDS",
             format!(
-                "FIELDS/SIZE/TYPE/COUNT disagree ({} / {} / {} / {})",
+                "FIELDS/SIZE/TYPE/COUNT disagree ({} / {} / {} / {} values; each needs one per field, at least one field)",
                 names.len(),
-                sizes.len(),
-                types.len(),
+                h.sizes.len(),
+                h.types.len(),
                 counts.len()
             ),
         ));
     }
-    let fields: Vec<Field> = (0..names.len())
-        .map(|i| Field {
-            name: names[i].clone(),
-            size: sizes[i],
-            kind: types[i],
+    // PCD v0.7 requires both; an organised cloud (HEIGHT > 1) must still hold WIDTH × HEIGHT = POINTS points.
+    match (h.width, h.height) {
+        (Some(w), Some(hh)) => match w.checked_mul(hh) {
+            Some(wh) if wh == n => {}
+            wh => {
+                return Err(header_err(
+                    "WIDTH",
+                    format!(
+                        "WIDTH × HEIGHT = {w} × {hh} = {}, but POINTS is {n} (they must be equal)",
+                        wh.map_or_else(|| "more than 2^64".to_string(), |v| v.to_string())
+                    ),
+                ))
+            }
+        },
+        (None, _) => {
+            return Err(header_err(
+                "WIDTH",
+                "is missing (PCD v0.7 requires WIDTH and HEIGHT, WIDTH × HEIGHT = POINTS)".into(),
+            ))
+        }
+        (_, None) => {
+            return Err(header_err(
+                "HEIGHT",
+                "is missing (PCD v0.7 requires WIDTH and HEIGHT, WIDTH × HEIGHT = POINTS; 1 for an unorganised cloud)".into(),
+            ))
+        }
+    }
+    let mut fields: Vec<Field> = Vec::with_capacity(names.len());
+    for (i, name) in names.iter().enumerate() {
+        let f = Field {
+            name: name.clone(),
+            size: h.sizes[i],
+            kind: h.types[i],
             count: counts[i],
-        })
-        .collect();
-    for f in &fields {
+        };
         let ok = matches!(
             (f.kind, f.size),
             ('F', 4) | ('F', 8) | ('U' | 'I', 1 | 2 | 4 | 8)
@@ -254,9 +354,47 @@ pub fn decode(bytes: &[u8], origin: &str) -> Result<Vec<PcdPoint>, PcdError> {
         if !ok {
             return Err(header_err(
                 "TYPE",
-                format!("field {} has unsupported type {}{}", f.name, f.kind, f.size),
+                format!(
+                    "field `{}` has unsupported type {}{} (F4, F8, U1/2/4/8 or I1/2/4/8)",
+                    f.name, f.kind, f.size
+                ),
             ));
         }
+        if f.count == 0 {
+            return Err(header_err(
+                "COUNT",
+                format!(
+                    "field `{}` has COUNT 0 (every COUNT must be at least 1)",
+                    f.name
+                ),
+            ));
+        }
+        if fields.iter().any(|g| g.name == f.name) {
+            return Err(header_err(
+                "FIELDS",
+                format!("`{}` is listed twice (field names must be unique)", f.name),
+            ));
+        }
+        fields.push(f);
+    }
+    let too_wide = || {
+        header_err(
+            "COUNT",
+            format!("the fields take more than {} bytes per point", usize::MAX),
+        )
+    };
+    // Bytes per point and values per point (COUNT > 1 fields take several of each).
+    let mut stride = 0usize;
+    let mut columns = 0usize;
+    let mut col = Vec::with_capacity(fields.len());
+    for f in &fields {
+        col.push(columns);
+        stride = f
+            .size
+            .checked_mul(f.count)
+            .and_then(|b| stride.checked_add(b))
+            .ok_or_else(too_wide)?;
+        columns = columns.checked_add(f.count).ok_or_else(too_wide)?;
     }
     let index = |name: &str| fields.iter().position(|f| f.name == name);
     let (Some(ix), Some(iy), Some(iz)) = (index("x"), index("y"), index("z")) else {
@@ -268,68 +406,94 @@ pub fn decode(bytes: &[u8], origin: &str) -> Result<Vec<PcdPoint>, PcdError> {
             "must contain `layer` (the scan layer of each point)".into(),
         )
     })?;
-    let opt = |n: &str| index(n);
-    let (iint, iecho, ibeam, iscan, iaz, iel, irange, itarget) = (
-        opt("intensity"),
-        opt("echo"),
-        opt("beam"),
-        opt("scan"),
-        opt("azimuth_deg"),
-        opt("elevation_deg"),
-        opt("range_m"),
-        opt("target"),
-    );
-    let rows: Vec<Vec<f64>> = match data.as_str() {
+    let body = &bytes[usize::try_from(cursor.position())
+        .unwrap_or(bytes.len())
+        .min(bytes.len())..];
+    let cols = Columns {
+        origin,
+        fields: &fields,
+        col: &col,
+        x: ix,
+        y: iy,
+        z: iz,
+        layer: ilayer,
+        intensity: index("intensity"),
+        echo: index("echo"),
+        beam: index("beam"),
+        scan: index("scan"),
+        azimuth: index("azimuth_deg"),
+        elevation: index("elevation_deg"),
+        range: index("range_m"),
+        target: index("target"),
+    };
+    let mut cloud = PcdCloud::default();
+    let mut row: Vec<f64> = Vec::new();
+    match data.as_str() {
         "ascii" => {
-            let mut rest = String::new();
-            cursor
-                .read_to_string(&mut rest)
-                .map_err(|source| PcdError::Io {
-                    path: origin.to_string(),
-                    source,
-                })?;
-            let mut rows = Vec::with_capacity(n);
-            for (i, l) in rest.lines().filter(|l| !l.trim().is_empty()).enumerate() {
-                let vals: Vec<f64> = l
-                    .split_whitespace()
-                    .map(|s| s.parse::<f64>())
-                    .collect::<Result<_, _>>()
-                    .map_err(|e| PcdError::Data {
-                        path: origin.to_string(),
-                        point: i,
-                        message: e.to_string(),
-                    })?;
-                rows.push(vals);
-            }
-            rows
-        }
-        "binary" => {
-            let stride: usize = fields.iter().map(|f| f.size * f.count).sum();
-            let start = cursor.position() as usize;
-            let body = &bytes[start..];
-            if body.len() < stride * n {
+            let text = std::str::from_utf8(body).map_err(|e| {
+                header_err("DATA", format!("ascii: the body is not UTF-8 text ({e})"))
+            })?;
+            let lines = || text.lines().filter(|l| !l.trim().is_empty());
+            let present = lines().count();
+            if present != n {
                 return Err(header_err(
                     "POINTS",
                     format!(
-                        "says {n} points but the data holds {}",
+                        "says {n} points but the ascii body has {present} lines (POINTS must equal the number of data lines)"
+                    ),
+                ));
+            }
+            cloud.points.reserve(n);
+            for (i, l) in lines().enumerate() {
+                row.clear();
+                for s in l.split_whitespace() {
+                    if row.len() == columns {
+                        // More values than declared: counted for the message, not stored.
+                        let extra = l.split_whitespace().count();
+                        return Err(cols.row_len_err(i, extra, columns));
+                    }
+                    let v = s.parse::<f64>().map_err(|_| {
+                        let k = col.partition_point(|&c| c <= row.len()) - 1;
+                        PcdError::Data {
+                            path: origin.to_string(),
+                            point: i,
+                            field: fields[k].name.clone(),
+                            message: format!("{s:?} is not a number"),
+                        }
+                    })?;
+                    row.push(v);
+                }
+                if row.len() != columns {
+                    return Err(cols.row_len_err(i, row.len(), columns));
+                }
+                cols.push(i, &row, &mut cloud)?;
+            }
+        }
+        "binary" => {
+            let needed = stride.checked_mul(n);
+            if needed.is_none_or(|b| b > body.len()) {
+                return Err(header_err(
+                    "POINTS",
+                    format!(
+                        "says {n} points of {stride} bytes ({} bytes) but the binary body holds {} bytes (at most {} points)",
+                        needed.map_or_else(|| "more than 2^64".to_string(), |b| b.to_string()),
+                        body.len(),
                         body.len() / stride.max(1)
                     ),
                 ));
             }
-            (0..n)
-                .map(|i| {
-                    let mut off = i * stride;
-                    let mut row = Vec::with_capacity(fields.len());
-                    for f in &fields {
-                        for _ in 0..f.count {
-                            let b = &body[off..off + f.size];
-                            row.push(scalar(b, f.kind));
-                            off += f.size;
-                        }
+            cloud.points.reserve(n);
+            for (i, chunk) in body.chunks_exact(stride.max(1)).take(n).enumerate() {
+                row.clear();
+                let mut off = 0;
+                for f in &fields {
+                    for _ in 0..f.count {
+                        row.push(scalar(&chunk[off..off + f.size], f.kind));
+                        off += f.size;
                     }
-                    row
-                })
-                .collect()
+                }
+                cols.push(i, &row, &mut cloud)?;
+            }
         }
         other => {
             return Err(header_err(
@@ -337,56 +501,86 @@ pub fn decode(bytes: &[u8], origin: &str) -> Result<Vec<PcdPoint>, PcdError> {
                 format!("{other:?} is not supported (ascii or binary)"),
             ))
         }
-    };
-    if rows.len() != n {
-        return Err(header_err(
-            "POINTS",
-            format!("says {n} points but the data holds {}", rows.len()),
-        ));
     }
-    // Column offsets (COUNT > 1 fields take several columns).
-    let mut col = Vec::with_capacity(fields.len());
-    let mut c = 0;
-    for f in &fields {
-        col.push(c);
-        c += f.count;
+    Ok(cloud)
+}
+
+/// Where each of rigcal's fields sits in a decoded row of values.
+struct Columns<'a> {
+    origin: &'a str,
+    fields: &'a [Field],
+    /// First value of each field in a row.
+    col: &'a [usize],
+    x: usize,
+    y: usize,
+    z: usize,
+    layer: usize,
+    intensity: Option<usize>,
+    echo: Option<usize>,
+    beam: Option<usize>,
+    scan: Option<usize>,
+    azimuth: Option<usize>,
+    elevation: Option<usize>,
+    range: Option<usize>,
+    target: Option<usize>,
+}
+
+impl Columns<'_> {
+    fn row_len_err(&self, point: usize, found: usize, columns: usize) -> PcdError {
+        PcdError::Data {
+            path: self.origin.to_string(),
+            point,
+            field: "FIELDS".into(),
+            message: format!(
+                "has {found} values, the header declares {columns} (one per FIELDS entry × its COUNT)"
+            ),
+        }
     }
-    let mut out = Vec::with_capacity(n);
-    for (i, r) in rows.iter().enumerate() {
-        if r.len() != c {
+
+    /// An integer field's value, checked to be a whole number in `0..=max`.
+    fn integer(&self, point: usize, row: &[f64], k: usize, max: u32) -> Result<u32, PcdError> {
+        let v = row[self.col[k]];
+        if v.fract() != 0.0 || !(0.0..=f64::from(max)).contains(&v) {
             return Err(PcdError::Data {
-                path: origin.to_string(),
-                point: i,
-                message: format!("has {} values, the header declares {c}", r.len()),
+                path: self.origin.to_string(),
+                point,
+                field: self.fields[k].name.clone(),
+                message: format!("{v} is not an integer in 0 … {max}"),
             });
         }
-        let get = |idx: Option<usize>| idx.map(|k| r[col[k]]);
-        let (x, y, z) = (r[col[ix]], r[col[iy]], r[col[iz]]);
-        let range = get(irange).unwrap_or_else(|| (x * x + y * y + z * z).sqrt());
-        let layer = r[col[ilayer]];
-        if !(0.0..=255.0).contains(&layer) {
-            return Err(PcdError::Data {
-                path: origin.to_string(),
-                point: i,
-                message: format!("layer {layer} is out of range"),
-            });
+        Ok(v as u32)
+    }
+
+    /// Appends the point of `row`, or counts it as "no return" when a coordinate is not finite.
+    fn push(&self, point: usize, row: &[f64], cloud: &mut PcdCloud) -> Result<(), PcdError> {
+        let at = |k: usize| row[self.col[k]];
+        let (x, y, z) = (at(self.x), at(self.y), at(self.z));
+        if !(x.is_finite() && y.is_finite() && z.is_finite()) {
+            cloud.no_return += 1;
+            return Ok(());
         }
-        out.push(PcdPoint {
+        let get = |k: Option<usize>| k.map(at);
+        let int = |k: Option<usize>, max: u32| -> Result<u32, PcdError> {
+            k.map_or(Ok(0), |k| self.integer(point, row, k, max))
+        };
+        let layer = self.integer(point, row, self.layer, u8::MAX.into())?;
+        cloud.points.push(PcdPoint {
             x,
             y,
             z,
-            intensity: get(iint).unwrap_or(f64::NAN),
+            intensity: get(self.intensity).unwrap_or(f64::NAN),
             layer: layer as u8,
-            echo: get(iecho).unwrap_or(0.0) as u8,
-            beam: get(ibeam).unwrap_or(0.0) as u16,
-            scan: get(iscan).unwrap_or(0.0) as u16,
-            azimuth_deg: get(iaz).unwrap_or_else(|| y.atan2(x).to_degrees()),
-            elevation_deg: get(iel).unwrap_or_else(|| z.atan2((x * x + y * y).sqrt()).to_degrees()),
-            range_m: range,
-            target: get(itarget).unwrap_or(0.0) as u32,
+            echo: int(self.echo, u8::MAX.into())? as u8,
+            beam: int(self.beam, u16::MAX.into())? as u16,
+            scan: int(self.scan, u16::MAX.into())? as u16,
+            azimuth_deg: get(self.azimuth).unwrap_or_else(|| y.atan2(x).to_degrees()),
+            elevation_deg: get(self.elevation)
+                .unwrap_or_else(|| z.atan2((x * x + y * y).sqrt()).to_degrees()),
+            range_m: get(self.range).unwrap_or_else(|| (x * x + y * y + z * z).sqrt()),
+            target: int(self.target, u32::MAX)?,
         });
+        Ok(())
     }
-    Ok(out)
 }
 
 fn scalar(b: &[u8], kind: char) -> f64 {
@@ -456,13 +650,242 @@ mod tests {
 
     #[test]
     fn errors_name_the_file_and_field() {
-        let src =
-            "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nPOINTS 1\nDATA ascii\n1 2 3\n";
+        let src = "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH 1\nHEIGHT 1\nPOINTS 1\nDATA ascii\n1 2 3\n";
         let e = decode(src.as_bytes(), "scan.pcd").unwrap_err().to_string();
         assert!(e.contains("scan.pcd") && e.contains("layer"), "{e}");
         let mut bin = encode(&sample());
         bin.truncate(bin.len() - 10);
         let e = decode(&bin, "cut.pcd").unwrap_err().to_string();
         assert!(e.contains("cut.pcd") && e.contains("POINTS"), "{e}");
+    }
+
+    /// An ascii header of the fields `x y z layer` with `tail` after `FIELDS…COUNT` (WIDTH, HEIGHT, POINTS,
+    /// DATA and the body).
+    fn ascii(counts: &str, tail: &str) -> String {
+        format!(
+            "VERSION 0.7\nFIELDS x y z layer\nSIZE 4 4 4 1\nTYPE F F F U\nCOUNT {counts}\n{tail}"
+        )
+    }
+
+    fn err(bytes: &[u8]) -> String {
+        decode_cloud(bytes, "bad.pcd").unwrap_err().to_string()
+    }
+
+    /// Asserts the error names the file and contains every `needle`.
+    fn assert_err(bytes: &[u8], needles: &[&str]) {
+        let e = err(bytes);
+        assert!(e.starts_with("bad.pcd: "), "{e}");
+        for n in needles {
+            assert!(e.contains(n), "expected {n:?} in: {e}");
+        }
+    }
+
+    #[test]
+    fn a_huge_ascii_point_count_is_refused_before_anything_is_allocated() {
+        // Was: `Vec::with_capacity(2e9)` of rows, a 48 GB allocation that aborted the process.
+        let src = ascii(
+            "1 1 1 1",
+            "WIDTH 2000000000\nHEIGHT 1\nPOINTS 2000000000\nDATA ascii\n1 2 3 0\n",
+        );
+        assert_err(
+            src.as_bytes(),
+            &["`POINTS`", "2000000000", "has 1 lines", "must equal"],
+        );
+    }
+
+    #[test]
+    fn a_huge_binary_point_count_does_not_overflow() {
+        // Was: `stride * n` overflowed (a panic in debug builds, a wrapped bound in release).
+        let n = usize::MAX / 4;
+        let mut bin = format!(
+            "VERSION 0.7\nFIELDS x y z layer\nSIZE 4 4 4 1\nTYPE F F F U\nCOUNT 1 1 1 1\nWIDTH {n}\nHEIGHT 1\nPOINTS {n}\nDATA binary\n"
+        )
+        .into_bytes();
+        bin.extend_from_slice(&[0; 13]);
+        assert_err(
+            &bin,
+            &[
+                "`POINTS`",
+                "more than 2^64",
+                "holds 13 bytes",
+                "at most 1 points",
+            ],
+        );
+        // And a count that does not overflow but is larger than the body.
+        let mut bin = b"VERSION 0.7\nFIELDS x y z layer\nSIZE 4 4 4 1\nTYPE F F F U\nCOUNT 1 1 1 1\nWIDTH 1000\nHEIGHT 1\nPOINTS 1000\nDATA binary\n".to_vec();
+        bin.extend_from_slice(&[0; 26]);
+        assert_err(
+            &bin,
+            &[
+                "`POINTS`",
+                "13000 bytes",
+                "holds 26 bytes",
+                "at most 2 points",
+            ],
+        );
+    }
+
+    #[test]
+    fn count_zero_is_an_error_not_a_panic() {
+        let src = ascii(
+            "1 0 1 1",
+            "WIDTH 1\nHEIGHT 1\nPOINTS 1\nDATA ascii\n1 3 0\n",
+        );
+        assert_err(
+            src.as_bytes(),
+            &["`COUNT`", "field `y` has COUNT 0", "at least 1"],
+        );
+        let src = ascii(
+            "1 1 1 -1",
+            "WIDTH 1\nHEIGHT 1\nPOINTS 1\nDATA ascii\n1 2 3 0\n",
+        );
+        assert_err(src.as_bytes(), &["`COUNT`", "\"-1\"", "integer 0 …"]);
+    }
+
+    #[test]
+    fn a_count_wider_than_memory_overflows_into_an_error() {
+        let c = usize::MAX / 2;
+        let src = ascii(
+            &format!("1 1 {c} 1"),
+            "WIDTH 1\nHEIGHT 1\nPOINTS 1\nDATA binary\n",
+        );
+        assert_err(src.as_bytes(), &["`COUNT`", "bytes per point"]);
+        // A large COUNT that fits is bounded by the body like any other stride.
+        let src = ascii(
+            "1 1 1 100000000",
+            "WIDTH 1\nHEIGHT 1\nPOINTS 1\nDATA ascii\n1 2 3 0\n",
+        );
+        assert_err(
+            src.as_bytes(),
+            &["point 0", "has 4 values", "declares 100000003"],
+        );
+    }
+
+    #[test]
+    fn width_times_height_must_equal_points() {
+        let src = ascii(
+            "1 1 1 1",
+            "WIDTH 3\nHEIGHT 2\nPOINTS 5\nDATA ascii\n1 2 3 0\n",
+        );
+        assert_err(
+            src.as_bytes(),
+            &["`WIDTH`", "3 × 2 = 6", "POINTS is 5", "must be equal"],
+        );
+        let src = ascii(
+            "1 1 1 1",
+            &format!(
+                "WIDTH {}\nHEIGHT 3\nPOINTS 1\nDATA ascii\n1 2 3 0\n",
+                usize::MAX
+            ),
+        );
+        assert_err(src.as_bytes(), &["`WIDTH`", "more than 2^64"]);
+        let src = ascii("1 1 1 1", "WIDTH 1\nPOINTS 1\nDATA ascii\n1 2 3 0\n");
+        assert_err(src.as_bytes(), &["`HEIGHT`", "is missing"]);
+        let src = ascii("1 1 1 1", "HEIGHT 1\nPOINTS 1\nDATA ascii\n1 2 3 0\n");
+        assert_err(src.as_bytes(), &["`WIDTH`", "is missing"]);
+        // An organised 2 × 2 cloud reads.
+        let src = ascii(
+            "1 1 1 1",
+            "WIDTH 2\nHEIGHT 2\nPOINTS 4\nDATA ascii\n1 2 3 0\n1 2 3 1\n1 2 3 2\n1 2 3 3\n",
+        );
+        assert_eq!(
+            decode_cloud(src.as_bytes(), "ok.pcd").unwrap().points.len(),
+            4
+        );
+    }
+
+    #[test]
+    fn nan_and_inf_coordinates_are_no_returns_left_out_and_counted() {
+        // PCL marks a beam that saw nothing with NaN coordinates; they are not points at the origin, nor
+        // anywhere else (every 10th point at NaN moved a lidar's roll by 0.2°).
+        let src = ascii(
+            "1 1 1 1",
+            "WIDTH 5\nHEIGHT 1\nPOINTS 5\nDATA ascii\n1 2 3 0\nnan nan nan 1\n4 5 6 2\n1 inf 3 3\n1 2 -inf 0\n",
+        );
+        let c = decode_cloud(src.as_bytes(), "organised.pcd").unwrap();
+        assert_eq!(c.no_return, 3);
+        assert_eq!(c.points.len(), 2);
+        assert!(c
+            .points
+            .iter()
+            .all(|p| p.x.is_finite() && p.range_m.is_finite()));
+        assert_eq!((c.points[0].layer, c.points[1].layer), (0, 2));
+        // The same in binary.
+        let mut pts = sample();
+        pts[1].x = f64::NAN;
+        pts[3].z = f64::INFINITY;
+        let c = decode_cloud(&encode(&pts), "organised.pcd").unwrap();
+        assert_eq!((c.points.len(), c.no_return), (3, 2));
+        assert_eq!(decode(&encode(&pts), "o.pcd").unwrap().len(), 3);
+    }
+
+    #[test]
+    fn integer_fields_must_be_whole_numbers_in_their_range() {
+        let src = "VERSION 0.7\nFIELDS x y z layer beam\nSIZE 4 4 4 4 4\nTYPE F F F F F\nCOUNT 1 1 1 1 1\nWIDTH 1\nHEIGHT 1\nPOINTS 1\nDATA ascii\n";
+        for (row, needles) in [
+            (
+                "1 2 3 300 0",
+                &["point 0", "field `layer`", "300", "0 … 255"][..],
+            ),
+            (
+                "1 2 3 1.5 0",
+                &["field `layer`", "1.5", "not an integer"][..],
+            ),
+            ("1 2 3 nan 0", &["field `layer`", "NaN"][..]),
+            ("1 2 3 1 70000", &["field `beam`", "70000", "0 … 65535"][..]),
+            (
+                "1 2 x 1 0",
+                &["point 0", "field `z`", "\"x\" is not a number"][..],
+            ),
+            (
+                "1 2 3 1 0 9",
+                &["point 0", "has 6 values", "declares 5"][..],
+            ),
+        ] {
+            assert_err(format!("{src}{row}\n").as_bytes(), needles);
+        }
+    }
+
+    #[test]
+    fn header_values_are_checked() {
+        let tail = "WIDTH 1\nHEIGHT 1\nPOINTS 1\nDATA ascii\n1 2 3 0\n";
+        let with = |fields: &str, size: &str, ty: &str| {
+            format!("VERSION 0.7\nFIELDS {fields}\nSIZE {size}\nTYPE {ty}\n{tail}")
+        };
+        assert_err(
+            with("x y z layer", "4 4 4 3", "F F F U").as_bytes(),
+            &["`TYPE`", "`layer`", "U3", "U1/2/4/8"],
+        );
+        assert_err(
+            with("x y z layer", "4 4 4 1", "F F F Q").as_bytes(),
+            &["`TYPE`", "\"Q\"", "F, U or I"],
+        );
+        assert_err(
+            with("x y z layer", "4 4 4 z", "F F F U").as_bytes(),
+            &["`SIZE`", "\"z\""],
+        );
+        assert_err(
+            with("x x z layer", "4 4 4 1", "F F F U").as_bytes(),
+            &["`FIELDS`", "`x` is listed twice"],
+        );
+        assert_err(
+            with("x y z layer", "4 4 4", "F F F U").as_bytes(),
+            &["`FIELDS`", "disagree"],
+        );
+        let src = ascii(
+            "1 1 1 1",
+            "WIDTH 1\nHEIGHT 1\nPOINTS 1 2\nDATA ascii\n1 2 3 0\n",
+        );
+        assert_err(src.as_bytes(), &["`POINTS`", "takes one value"]);
+        let src = ascii(
+            "1 1 1 1",
+            "WIDTH 1\nHEIGHT 1\nPOINTS 1\nDATA binary_compressed\n",
+        );
+        assert_err(
+            src.as_bytes(),
+            &["`DATA`", "binary_compressed", "ascii or binary"],
+        );
+        let src = ascii("1 1 1 1", "WIDTH 1\nHEIGHT 1\nPOINTS 1\n");
+        assert_err(src.as_bytes(), &["`DATA`", "is missing"]);
     }
 }
