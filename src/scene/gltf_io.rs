@@ -28,6 +28,15 @@ pub const GLTF_FROM_VEHICLE: DMat3 = DMat3::from_cols(
     DVec3::new(0.0, 1.0, 0.0),
 );
 
+/// Deepest node nesting [`read_glb`] reads (a root node is depth 1). Scene graphs made by modelling tools are a
+/// few levels deep; a deeper one is far more likely a generated or hostile file.
+pub const MAX_NODE_DEPTH: usize = 64;
+
+/// Most triangles [`read_glb`] reads from one document, every instance of a mesh counted (a mesh listed by
+/// `k` nodes is traced `k` times). 4 million triangles take ≈ 0.3 GB as the tracer's world triangles; the
+/// targets and clutter rigcal ships take a few thousand.
+pub const MAX_TRIANGLES: usize = 4_000_000;
+
 #[derive(Debug, Error)]
 pub enum GltfError {
     #[error("{origin}: not a readable glTF/GLB file: {source}")]
@@ -38,6 +47,31 @@ pub enum GltfError {
     },
     #[error("{origin}: {message}")]
     Unsupported { origin: String, message: String },
+    /// The node hierarchy is not a set of disjoint trees (glTF 2.0, "Nodes and Hierarchy").
+    #[error("{origin}: nodes[{node}] ({name:?}): {message}; the node hierarchy must be a set of trees (each node at most one parent, no cycles)")]
+    Hierarchy {
+        origin: String,
+        node: usize,
+        name: String,
+        message: String,
+    },
+    #[error("{origin}: nodes[{node}] ({name:?}) is nested {depth} levels deep; at most {max} levels are read (MAX_NODE_DEPTH)")]
+    TooDeep {
+        origin: String,
+        node: usize,
+        name: String,
+        depth: usize,
+        max: usize,
+    },
+    #[error("{origin}: meshes[{mesh}] ({name:?}) of nodes[{node}] brings the scene to at least {triangles} triangles (every instance counted); at most {max} are read (MAX_TRIANGLES)")]
+    TooManyTriangles {
+        origin: String,
+        mesh: usize,
+        name: String,
+        node: usize,
+        triangles: usize,
+        max: usize,
+    },
     #[error("cannot encode the scene as GLB: {0}")]
     Encode(String),
 }
@@ -234,7 +268,7 @@ pub fn read_glb(bytes: &[u8], origin: &str) -> Result<Scene, GltfError> {
     let mut scene = Scene::default();
     for img in &images {
         use gltf::image::Format;
-        let px = (img.width * img.height) as usize;
+        let px = img.width as usize * img.height as usize;
         let rgba8 = match img.format {
             Format::R8G8B8A8 => img.pixels.clone(),
             Format::R8G8B8 => img
@@ -294,13 +328,71 @@ pub fn read_glb(bytes: &[u8], origin: &str) -> Result<Scene, GltfError> {
     let Some(gscene) = doc.default_scene().or_else(|| doc.scenes().next()) else {
         return Ok(scene);
     };
-    let mut stack: Vec<(gltf::Node, DMat4)> =
-        gscene.nodes().map(|n| (n, vehicle_from_gltf)).collect();
-    while let Some((node, parent)) = stack.pop() {
+    // Depth first from an explicit stack. Every node is entered at most once (`parent` records who listed it),
+    // so a node that lists itself or an ancestor, or a node with two parents, is an error, not an endless or
+    // exponential walk; the depth and the triangle count are bounded as well.
+    let node_name = |n: &gltf::Node| n.name().unwrap_or("").to_string();
+    let mut parent: Vec<Option<Parent>> = vec![None; doc.nodes().len()];
+    let mut stack: Vec<(gltf::Node, DMat4, usize)> = Vec::new();
+    for n in gscene.nodes() {
+        if parent[n.index()].is_some() {
+            return Err(GltfError::Hierarchy {
+                origin: origin.to_string(),
+                node: n.index(),
+                name: node_name(&n),
+                message: "is listed twice among the scene's root nodes".into(),
+            });
+        }
+        parent[n.index()] = Some(Parent::Scene);
+        stack.push((n, vehicle_from_gltf, 1));
+    }
+    let mut triangles = 0usize;
+    while let Some((node, parent_world, depth)) = stack.pop() {
+        if depth > MAX_NODE_DEPTH {
+            return Err(GltfError::TooDeep {
+                origin: origin.to_string(),
+                node: node.index(),
+                name: node_name(&node),
+                depth,
+                max: MAX_NODE_DEPTH,
+            });
+        }
         let local = glam::Mat4::from_cols_array_2d(&node.transform().matrix()).as_dmat4();
-        let world = parent * local;
+        let world = parent_world * local;
         for child in node.children() {
-            stack.push((child, world));
+            let c = child.index();
+            let hierarchy = |message: String| GltfError::Hierarchy {
+                origin: origin.to_string(),
+                node: node.index(),
+                name: node_name(&node),
+                message,
+            };
+            if c == node.index() {
+                return Err(hierarchy("lists itself as a child".into()));
+            }
+            if is_ancestor(c, node.index(), &parent) {
+                return Err(hierarchy(format!(
+                    "lists nodes[{c}] ({:?}), its own ancestor, as a child",
+                    node_name(&child)
+                )));
+            }
+            match parent[c] {
+                Some(Parent::Scene) => {
+                    return Err(hierarchy(format!(
+                        "lists nodes[{c}] ({:?}) as a child, which the scene lists as a root node",
+                        node_name(&child)
+                    )))
+                }
+                Some(Parent::Node(p)) => {
+                    return Err(hierarchy(format!(
+                        "lists nodes[{c}] ({:?}) as a child, which nodes[{p}] lists too",
+                        node_name(&child)
+                    )))
+                }
+                None => {}
+            }
+            parent[c] = Some(Parent::Node(node.index()));
+            stack.push((child, world, depth + 1));
         }
         let Some(mesh) = node.mesh() else { continue };
         let (pose, bake) = rigid_or_bake(&world);
@@ -308,6 +400,22 @@ pub fn read_glb(bytes: &[u8], origin: &str) -> Result<Scene, GltfError> {
         for prim in mesh.primitives() {
             if prim.mode() != gltf::mesh::Mode::Triangles {
                 continue;
+            }
+            // Counted from the accessors' declared counts, before anything is read.
+            let declared = prim
+                .indices()
+                .or_else(|| prim.get(&gltf::Semantic::Positions))
+                .map_or(0, |a| a.count() / 3);
+            triangles = triangles.saturating_add(declared);
+            if triangles > MAX_TRIANGLES {
+                return Err(GltfError::TooManyTriangles {
+                    origin: origin.to_string(),
+                    mesh: mesh.index(),
+                    name: mesh.name().unwrap_or("").to_string(),
+                    node: node.index(),
+                    triangles,
+                    max: MAX_TRIANGLES,
+                });
             }
             let reader = prim.reader(|b| buffers.get(b.index()).map(|d| &d.0[..]));
             let Some(positions) = reader.read_positions() else {
@@ -398,6 +506,29 @@ pub fn read_glb(bytes: &[u8], origin: &str) -> Result<Scene, GltfError> {
     Ok(scene)
 }
 
+/// Who lists a node: the scene (a root node) or another node.
+#[derive(Debug, Clone, Copy)]
+enum Parent {
+    Scene,
+    Node(usize),
+}
+
+/// Whether `candidate` is `node` or one of its ancestors along the recorded `parent` links. The walk is at
+/// most [`MAX_NODE_DEPTH`] steps: deeper nodes are refused before their children are entered.
+fn is_ancestor(candidate: usize, node: usize, parent: &[Option<Parent>]) -> bool {
+    let mut at = node;
+    for _ in 0..=MAX_NODE_DEPTH {
+        if at == candidate {
+            return true;
+        }
+        match parent.get(at).copied().flatten() {
+            Some(Parent::Node(p)) => at = p,
+            _ => return false,
+        }
+    }
+    false
+}
+
 /// Splits a node's world matrix into a rigid pose (if it is one) or a matrix to bake into the vertices.
 fn rigid_or_bake(m: &DMat4) -> (RigidTransform, Option<DMat4>) {
     let r = DMat3::from_mat4(*m);
@@ -476,6 +607,153 @@ mod tests {
         // The root node turns the vehicle frame's z (up) into glTF's y (up).
         assert!((GLTF_FROM_VEHICLE * DVec3::Z).abs_diff_eq(DVec3::Y, 1e-15));
         assert!((GLTF_FROM_VEHICLE.determinant() - 1.0).abs() < 1e-15);
+    }
+
+    /// A glTF document: the 2-triangle square of `FOREIGN_SQUARE`'s buffers, `nodes` as given (each a JSON
+    /// object), the scene's roots `roots`, and the index accessor's declared `count`.
+    fn doc(nodes: &str, roots: &str, index_count: usize) -> String {
+        format!(
+            r#"{{"asset": {{"version": "2.0"}}, "scene": 0, "scenes": [{{"nodes": {roots}}}],
+ "nodes": {nodes},
+ "meshes": [{{"name": "square", "primitives": [{{"attributes": {{"POSITION": 0}}, "indices": 1}}]}}],
+ "buffers": [{{"byteLength": 48, "uri": "data:application/octet-stream;base64,AAAAvwAAAL8AAAA/AAAAPwAAAL8AAAA/AAAAPwAAAD8AAAA/AAAAvwAAAD8AAAA/"}},
+             {{"byteLength": 12, "uri": "data:application/octet-stream;base64,AAABAAIAAAACAAMA"}}],
+ "bufferViews": [{{"buffer": 0, "byteLength": 48}}, {{"buffer": 1, "byteLength": 12}}],
+ "accessors": [{{"bufferView": 0, "componentType": 5126, "count": 4, "type": "VEC3", "min": [-0.5,-0.5,0.5], "max": [0.5,0.5,0.5]}},
+               {{"bufferView": 1, "componentType": 5123, "count": {index_count}, "type": "SCALAR"}}]}}"#
+        )
+    }
+
+    fn load_err(gltf: &str) -> String {
+        read_glb(gltf.as_bytes(), "hostile.gltf")
+            .unwrap_err()
+            .to_string()
+    }
+
+    fn assert_mentions(e: &str, needles: &[&str]) {
+        assert!(e.starts_with("hostile.gltf: "), "{e}");
+        for n in needles {
+            assert!(e.contains(n), "expected {n:?} in: {e}");
+        }
+    }
+
+    #[test]
+    fn a_well_formed_hierarchy_loads() {
+        let ok = doc(
+            r#"[{"name": "root", "children": [1, 2]}, {"mesh": 0}, {"children": [3]}, {"mesh": 0}]"#,
+            "[0]",
+            6,
+        );
+        let scene = read_glb(ok.as_bytes(), "ok.gltf").unwrap();
+        assert_eq!(scene.triangle_count(), 4);
+    }
+
+    #[test]
+    fn a_node_listing_itself_as_a_child_is_an_error_not_an_endless_loop() {
+        // Was: the walk pushed the node back forever and grew past 4 GiB.
+        let e = load_err(&doc(
+            r#"[{"name": "loop", "mesh": 0, "children": [0]}]"#,
+            "[0]",
+            6,
+        ));
+        assert_mentions(
+            &e,
+            &[
+                "nodes[0] (\"loop\")",
+                "lists itself as a child",
+                "set of trees",
+            ],
+        );
+    }
+
+    #[test]
+    fn a_node_listing_an_ancestor_is_an_error_naming_both() {
+        let e = load_err(&doc(
+            r#"[{"name": "a", "children": [1]}, {"name": "b", "children": [2]}, {"name": "c", "mesh": 0, "children": [0]}]"#,
+            "[0]",
+            6,
+        ));
+        assert_mentions(
+            &e,
+            &[
+                "nodes[2] (\"c\")",
+                "lists nodes[0] (\"a\"), its own ancestor",
+            ],
+        );
+    }
+
+    #[test]
+    fn a_node_with_two_parents_is_an_error() {
+        // Not a cycle, but shared children multiply: a chain of nodes each listing the next twice is 2^depth
+        // walks.
+        let e = load_err(&doc(
+            r#"[{"name": "a", "children": [1, 1]}, {"name": "b", "mesh": 0}]"#,
+            "[0]",
+            6,
+        ));
+        assert_mentions(
+            &e,
+            &[
+                "nodes[0] (\"a\")",
+                "nodes[1] (\"b\")",
+                "which nodes[0] lists too",
+            ],
+        );
+        let e = load_err(&doc(
+            r#"[{"name": "a", "children": [1]}, {"name": "b", "mesh": 0}]"#,
+            "[0, 1]",
+            6,
+        ));
+        assert_mentions(&e, &["nodes[0]", "nodes[1] (\"b\")", "root node"]);
+        let e = load_err(&doc(r#"[{"name": "a", "mesh": 0}]"#, "[0, 0]", 6));
+        assert_mentions(
+            &e,
+            &["nodes[0]", "listed twice among the scene's root nodes"],
+        );
+    }
+
+    #[test]
+    fn nesting_deeper_than_the_limit_is_an_error() {
+        let chain = |levels: usize| {
+            let nodes: Vec<String> = (0..levels)
+                .map(|i| {
+                    if i + 1 < levels {
+                        format!(r#"{{"name": "n{i}", "children": [{}]}}"#, i + 1)
+                    } else {
+                        format!(r#"{{"name": "n{i}", "mesh": 0}}"#)
+                    }
+                })
+                .collect();
+            doc(&format!("[{}]", nodes.join(",")), "[0]", 6)
+        };
+        assert!(read_glb(chain(MAX_NODE_DEPTH).as_bytes(), "deep.gltf").is_ok());
+        let e = load_err(&chain(MAX_NODE_DEPTH + 1));
+        assert_mentions(
+            &e,
+            &[
+                &format!("nodes[{MAX_NODE_DEPTH}] (\"n{MAX_NODE_DEPTH}\")"),
+                &format!("nested {} levels deep", MAX_NODE_DEPTH + 1),
+                &format!("at most {MAX_NODE_DEPTH}"),
+            ],
+        );
+    }
+
+    #[test]
+    fn more_triangles_than_the_limit_is_an_error_before_they_are_read() {
+        // A declared index count: refused before the reader touches (or allocates for) the data.
+        let e = load_err(&doc(
+            r#"[{"name": "big", "mesh": 0}]"#,
+            "[0]",
+            3 * MAX_TRIANGLES + 3,
+        ));
+        assert_mentions(
+            &e,
+            &[
+                "meshes[0] (\"square\") of nodes[0]",
+                &format!("at least {} triangles", MAX_TRIANGLES + 1),
+                &format!("at most {MAX_TRIANGLES}"),
+            ],
+        );
     }
 
     #[test]
