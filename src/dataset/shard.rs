@@ -26,6 +26,20 @@ use super::{
     Manifest, CAPTURE_LOG_FILE, FRAMES_DIR, LABELS_FILE, MANIFEST_FILE,
 };
 
+/// At most this many items (missing frames, missing shards) are named in one error; the rest are counted.
+pub const MAX_LISTED: usize = 10;
+
+/// `items` (of `total`) joined with ", ", at most [`MAX_LISTED`] of them named and the rest counted.
+fn listed(items: impl Iterator<Item = String>, total: usize) -> String {
+    let named: Vec<String> = items.take(MAX_LISTED).collect();
+    let more = total.saturating_sub(named.len());
+    if more > 0 {
+        format!("{} and {more} more", named.join(", "))
+    } else {
+        named.join(", ")
+    }
+}
+
 /// The shard manifest's file name; its presence marks a complete shard.
 pub const SHARD_FILE: &str = "shard.json";
 pub const SHARD_FORMAT_NAME: &str = "rigcal-dataset-shard";
@@ -83,6 +97,15 @@ impl Shard {
     /// that every shard gets near and far placements alike).
     pub fn frames(&self, frame_count: usize) -> Vec<usize> {
         (self.index..frame_count).step_by(self.count).collect()
+    }
+
+    /// How many frames [`Shard::frames`] holds, computed without listing them.
+    pub fn frame_len(&self, frame_count: usize) -> usize {
+        if self.index >= frame_count {
+            0
+        } else {
+            (frame_count - self.index - 1) / self.count + 1
+        }
     }
 }
 
@@ -202,16 +225,37 @@ fn read_shard(dir: &Path) -> Result<ReadShard, ShardError> {
         ));
     }
     let shard = Shard::new(meta.shard_index, meta.shard_count)
-        .map_err(|e| shard_err(&meta_path, e.to_string()))?;
-    let expected = shard.frames(meta.manifest.frame_count);
-    if meta.frames != expected {
+        .map_err(|e| shard_err(&meta_path, format!("shard_index/shard_count: {e}")))?;
+    // Every count of shard.json is checked against what the file itself lists before anything is derived
+    // from it: `frames` (bounded by the file's size) must be exactly the shard's share of `frame_count`,
+    // computed, never listed.
+    let frame_count = meta.manifest.frame_count;
+    let expected_len = shard.frame_len(frame_count);
+    if meta.frames.len() != expected_len {
         return Err(shard_err(
             &meta_path,
             format!(
-                "lists frames {:?}, but shard {shard} of a {}-frame dataset holds {:?}",
-                meta.frames, meta.manifest.frame_count, expected
+                "field `frames`: lists {} frames, but shard {shard} of a {frame_count}-frame dataset \
+                 (`manifest.frame_count`) holds {expected_len} (frames f with f mod {} = {})",
+                meta.frames.len(),
+                shard.count,
+                shard.index
             ),
         ));
+    }
+    for (k, &f) in meta.frames.iter().enumerate() {
+        // k < expected_len, so index + k·count ≤ frame_count − 1: no overflow.
+        let want = shard.index + k * shard.count;
+        if f != want {
+            return Err(shard_err(
+                &meta_path,
+                format!(
+                    "field `frames[{k}]`: is {f}, but frame {k} of shard {shard} is {want} (frames ascending, \
+                     f mod {} = {})",
+                    shard.count, shard.index
+                ),
+            ));
+        }
     }
     let frame_dirs = list_frames(dir)?;
     for (id, _) in &frame_dirs {
@@ -225,27 +269,47 @@ fn read_shard(dir: &Path) -> Result<ReadShard, ShardError> {
             ));
         }
     }
-    let on_disk: Vec<usize> = frame_dirs.iter().map(|(i, _)| *i).collect();
-    if on_disk != meta.frames {
-        let missing: Vec<String> = meta
+    let on_disk: BTreeSet<usize> = frame_dirs.iter().map(|(i, _)| *i).collect();
+    if on_disk.len() != meta.frames.len() {
+        // Every directory on disk is one of the shard's frames (checked above), so the listed ones that are
+        // not on disk are exactly the difference.
+        let total = meta.frames.len() - on_disk.len();
+        let missing = meta
             .frames
             .iter()
             .filter(|f| !on_disk.contains(f))
-            .map(|f| frame_dir_name(*f))
-            .collect();
+            .map(|f| frame_dir_name(*f));
         return Err(shard_err(
             dir,
-            format!("frame directories missing: {}", missing.join(", ")),
+            format!(
+                "frame directories missing ({total} of the {} that {SHARD_FILE} lists): {}",
+                meta.frames.len(),
+                listed(missing, total)
+            ),
         ));
     }
     let log: CaptureLog = read_json(&dir.join(CAPTURE_LOG_FILE))?;
-    let logged: Vec<usize> = log.frames.iter().map(|f| f.frame).collect();
-    if logged != meta.frames {
+    let logged = log.frames.iter().map(|f| f.frame);
+    if logged.clone().ne(meta.frames.iter().copied()) {
+        let first = logged
+            .clone()
+            .zip(meta.frames.iter())
+            .position(|(a, b)| a != *b)
+            .map_or_else(
+                || "".to_string(),
+                |k| {
+                    format!(
+                        "; first difference at entry {k}: logged {}, held {}",
+                        log.frames[k].frame, meta.frames[k]
+                    )
+                },
+            );
         return Err(shard_err(
             &dir.join(CAPTURE_LOG_FILE),
             format!(
-                "logs frames {logged:?}, but the shard holds {:?}",
-                meta.frames
+                "field `frames`: logs {} frames, but the shard holds {} (its {SHARD_FILE}'s `frames`){first}",
+                log.frames.len(),
+                meta.frames.len()
             ),
         ));
     }
@@ -376,15 +440,17 @@ pub fn merge(shards: &[PathBuf], out: &Path) -> Result<MergeSummary, ShardError>
             )));
         }
     }
-    let missing: Vec<String> = (0..count)
-        .filter(|i| !by_index.contains_key(i))
-        .map(|i| format!("{i}/{count}"))
-        .collect();
-    if !missing.is_empty() {
+    // Every given shard has a distinct index below `count`: the missing ones are `count − given`, and only the
+    // first few are listed (a shard.json may claim a split into 10¹⁸ shards).
+    let missing_total = count - by_index.len();
+    if missing_total > 0 {
+        let missing = (0..count)
+            .filter(|i| !by_index.contains_key(i))
+            .map(|i| format!("{i}/{count}"));
         return Err(ShardError::Set(format!(
             "shard{} {} missing (given: {})",
-            if missing.len() > 1 { "s" } else { "" },
-            missing.join(", "),
+            if missing_total > 1 { "s" } else { "" },
+            listed(missing, missing_total),
             by_index
                 .values()
                 .map(|s| format!("{} = {}", s.meta.shard(), s.dir.display()))
@@ -537,6 +603,177 @@ mod tests {
         }
     }
 
+    /// Writes a shard directory `root/name` claiming shard `index/count` of a `frame_count`-frame dataset and
+    /// listing `listed` frames, with a frame directory (and `labels.json`) for each of `on_disk` and a capture
+    /// log of `logged`. No sensor files: the checks under test come first.
+    fn fake_shard(
+        root: &Path,
+        name: &str,
+        (index, count, frame_count): (usize, usize, usize),
+        listed: &[usize],
+        on_disk: &[usize],
+        logged: &[usize],
+    ) -> PathBuf {
+        let dir = root.join(name);
+        let scenario = crate::scenario::LoadedScenario::load("small")
+            .unwrap()
+            .scenario;
+        let mut manifest =
+            crate::generate::manifest_for(&scenario, &crate::generate::GenerateOptions::default());
+        manifest.frame_count = frame_count;
+        manifest.seed = None;
+        for &f in on_disk {
+            let fdir = dir.join(FRAMES_DIR).join(frame_dir_name(f));
+            std::fs::create_dir_all(&fdir).unwrap();
+            std::fs::write(
+                fdir.join(LABELS_FILE),
+                format!(r#"{{"frame": {f}, "seed": 0}}"#),
+            )
+            .unwrap();
+        }
+        std::fs::create_dir_all(&dir).unwrap();
+        let log = CaptureLog {
+            position_tolerance_m: 0.5,
+            frames: logged
+                .iter()
+                .map(|&frame| super::super::CaptureFrame {
+                    frame,
+                    targets: vec![],
+                })
+                .collect(),
+        };
+        write_atomic(&dir.join(CAPTURE_LOG_FILE), &to_json_bytes(&log)).unwrap();
+        write_shard_manifest(
+            &dir,
+            &ShardManifest {
+                format: SHARD_FORMAT_NAME.into(),
+                format_version: SHARD_FORMAT_VERSION,
+                shard_index: index,
+                shard_count: count,
+                frames: listed.to_vec(),
+                simulated_sensors: vec![],
+                manifest,
+            },
+        )
+        .unwrap();
+        dir
+    }
+
+    fn merge_err(shards: &[PathBuf], out: &Path) -> String {
+        let started = std::time::Instant::now();
+        let e = merge(shards, out).unwrap_err().to_string();
+        assert!(
+            started.elapsed().as_secs_f64() < 5.0,
+            "took {:?}: {e}",
+            started.elapsed()
+        );
+        assert!(!out.exists(), "{e}");
+        e
+    }
+
+    fn assert_mentions(e: &str, needles: &[&str]) {
+        for n in needles {
+            assert!(e.contains(n), "expected {n:?} in: {e}");
+        }
+    }
+
+    #[test]
+    fn a_huge_shard_count_names_a_few_missing_shards_and_counts_the_rest() {
+        // Was: every missing index listed in memory (10¹⁸ strings).
+        let tmp = tempfile::tempdir().unwrap();
+        let n = 1_000_000_000_000_000_000usize;
+        let s0 = fake_shard(tmp.path(), "s0", (0, n, 3), &[0], &[0], &[0]);
+        let e = merge_err(&[s0], &tmp.path().join("out"));
+        assert_mentions(
+            &e,
+            &[
+                "shards 1/1000000000000000000, 2/1000000000000000000",
+                &format!(
+                    "{MAX_LISTED}/1000000000000000000 and {} more missing",
+                    n - 1 - MAX_LISTED
+                ),
+            ],
+        );
+        assert!(e.len() < 1000, "{e}");
+    }
+
+    #[test]
+    fn a_huge_frame_count_is_checked_against_the_listed_frames_without_listing_it() {
+        // Was: the shard's frames of `manifest.frame_count` listed before the comparison (10¹⁵ indices).
+        let tmp = tempfile::tempdir().unwrap();
+        let s0 = fake_shard(
+            tmp.path(),
+            "s0",
+            (0, 1, 1_000_000_000_000_000),
+            &[0, 1, 2],
+            &[0, 1, 2],
+            &[0, 1, 2],
+        );
+        let e = merge_err(&[s0], &tmp.path().join("out"));
+        assert_mentions(
+            &e,
+            &[
+                "s0/shard.json",
+                "field `frames`",
+                "lists 3 frames",
+                "1000000000000000-frame dataset",
+                "holds 1000000000000000",
+            ],
+        );
+        assert!(e.len() < 1000, "{e}");
+    }
+
+    #[test]
+    fn frames_that_are_not_the_shards_share_are_named() {
+        let tmp = tempfile::tempdir().unwrap();
+        let s1 = fake_shard(
+            tmp.path(),
+            "s1",
+            (1, 3, 8),
+            &[1, 5, 7],
+            &[1, 4, 7],
+            &[1, 4, 7],
+        );
+        let e = merge_err(&[s1], &tmp.path().join("out"));
+        assert_mentions(
+            &e,
+            &["s1/shard.json", "`frames[1]`", "is 5", "shard 1/3 is 4"],
+        );
+    }
+
+    #[test]
+    fn many_missing_frame_directories_are_capped() {
+        let tmp = tempfile::tempdir().unwrap();
+        let all: Vec<usize> = (0..25).collect();
+        let s0 = fake_shard(tmp.path(), "s0", (0, 1, 25), &all, &[0, 1, 2], &all);
+        let e = merge_err(&[s0], &tmp.path().join("out"));
+        assert_mentions(
+            &e,
+            &[
+                "missing (22 of the 25",
+                "000003, 000004",
+                "000012 and 12 more",
+            ],
+        );
+        assert!(!e.contains("000013"), "{e}");
+    }
+
+    #[test]
+    fn a_capture_log_that_disagrees_names_the_first_difference() {
+        let tmp = tempfile::tempdir().unwrap();
+        let s0 = fake_shard(tmp.path(), "s0", (0, 1, 3), &[0, 1, 2], &[0, 1, 2], &[0, 2]);
+        let e = merge_err(&[s0], &tmp.path().join("out"));
+        assert_mentions(
+            &e,
+            &[
+                "s0/capture_log.json",
+                "logs 2 frames",
+                "holds 3",
+                "entry 1: logged 2, held 1",
+            ],
+        );
+    }
+
     #[test]
     fn shards_partition_the_frames() {
         let n = 11;
@@ -547,5 +784,13 @@ mod tests {
         assert_eq!(all, (0..n).collect::<Vec<_>>());
         assert_eq!(Shard { index: 2, count: 3 }.frames(n), vec![2, 5, 8]);
         assert!(Shard { index: 4, count: 5 }.frames(3).is_empty());
+        for n in 0..20 {
+            for count in 1..7 {
+                for index in 0..count {
+                    let s = Shard { index, count };
+                    assert_eq!(s.frame_len(n), s.frames(n).len(), "{s} of {n}");
+                }
+            }
+        }
     }
 }
