@@ -1,9 +1,10 @@
 //! Integration tests of the camera on the Vulkan adapter (lavapipe): edge accuracy of the area-integrated
 //! rasteriser, shadows and textures, occlusion-aware corner labels, file outputs, determinism, and the
-//! no-adapter error. Without an adapter they fail with the install hint, unless `RIGCAL_SKIP_GPU_TESTS=1`.
+//! no-adapter error. Without an adapter (or with `RIGCAL_SKIP_GPU_TESTS` set) they fail with the install hint,
+//! unless `tests/allowed_skips.txt` lists them (`tests/common/mod.rs`); and the skip mechanism's own checks.
 
 mod common;
-use common::renderer;
+use common::{assert_ran_one_test, renderer};
 use glam::DVec3;
 use rigcal::geometry::RigidTransform;
 use rigcal::scenario::{CameraModel, Lighting};
@@ -404,10 +405,71 @@ fn missing_adapter_is_an_error_with_the_install_hint() {
         .env("VK_DRIVER_FILES", "/nonexistent/icd.json")
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "child failed:\n{}\n{}",
+    // A filter that matches nothing (a renamed test) runs 0 tests and exits 0: that must not pass.
+    assert_ran_one_test(&out, true);
+}
+
+/// With `RIGCAL_SKIP_GPU_TESTS` set a GPU test does not report `ok` silently: unless `tests/allowed_skips.txt`
+/// lists it, it fails with the reason and the fix; if it is listed, it prints a `SKIPPED` line. Runs a GPU
+/// test of this binary as a child process with that environment.
+#[test]
+fn a_gpu_test_that_cannot_run_fails_unless_listed() {
+    let test = "vertical_edges_land_within_a_hundredth_of_a_pixel";
+    let out = std::process::Command::new(std::env::current_exe().unwrap())
+        .args(["--exact", test, "--test-threads", "1"])
+        .env("RIGCAL_SKIP_GPU_TESTS", "1")
+        .output()
+        .unwrap();
+    // libtest prints a failed test's panic in its stdout summary; a SKIPPED line goes to stderr.
+    let output = format!(
+        "{}\n{}",
         String::from_utf8_lossy(&out.stdout),
         String::from_utf8_lossy(&out.stderr)
     );
+    let list = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(common::ALLOWED_SKIPS),
+    )
+    .unwrap_or_else(|e| panic!("{} must exist: {e}", common::ALLOWED_SKIPS));
+    let name = format!("camera::{test}");
+    if common::is_listed(&list, &name) {
+        assert_ran_one_test(&out, true);
+        assert!(
+            output.contains(&format!("SKIPPED {name} [gpu]: RIGCAL_SKIP_GPU_TESTS")),
+            "{output}"
+        );
+    } else {
+        assert_ran_one_test(&out, false);
+        for needle in [
+            &format!("{name} cannot run"),
+            "RIGCAL_SKIP_GPU_TESTS is set",
+            "apt-get install -y mesa-vulkan-drivers libvulkan1",
+            "tests/allowed_skips.txt",
+        ] {
+            assert!(output.contains(needle), "expected {needle:?} in:\n{output}");
+        }
+    }
+}
+
+#[test]
+fn allowed_skips_are_matched_by_exact_name_or_binary_wildcard() {
+    let list = "# comment\n\ncamera::a_test   # why\ngolden::*\nmemory*\n";
+    assert!(common::is_listed(list, "camera::a_test"));
+    assert!(!common::is_listed(list, "camera::a_test_2"));
+    assert!(!common::is_listed(list, "camera::a"));
+    assert!(common::is_listed(list, "golden::anything"));
+    // A wildcard covers a whole binary, never a prefix of test names.
+    assert!(!common::is_listed(list, "memory::x"));
+    assert!(!common::is_listed("# camera::a_test\n", "camera::a_test"));
+}
+
+#[test]
+fn libtest_counts_are_parsed() {
+    let ok = "\nrunning 1 test\ntest x ... ok\n\ntest result: ok. 1 passed; 0 failed; 0 ignored; 0 measured; 12 filtered out; finished in 0.01s\n";
+    assert_eq!(common::libtest_counts(ok), (Some(1), Some(1), Some(0)));
+    let none = "\nrunning 0 tests\n\ntest result: ok. 0 passed; 0 failed; 0 ignored; 0 measured; 13 filtered out; finished in 0.00s\n";
+    assert_eq!(common::libtest_counts(none), (Some(0), Some(0), Some(0)));
+    let failed =
+        "running 1 test\ntest x ... FAILED\ntest result: FAILED. 0 passed; 1 failed; 0 ignored\n";
+    assert_eq!(common::libtest_counts(failed), (Some(1), Some(0), Some(1)));
+    assert_eq!(common::libtest_counts(""), (None, None, None));
 }

@@ -219,7 +219,28 @@ fn noisy_small_lidars_roll_pitch_yaw_stay_within_0_15_0_1_and_0_05_deg() {
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         let o = rigcal(&["solve", d, "--method", "exact"]);
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        rigcal(&["verify", d]);
+        // `exact` keeps the nominal translations, so verify's verdict may go either way (0 within its
+        // tolerances, 1 outside); what it must not do is reject the input (2) or crash, which left this test
+        // reading whatever report.json was there.
+        let o = rigcal(&["verify", d]);
+        let (stdout, stderr) = (
+            String::from_utf8_lossy(&o.stdout),
+            String::from_utf8_lossy(&o.stderr),
+        );
+        assert!(
+            matches!(o.status.code(), Some(0 | 1)),
+            "seed {seed}: verify exited {:?}\n{stdout}\n{stderr}",
+            o.status
+        );
+        assert!(
+            stdout.contains(if o.status.code() == Some(0) {
+                "Verdict: PASS"
+            } else {
+                "Verdict: FAIL"
+            }),
+            "seed {seed}: verify's exit code {:?} and its verdict disagree:\n{stdout}",
+            o.status
+        );
         let r = report(&dir);
         for lidar in ["lidar_left", "lidar_right"] {
             let e: Vec<f64> = sensor(&r, lidar)["rotation_error_deg"]

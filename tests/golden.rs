@@ -1,11 +1,12 @@
 //! Golden-image regression tests of the camera: canonical frames rendered on the Vulkan adapter (lavapipe)
 //! through the CCD model, compared with NVIDIA FLIP (`nv-flip`) against the PNGs in `tests/golden/`.
 //!
-//! * A missing golden is written on the first run (and the test passes, saying so).
+//! * A missing or unreadable golden fails the test; `RIGCAL_UPDATE_GOLDEN=1` writes it instead.
 //! * On failure `<name>-actual.png` and `<name>-difference.png` (FLIP error map, magma) are written beside
 //!   the golden.
 //! * Regenerate every golden: `RIGCAL_UPDATE_GOLDEN=1 cargo test --test golden`.
-//! * Without a Vulkan adapter the tests fail with the install hint, unless `RIGCAL_SKIP_GPU_TESTS=1`.
+//! * Without a Vulkan adapter (or with `RIGCAL_SKIP_GPU_TESTS` set) the tests fail with the install hint,
+//!   unless `tests/allowed_skips.txt` lists them (`tests/common/mod.rs`).
 
 mod common;
 use common::renderer;
@@ -70,17 +71,37 @@ fn rgb8(img: &CameraImage) -> Vec<u8> {
     img.pixels.iter().flat_map(|&p| [p, p, p]).collect()
 }
 
+/// Whether this run writes the goldens (`RIGCAL_UPDATE_GOLDEN=1`) instead of comparing with them.
+fn updating() -> bool {
+    std::env::var("RIGCAL_UPDATE_GOLDEN").is_ok_and(|v| v == "1")
+}
+
+/// The committed golden `name.png`; a missing or unreadable one fails the test with the way to write it.
+fn load_golden(name: &str) -> image::RgbImage {
+    load_golden_at(&golden_dir().join(format!("{name}.png")), name)
+}
+
+fn load_golden_at(golden: &Path, name: &str) -> image::RgbImage {
+    match image::open(golden) {
+        Ok(img) => img.into_rgb8(),
+        Err(e) => panic!(
+            "{name}: golden {} is missing or unreadable ({e}); a missing golden fails the test: write it with \
+             `RIGCAL_UPDATE_GOLDEN=1 cargo test --test golden`, look at it, and commit it",
+            golden.display()
+        ),
+    }
+}
+
 /// Compares with the golden `name.png`; mean FLIP must not exceed `max_mean_flip`.
 fn check_golden(name: &str, img: &CameraImage, max_mean_flip: f32) {
     let dir = golden_dir();
     let golden = dir.join(format!("{name}.png"));
-    let update = std::env::var_os("RIGCAL_UPDATE_GOLDEN").is_some();
-    if update || !golden.exists() {
+    if updating() {
         camera::write_png(&golden, img).unwrap();
         eprintln!("{name}: wrote golden {}", golden.display());
         return;
     }
-    let reference = image::open(&golden).unwrap().into_rgb8();
+    let reference = load_golden(name);
     assert_eq!(
         (reference.width(), reference.height()),
         (img.width, img.height),
@@ -106,15 +127,48 @@ fn check_golden(name: &str, img: &CameraImage, max_mean_flip: f32) {
     }
 }
 
+/// A golden that is not there, or not a PNG, fails the comparison instead of passing it (as a first run once
+/// did, writing the golden and saying so).
+#[test]
+fn a_missing_or_unreadable_golden_fails() {
+    let tmp = tempfile::tempdir().unwrap();
+    let garbage = tmp.path().join("garbage.png");
+    std::fs::write(&garbage, b"not a png").unwrap();
+    for (path, name) in [
+        (tmp.path().join("absent.png"), "absent"),
+        (garbage, "garbage"),
+    ] {
+        let panic = std::panic::catch_unwind(|| load_golden_at(&path, name)).unwrap_err();
+        let msg = panic.downcast_ref::<String>().cloned().unwrap_or_default();
+        for needle in [
+            &format!("{name}: golden {}", path.display()),
+            "missing or unreadable",
+            "RIGCAL_UPDATE_GOLDEN=1 cargo test --test golden",
+        ] {
+            assert!(msg.contains(needle), "expected {needle:?} in: {msg}");
+        }
+    }
+    // And every golden the tests compare with is committed and readable.
+    for name in [
+        "board_head_on_ideal",
+        "board_head_on_noisy",
+        "board_slanted_60_ideal",
+        "board_slanted_60_noisy",
+        "dark_low_contrast_noisy",
+        "board_distorted_ideal",
+    ] {
+        let img = load_golden(name);
+        assert!(img.width() > 0, "{name}");
+    }
+}
+
 /// The metric discriminates: two different committed goldens of the same size are far apart.
 #[test]
 fn flip_tells_different_frames_apart() {
-    let dir = golden_dir();
-    let load = |n: &str| image::open(dir.join(format!("{n}.png"))).map(|i| i.into_rgb8());
-    let (Ok(a), Ok(b)) = (load("board_head_on_noisy"), load("board_slanted_60_noisy")) else {
-        eprintln!("goldens not written yet: run `cargo test --test golden` once");
-        return;
-    };
+    let (a, b) = (
+        load_golden("board_head_on_noisy"),
+        load_golden("board_slanted_60_noisy"),
+    );
     let fa = nv_flip::FlipImageRgb8::with_data(a.width(), a.height(), &a);
     let fb = nv_flip::FlipImageRgb8::with_data(b.width(), b.height(), &b);
     let mean =
