@@ -234,6 +234,10 @@ fn noisy_small_lidars_roll_pitch_yaw_stay_within_0_15_0_1_and_0_05_deg() {
             "{}",
             String::from_utf8_lossy(&o.stdout)
         );
+        assert!(
+            String::from_utf8_lossy(&o.stdout).contains("Verdict: FAIL"),
+            "seed {seed}: verify's exit code and its verdict disagree"
+        );
         let r = report(&dir);
         let uncalibrated: Vec<&String> = r["not_calibrated"].as_object().unwrap().keys().collect();
         assert_eq!(uncalibrated, ["camera"]);
