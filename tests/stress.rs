@@ -93,6 +93,15 @@ fn a_tiny_sweep_writes_rows_plots_and_summary_and_resumes_to_the_same_csv() {
     assert!(methods.len() >= 2 && methods[..2] == ["paper", "exact"]);
     let per_point = methods.len();
     assert_eq!(lines.len(), 1 + 4 * per_point, "{csv}");
+    let not_calibrated = lines[1..]
+        .iter()
+        .filter(|l| l.contains("not_calibrated"))
+        .count();
+    assert!(
+        not_calibrated * 4 < lines.len(),
+        "{not_calibrated} of {} rows with a sensor not calibrated:\n{csv}",
+        lines.len() - 1
+    );
     let keys: Vec<(String, String, String)> = lines[1..]
         .iter()
         .map(|l| {
@@ -100,13 +109,19 @@ fn a_tiny_sweep_writes_rows_plots_and_summary_and_resumes_to_the_same_csv() {
             assert_eq!(f.len(), header.len(), "{l}");
             assert_eq!(f[0], "range_noise_m");
             assert_eq!(f[col("status")], "ok", "{l}");
-            // Every verified row has its lidar and camera errors.
-            for c in [
-                "lidar_left_roll_err_deg",
-                "camera_yaw_err_deg",
-                "reprojection_rms_px",
-            ] {
-                assert!(f[col(c)].parse::<f64>().is_ok(), "{c} in {l}");
+            // Every verified row has its lidar and camera errors, unless it says a sensor is not calibrated
+            // (the paper method at 6 cm noise can lose a lidar's targets): then it fails, and what was not
+            // calibrated is not measured.
+            if f[col("warnings")].contains("not_calibrated") {
+                assert_eq!(f[col("passed")], "false", "{l}");
+            } else {
+                for c in [
+                    "lidar_left_roll_err_deg",
+                    "camera_yaw_err_deg",
+                    "reprojection_rms_px",
+                ] {
+                    assert!(f[col(c)].parse::<f64>().is_ok(), "{c} in {l}");
+                }
             }
             (
                 f[1].to_string(),

@@ -22,8 +22,9 @@
 //! ([`TIGHT_MARGIN_M`]); the best is the estimate. It is trusted only when it is unambiguous: its refinement
 //! converged inside the searched range (else the targets may stand beyond it), at least
 //! [`MIN_MATCHED_TARGETS`] targets matched (≥ 2 layers each), and every other candidate more than
-//! ±[`SECOND_PEAK_EXCLUSION_DEG`] from it scores at least [`MIN_PEAK_MARGIN`] lower. Within ±[`APPLY_ABOVE_DEG`] of the nominal the nominal is kept (the steps'
-//! window covers it); beyond, the steps start from the found yaw and a `nominal_contradicted` warning says
+//! ±[`SECOND_PEAK_EXCLUSION_DEG`] from it scores at least [`MIN_PEAK_MARGIN`] lower. Within
+//! ±[`APPLY_ABOVE_DEG`] of the nominal, or where the nominal itself scores within [`MIN_PEAK_MARGIN`] of the
+//! best, the nominal is kept (the steps' window covers it); beyond, the steps start from the found yaw and a `nominal_contradicted` warning says
 //! by how much the nominal was off. An ambiguous or empty search changes nothing: the steps then find what
 //! they find, and a lidar they cannot calibrate is marked so (`calibrated: false`).
 //!
@@ -81,9 +82,14 @@ impl YawSearch {
             && self.score >= self.runner_up + MIN_PEAK_MARGIN
     }
 
-    /// The offset to apply to the nominal yaw, if any.
+    /// The offset to apply to the nominal yaw, if any: trusted, more than [`APPLY_ABOVE_DEG`] away, and the
+    /// nominal itself finding clearly fewer targets (by [`MIN_PEAK_MARGIN`] layer hits) — where the nominal
+    /// already finds them, the steps' own association is the finer one.
     pub fn correction_deg(&self) -> Option<f64> {
-        (self.trusted() && self.offset_deg.abs() > APPLY_ABOVE_DEG).then_some(self.offset_deg)
+        (self.trusted()
+            && self.offset_deg.abs() > APPLY_ABOVE_DEG
+            && self.score >= self.score_at_nominal + MIN_PEAK_MARGIN)
+            .then_some(self.offset_deg)
     }
 }
 
