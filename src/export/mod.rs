@@ -415,13 +415,10 @@ pub fn tf_static_yaml(rig: &ExportRig) -> String {
          # <sensor>_link = sensor body frame (x forward, y left, z up); <camera>_optical_frame = x right, y down, z forward.\n\
          # Each transform maps points of child_frame_id into header.frame_id.\n\
          # Publish: ros2 topic pub --once --qos-durability transient_local --qos-reliability reliable \\\n\
-         #   /tf_static tf2_msgs/msg/TFMessage \"$(cat tf_static.yaml)\"\n\
-         transforms:\n",
+         #   /tf_static tf2_msgs/msg/TFMessage \"$(cat tf_static.yaml)\"\n",
     );
-    let warn = rig.uncalibrated_comments("# ", "");
-    if let Some(at) = s.rfind("transforms:\n") {
-        s.insert_str(at, &warn);
-    }
+    s.push_str(&rig.uncalibrated_comments("# ", ""));
+    s.push_str("transforms:\n");
     for t in rig.transforms() {
         let p = t.parent_from_child.translation;
         let q = quaternion(&t.parent_from_child.rotation);

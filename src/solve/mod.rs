@@ -167,7 +167,8 @@ pub struct SensorCalibration {
     pub not_calibrated: Vec<String>,
 }
 
-fn calibrated_by_default() -> bool {
+/// `SensorCalibration::calibrated` of a file without it (hand-written: taken as calibrated).
+pub fn calibrated_by_default() -> bool {
     true
 }
 

@@ -24,9 +24,10 @@
 //! [`MIN_MATCHED_TARGETS`] targets matched (≥ 2 layers each), and every other candidate more than
 //! ±[`SECOND_PEAK_EXCLUSION_DEG`] from it scores at least [`MIN_PEAK_MARGIN`] lower. Within
 //! ±[`APPLY_ABOVE_DEG`] of the nominal, or where the nominal itself scores within [`MIN_PEAK_MARGIN`] of the
-//! best, the nominal is kept (the steps' window covers it); beyond, the steps start from the found yaw and a `nominal_contradicted` warning says
-//! by how much the nominal was off. An ambiguous or empty search changes nothing: the steps then find what
-//! they find, and a lidar they cannot calibrate is marked so (`calibrated: false`).
+//! best, the nominal is kept (the steps' window covers it); beyond, the steps start from the found yaw and a
+//! `nominal_contradicted` warning says by how much the nominal was off. An ambiguous or empty search changes
+//! nothing: the steps then find what they find, and a lidar they cannot calibrate is marked so
+//! (`calibrated: false`).
 //!
 //! Limits: offsets beyond ±30° are not searched (a rig that far from its drawing is refused, loudly); the
 //! roll and pitch are the nominal's during the search (a 5° tilt error moves a target at 9 m by 0.8 m in
@@ -69,15 +70,15 @@ pub struct YawSearch {
     /// Targets with ≥ 2 layers at the best offset, of those logged.
     pub matched_targets: usize,
     pub logged_targets: usize,
-    /// The bearing refinement did not converge inside the searched range onto the peak: the targets may
-    /// stand beyond it (then `offset_deg` is the best plateau's centre, and not trusted).
-    pub at_edge: bool,
+    /// The bearing refinement converged inside the searched range. When it did not, the targets may stand
+    /// beyond the range: `offset_deg` is then the best plateau's centre, and not trusted.
+    pub converged: bool,
 }
 
 impl YawSearch {
     /// Unambiguous enough to act on.
     pub fn trusted(&self) -> bool {
-        !self.at_edge
+        self.converged
             && self.matched_targets >= MIN_MATCHED_TARGETS
             && self.score >= self.runner_up + MIN_PEAK_MARGIN
     }
@@ -98,6 +99,14 @@ impl YawSearch {
 pub const TIGHT_MARGIN_M: f64 = 0.2;
 /// Coarse peaks refined and judged.
 const CANDIDATES: usize = 6;
+/// `nominal` turned by `delta_deg` about the lidar's z axis.
+fn turned(nominal: RigidTransform, delta_deg: f64) -> RigidTransform {
+    RigidTransform::new(
+        nominal.rotation * rot_z(delta_deg.to_radians()),
+        nominal.translation,
+    )
+}
+
 /// Rounds of the bearing refinement.
 const REFINE_ROUNDS: usize = 5;
 /// A bearing correction under this ends the refinement, degrees.
@@ -108,10 +117,7 @@ type Frames = Vec<(Vec<(DVec3, u32)>, Vec<(DVec2, f64)>)>;
 /// The median, over windows hit by ≥ 2 layers at `delta_deg`, of (logged bearing − median bearing of the
 /// window's returns) seen from the lidar, degrees: how much further to turn.
 fn bearing_offset_deg(frames: &Frames, nominal: RigidTransform, delta_deg: f64) -> Option<f64> {
-    let pose = RigidTransform::new(
-        nominal.rotation * rot_z(delta_deg.to_radians()),
-        nominal.translation,
-    );
+    let pose = turned(nominal, delta_deg);
     let o = pose.translation.truncate();
     let bearing = |v: DVec2| (v.y - o.y).atan2(v.x - o.x);
     let mut offsets = Vec::new();
@@ -197,10 +203,7 @@ pub fn search(input: &SolveInput, sensor: &NominalSensor) -> Option<YawSearch> {
     let steps = (YAW_SEARCH_RANGE_DEG / YAW_SEARCH_STEP_DEG).round() as i64;
     // (layer hits, targets matched) at an offset, windows widened by `margin` beyond the target's half extent.
     let score_at = |delta_deg: f64, margin: f64| -> (usize, usize) {
-        let pose = RigidTransform::new(
-            nominal.rotation * rot_z(delta_deg.to_radians()),
-            nominal.translation,
-        );
+        let pose = turned(nominal, delta_deg);
         let (mut score, mut matched) = (0, 0);
         for (points, windows) in &frames {
             // Per window, returns per layer.
@@ -232,7 +235,9 @@ pub fn search(input: &SolveInput, sensor: &NominalSensor) -> Option<YawSearch> {
             (d, score_at(d, WINDOW_MARGIN_M).0)
         })
         .collect();
-    let best = scores.iter().map(|s| s.1).max()?;
+    if scores.iter().all(|s| s.1 == 0) {
+        return None;
+    }
     // Candidates: the centres of the coarse score's plateaus, best first, each refined by the bearings and
     // judged again with tight windows (the capture log's error left out).
     let mut plateaus: Vec<(usize, f64)> = Vec::new();
@@ -283,9 +288,7 @@ pub fn search(input: &SolveInput, sensor: &NominalSensor) -> Option<YawSearch> {
         .map(|j| j.0)
         .max()
         .unwrap_or(0);
-    let beyond = !converged;
     let at_nominal = score_at(0.0, TIGHT_MARGIN_M).0;
-    let _ = best;
     Some(YawSearch {
         offset_deg,
         score,
@@ -293,6 +296,6 @@ pub fn search(input: &SolveInput, sensor: &NominalSensor) -> Option<YawSearch> {
         score_at_nominal: at_nominal,
         matched_targets: matched,
         logged_targets: logged,
-        at_edge: beyond,
+        converged,
     })
 }

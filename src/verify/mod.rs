@@ -111,14 +111,10 @@ pub struct CalibratedSensor {
     pub uncertainty: Option<SensorUncertainty>,
     /// `false` when the solve could not determine the sensor (`crate::solve::SensorCalibration::calibrated`;
     /// absent reads as `true`): verify lists it as not calibrated and measures nothing of it.
-    #[serde(default = "yes")]
+    #[serde(default = "crate::solve::calibrated_by_default")]
     pub calibrated: bool,
     #[serde(default)]
     pub not_calibrated: Vec<String>,
-}
-
-fn yes() -> bool {
-    true
 }
 
 impl CalibratedSensor {
