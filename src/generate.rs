@@ -13,6 +13,7 @@ use crate::dataset::{
     GroundTruthRig, Manifest, SensorRecord, TargetLabel,
 };
 use crate::geometry::{PoseDeg, RigidTransform};
+use crate::outputs::{self, OutputError, StagedDir};
 use crate::scenario::{
     operator, CameraModel, Lighting, LoadedScenario, OperatorModel, Scenario, SensorSpec,
     TargetKind,
@@ -38,6 +39,8 @@ pub enum GenerateError {
     Camera(#[from] CameraError),
     #[error("{path}: {message}")]
     Output { path: PathBuf, message: String },
+    #[error(transparent)]
+    OutputPath(#[from] OutputError),
     #[error("frame {frame}: {message}")]
     Frame { frame: usize, message: String },
 }
@@ -139,6 +142,7 @@ pub fn generate_with(
     opts: &GenerateOptions,
     hooks: GenerateHooks<'_>,
 ) -> Result<GenerateSummary, GenerateError> {
+    outputs::check_dir_output(out, &outputs::inputs_of(&loaded.input_files()))?;
     if let Some(names) = &opts.sensors {
         for n in names {
             if loaded.scenario.sensor(n).is_none() {
@@ -191,82 +195,26 @@ pub fn generate_with(
         (Some(c), _) => Some(c),
         (None, r) => r.map(|r| r as &dyn CameraSource),
     };
-    let prepared = prepare_output(out, opts.overwrite)?;
-    let result = generate_into(loaded, manifest, &builder, camera, out, opts, &hooks);
-    if result.is_err() {
-        prepared.cleanup(out);
-    }
-    result
+    let staged = StagedDir::begin(out, opts.overwrite, REPLACEABLE)?;
+    let mut summary = generate_into(
+        loaded,
+        manifest,
+        &builder,
+        camera,
+        staged.path(),
+        opts,
+        &hooks,
+    )?;
+    summary.out = staged.commit()?;
+    Ok(summary)
 }
 
-/// What `prepare_output` created, so a failed run can remove exactly that.
-struct Prepared {
-    created_dir: bool,
-}
-
-impl Prepared {
-    fn cleanup(&self, out: &Path) {
-        if self.created_dir {
-            let _ = std::fs::remove_dir_all(out);
-        } else {
-            let _ = std::fs::remove_dir_all(out.join(dataset::FRAMES_DIR));
-            for f in [
-                dataset::MANIFEST_FILE,
-                dataset::CAPTURE_LOG_FILE,
-                shard::SHARD_FILE,
-            ] {
-                let _ = std::fs::remove_file(out.join(f));
-            }
-        }
-    }
-}
-
-fn prepare_output(out: &Path, overwrite: bool) -> Result<Prepared, GenerateError> {
-    let err = |message: String| GenerateError::Output {
-        path: out.to_path_buf(),
-        message,
-    };
-    let io = |e: std::io::Error| err(e.to_string());
-    if out.exists() {
-        if !out.is_dir() {
-            return Err(err("exists and is not a directory".into()));
-        }
-        let has_dataset = out.join(dataset::MANIFEST_FILE).exists()
-            || out.join(shard::SHARD_FILE).exists()
-            || out.join(dataset::FRAMES_DIR).exists();
-        if has_dataset && !overwrite {
-            let what = if out.join(dataset::MANIFEST_FILE).exists() {
-                "already holds a dataset"
-            } else if out.join(shard::SHARD_FILE).exists() {
-                "already holds a dataset shard"
-            } else {
-                "holds an incomplete dataset (no manifest.json: an interrupted run?)"
-            };
-            return Err(err(format!("{what}; pass --overwrite to replace it")));
-        }
-        if has_dataset {
-            let frames = out.join(dataset::FRAMES_DIR);
-            if frames.exists() {
-                std::fs::remove_dir_all(&frames).map_err(io)?;
-            }
-            for f in [
-                dataset::MANIFEST_FILE,
-                dataset::CAPTURE_LOG_FILE,
-                shard::SHARD_FILE,
-            ] {
-                let p = out.join(f);
-                if p.exists() {
-                    std::fs::remove_file(p).map_err(io)?;
-                }
-            }
-        }
-        std::fs::create_dir_all(out.join(dataset::FRAMES_DIR)).map_err(io)?;
-        Ok(Prepared { created_dir: false })
-    } else {
-        std::fs::create_dir_all(out.join(dataset::FRAMES_DIR)).map_err(io)?;
-        Ok(Prepared { created_dir: true })
-    }
-}
+/// What `generate --overwrite` replaces: its own earlier output, never anything else (crate::outputs).
+const REPLACEABLE: &[&str] = &[
+    outputs::DATASET,
+    outputs::SHARD,
+    outputs::INCOMPLETE_DATASET,
+];
 
 /// The sensor model actually simulated (idealised with `--ideal`).
 fn effective_lidar(spec: &SensorSpec, ideal: bool) -> Option<crate::scenario::LidarModel> {

@@ -20,6 +20,7 @@ pub mod dataset;
 pub mod export;
 pub mod generate;
 pub mod geometry;
+pub mod outputs;
 pub mod pinhole;
 pub mod rig;
 pub mod scenario;

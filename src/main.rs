@@ -11,6 +11,7 @@ use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 
 use rigcal::generate::{generate, GenerateOptions};
+use rigcal::outputs;
 use rigcal::scenario::{LoadedScenario, PRESETS};
 use rigcal::{solve, verify};
 
@@ -228,6 +229,8 @@ impl From<MethodArg> for solve::Method {
 /// Solves `dataset` and writes the calibration to `out`; prints a summary.
 /// Solves `dataset` into `out`; `Ok(false)` when a sensor of the written calibration is not calibrated.
 fn run_solve(dataset: &Path, out: &Path, method: MethodArg) -> Result<bool> {
+    let inputs = outputs::dataset_inputs(dataset);
+    outputs::check_file_output(out, &outputs::inputs_of(&inputs))?;
     let spinner = indicatif::ProgressBar::new_spinner();
     spinner.set_message(format!("solving {}", dataset.display()));
     spinner.enable_steady_tick(std::time::Duration::from_millis(120));
@@ -323,6 +326,11 @@ fn run_verify(
     out: &Path,
     tolerances: &verify::Tolerances,
 ) -> Result<bool> {
+    let mut inputs = outputs::dataset_inputs(dataset);
+    inputs.push((calibration.to_path_buf(), "calibration", false));
+    outputs::check_dir_output(out, &outputs::inputs_of(&inputs))?;
+    // Removed again (with what went into it) if verify fails: a failed run leaves no empty directory.
+    let created = outputs::CreatedDirs::create(out)?;
     let report = verify::verify(dataset, calibration, tolerances, out).with_context(|| {
         format!(
             "verifying {} against {}",
@@ -347,6 +355,7 @@ fn run_verify(
     for p in &report.pictures {
         println!("picture: {}", p.display());
     }
+    created.keep();
     // Without ground truth only a sensor the solve could not calibrate fails the run.
     Ok(report.passed() || (!report.has_ground_truth && report.not_calibrated.is_empty()))
 }
@@ -600,6 +609,10 @@ fn run(cli: Cli) -> Result<ExitCode> {
                     dataset.display()
                 )
             })?;
+            let mut inputs = outputs::dataset_inputs(&dataset);
+            inputs.push((calibration.clone(), "calibration", false));
+            outputs::check_dir_output(&out, &outputs::inputs_of(&inputs))?;
+            let created = outputs::CreatedDirs::create(&out)?;
             for p in rig.write_all(&out)? {
                 println!("{}", p.display());
             }
@@ -610,6 +623,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                     s.name
                 );
             }
+            created.keep();
             Ok(ExitCode::SUCCESS)
         }
         Command::Dataset {

@@ -114,7 +114,7 @@ fn stripped_dataset_solves_verifies_without_truth_and_exports() {
     // A second strip into the same place is refused, naming the directory.
     let o = rigcal(&["dataset", "strip-truth", g, r]);
     assert_eq!(o.status.code(), Some(2), "{}", text(&o));
-    assert!(text(&o).contains("exists"), "{}", text(&o));
+    assert!(text(&o).contains("--overwrite"), "{}", text(&o));
 
     // Solve both: the solver reads nothing the strip removed, so the calibrations agree exactly.
     for d in [g, r] {
@@ -293,4 +293,81 @@ fn committed_real_recording_example_has_no_truth_and_calibrates() {
     ]);
     assert_eq!(o.status.code(), Some(0), "{}", text(&o));
     assert!(String::from_utf8_lossy(&o.stdout).contains("No ground truth"));
+}
+
+/// PCL marks a beam without a return by NaN coordinates: such points are left out of the solve and counted
+/// in its report, and the calibration does not move (issue 14: every 10th point at NaN moved a roll by 0.2°).
+#[test]
+fn nan_points_are_no_returns_counted_and_left_out() {
+    let tmp = tempfile::tempdir().unwrap();
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("datasets/real-paper");
+    let clean = tmp.path().join("clean");
+    let holed = tmp.path().join("holed");
+    for d in [&clean, &holed] {
+        for f in files_under(&src) {
+            let dst = d.join(f.strip_prefix(&src).unwrap());
+            std::fs::create_dir_all(dst.parent().unwrap()).unwrap();
+            std::fs::copy(&f, &dst).unwrap();
+        }
+    }
+    // Binary PCD, 34-byte records with x first: every 10th point's x becomes NaN.
+    let (mut marked, mut scans) = (0, 0);
+    for f in files_under(&holed.join("frames")) {
+        if f.file_name().unwrap() != "lidar_left.pcd" {
+            continue;
+        }
+        scans += 1;
+        let mut bytes = std::fs::read(&f).unwrap();
+        let header = b"DATA binary\n";
+        let start = bytes
+            .windows(header.len())
+            .position(|w| w == header)
+            .unwrap()
+            + header.len();
+        let n = (bytes.len() - start) / 34;
+        for i in (0..n).step_by(10) {
+            bytes[start + 34 * i..start + 34 * i + 4].copy_from_slice(&f32::NAN.to_le_bytes());
+            marked += 1;
+        }
+        std::fs::write(&f, bytes).unwrap();
+    }
+    assert!(marked > 1000, "{marked}");
+    for d in [&clean, &holed] {
+        let o = rigcal(&["solve", d.to_str().unwrap()]);
+        assert!(o.status.success(), "{}", text(&o));
+    }
+    let (c, h) = (
+        json(&clean.join("calibration.json")),
+        json(&holed.join("calibration.json")),
+    );
+    let counted: Vec<&serde_json::Value> = h["warnings"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|w| w["warning"] == "no_return_points")
+        .collect();
+    assert_eq!(counted.len(), 1, "{}", h["warnings"]);
+    assert_eq!(counted[0]["sensor"], "lidar_left");
+    assert_eq!(counted[0]["points"], marked);
+    assert_eq!(counted[0]["frames"], scans);
+    assert!(!c["warnings"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|w| w["warning"] == "no_return_points"));
+    // A tenth fewer points of each target: the rotation moves by its noise, not by 0.2°.
+    let rot = |cal: &serde_json::Value, axis: usize| {
+        cal["sensors"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|s| s["name"] == "lidar_left")
+            .unwrap()["rotation_deg"][axis]
+            .as_f64()
+            .unwrap()
+    };
+    for axis in 0..3 {
+        let moved = (rot(&h, axis) - rot(&c, axis)).abs();
+        assert!(moved < 0.03, "axis {axis} moved {moved}°");
+    }
 }

@@ -57,6 +57,8 @@ pub enum DatasetError {
     Format { path: PathBuf, message: String },
     #[error(transparent)]
     Pcd(#[from] pcd::PcdError),
+    #[error(transparent)]
+    Output(#[from] crate::outputs::OutputError),
 }
 
 /// The name of frame `index`'s directory.
@@ -231,19 +233,7 @@ struct RecordedManifest {
 
 impl RecordedDataset {
     pub fn open(dir: &Path) -> Result<Self, DatasetError> {
-        let manifest_path = dir.join(MANIFEST_FILE);
-        if !manifest_path.exists() && dir.join(shard::SHARD_FILE).exists() {
-            return Err(DatasetError::Format {
-                path: dir.to_path_buf(),
-                message: format!("is one shard of a dataset (it has {}, no {MANIFEST_FILE}); join the shards with `rigcal dataset merge`", shard::SHARD_FILE),
-            });
-        }
-        if !manifest_path.exists() {
-            return Err(DatasetError::Format {
-                path: dir.to_path_buf(),
-                message: format!("is not a rigcal dataset (no {MANIFEST_FILE}; an interrupted generate leaves none)"),
-            });
-        }
+        let manifest_path = require_dataset(dir)?;
         let m: RecordedManifest = read_json(&manifest_path)?;
         if m.format != FORMAT_NAME {
             return Err(DatasetError::Json {
@@ -348,7 +338,30 @@ pub fn list_frames(dir: &Path) -> Result<Vec<(usize, PathBuf)>, DatasetError> {
 
 /// Reads the full manifest (ground truth included) — for `verify`, not for the solver.
 pub fn read_manifest(dir: &Path) -> Result<Manifest, DatasetError> {
-    read_json(&dir.join(MANIFEST_FILE))
+    read_json(&require_dataset(dir)?)
+}
+
+/// `dir`'s manifest path, or an error saying what `dir` is instead: a shard to merge first, or no dataset.
+pub fn require_dataset(dir: &Path) -> Result<PathBuf, DatasetError> {
+    let manifest_path = dir.join(MANIFEST_FILE);
+    if manifest_path.exists() {
+        return Ok(manifest_path);
+    }
+    let message = if !dir.exists() {
+        "does not exist".to_string()
+    } else if dir.join(shard::SHARD_FILE).exists() {
+        format!(
+            "is one shard of a dataset (it has {}, no {MANIFEST_FILE}); merge the shards first with \
+             `rigcal dataset merge`",
+            shard::SHARD_FILE
+        )
+    } else {
+        format!("is not a rigcal dataset (no {MANIFEST_FILE}; an interrupted generate leaves none)")
+    };
+    Err(DatasetError::Format {
+        path: dir.to_path_buf(),
+        message,
+    })
 }
 
 #[cfg(test)]

@@ -18,6 +18,7 @@ use std::fmt;
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
 
+use crate::outputs;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
@@ -376,6 +377,11 @@ pub fn merge(shards: &[PathBuf], out: &Path) -> Result<MergeSummary, ShardError>
         path: out.to_path_buf(),
         message,
     };
+    let inputs: Vec<outputs::Input> = shards
+        .iter()
+        .map(|d| outputs::Input::tree(d, "shard"))
+        .collect();
+    outputs::check_dir_output(out, &inputs).map_err(|e| ShardError::Set(e.to_string()))?;
     if out.exists() {
         let empty = out.is_dir()
             && std::fs::read_dir(out)
@@ -495,22 +501,10 @@ pub fn merge(shards: &[PathBuf], out: &Path) -> Result<MergeSummary, ShardError>
         )));
     }
 
-    // All checked: write into a temporary sibling and rename it into place.
-    let parent = out
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    let name = out
-        .file_name()
-        .and_then(|n| n.to_str())
-        .ok_or_else(|| out_err("has no directory name".into()))?;
-    std::fs::create_dir_all(parent).map_err(|e| out_err(e.to_string()))?;
-    let tmp = parent.join(format!(".{name}.merge-{}", std::process::id()));
-    let result = write_merged(&tmp, &by_index, first, out);
-    if result.is_err() {
-        let _ = std::fs::remove_dir_all(&tmp);
-    }
-    result?;
+    // All checked: write into a hidden sibling and rename it into place (crate::outputs).
+    let staged = outputs::StagedDir::begin(out, false, &[]).map_err(|e| out_err(e.to_string()))?;
+    write_merged(staged.path(), &by_index, first)?;
+    staged.commit().map_err(|e| out_err(e.to_string()))?;
     Ok(MergeSummary {
         out: out.to_path_buf(),
         shards: count,
@@ -551,15 +545,11 @@ fn write_merged(
     tmp: &Path,
     by_index: &BTreeMap<usize, &ReadShard>,
     first: &ReadShard,
-    out: &Path,
 ) -> Result<(), ShardError> {
     let io = |p: &Path, e: std::io::Error| ShardError::Output {
         path: p.to_path_buf(),
         message: e.to_string(),
     };
-    if tmp.exists() {
-        std::fs::remove_dir_all(tmp).map_err(|e| io(tmp, e))?;
-    }
     let frames_dir = tmp.join(FRAMES_DIR);
     std::fs::create_dir_all(&frames_dir).map_err(|e| io(&frames_dir, e))?;
     let mut log_frames = Vec::with_capacity(first.meta.manifest.frame_count);
@@ -579,11 +569,7 @@ fn write_merged(
         &tmp.join(MANIFEST_FILE),
         &to_json_bytes(&first.meta.manifest),
     )?;
-    if out.exists() {
-        // Checked empty before anything was read.
-        std::fs::remove_dir(out).map_err(|e| io(out, e))?;
-    }
-    std::fs::rename(tmp, out).map_err(|e| io(out, e))
+    Ok(())
 }
 
 #[cfg(test)]

@@ -12,6 +12,7 @@ use super::{
     frame_dir_name, list_frames, pcd, read_json, read_manifest, to_json_bytes, write_atomic,
     CaptureLog, DatasetError, Manifest, CAPTURE_LOG_FILE, FRAMES_DIR, MANIFEST_FILE,
 };
+use crate::outputs;
 use crate::scenario::SensorKind;
 
 /// What [`strip_truth`] wrote.
@@ -33,7 +34,8 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> DatasetError + '_ {
 }
 
 /// Writes a real-recording-shaped copy of the dataset `src` to `dst`. `dst` must not exist unless
-/// `overwrite` is set.
+/// `overwrite` is set (then it must be a dataset, which is replaced only once the copy is complete), and
+/// must not be, lie inside, or contain `src`.
 pub fn strip_truth(src: &Path, dst: &Path, overwrite: bool) -> Result<StripSummary, DatasetError> {
     if !src.join(MANIFEST_FILE).exists() {
         return Err(DatasetError::Format {
@@ -43,39 +45,12 @@ pub fn strip_truth(src: &Path, dst: &Path, overwrite: bool) -> Result<StripSumma
     }
     let manifest: Manifest = read_manifest(src)?;
     let capture_log: CaptureLog = read_json(&src.join(CAPTURE_LOG_FILE))?;
-    if dst.exists() && !overwrite {
-        return Err(DatasetError::Format {
-            path: dst.to_path_buf(),
-            message: "exists (pass --overwrite to replace it)".into(),
-        });
-    }
-    let parent = match dst.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
-    std::fs::create_dir_all(&parent).map_err(io(&parent))?;
-    let name = dst
-        .file_name()
-        .and_then(|n| n.to_str())
-        .unwrap_or("dataset");
-    let tmp = parent.join(format!(".{name}.partial-{}", std::process::id()));
-    if tmp.exists() {
-        std::fs::remove_dir_all(&tmp).map_err(io(&tmp))?;
-    }
-    let result = write_stripped(src, &tmp, &manifest, &capture_log);
-    let mut summary = match result {
-        Ok(s) => s,
-        Err(e) => {
-            // Best effort: the temporary directory is ours and incomplete.
-            let _ = std::fs::remove_dir_all(&tmp);
-            return Err(e);
-        }
-    };
-    if dst.exists() {
-        std::fs::remove_dir_all(dst).map_err(io(dst))?;
-    }
-    std::fs::rename(&tmp, dst).map_err(io(dst))?;
-    summary.out = dst.to_path_buf();
+    let src_input = [outputs::Input::tree(src, "source dataset")];
+    outputs::check_dir_output(dst, &src_input)?;
+    let staged = outputs::StagedDir::begin(dst, overwrite, &[outputs::DATASET])?;
+    // Dropped on error: the staging directory goes, `dst` stays as it was.
+    let mut summary = write_stripped(src, staged.path(), &manifest, &capture_log)?;
+    summary.out = staged.commit()?;
     Ok(summary)
 }
 

@@ -61,6 +61,22 @@ pub struct LoadedScenario {
 }
 
 impl LoadedScenario {
+    /// The files a run of this scenario reads, as `(path, role, whole)` for [`crate::outputs::inputs_of`]:
+    /// the scenario file and its clutter models (a preset reads none).
+    pub fn input_files(&self) -> Vec<(PathBuf, &'static str, bool)> {
+        let mut v = Vec::new();
+        if self.base_dir.is_some() {
+            v.push((PathBuf::from(&self.origin), "scenario file", false));
+        }
+        let base = self.base_dir.clone().unwrap_or_default();
+        for c in &self.scenario.clutter {
+            if !c.model.starts_with("builtin:") {
+                v.push((base.join(&c.model), "clutter model", false));
+            }
+        }
+        v
+    }
+
     /// Loads `name_or_path`: a preset name (see [`PRESETS`]) or a TOML file path.
     pub fn load(name_or_path: &str) -> Result<Self, ScenarioError> {
         if let Some((name, src)) = PRESETS.iter().find(|(n, _)| *n == name_or_path) {

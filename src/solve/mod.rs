@@ -124,6 +124,13 @@ pub enum Warning {
         unit: String,
         detail: String,
     },
+    /// A lidar's scan files held points without a return (NaN or infinite coordinates: PCL's mark for
+    /// "no return"), left out of the solve.
+    NoReturnPoints {
+        sensor: String,
+        points: usize,
+        frames: usize,
+    },
     /// The step did not run; the sensor keeps its nominal value for what it would have solved.
     StepSkipped {
         sensor: String,

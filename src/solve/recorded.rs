@@ -55,6 +55,8 @@ pub fn load_scans(
         ds.frames.iter().map(|(i, p)| (*i, p.as_path())).collect();
     let board = ds.nominal.targets.chessboard.inner_corners;
     let mut frames = Vec::new();
+    // Per lidar: points without a return, and in how many frames.
+    let mut no_return: BTreeMap<String, (usize, usize)> = BTreeMap::new();
     for logged in &ds.capture_log.frames {
         let Some(frame_dir) = frame_dirs.get(&logged.frame) else {
             warnings.push(Warning::StepSkipped {
@@ -66,8 +68,14 @@ pub fn load_scans(
         };
         let mut scans = BTreeMap::new();
         for s in sensors.iter().filter(|s| s.kind == SensorKind::Lidar) {
-            match ds.read_scan(frame_dir, &s.name) {
-                Ok(mut points) => {
+            match ds.read_scan_cloud(frame_dir, &s.name) {
+                Ok(cloud) => {
+                    if cloud.no_return > 0 {
+                        let n = no_return.entry(s.name.clone()).or_default();
+                        n.0 += cloud.no_return;
+                        n.1 += 1;
+                    }
+                    let mut points = cloud.points;
                     points.retain(|p| usize::from(p.scan) < max_scans);
                     let (points, range_sigma_m) = match &s.lidar {
                         Some(sheet) => {
@@ -137,6 +145,13 @@ pub fn load_scans(
                 .collect(),
             scans,
             board_corners_px,
+        });
+    }
+    for (sensor, (points, frames)) in no_return {
+        warnings.push(Warning::NoReturnPoints {
+            sensor,
+            points,
+            frames,
         });
     }
     Ok((

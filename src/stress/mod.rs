@@ -27,6 +27,7 @@ use thiserror::Error;
 
 use crate::dataset;
 use crate::generate::{generate_with, CameraSource, GenerateHooks, GenerateOptions};
+use crate::outputs;
 use crate::scenario::LoadedScenario;
 use crate::sensors::camera::Renderer;
 use crate::solve::{self, Method};
@@ -304,6 +305,20 @@ pub fn run(opts: &StressOptions) -> Result<StressSummary, StressError> {
         }
     }
     let out = &opts.out;
+    // Resuming writes into `out`: it must be this command's own (or new), and hold no input.
+    outputs::check_dir_output(out, &outputs::inputs_of(&opts.scenario.input_files()))
+        .map_err(|e| StressError::Dataset(e.into()))?;
+    match outputs::classify(out).map_err(|e| StressError::Dataset(e.into()))? {
+        outputs::Existing::Missing
+        | outputs::Existing::Empty
+        | outputs::Existing::Rigcal(outputs::STRESS_RUN) => {}
+        _ => {
+            return Err(out_err(
+                out,
+                "is not empty and holds no stress run (no stress.json); choose a new or empty directory",
+            ))
+        }
+    }
     std::fs::create_dir_all(out.join(POINTS_DIR)).map_err(|e| out_err(out, e))?;
     check_settings(
         out,

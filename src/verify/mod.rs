@@ -350,18 +350,23 @@ struct FrameData {
 }
 
 /// Each lidar's scan in the frame directory `dir` (a lidar whose scan cannot be read is left out).
+/// The frame's scans by lidar. A lidar without a scan file in the frame (not simulated, not recorded) is
+/// left out and named in `missing`; a scan file that cannot be read is an error naming it.
 fn read_scans<'a>(
     dir: &Path,
     lidars: impl Iterator<Item = &'a str>,
-) -> BTreeMap<String, Vec<pcd::PcdPoint>> {
-    lidars
-        .filter_map(|name| {
-            Some((
-                name.to_string(),
-                pcd::read(&dir.join(format!("{name}.pcd"))).ok()?,
-            ))
-        })
-        .collect()
+    missing: &mut Vec<String>,
+) -> Result<BTreeMap<String, Vec<pcd::PcdPoint>>, DatasetError> {
+    let mut scans = BTreeMap::new();
+    for name in lidars {
+        let path = dir.join(format!("{name}.pcd"));
+        if !path.exists() {
+            missing.push(format!("{}/{name}.pcd", dir.display()));
+            continue;
+        }
+        scans.insert(name.to_string(), pcd::read(&path)?);
+    }
+    Ok(scans)
 }
 
 fn lidar_names(sensors: &[SensorRecord]) -> impl Iterator<Item = &str> {
@@ -447,14 +452,22 @@ pub fn verify(
         report.pictures = overlays_without_truth(dataset_dir, &manifest, &calibration, out_dir)?;
         return Ok(report);
     };
+    let mut missing = Vec::new();
     let frames: Vec<FrameData> = dataset::list_frames(dataset_dir)?
         .into_iter()
         .map(|(_, dir)| {
             let labels = dataset::read_json(&dir.join(dataset::LABELS_FILE))?;
-            let scans = read_scans(&dir, lidar_names(&truth.sensors));
+            let scans = read_scans(&dir, lidar_names(&truth.sensors), &mut missing)?;
             Ok(FrameData { dir, labels, scans })
         })
         .collect::<Result<_, DatasetError>>()?;
+    if !missing.is_empty() {
+        report.residual_notes.push(format!(
+            "{} scan file(s) missing, measured without them: {}",
+            missing.len(),
+            missing.join(", ")
+        ));
+    }
 
     // Absolute per-sensor errors (gauge included), against the stated σ where there is one.
     let mut posed = Vec::new();
@@ -764,14 +777,16 @@ fn overlays_without_truth(
         .into_iter()
         .filter(|(i, _)| board_frames.contains(i))
         .map(|(frame, dir)| {
+            // Pictures only: a frame without one lidar's scan shows the others'.
             let scans = read_scans(
                 &dir,
                 sensors
                     .iter()
                     .filter(|s| s.kind == SensorKind::Lidar)
                     .map(|s| s.name.as_str()),
-            );
-            FrameData {
+                &mut Vec::new(),
+            )?;
+            Ok(FrameData {
                 dir,
                 labels: FrameLabels {
                     frame,
@@ -779,9 +794,9 @@ fn overlays_without_truth(
                     targets: Vec::new(),
                 },
                 scans,
-            }
+            })
         })
-        .collect();
+        .collect::<Result<_, DatasetError>>()?;
     let refs: Vec<&FrameData> = frames.iter().collect();
     let mut out = Vec::new();
     for cam in sensors.iter().filter(|s| s.kind == SensorKind::Camera) {
