@@ -253,6 +253,66 @@ pub fn write_glb(scene: &Scene) -> Result<Vec<u8>, GltfError> {
     glb.to_vec().map_err(|e| GltfError::Encode(e.to_string()))
 }
 
+/// Length of the GLB header (magic, version, length).
+const GLB_HEADER_BYTES: usize = 12;
+
+/// A GLB's header length must cover the header itself and no more than the file: gltf 1.4 subtracts the
+/// header size from it unchecked (a panic with overflow checks on, found by fuzzing: `tests/corpus/gltf/
+/// glb-length-below-header.glb`). JSON glTF (no `glTF` magic) is left to the parser.
+fn check_glb_header(bytes: &[u8], origin: &str) -> Result<(), GltfError> {
+    if bytes.len() < GLB_HEADER_BYTES || &bytes[..4] != b"glTF" {
+        return Ok(());
+    }
+    let length = u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize;
+    if length < GLB_HEADER_BYTES || length > bytes.len() {
+        return Err(GltfError::Unsupported {
+            origin: origin.to_string(),
+            message: format!(
+                "the GLB header's `length` is {length} bytes; it must lie in [{GLB_HEADER_BYTES}, {}] (the \
+                 header itself up to the file's size)",
+                bytes.len()
+            ),
+        });
+    }
+    Ok(())
+}
+
+/// Every mesh primitive's `POSITION` must name an accessor that exists: gltf 1.4's validator indexes the
+/// accessor list with it unchecked (a panic, found by fuzzing: `tests/corpus/gltf/
+/// position-accessor-out-of-range.gltf`). Read without validation first, and say which primitive.
+fn check_position_accessors(bytes: &[u8], origin: &str) -> Result<(), GltfError> {
+    let doc =
+        gltf::Gltf::from_slice_without_validation(bytes).map_err(|source| GltfError::Parse {
+            origin: origin.to_string(),
+            source,
+        })?;
+    let root = doc.document.as_json();
+    let accessors = root.accessors.len();
+    for (m, mesh) in root.meshes.iter().enumerate() {
+        for (p, prim) in mesh.primitives.iter().enumerate() {
+            let position = prim.attributes.iter().find(|(k, _)| {
+                matches!(
+                    k,
+                    gltf::json::validation::Checked::Valid(gltf::Semantic::Positions)
+                )
+            });
+            if let Some((_, index)) = position {
+                if index.value() >= accessors {
+                    return Err(GltfError::Unsupported {
+                        origin: origin.to_string(),
+                        message: format!(
+                            "meshes[{m}].primitives[{p}].attributes.POSITION is accessor {}; it must lie in \
+                             [0, {accessors}) (the file has {accessors} accessors)",
+                            index.value()
+                        ),
+                    });
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
 fn extras_json(e: &gltf::json::Extras) -> Option<Value> {
     e.as_ref()
         .and_then(|raw| serde_json::from_str(raw.get()).ok())
@@ -261,6 +321,8 @@ fn extras_json(e: &gltf::json::Extras) -> Option<Value> {
 /// Decodes a glTF/GLB document (embedded buffers and images only) into a [`Scene`] in the vehicle frame.
 /// `origin` names the source in errors.
 pub fn read_glb(bytes: &[u8], origin: &str) -> Result<Scene, GltfError> {
+    check_glb_header(bytes, origin)?;
+    check_position_accessors(bytes, origin)?;
     let (doc, buffers, images) = gltf::import_slice(bytes).map_err(|source| GltfError::Parse {
         origin: origin.to_string(),
         source,
