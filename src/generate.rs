@@ -161,12 +161,14 @@ pub fn generate_with(
     }
     // The manifest (the operator's nominal rig, the truth) first; then everything simulates the drawn truth.
     let manifest = manifest_for(&loaded.scenario, opts);
-    if let Some(p) = manifest.nominal.problems().into_iter().next() {
+    if let Err(p) = manifest
+        .nominal
+        .validate(&format!("scenario {}", loaded.origin), "nominal")
+    {
         return Err(GenerateError::Output {
             path: out.to_path_buf(),
             message: format!(
-                "scenario {}: the nominal rig its operator model states is not valid: {p}",
-                loaded.origin
+                "the nominal rig the scenario's operator model states is not valid:\n{p}"
             ),
         });
     }

@@ -16,6 +16,7 @@
 //!
 //! `solve` reads only what a real rig records and never imports the simulator (`scene`, `sensors`).
 
+pub mod calibration;
 pub mod dataset;
 pub mod export;
 pub mod generate;
@@ -28,4 +29,5 @@ pub mod seeds;
 pub mod sensors;
 pub mod solve;
 pub mod stress;
+pub mod validate;
 pub mod verify;

@@ -13,6 +13,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::geometry::{PoseDeg, RigidTransform};
+use crate::validate::{Collector, Problem, Problems, MAX_ROTATION_DEG, MAX_TRANSLATION_M};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -270,12 +271,10 @@ pub struct RigDescription {
 }
 
 /// A field of a rig description that is out of range, by its path (`sensors[1].camera.focal_mm`).
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("field `{field}` {message}")]
-pub struct RigError {
-    pub field: String,
-    pub message: String,
-}
+pub type RigError = Problem;
+
+/// Most beams per layer a datasheet may describe (the scan field over the azimuth step).
+pub const MAX_BEAMS_PER_LAYER: f64 = 100_000.0;
 
 impl RigDescription {
     pub fn sensor(&self, name: &str) -> Option<&SensorDescription> {
@@ -283,264 +282,312 @@ impl RigDescription {
     }
 
     /// Every problem of the description, each naming its field (empty when it is valid).
-    pub fn problems(&self) -> Vec<RigError> {
-        let mut v = Checks::default();
+    pub fn problems(&self) -> Vec<Problem> {
+        let mut v = Collector::new();
         if self.sensors.is_empty() {
             v.fail("sensors", "must list at least one sensor");
         }
-        v.finite("ground_height_m", &[self.ground_height_m]);
-        let mut names = std::collections::BTreeSet::new();
+        v.bounded(
+            "ground_height_m",
+            &[self.ground_height_m],
+            MAX_TRANSLATION_M,
+        );
+        v.unique_names(
+            self.sensors.iter().map(|s| s.name.as_str()),
+            |i| format!("sensors[{i}].name"),
+            "sensor name",
+        );
         for (i, s) in self.sensors.iter().enumerate() {
             let f = format!("sensors[{i}]");
-            if s.name.is_empty()
-                || !s
-                    .name
-                    .chars()
-                    .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
-            {
-                v.fail(
-                    format!("{f}.name"),
-                    format!(
-                        "must be non-empty ASCII letters, digits, `_` or `-` (got {:?})",
-                        s.name
-                    ),
-                );
-            }
-            if !names.insert(s.name.as_str()) {
-                v.fail(
-                    format!("{f}.name"),
-                    format!("duplicates sensor name {:?}", s.name),
-                );
-            }
-            v.bounded(&format!("{f}.translation_m"), &s.translation_m, 1000.0);
-            v.bounded(&format!("{f}.rotation_deg"), &s.rotation_deg, 360.0);
-            v.sigmas(
+            v.bounded(
+                &format!("{f}.translation_m"),
+                &s.translation_m,
+                MAX_TRANSLATION_M,
+            );
+            v.bounded(
+                &format!("{f}.rotation_deg"),
+                &s.rotation_deg,
+                MAX_ROTATION_DEG,
+            );
+            v.ranges(
                 &format!("{f}.translation_sigma_m"),
                 &s.translation_sigma_m,
+                0.0,
                 10.0,
             );
-            v.sigmas(
+            v.ranges(
                 &format!("{f}.rotation_sigma_deg"),
                 &s.rotation_sigma_deg,
+                0.0,
                 180.0,
             );
             match (s.kind, &s.lidar, &s.camera) {
-                (SensorKind::Lidar, Some(l), None) => v.lidar(&format!("{f}.lidar"), l),
-                (SensorKind::Camera, None, Some(c)) => v.camera(&format!("{f}.camera"), c),
+                (SensorKind::Lidar, Some(l), None) => check_lidar(&mut v, &format!("{f}.lidar"), l),
+                (SensorKind::Camera, None, Some(c)) => {
+                    check_camera(&mut v, &format!("{f}.camera"), c)
+                }
                 (kind, _, _) => v.fail(
                     f.clone(),
                     format!(
-                        "is a {} and must carry exactly its `{}` datasheet",
+                        "is a {} (`kind`) and must carry exactly its `{}` datasheet",
                         kind.as_str(),
                         kind.as_str()
                     ),
                 ),
             }
         }
-        let t = &self.targets;
-        v.positive("targets.triangle.base_m", t.triangle.base_m);
-        v.positive("targets.triangle.height_m", t.triangle.height_m);
-        v.positive("targets.v_corner.face_width_m", t.v_corner.face_width_m);
-        v.positive("targets.v_corner.height_m", t.v_corner.height_m);
-        v.range(
-            "targets.v_corner.opening_deg",
-            t.v_corner.opening_deg,
-            10.0,
-            170.0,
+        check_targets(&mut v, &self.targets);
+        v.into_problems()
+    }
+
+    /// [`RigDescription::problems`] as one error naming `file`, the fields under `prefix` (`nominal`).
+    pub fn validate(&self, file: &str, prefix: &str) -> Result<(), Problems> {
+        let mut v = Collector::new();
+        v.extend(prefix, self.problems());
+        v.finish(file)
+    }
+}
+
+/// The target dimensions: positive sizes, reflectivities and colours in [0, 1].
+pub fn check_targets(v: &mut Collector, t: &TargetDimensions) {
+    v.range_above("targets.triangle.base_m", t.triangle.base_m, 0.0, 100.0);
+    v.range_above("targets.triangle.height_m", t.triangle.height_m, 0.0, 100.0);
+    v.range(
+        "targets.triangle.nir_reflectivity",
+        t.triangle.nir_reflectivity,
+        0.0,
+        1.0,
+    );
+    v.ranges(
+        "targets.triangle.base_color",
+        &t.triangle.base_color.map(f64::from),
+        0.0,
+        1.0,
+    );
+    v.range_above(
+        "targets.v_corner.face_width_m",
+        t.v_corner.face_width_m,
+        0.0,
+        100.0,
+    );
+    v.range_above("targets.v_corner.height_m", t.v_corner.height_m, 0.0, 100.0);
+    v.range(
+        "targets.v_corner.opening_deg",
+        t.v_corner.opening_deg,
+        10.0,
+        170.0,
+    );
+    v.range(
+        "targets.v_corner.nir_reflectivity",
+        t.v_corner.nir_reflectivity,
+        0.0,
+        1.0,
+    );
+    v.ranges(
+        "targets.v_corner.base_color",
+        &t.v_corner.base_color.map(f64::from),
+        0.0,
+        1.0,
+    );
+    let c = &t.chessboard;
+    for (k, n) in c.inner_corners.iter().enumerate() {
+        v.count(
+            &format!("targets.chessboard.inner_corners[{k}]"),
+            u64::from(*n),
+            2,
+            64,
         );
-        v.positive("targets.chessboard.square_m", t.chessboard.square_m);
-        v.positive(
-            "targets.chessboard.centre_height_m",
-            t.chessboard.centre_height_m,
-        );
-        v.finite("targets.chessboard.margin_m", &[t.chessboard.margin_m]);
-        if t.chessboard
-            .inner_corners
-            .iter()
-            .any(|&n| !(2..=100).contains(&n))
-        {
+    }
+    v.range_above("targets.chessboard.square_m", c.square_m, 0.0, 10.0);
+    v.range("targets.chessboard.margin_m", c.margin_m, 0.0, 10.0);
+    v.range_above(
+        "targets.chessboard.centre_height_m",
+        c.centre_height_m,
+        0.0,
+        100.0,
+    );
+    v.range(
+        "targets.chessboard.nir_reflectivity_white",
+        c.nir_reflectivity_white,
+        0.0,
+        1.0,
+    );
+    v.range(
+        "targets.chessboard.nir_reflectivity_black",
+        c.nir_reflectivity_black,
+        0.0,
+        1.0,
+    );
+}
+
+/// A lidar's scan field: `azimuth_min_deg < azimuth_max_deg` within ±180°, a step in (0, 10] that makes at
+/// most [`MAX_BEAMS_PER_LAYER`] beams; `layers`: 1–256 elevations within ±45°; ranges `0 ≤ min < max`.
+/// Shared by the datasheet (here) and the simulator's model (`scenario`).
+pub struct ScanField<'a> {
+    pub layers_elevation_deg: &'a [f64],
+    pub azimuth_min_deg: f64,
+    pub azimuth_max_deg: f64,
+    pub azimuth_step_deg: f64,
+    pub vertical_divergence_deg: f64,
+    pub horizontal_divergence_deg: f64,
+    pub min_range_m: f64,
+    pub max_range_m: f64,
+    pub echo_separation_m: f64,
+}
+
+impl ScanField<'_> {
+    pub fn check(&self, v: &mut Collector, f: &str) {
+        let layers = self.layers_elevation_deg;
+        if layers.is_empty() || layers.len() > 256 {
             v.fail(
-                "targets.chessboard.inner_corners",
-                format!(
-                    "must be 2–100 per side (got {:?})",
-                    t.chessboard.inner_corners
-                ),
-            );
-        }
-        v.problems
-    }
-}
-
-#[derive(Default)]
-struct Checks {
-    problems: Vec<RigError>,
-}
-
-impl Checks {
-    fn fail(&mut self, field: impl Into<String>, message: impl Into<String>) {
-        self.problems.push(RigError {
-            field: field.into(),
-            message: message.into(),
-        });
-    }
-
-    fn finite(&mut self, field: &str, values: &[f64]) {
-        for (i, v) in values.iter().enumerate() {
-            if !v.is_finite() {
-                let f = if values.len() > 1 {
-                    format!("{field}[{i}]")
-                } else {
-                    field.to_string()
-                };
-                self.fail(f, format!("must be a finite number (got {v})"));
-            }
-        }
-    }
-
-    /// Finite and within ±`limit`.
-    fn bounded(&mut self, field: &str, values: &[f64], limit: f64) {
-        for (i, v) in values.iter().enumerate() {
-            if !v.is_finite() || v.abs() > limit {
-                self.fail(
-                    format!("{field}[{i}]"),
-                    format!("must be a finite number within ±{limit} (got {v})"),
-                );
-            }
-        }
-    }
-
-    fn sigmas(&mut self, field: &str, values: &[f64], limit: f64) {
-        for (i, v) in values.iter().enumerate() {
-            if !v.is_finite() || *v < 0.0 || *v > limit {
-                self.fail(
-                    format!("{field}[{i}]"),
-                    format!("must be a 1σ in [0, {limit}] (got {v})"),
-                );
-            }
-        }
-    }
-
-    fn positive(&mut self, field: &str, v: f64) {
-        if !(v.is_finite() && v > 0.0) {
-            self.fail(field, format!("must be a positive number (got {v})"));
-        }
-    }
-
-    fn range(&mut self, field: &str, v: f64, lo: f64, hi: f64) {
-        if !(v.is_finite() && (lo..=hi).contains(&v)) {
-            self.fail(field, format!("must be within [{lo}, {hi}] (got {v})"));
-        }
-    }
-
-    fn lidar(&mut self, f: &str, l: &LidarDatasheet) {
-        if l.layers_elevation_deg.is_empty() || l.layers_elevation_deg.len() > 256 {
-            self.fail(
                 format!("{f}.layers_elevation_deg"),
-                "must list 1–256 layers",
+                format!("must list 1–256 layers (got {})", layers.len()),
             );
         }
-        for (i, e) in l.layers_elevation_deg.iter().enumerate() {
-            self.range(&format!("{f}.layers_elevation_deg[{i}]"), *e, -45.0, 45.0);
+        for (i, e) in layers.iter().enumerate() {
+            v.range(&format!("{f}.layers_elevation_deg[{i}]"), *e, -45.0, 45.0);
         }
-        self.sigmas(
-            &format!("{f}.layers_elevation_sigma_deg"),
-            &[l.layers_elevation_sigma_deg],
-            10.0,
-        );
-        self.range(
+        v.range(
             &format!("{f}.vertical_divergence_deg"),
-            l.vertical_divergence_deg,
+            self.vertical_divergence_deg,
             0.0,
             10.0,
         );
-        self.range(
+        v.range(
             &format!("{f}.horizontal_divergence_deg"),
-            l.horizontal_divergence_deg,
+            self.horizontal_divergence_deg,
             0.0,
             10.0,
         );
-        self.range(
-            &format!("{f}.azimuth_min_deg"),
-            l.azimuth_min_deg,
-            -180.0,
-            180.0,
+        let (lo, hi, step) = (
+            self.azimuth_min_deg,
+            self.azimuth_max_deg,
+            self.azimuth_step_deg,
         );
-        self.range(
-            &format!("{f}.azimuth_max_deg"),
-            l.azimuth_max_deg,
-            -180.0,
-            180.0,
-        );
-        if l.azimuth_max_deg <= l.azimuth_min_deg {
-            self.fail(
+        v.range(&format!("{f}.azimuth_min_deg"), lo, -180.0, 180.0);
+        v.range(&format!("{f}.azimuth_max_deg"), hi, -180.0, 180.0);
+        if hi <= lo {
+            v.fail(
                 format!("{f}.azimuth_max_deg"),
+                format!("must be greater than azimuth_min_deg ({hi} ≤ {lo})"),
+            );
+        }
+        v.range_above(&format!("{f}.azimuth_step_deg"), step, 0.0, 10.0);
+        if step.is_finite() && step > 0.0 && hi > lo && (hi - lo) / step > MAX_BEAMS_PER_LAYER {
+            v.fail(
+                format!("{f}.azimuth_step_deg"),
                 format!(
-                    "must exceed azimuth_min_deg ({} ≤ {})",
-                    l.azimuth_max_deg, l.azimuth_min_deg
+                    "makes {} beams per layer over {lo} … {hi}°, more than {MAX_BEAMS_PER_LAYER}",
+                    crate::validate::num(((hi - lo) / step).floor() + 1.0)
                 ),
             );
         }
-        self.range(
-            &format!("{f}.azimuth_step_deg"),
-            l.azimuth_step_deg,
-            1e-3,
-            10.0,
-        );
-        self.range(&format!("{f}.min_range_m"), l.min_range_m, 0.0, 1000.0);
-        self.range(&format!("{f}.max_range_m"), l.max_range_m, 0.1, 10_000.0);
-        self.range(
-            &format!("{f}.range_accuracy_m"),
-            l.range_accuracy_m,
-            0.0,
-            10.0,
-        );
-        self.range(
-            &format!("{f}.range_resolution_m"),
-            l.range_resolution_m,
-            0.0,
-            10.0,
-        );
-        self.range(
+        v.range(&format!("{f}.min_range_m"), self.min_range_m, 0.0, 1000.0);
+        v.range_above(&format!("{f}.max_range_m"), self.max_range_m, 0.0, 10_000.0);
+        if self.max_range_m <= self.min_range_m {
+            v.fail(
+                format!("{f}.max_range_m"),
+                format!(
+                    "must be greater than min_range_m ({} ≤ {})",
+                    self.max_range_m, self.min_range_m
+                ),
+            );
+        }
+        v.range(
             &format!("{f}.echo_separation_m"),
-            l.echo_separation_m,
+            self.echo_separation_m,
             0.0,
             100.0,
         );
     }
+}
 
-    fn camera(&mut self, f: &str, c: &CameraDatasheet) {
-        for (name, v) in [("width_px", c.width_px), ("height_px", c.height_px)] {
-            if !(16..=16384).contains(&v) {
-                self.fail(format!("{f}.{name}"), format!("must be 16–16384 (got {v})"));
-            }
-        }
-        self.range(&format!("{f}.focal_mm"), c.focal_mm, 0.1, 1000.0);
-        self.sigmas(&format!("{f}.focal_sigma_mm"), &[c.focal_sigma_mm], 100.0);
-        for (i, p) in c.pixel_pitch_um.iter().enumerate() {
-            self.range(&format!("{f}.pixel_pitch_um[{i}]"), *p, 0.1, 1000.0);
-        }
-        self.sigmas(
-            &format!("{f}.pixel_pitch_sigma_um"),
-            &c.pixel_pitch_sigma_um,
-            100.0,
+fn check_lidar(v: &mut Collector, f: &str, l: &LidarDatasheet) {
+    ScanField {
+        layers_elevation_deg: &l.layers_elevation_deg,
+        azimuth_min_deg: l.azimuth_min_deg,
+        azimuth_max_deg: l.azimuth_max_deg,
+        azimuth_step_deg: l.azimuth_step_deg,
+        vertical_divergence_deg: l.vertical_divergence_deg,
+        horizontal_divergence_deg: l.horizontal_divergence_deg,
+        min_range_m: l.min_range_m,
+        max_range_m: l.max_range_m,
+        echo_separation_m: l.echo_separation_m,
+    }
+    .check(v, f);
+    v.range(
+        &format!("{f}.layers_elevation_sigma_deg"),
+        l.layers_elevation_sigma_deg,
+        0.0,
+        10.0,
+    );
+    v.range(
+        &format!("{f}.range_accuracy_m"),
+        l.range_accuracy_m,
+        0.0,
+        10.0,
+    );
+    v.range(
+        &format!("{f}.range_resolution_m"),
+        l.range_resolution_m,
+        0.0,
+        10.0,
+    );
+}
+
+/// Image sizes 16–16384 px, the sizes the renderer and the readers accept.
+pub const IMAGE_SIZE_PX: [u32; 2] = [16, 16384];
+
+fn check_camera(v: &mut Collector, f: &str, c: &CameraDatasheet) {
+    for (name, n) in [("width_px", c.width_px), ("height_px", c.height_px)] {
+        v.count(
+            &format!("{f}.{name}"),
+            u64::from(n),
+            u64::from(IMAGE_SIZE_PX[0]),
+            u64::from(IMAGE_SIZE_PX[1]),
         );
-        let size = [f64::from(c.width_px), f64::from(c.height_px)];
-        for (i, p) in c.principal_point_px.iter().enumerate() {
-            self.range(
+    }
+    v.range_above(&format!("{f}.focal_mm"), c.focal_mm, 0.0, 1000.0);
+    v.range(&format!("{f}.focal_sigma_mm"), c.focal_sigma_mm, 0.0, 100.0);
+    for (i, p) in c.pixel_pitch_um.iter().enumerate() {
+        v.range_above(&format!("{f}.pixel_pitch_um[{i}]"), *p, 0.0, 1000.0);
+    }
+    v.ranges(
+        &format!("{f}.pixel_pitch_sigma_um"),
+        &c.pixel_pitch_sigma_um,
+        0.0,
+        100.0,
+    );
+    // Inside the image (checked against a valid image size only: a width of 0 is named above).
+    let size = [f64::from(c.width_px), f64::from(c.height_px)];
+    let sizes_valid = [c.width_px, c.height_px]
+        .iter()
+        .all(|n| (IMAGE_SIZE_PX[0]..=IMAGE_SIZE_PX[1]).contains(n));
+    for (i, p) in c.principal_point_px.iter().enumerate() {
+        if sizes_valid {
+            v.range(
                 &format!("{f}.principal_point_px[{i}]"),
                 *p,
                 -0.5,
                 size[i] - 0.5,
             );
+        } else {
+            v.finite(&format!("{f}.principal_point_px[{i}]"), &[*p]);
         }
-        self.sigmas(
-            &format!("{f}.principal_point_sigma_px"),
-            &c.principal_point_sigma_px,
-            1000.0,
-        );
-        self.bounded(&format!("{f}.distortion"), &c.distortion, 10.0);
-        self.sigmas(&format!("{f}.distortion_sigma"), &c.distortion_sigma, 10.0);
     }
+    v.ranges(
+        &format!("{f}.principal_point_sigma_px"),
+        &c.principal_point_sigma_px,
+        0.0,
+        1000.0,
+    );
+    v.bounded(&format!("{f}.distortion"), &c.distortion, 10.0);
+    v.ranges(
+        &format!("{f}.distortion_sigma"),
+        &c.distortion_sigma,
+        0.0,
+        10.0,
+    );
 }
 
 #[cfg(test)]

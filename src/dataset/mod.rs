@@ -15,6 +15,7 @@
 //! target dimensions, the capture log and the sensor files) — ground truth is not in its types.
 
 pub mod pcd;
+pub mod png;
 pub mod shard;
 pub mod strip;
 
@@ -28,6 +29,7 @@ use crate::geometry::PoseDeg;
 pub use crate::rig::RigDescription;
 use crate::rig::{SensorKind, TargetKind};
 use crate::scenario::{CameraModel, LidarModel, Scenario};
+use crate::validate::{Collector, Problem, Problems, MAX_FRAMES, MAX_TRANSLATION_M};
 
 pub const FORMAT_NAME: &str = "rigcal-dataset";
 /// Version 2: `nominal` is a rig description (`crate::rig`) with a σ for every quantity and datasheets in
@@ -55,9 +57,17 @@ pub enum DatasetError {
     },
     #[error("{path}: {message}")]
     Format { path: PathBuf, message: String },
+    /// Every problem the validation layer found in one file (`crate::validate`), one line each.
+    #[error("{0}")]
+    Invalid(Problems),
     #[error(transparent)]
     Pcd(#[from] pcd::PcdError),
+    #[error(transparent)]
+    Png(#[from] png::PngError),
 }
+
+/// The largest frame index a dataset holds: frame directories are six-digit numbers.
+pub const MAX_FRAME_INDEX: usize = 999_999;
 
 /// The name of frame `index`'s directory.
 pub fn frame_dir_name(index: usize) -> String {
@@ -143,6 +153,202 @@ pub struct CaptureLog {
     /// Stated accuracy of `approx_position_m`, metres.
     pub position_tolerance_m: f64,
     pub frames: Vec<CaptureFrame>,
+}
+
+impl Manifest {
+    /// Every problem of the manifest (empty when it is valid): its format, `frame_count`, the `nominal` rig,
+    /// the `ground_truth` (names, kinds, finite and bounded poses, the simulator's models; the same sensors
+    /// as the nominal rig) and the recorded `scenario`, each field by its path.
+    pub fn problems(&self) -> Vec<Problem> {
+        let mut v = Collector::new();
+        if self.format != FORMAT_NAME {
+            v.fail(
+                "format",
+                format!("must be {FORMAT_NAME:?} (got {:?})", self.format),
+            );
+        }
+        if self.format_version != FORMAT_VERSION {
+            v.fail(
+                "format_version",
+                format!(
+                    "must be {FORMAT_VERSION}, the version this rigcal reads (got {})",
+                    self.format_version
+                ),
+            );
+        }
+        v.count("frame_count", self.frame_count as u64, 0, MAX_FRAMES as u64);
+        v.extend("nominal", self.nominal.problems());
+        if let Some(truth) = &self.ground_truth {
+            truth.check(&mut v, &self.nominal);
+        }
+        if let Some(s) = &self.scenario {
+            v.extend("scenario", s.problems());
+        }
+        v.into_problems()
+    }
+}
+
+impl GroundTruthRig {
+    /// Names in the character set and unique, each sensor's pose finite and bounded and its model the one its
+    /// kind needs (the scenario's checks), and the same sensors, of the same kinds, as `nominal`.
+    fn check(&self, v: &mut Collector, nominal: &RigDescription) {
+        if self.sensors.is_empty() {
+            v.fail("ground_truth.sensors", "must list at least one sensor");
+        }
+        v.unique_names(
+            self.sensors.iter().map(|s| s.name.as_str()),
+            |i| format!("ground_truth.sensors[{i}].name"),
+            "sensor name",
+        );
+        for (i, s) in self.sensors.iter().enumerate() {
+            let f = format!("ground_truth.sensors[{i}]");
+            crate::scenario::check_sensor(
+                v,
+                &f,
+                s.kind,
+                &s.translation_m,
+                &s.rotation_deg,
+                s.lidar.as_ref(),
+                s.camera.as_ref(),
+            );
+            if crate::validate::name_problem(&s.name).is_some() {
+                continue;
+            }
+            match nominal.sensor(&s.name) {
+                None => v.fail(
+                    format!("{f}.name"),
+                    format!("{:?} is no sensor of the nominal rig", s.name),
+                ),
+                Some(n) if n.kind != s.kind => v.fail(
+                    format!("{f}.kind"),
+                    format!(
+                        "is {:?}, but the nominal rig has {:?} as a {}",
+                        s.kind.as_str(),
+                        s.name,
+                        n.kind.as_str()
+                    ),
+                ),
+                Some(_) => {}
+            }
+        }
+        for n in &nominal.sensors {
+            if !self.sensors.iter().any(|s| s.name == n.name) {
+                v.fail(
+                    "ground_truth.sensors",
+                    format!("has no entry for the nominal rig's sensor {:?}", n.name),
+                );
+            }
+        }
+    }
+}
+
+impl CaptureLog {
+    /// Every problem of the log against the rig it was recorded with: a positive, finite tolerance; frame
+    /// numbers of six digits and each logged once; per target an id ≥ 1 unique in its frame (board ids
+    /// included), a triangle or V, a finite and bounded position, `aimed_at` naming a sensor of `rig`, and a
+    /// `chessboard_id` only on a V.
+    pub fn problems(&self, rig: &RigDescription) -> Vec<Problem> {
+        let mut v = Collector::new();
+        v.range_above(
+            "position_tolerance_m",
+            self.position_tolerance_m,
+            0.0,
+            100.0,
+        );
+        if self.frames.len() > MAX_FRAMES {
+            v.fail(
+                "frames",
+                format!(
+                    "logs {} frames, more than MAX_FRAMES = {MAX_FRAMES}",
+                    self.frames.len()
+                ),
+            );
+        }
+        let mut frames = BTreeMap::new();
+        for (i, frame) in self.frames.iter().enumerate() {
+            let f = format!("frames[{i}]");
+            v.count(
+                &format!("{f}.frame"),
+                frame.frame as u64,
+                0,
+                MAX_FRAME_INDEX as u64,
+            );
+            if let Some(first) = frames.insert(frame.frame, i) {
+                frames.insert(frame.frame, first);
+                v.fail(
+                    format!("{f}.frame"),
+                    format!(
+                        "logs frame {} a second time (first at frames[{first}])",
+                        frame.frame
+                    ),
+                );
+            }
+            let mut ids = BTreeMap::new();
+            let mut id = |v: &mut Collector, field: String, id: u32| {
+                if id == 0 {
+                    v.fail(field, "must be ≥ 1 (0 means background)");
+                } else if let Some(other) = ids.insert(id, field.clone()) {
+                    v.fail(
+                        field,
+                        format!("duplicates id {id} of this frame (first at {other})"),
+                    );
+                }
+            };
+            for (j, t) in frame.targets.iter().enumerate() {
+                let tf = format!("{f}.targets[{j}]");
+                id(&mut v, format!("{tf}.id"), t.id);
+                if t.kind == TargetKind::Chessboard {
+                    v.fail(
+                        format!("{tf}.kind"),
+                        "must be \"triangle\" or \"v_corner\" (a board is logged as its V's `chessboard_id`)",
+                    );
+                }
+                v.bounded(
+                    &format!("{tf}.approx_position_m"),
+                    &t.approx_position_m,
+                    MAX_TRANSLATION_M,
+                );
+                if let Some(aim) = &t.aimed_at {
+                    let field = format!("{tf}.aimed_at");
+                    if let Some(m) = crate::validate::name_problem(aim) {
+                        v.fail(field, m);
+                    } else if rig.sensor(aim).is_none() {
+                        v.fail(
+                            field,
+                            format!(
+                                "names no sensor of the nominal rig ({aim:?}; sensors: {})",
+                                rig.sensors
+                                    .iter()
+                                    .map(|s| s.name.as_str())
+                                    .collect::<Vec<_>>()
+                                    .join(", ")
+                            ),
+                        );
+                    }
+                }
+                if let Some(board) = t.chessboard_id {
+                    if t.kind != TargetKind::VCorner {
+                        v.fail(
+                            format!("{tf}.chessboard_id"),
+                            "can only be logged on a v_corner (the V that carries the board)",
+                        );
+                    }
+                    id(&mut v, format!("{tf}.chessboard_id"), board);
+                }
+            }
+        }
+        v.into_problems()
+    }
+}
+
+/// Reads and checks `capture_log.json` against the nominal rig (`CaptureLog::problems`).
+pub fn read_capture_log(path: &Path, rig: &RigDescription) -> Result<CaptureLog, DatasetError> {
+    let log: CaptureLog = read_json(path)?;
+    let mut v = Collector::new();
+    v.extend("", log.problems(rig));
+    v.finish(path.display().to_string())
+        .map_err(DatasetError::Invalid)?;
+    Ok(log)
 }
 
 /// Ground truth of one target in one frame.
@@ -269,7 +475,7 @@ impl RecordedDataset {
             });
         }
         let nominal = rig_description(&manifest_path, m.nominal)?;
-        let capture_log: CaptureLog = read_json(&dir.join(CAPTURE_LOG_FILE))?;
+        let capture_log = read_capture_log(&dir.join(CAPTURE_LOG_FILE), &nominal)?;
         let frames = list_frames(dir)?;
         Ok(Self {
             dir: dir.to_path_buf(),
@@ -300,7 +506,8 @@ impl RecordedDataset {
     }
 }
 
-/// The manifest's `nominal` as a [`RigDescription`], checked: errors name the field (`nominal.sensors[0]…`).
+/// The manifest's `nominal` as a [`RigDescription`], checked: every problem named by its field
+/// (`nominal.sensors[0]…`).
 pub fn rig_description(
     manifest_path: &Path,
     value: serde_json::Value,
@@ -311,13 +518,8 @@ pub fn rig_description(
             field: format!("nominal.{}", e.path()),
             message: e.inner().to_string(),
         })?;
-    if let Some(p) = rig.problems().into_iter().next() {
-        return Err(DatasetError::Json {
-            path: manifest_path.to_path_buf(),
-            field: format!("nominal.{}", p.field),
-            message: p.message,
-        });
-    }
+    rig.validate(&manifest_path.display().to_string(), "nominal")
+        .map_err(DatasetError::Invalid)?;
     Ok(rig)
 }
 
@@ -346,9 +548,20 @@ pub fn list_frames(dir: &Path) -> Result<Vec<(usize, PathBuf)>, DatasetError> {
     Ok(out)
 }
 
-/// Reads the full manifest (ground truth included) — for `verify`, not for the solver.
+/// Reads the full manifest (ground truth included) — for `verify`, not for the solver — and checks all of it
+/// ([`Manifest::problems`]).
 pub fn read_manifest(dir: &Path) -> Result<Manifest, DatasetError> {
-    read_json(&dir.join(MANIFEST_FILE))
+    read_manifest_file(&dir.join(MANIFEST_FILE))
+}
+
+/// [`read_manifest`] of the manifest file `path`.
+pub fn read_manifest_file(path: &Path) -> Result<Manifest, DatasetError> {
+    let manifest: Manifest = read_json(path)?;
+    let mut v = Collector::new();
+    v.extend("", manifest.problems());
+    v.finish(path.display().to_string())
+        .map_err(DatasetError::Invalid)?;
+    Ok(manifest)
 }
 
 #[cfg(test)]

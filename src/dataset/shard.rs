@@ -22,9 +22,10 @@ use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use super::{
-    frame_dir_name, list_frames, read_json, to_json_bytes, write_atomic, CaptureLog, DatasetError,
-    Manifest, CAPTURE_LOG_FILE, FRAMES_DIR, LABELS_FILE, MANIFEST_FILE,
+    frame_dir_name, list_frames, read_capture_log, read_json, to_json_bytes, write_atomic,
+    CaptureLog, DatasetError, Manifest, CAPTURE_LOG_FILE, FRAMES_DIR, LABELS_FILE, MANIFEST_FILE,
 };
+use crate::validate::Collector;
 
 /// At most this many items (missing frames, missing shards) are named in one error; the rest are counted.
 pub const MAX_LISTED: usize = 10;
@@ -202,6 +203,81 @@ fn shard_err(dir: &Path, message: impl Into<String>) -> ShardError {
     }
 }
 
+/// Every problem of `shard.json` (`path`), gathered: its format, a valid `shard_index`/`shard_count`, `frames`
+/// exactly the shard's share of `manifest.frame_count` (computed, never listed), `simulated_sensors` named in
+/// the character set, once each, all of the rig, and the whole dataset manifest ([`Manifest::problems`]).
+fn check_shard_manifest(meta: &ShardManifest, path: &Path) -> Result<Shard, ShardError> {
+    let mut v = Collector::new();
+    if meta.format != SHARD_FORMAT_NAME || meta.format_version != SHARD_FORMAT_VERSION {
+        v.fail(
+            "format",
+            format!(
+                "{:?} version {}: this rigcal merges {SHARD_FORMAT_NAME:?} version {SHARD_FORMAT_VERSION}",
+                meta.format, meta.format_version
+            ),
+        );
+    }
+    let shard = match Shard::new(meta.shard_index, meta.shard_count) {
+        Ok(s) => Some(s),
+        Err(e) => {
+            v.fail("shard_index", format!("with `shard_count`: {e}"));
+            None
+        }
+    };
+    // Every count of shard.json is checked against what the file itself lists before anything is derived
+    // from it: `frames` (bounded by the file's size) must be exactly the shard's share of `frame_count`,
+    // computed, never listed.
+    let frame_count = meta.manifest.frame_count;
+    if let Some(shard) = shard {
+        let expected_len = shard.frame_len(frame_count);
+        if meta.frames.len() != expected_len {
+            v.fail(
+                "frames",
+                format!(
+                    "lists {} frames, but shard {shard} of a {frame_count}-frame dataset \
+                     (`manifest.frame_count`) holds {expected_len} (frames f with f mod {} = {})",
+                    meta.frames.len(),
+                    shard.count,
+                    shard.index
+                ),
+            );
+        } else if let Some((k, f, want)) = meta
+            .frames
+            .iter()
+            .enumerate()
+            // k < expected_len, so index + k·count ≤ frame_count − 1: no overflow.
+            .map(|(k, &f)| (k, f, shard.index + k * shard.count))
+            .find(|(_, f, want)| f != want)
+        {
+            v.fail(
+                format!("frames[{k}]"),
+                format!(
+                    "is {f}, but frame {k} of shard {shard} is {want} (frames ascending, f mod {} = {})",
+                    shard.count, shard.index
+                ),
+            );
+        }
+    }
+    v.unique_names(
+        meta.simulated_sensors.iter().map(String::as_str),
+        |i| format!("simulated_sensors[{i}]"),
+        "sensor name",
+    );
+    for (i, n) in meta.simulated_sensors.iter().enumerate() {
+        if crate::validate::name_problem(n).is_none() && meta.manifest.nominal.sensor(n).is_none() {
+            v.fail(
+                format!("simulated_sensors[{i}]"),
+                format!("{n:?} is no sensor of the manifest's nominal rig"),
+            );
+        }
+    }
+    v.extend("manifest", meta.manifest.problems());
+    v.finish(path.display().to_string())
+        .map_err(|p| ShardError::Dataset(DatasetError::Invalid(p)))?;
+    // Gathered above: no problem means a valid shard.
+    shard.ok_or_else(|| shard_err(path, "invalid shard_index/shard_count"))
+}
+
 fn read_shard(dir: &Path) -> Result<ReadShard, ShardError> {
     let meta_path = dir.join(SHARD_FILE);
     if !meta_path.exists() {
@@ -215,48 +291,7 @@ fn read_shard(dir: &Path) -> Result<ReadShard, ShardError> {
         return Err(shard_err(dir, message));
     }
     let meta: ShardManifest = read_json(&meta_path)?;
-    if meta.format != SHARD_FORMAT_NAME || meta.format_version != SHARD_FORMAT_VERSION {
-        return Err(shard_err(
-            &meta_path,
-            format!(
-                "format {:?} version {}: this rigcal merges {SHARD_FORMAT_NAME:?} version {SHARD_FORMAT_VERSION}",
-                meta.format, meta.format_version
-            ),
-        ));
-    }
-    let shard = Shard::new(meta.shard_index, meta.shard_count)
-        .map_err(|e| shard_err(&meta_path, format!("shard_index/shard_count: {e}")))?;
-    // Every count of shard.json is checked against what the file itself lists before anything is derived
-    // from it: `frames` (bounded by the file's size) must be exactly the shard's share of `frame_count`,
-    // computed, never listed.
-    let frame_count = meta.manifest.frame_count;
-    let expected_len = shard.frame_len(frame_count);
-    if meta.frames.len() != expected_len {
-        return Err(shard_err(
-            &meta_path,
-            format!(
-                "field `frames`: lists {} frames, but shard {shard} of a {frame_count}-frame dataset \
-                 (`manifest.frame_count`) holds {expected_len} (frames f with f mod {} = {})",
-                meta.frames.len(),
-                shard.count,
-                shard.index
-            ),
-        ));
-    }
-    for (k, &f) in meta.frames.iter().enumerate() {
-        // k < expected_len, so index + k·count ≤ frame_count − 1: no overflow.
-        let want = shard.index + k * shard.count;
-        if f != want {
-            return Err(shard_err(
-                &meta_path,
-                format!(
-                    "field `frames[{k}]`: is {f}, but frame {k} of shard {shard} is {want} (frames ascending, \
-                     f mod {} = {})",
-                    shard.count, shard.index
-                ),
-            ));
-        }
-    }
+    let shard = check_shard_manifest(&meta, &meta_path)?;
     let frame_dirs = list_frames(dir)?;
     for (id, _) in &frame_dirs {
         if !shard.contains(*id) || *id >= meta.manifest.frame_count {
@@ -288,7 +323,7 @@ fn read_shard(dir: &Path) -> Result<ReadShard, ShardError> {
             ),
         ));
     }
-    let log: CaptureLog = read_json(&dir.join(CAPTURE_LOG_FILE))?;
+    let log = read_capture_log(&dir.join(CAPTURE_LOG_FILE), &meta.manifest.nominal)?;
     let logged = log.frames.iter().map(|f| f.frame);
     if logged.clone().ne(meta.frames.iter().copied()) {
         let first = logged

@@ -9,7 +9,7 @@
 use std::path::{Path, PathBuf};
 
 use super::{
-    frame_dir_name, list_frames, pcd, read_json, read_manifest, to_json_bytes, write_atomic,
+    frame_dir_name, list_frames, pcd, read_capture_log, read_manifest, to_json_bytes, write_atomic,
     CaptureLog, DatasetError, Manifest, CAPTURE_LOG_FILE, FRAMES_DIR, MANIFEST_FILE,
 };
 use crate::scenario::SensorKind;
@@ -42,7 +42,7 @@ pub fn strip_truth(src: &Path, dst: &Path, overwrite: bool) -> Result<StripSumma
         });
     }
     let manifest: Manifest = read_manifest(src)?;
-    let capture_log: CaptureLog = read_json(&src.join(CAPTURE_LOG_FILE))?;
+    let capture_log = read_capture_log(&src.join(CAPTURE_LOG_FILE), &manifest.nominal)?;
     if dst.exists() && !overwrite {
         return Err(DatasetError::Format {
             path: dst.to_path_buf(),

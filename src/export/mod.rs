@@ -143,8 +143,9 @@ pub fn body_from_optical() -> RigidTransform {
 
 impl ExportRig {
     /// Every sensor of `nominal`, posed and (cameras) with the intrinsics of `calibration`; what the calibration
-    /// does not carry is the camera model's. `path` names the calibration in errors. A sensor the calibration
-    /// marks not calibrated is refused ([`ExportError::NotCalibrated`]) unless `allow_uncalibrated`.
+    /// does not carry is the camera model's. `path` names the calibration in errors; the calibration is checked
+    /// against `nominal` first ([`CalibrationFile::validate`]). A sensor the calibration marks not calibrated is
+    /// refused ([`ExportError::NotCalibrated`]) unless `allow_uncalibrated`.
     pub fn new(
         calibration: &CalibrationFile,
         nominal: &RigDescription,
@@ -156,6 +157,9 @@ impl ExportRig {
             field,
             message,
         };
+        // Every problem of the file first (`crate::calibration`): no duplicated or unknown sensor, no kind or
+        // intrinsic against the rig's, every value finite and bounded (no tf from a rotation of 1e308).
+        calibration.validate(path, nominal)?;
         let uncalibrated: Vec<(String, Vec<String>)> = calibration
             .sensors
             .iter()
@@ -253,8 +257,9 @@ impl ExportRig {
         dataset_dir: &Path,
         allow_uncalibrated: bool,
     ) -> Result<Self, ExportError> {
-        let calibration: CalibrationFile = dataset::read_json(calibration_path)?;
         let nominal = dataset::RecordedDataset::open(dataset_dir)?.nominal;
+        // The reader `verify` uses too: checked against the rig before a number of it is written.
+        let calibration = crate::calibration::read(calibration_path, &nominal)?;
         Self::new(&calibration, &nominal, calibration_path, allow_uncalibrated)
     }
 

@@ -20,13 +20,8 @@ fn calibration(camera_intrinsics: bool) -> CalibrationFile {
         name: name.into(),
         translation_m: t,
         rotation_deg: r,
-        fx_px: None,
-        fy_px: None,
-        principal_point_px: None,
-        distortion: None,
-        uncertainty: None,
         calibrated: true,
-        not_calibrated: Vec::new(),
+        ..Default::default()
     };
     let mut camera = sensor("camera", [1.9, 0.01, 1.55], [10.0, -20.0, 30.0]);
     if camera_intrinsics {

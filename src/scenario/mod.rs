@@ -2,7 +2,7 @@
 //!
 //! The schema is documented in `docs/scenario.md`; the built-in preset `paper` (`assets/scenarios/paper.toml`,
 //! compiled into the binary) reproduces the setup of Luo et al. 2012. Every field a user writes is checked by
-//! [`Scenario::validate`], whose errors name the file and the field.
+//! [`Scenario::validate`], which gathers every problem, each naming the file and the field.
 
 mod model;
 pub mod operator;
@@ -13,6 +13,11 @@ pub use model::*;
 use std::path::{Path, PathBuf};
 
 use thiserror::Error;
+
+use crate::rig::{check_targets, ScanField, IMAGE_SIZE_PX};
+use crate::validate::{
+    name_problem, Collector, Problem, Problems, MAX_FRAMES, MAX_ROTATION_DEG, MAX_TRANSLATION_M,
+};
 
 /// Upper bound on `lidar.scans_per_frame` (the PCD `scan` field is 16-bit).
 pub const MAX_SCANS_PER_FRAME: u32 = 1000;
@@ -37,12 +42,9 @@ pub enum ScenarioError {
     },
     #[error("scenario {origin} is not valid TOML for the rigcal schema: {message}")]
     Parse { origin: String, message: String },
-    #[error("scenario {origin}: field `{field}` {message}")]
-    Invalid {
-        origin: String,
-        field: String,
-        message: String,
-    },
+    /// Every problem of the scenario, one line each (`scenario x.toml: field `sensors[0].name` …`).
+    #[error("{0}")]
+    Invalid(Problems),
     #[error(
         "no scenario file or preset named `{0}` (presets: {presets})",
         presets = PRESETS.iter().map(|p| p.0).collect::<Vec<_>>().join(", ")
@@ -115,9 +117,16 @@ impl Scenario {
 
     /// Checks every numeric field for range and finiteness and every reference for existence.
     pub fn validate(&self, origin: &str) -> Result<(), ScenarioError> {
-        let mut v = Validator::new(origin);
+        let mut v = Validator::new();
         v.check_all(self);
-        v.finish()
+        v.finish(origin)
+    }
+
+    /// Every problem [`Scenario::validate`] finds, each naming its field (empty when it is valid).
+    pub fn problems(&self) -> Vec<Problem> {
+        let mut v = Validator::new();
+        v.check_all(self);
+        v.v.into_problems()
     }
 
     pub fn sensor(&self, name: &str) -> Option<&SensorSpec> {
@@ -137,232 +146,383 @@ impl Scenario {
     }
 }
 
+/// The scenario's checks, every problem gathered ([`Collector`]).
 struct Validator {
-    origin: String,
-    first: Option<ScenarioError>,
+    v: Collector,
+}
+
+/// A sensor's pose and model as the scenario (or a manifest's ground truth) states it: finite, bounded, and
+/// the model its kind needs, checked with every field named under `f` (`sensors[0]`).
+pub(crate) fn check_sensor(
+    v: &mut Collector,
+    f: &str,
+    kind: SensorKind,
+    translation_m: &[f64; 3],
+    rotation_deg: &[f64; 3],
+    lidar: Option<&LidarModel>,
+    camera: Option<&CameraModel>,
+) {
+    v.bounded(
+        &format!("{f}.translation_m"),
+        translation_m,
+        MAX_TRANSLATION_M,
+    );
+    v.bounded(&format!("{f}.rotation_deg"), rotation_deg, MAX_ROTATION_DEG);
+    match kind {
+        SensorKind::Lidar => match lidar {
+            Some(m) => check_lidar(v, &format!("{f}.lidar"), m),
+            None => v.fail(
+                format!("{f}.lidar"),
+                "is required for a sensor of kind \"lidar\"",
+            ),
+        },
+        SensorKind::Camera => match camera {
+            Some(m) => check_camera(v, &format!("{f}.camera"), m),
+            None => v.fail(
+                format!("{f}.camera"),
+                "is required for a sensor of kind \"camera\"",
+            ),
+        },
+    }
+    if kind == SensorKind::Lidar && camera.is_some() {
+        v.fail(
+            format!("{f}.camera"),
+            "is given for a sensor of kind \"lidar\"",
+        );
+    }
+    if kind == SensorKind::Camera && lidar.is_some() {
+        v.fail(
+            format!("{f}.lidar"),
+            "is given for a sensor of kind \"camera\"",
+        );
+    }
+}
+
+fn check_lidar(v: &mut Collector, f: &str, m: &LidarModel) {
+    ScanField {
+        layers_elevation_deg: &m.layers_elevation_deg,
+        azimuth_min_deg: m.azimuth_min_deg,
+        azimuth_max_deg: m.azimuth_max_deg,
+        azimuth_step_deg: m.azimuth_step_deg,
+        vertical_divergence_deg: m.vertical_divergence_deg,
+        horizontal_divergence_deg: m.horizontal_divergence_deg,
+        min_range_m: m.min_range_m,
+        max_range_m: m.max_range_m,
+        echo_separation_m: m.echo_separation_m,
+    }
+    .check(v, f);
+    let beams = m.azimuth_step_deg > 0.0
+        && m.azimuth_max_deg > m.azimuth_min_deg
+        && ((m.azimuth_max_deg - m.azimuth_min_deg) / m.azimuth_step_deg + 1.0)
+            * m.layers_elevation_deg.len() as f64
+            > crate::sensors::lidar::MAX_BEAMS_PER_SCAN as f64;
+    if beams {
+        v.fail(
+            format!("{f}.azimuth_step_deg"),
+            format!(
+                "makes more beams per scan (over every layer) than the simulator traces ({})",
+                crate::sensors::lidar::MAX_BEAMS_PER_SCAN
+            ),
+        );
+    }
+    v.count(
+        &format!("{f}.sub_rays_horizontal"),
+        u64::from(m.sub_rays_horizontal),
+        1,
+        64,
+    );
+    v.count(
+        &format!("{f}.sub_rays_vertical"),
+        u64::from(m.sub_rays_vertical),
+        1,
+        64,
+    );
+    let subs = u64::from(m.sub_rays_horizontal) * u64::from(m.sub_rays_vertical);
+    let max_subs = u64::from(crate::sensors::lidar::MAX_SUB_RAYS_PER_BEAM);
+    if subs > max_subs {
+        v.fail(
+            format!("{f}.sub_rays_vertical"),
+            format!(
+                "makes {} × {} = {subs} sub-rays per beam, more than {max_subs}",
+                m.sub_rays_horizontal, m.sub_rays_vertical
+            ),
+        );
+    }
+    v.count(&format!("{f}.max_echoes"), u64::from(m.max_echoes), 1, 8);
+    v.range(
+        &format!("{f}.range_noise_sigma_m"),
+        m.range_noise_sigma_m,
+        0.0,
+        10.0,
+    );
+    v.range(
+        &format!("{f}.range_quantization_m"),
+        m.range_quantization_m,
+        0.0,
+        10.0,
+    );
+    v.range(
+        &format!("{f}.detection_reflectivity"),
+        m.detection_reflectivity,
+        0.0,
+        1.0,
+    );
+    v.range_above(
+        &format!("{f}.detection_range_m"),
+        m.detection_range_m,
+        0.0,
+        10_000.0,
+    );
+    v.range(
+        &format!("{f}.dropout_probability"),
+        m.dropout_probability,
+        0.0,
+        1.0,
+    );
+    v.count(
+        &format!("{f}.scans_per_frame"),
+        u64::from(m.scans_per_frame),
+        1,
+        u64::from(MAX_SCANS_PER_FRAME),
+    );
+}
+
+fn check_camera(v: &mut Collector, f: &str, m: &CameraModel) {
+    for (name, n) in [("width_px", m.width_px), ("height_px", m.height_px)] {
+        v.count(
+            &format!("{f}.{name}"),
+            u64::from(n),
+            u64::from(IMAGE_SIZE_PX[0]),
+            u64::from(IMAGE_SIZE_PX[1]),
+        );
+    }
+    v.range_above(&format!("{f}.focal_mm"), m.focal_mm, 0.0, 1000.0);
+    for (i, p) in m.pixel_pitch_um.iter().enumerate() {
+        v.range_above(&format!("{f}.pixel_pitch_um[{i}]"), *p, 0.0, 1000.0);
+    }
+    // Inside the image (checked against a valid image size only: a width of 0 is named above).
+    let size = [f64::from(m.width_px), f64::from(m.height_px)];
+    let sizes_valid = [m.width_px, m.height_px]
+        .iter()
+        .all(|n| (IMAGE_SIZE_PX[0]..=IMAGE_SIZE_PX[1]).contains(n));
+    for (i, p) in m.principal_point_px.iter().enumerate() {
+        if sizes_valid {
+            v.range(
+                &format!("{f}.principal_point_px[{i}]"),
+                *p,
+                -0.5,
+                size[i] - 0.5,
+            );
+        } else {
+            v.finite(&format!("{f}.principal_point_px[{i}]"), &[*p]);
+        }
+    }
+    v.bounded(&format!("{f}.distortion"), &m.distortion, 10.0);
+    v.count(
+        &format!("{f}.samples_per_pixel"),
+        u64::from(m.samples_per_pixel),
+        1,
+        4096,
+    );
+    if let Err((field, message)) = m.ccd.check() {
+        v.fail(format!("{f}.ccd.{field}"), message);
+    }
 }
 
 impl Validator {
-    fn new(origin: &str) -> Self {
+    fn new() -> Self {
         Self {
-            origin: origin.to_string(),
-            first: None,
-        }
-    }
-
-    fn fail(&mut self, field: impl Into<String>, message: impl Into<String>) {
-        if self.first.is_none() {
-            self.first = Some(ScenarioError::Invalid {
-                origin: self.origin.clone(),
-                field: field.into(),
-                message: message.into(),
-            });
-        }
-    }
-
-    fn finite(&mut self, field: &str, values: &[f64]) {
-        for (i, v) in values.iter().enumerate() {
-            if !v.is_finite() {
-                let f = if values.len() == 1 {
-                    field.to_string()
-                } else {
-                    format!("{field}[{i}]")
-                };
-                self.fail(f, format!("must be a finite number (got {v})"));
-            }
-        }
-    }
-
-    fn range(&mut self, field: &str, v: f64, lo: f64, hi: f64) {
-        if !v.is_finite() || v < lo || v > hi {
-            self.fail(field, format!("must lie in [{lo}, {hi}] (got {v})"));
-        }
-    }
-
-    fn positive(&mut self, field: &str, v: f64) {
-        if !v.is_finite() || v <= 0.0 {
-            self.fail(field, format!("must be a positive number (got {v})"));
-        }
-    }
-
-    fn count(&mut self, field: &str, v: u32, lo: u32, hi: u32) {
-        if v < lo || v > hi {
-            self.fail(
-                field,
-                format!("must be an integer in [{lo}, {hi}] (got {v})"),
-            );
+            v: Collector::new(),
         }
     }
 
     fn check_all(&mut self, s: &Scenario) {
-        if s.name.trim().is_empty() {
-            self.fail("name", "must not be empty");
-        }
-        self.finite("ground.height_m", &[s.ground.height_m]);
-        self.range(
+        let v = &mut self.v;
+        v.name("name", &s.name);
+        v.bounded("ground.height_m", &[s.ground.height_m], MAX_TRANSLATION_M);
+        v.range(
             "ground.nir_reflectivity",
             s.ground.nir_reflectivity,
             0.0,
             1.0,
         );
-        self.positive("ground.extent_m", s.ground.extent_m);
+        v.range_above("ground.extent_m", s.ground.extent_m, 0.0, 100_000.0);
+        v.ranges(
+            "ground.base_color",
+            &s.ground.base_color.map(f64::from),
+            0.0,
+            1.0,
+        );
+        let l = &s.lighting;
+        v.bounded(
+            "lighting.sun_azimuth_deg",
+            &[l.sun_azimuth_deg],
+            MAX_ROTATION_DEG,
+        );
+        v.range(
+            "lighting.sun_elevation_deg",
+            l.sun_elevation_deg,
+            -90.0,
+            90.0,
+        );
+        v.range("lighting.sun_irradiance", l.sun_irradiance, 0.0, 1000.0);
+        v.range("lighting.sky_irradiance", l.sky_irradiance, 0.0, 1000.0);
         if s.sensors.is_empty() {
-            self.fail("sensors", "must list at least one sensor");
+            v.fail("sensors", "must list at least one sensor");
         }
-        let mut names = std::collections::BTreeSet::new();
+        v.unique_names(
+            s.sensors.iter().map(|x| x.name.as_str()),
+            |i| format!("sensors[{i}].name"),
+            "sensor name",
+        );
         for (i, sensor) in s.sensors.iter().enumerate() {
-            let f = format!("sensors[{i}]");
-            if !sensor
-                .name
-                .chars()
-                .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
-                || sensor.name.is_empty()
-            {
-                self.fail(
-                    format!("{f}.name"),
-                    format!(
-                        "must be non-empty ASCII letters, digits, `_` or `-` (got {:?})",
-                        sensor.name
-                    ),
-                );
-            }
-            if !names.insert(sensor.name.clone()) {
-                self.fail(
-                    format!("{f}.name"),
-                    format!("duplicates sensor name {:?}", sensor.name),
-                );
-            }
-            self.finite(&format!("{f}.translation_m"), &sensor.translation_m);
-            self.finite(&format!("{f}.rotation_deg"), &sensor.rotation_deg);
-            match sensor.kind {
-                SensorKind::Lidar => match &sensor.lidar {
-                    Some(m) => self.check_lidar(&format!("{f}.lidar"), m),
-                    None => self.fail(
-                        format!("{f}.lidar"),
-                        "is required for a sensor of kind \"lidar\"",
-                    ),
-                },
-                SensorKind::Camera => match &sensor.camera {
-                    Some(m) => self.check_camera(&format!("{f}.camera"), m),
-                    None => self.fail(
-                        format!("{f}.camera"),
-                        "is required for a sensor of kind \"camera\"",
-                    ),
-                },
-            }
-            if sensor.kind == SensorKind::Lidar && sensor.camera.is_some() {
-                self.fail(
-                    format!("{f}.camera"),
-                    "is given for a sensor of kind \"lidar\"",
-                );
-            }
-            if sensor.kind == SensorKind::Camera && sensor.lidar.is_some() {
-                self.fail(
-                    format!("{f}.lidar"),
-                    "is given for a sensor of kind \"camera\"",
-                );
-            }
+            check_sensor(
+                v,
+                &format!("sensors[{i}]"),
+                sensor.kind,
+                &sensor.translation_m,
+                &sensor.rotation_deg,
+                sensor.lidar.as_ref(),
+                sensor.camera.as_ref(),
+            );
         }
-        self.check_targets(&s.targets);
+        check_targets(v, &s.targets);
         self.check_operator(&s.operator);
         for (i, sensor) in s.sensors.iter().enumerate() {
             if let Some(n) = &sensor.nominal {
                 self.check_nominal(&format!("sensors[{i}].nominal"), n);
             }
         }
+        let v = &mut self.v;
         for (i, c) in s.clutter.iter().enumerate() {
             let f = format!("clutter[{i}]");
             if c.model.trim().is_empty() {
-                self.fail(
+                v.fail(
                     format!("{f}.model"),
                     "must name a glTF file or a builtin model",
                 );
             }
-            self.finite(&format!("{f}.translation_m"), &c.translation_m);
-            self.finite(&format!("{f}.rotation_deg"), &c.rotation_deg);
+            v.bounded(
+                &format!("{f}.translation_m"),
+                &c.translation_m,
+                MAX_TRANSLATION_M,
+            );
+            v.bounded(
+                &format!("{f}.rotation_deg"),
+                &c.rotation_deg,
+                MAX_ROTATION_DEG,
+            );
             if let Some(r) = c.nir_reflectivity {
-                self.range(&format!("{f}.nir_reflectivity"), r, 0.0, 1.0);
+                v.range(&format!("{f}.nir_reflectivity"), r, 0.0, 1.0);
             }
         }
         if s.frames.is_empty() {
-            self.fail("frames", "must list at least one frame");
+            v.fail("frames", "must list at least one frame");
+        }
+        if s.frames.len() > MAX_FRAMES {
+            v.fail(
+                "frames",
+                format!(
+                    "lists {} frames, more than MAX_FRAMES = {MAX_FRAMES} (split the corpus into several \
+                     scenarios)",
+                    s.frames.len()
+                ),
+            );
         }
         for (i, frame) in s.frames.iter().enumerate() {
             let mut ids = std::collections::BTreeSet::new();
             for (j, t) in frame.targets.iter().enumerate() {
                 let f = format!("frames[{i}].targets[{j}]");
                 if t.id == 0 {
-                    self.fail(format!("{f}.id"), "must be ≥ 1 (0 means background)");
+                    v.fail(format!("{f}.id"), "must be ≥ 1 (0 means background)");
                 }
                 if !ids.insert(t.id) {
-                    self.fail(
+                    v.fail(
                         format!("{f}.id"),
                         format!("duplicates target id {} in this frame", t.id),
                     );
                 }
-                self.finite(&format!("{f}.position_m"), &t.position_m);
-                self.finite(&format!("{f}.yaw_deg"), &[t.yaw_deg]);
+                if t.kind == TargetKind::Chessboard {
+                    v.fail(
+                        format!("{f}.kind"),
+                        "must be \"triangle\" or \"v_corner\" (a chessboard is carried by a v_corner's \
+                         `chessboard`)",
+                    );
+                }
+                v.bounded(&format!("{f}.position_m"), &t.position_m, MAX_TRANSLATION_M);
+                v.bounded(&format!("{f}.yaw_deg"), &[t.yaw_deg], MAX_ROTATION_DEG);
                 if let Some(aim) = &t.aimed_at {
-                    if !s.sensors.iter().any(|x| &x.name == aim) {
-                        self.fail(
+                    if let Some(m) = name_problem(aim) {
+                        v.fail(format!("{f}.aimed_at"), m);
+                    } else if !s.sensors.iter().any(|x| &x.name == aim) {
+                        v.fail(
                             format!("{f}.aimed_at"),
-                            format!("names no sensor of the rig ({aim:?})"),
+                            format!(
+                                "names no sensor of the rig ({aim:?}; sensors: {})",
+                                sensor_list(s)
+                            ),
                         );
                     }
                 }
                 if let Some(board) = &t.chessboard {
                     if t.kind != TargetKind::VCorner {
-                        self.fail(
+                        v.fail(
                             format!("{f}.chessboard"),
                             "can only be carried by a v_corner target",
                         );
                     }
                     if board.id == 0 || !ids.insert(board.id) {
-                        self.fail(
+                        v.fail(
                             format!("{f}.chessboard.id"),
                             format!("must be ≥ 1 and unique in the frame (got {})", board.id),
                         );
                     }
-                    self.finite(&format!("{f}.chessboard.yaw_deg"), &[board.yaw_deg]);
+                    v.bounded(
+                        &format!("{f}.chessboard.yaw_deg"),
+                        &[board.yaw_deg],
+                        MAX_ROTATION_DEG,
+                    );
                 }
             }
         }
     }
 
     fn check_operator(&mut self, o: &OperatorModel) {
-        self.range(
+        let v = &mut self.v;
+        v.range(
             "operator.translation_sigma_m",
             o.translation_sigma_m,
             0.0,
             1.0,
         );
-        self.range(
+        v.range(
             "operator.rotation_rounding_deg",
             o.rotation_rounding_deg,
             0.0,
             90.0,
         );
-        for (i, v) in o.rotation_sigma_deg.iter().enumerate() {
-            self.range(&format!("operator.rotation_sigma_deg[{i}]"), *v, 0.0, 180.0);
-        }
-        self.range("operator.focal_rounding_mm", o.focal_rounding_mm, 0.0, 10.0);
-        self.range("operator.focal_sigma_mm", o.focal_sigma_mm, 0.0, 100.0);
-        self.range(
+        v.ranges(
+            "operator.rotation_sigma_deg",
+            &o.rotation_sigma_deg,
+            0.0,
+            180.0,
+        );
+        v.range("operator.focal_rounding_mm", o.focal_rounding_mm, 0.0, 10.0);
+        v.range("operator.focal_sigma_mm", o.focal_sigma_mm, 0.0, 100.0);
+        v.range(
             "operator.principal_point_sigma_px",
             o.principal_point_sigma_px,
             0.0,
             100.0,
         );
-        for (i, v) in o.distortion_sigma.iter().enumerate() {
-            self.range(&format!("operator.distortion_sigma[{i}]"), *v, 0.0, 10.0);
-        }
-        self.range(
+        v.ranges("operator.distortion_sigma", &o.distortion_sigma, 0.0, 10.0);
+        v.range(
             "operator.lidar_range_accuracy_m",
             o.lidar_range_accuracy_m,
             0.0,
             10.0,
         );
-        self.range(
+        v.range(
             "operator.layer_elevation_sigma_deg",
             o.layer_elevation_sigma_deg,
             0.0,
@@ -370,15 +530,21 @@ impl Validator {
         );
     }
 
-    /// Finiteness of what a `nominal` states (the ranges are checked on the drawn rig description).
+    /// Finiteness of what a `nominal` states (the ranges are checked on the drawn rig description), the pose
+    /// bounded as everywhere.
     fn check_nominal(&mut self, f: &str, n: &NominalSpec) {
-        let arrays: [(&str, Option<&[f64]>); 11] = [
-            ("translation_m", n.translation_m.as_ref().map(|v| &v[..])),
+        let v = &mut self.v;
+        if let Some(t) = &n.translation_m {
+            v.bounded(&format!("{f}.translation_m"), t, MAX_TRANSLATION_M);
+        }
+        if let Some(r) = &n.rotation_deg {
+            v.bounded(&format!("{f}.rotation_deg"), r, MAX_ROTATION_DEG);
+        }
+        let arrays: [(&str, Option<&[f64]>); 9] = [
             (
                 "translation_sigma_m",
                 n.translation_sigma_m.as_ref().map(|v| &v[..]),
             ),
-            ("rotation_deg", n.rotation_deg.as_ref().map(|v| &v[..])),
             (
                 "rotation_sigma_deg",
                 n.rotation_sigma_deg.as_ref().map(|v| &v[..]),
@@ -404,8 +570,8 @@ impl Validator {
             ("layers_elevation_deg", n.layers_elevation_deg.as_deref()),
         ];
         for (name, values) in arrays {
-            if let Some(v) = values {
-                self.finite(&format!("{f}.{name}"), v);
+            if let Some(values) = values {
+                v.finite(&format!("{f}.{name}"), values);
             }
         }
         for (name, value) in [
@@ -414,199 +580,25 @@ impl Validator {
             ("layers_elevation_sigma_deg", n.layers_elevation_sigma_deg),
             ("range_accuracy_m", n.range_accuracy_m),
         ] {
-            if let Some(v) = value {
-                self.finite(&format!("{f}.{name}"), &[v]);
+            if let Some(x) = value {
+                v.finite(&format!("{f}.{name}"), &[x]);
             }
         }
     }
 
-    fn check_lidar(&mut self, f: &str, m: &LidarModel) {
-        if m.layers_elevation_deg.is_empty() {
-            self.fail(
-                format!("{f}.layers_elevation_deg"),
-                "must list at least one layer",
-            );
-        }
-        for (i, e) in m.layers_elevation_deg.iter().enumerate() {
-            self.range(&format!("{f}.layers_elevation_deg[{i}]"), *e, -45.0, 45.0);
-        }
-        self.range(
-            &format!("{f}.vertical_divergence_deg"),
-            m.vertical_divergence_deg,
-            0.0,
-            10.0,
-        );
-        self.range(
-            &format!("{f}.horizontal_divergence_deg"),
-            m.horizontal_divergence_deg,
-            0.0,
-            10.0,
-        );
-        self.range(
-            &format!("{f}.azimuth_min_deg"),
-            m.azimuth_min_deg,
-            -180.0,
-            180.0,
-        );
-        self.range(
-            &format!("{f}.azimuth_max_deg"),
-            m.azimuth_max_deg,
-            -180.0,
-            180.0,
-        );
-        if m.azimuth_max_deg <= m.azimuth_min_deg {
-            self.fail(
-                format!("{f}.azimuth_max_deg"),
-                format!(
-                    "must be greater than azimuth_min_deg ({} ≤ {})",
-                    m.azimuth_max_deg, m.azimuth_min_deg
-                ),
-            );
-        }
-        self.range(
-            &format!("{f}.azimuth_step_deg"),
-            m.azimuth_step_deg,
-            0.005,
-            10.0,
-        );
-        self.count(
-            &format!("{f}.sub_rays_horizontal"),
-            m.sub_rays_horizontal,
-            1,
-            64,
-        );
-        self.count(
-            &format!("{f}.sub_rays_vertical"),
-            m.sub_rays_vertical,
-            1,
-            64,
-        );
-        self.count(&format!("{f}.max_echoes"), m.max_echoes, 1, 8);
-        self.range(
-            &format!("{f}.echo_separation_m"),
-            m.echo_separation_m,
-            0.0,
-            100.0,
-        );
-        self.range(&format!("{f}.min_range_m"), m.min_range_m, 0.0, 1000.0);
-        self.positive(&format!("{f}.max_range_m"), m.max_range_m);
-        if m.max_range_m <= m.min_range_m {
-            self.fail(
-                format!("{f}.max_range_m"),
-                "must be greater than min_range_m",
-            );
-        }
-        self.range(
-            &format!("{f}.range_noise_sigma_m"),
-            m.range_noise_sigma_m,
-            0.0,
-            10.0,
-        );
-        self.range(
-            &format!("{f}.range_quantization_m"),
-            m.range_quantization_m,
-            0.0,
-            10.0,
-        );
-        self.range(
-            &format!("{f}.detection_reflectivity"),
-            m.detection_reflectivity,
-            0.0,
-            1.0,
-        );
-        self.positive(&format!("{f}.detection_range_m"), m.detection_range_m);
-        self.range(
-            &format!("{f}.dropout_probability"),
-            m.dropout_probability,
-            0.0,
-            1.0,
-        );
-        self.count(
-            &format!("{f}.scans_per_frame"),
-            m.scans_per_frame,
-            1,
-            MAX_SCANS_PER_FRAME,
-        );
+    fn finish(self, origin: &str) -> Result<(), ScenarioError> {
+        self.v
+            .finish(format!("scenario {origin}"))
+            .map_err(ScenarioError::Invalid)
     }
+}
 
-    fn check_camera(&mut self, f: &str, m: &CameraModel) {
-        self.count(&format!("{f}.width_px"), m.width_px, 16, 16384);
-        self.count(&format!("{f}.height_px"), m.height_px, 16, 16384);
-        self.positive(&format!("{f}.focal_mm"), m.focal_mm);
-        self.positive(&format!("{f}.pixel_pitch_um[0]"), m.pixel_pitch_um[0]);
-        self.positive(&format!("{f}.pixel_pitch_um[1]"), m.pixel_pitch_um[1]);
-        self.finite(&format!("{f}.principal_point_px"), &m.principal_point_px);
-        self.finite(&format!("{f}.distortion"), &m.distortion);
-        self.count(
-            &format!("{f}.samples_per_pixel"),
-            m.samples_per_pixel,
-            1,
-            4096,
-        );
-        if let Err((field, message)) = m.ccd.check() {
-            self.fail(format!("{f}.ccd.{field}"), message);
-        }
-    }
-
-    fn check_targets(&mut self, t: &TargetDimensions) {
-        self.positive("targets.triangle.base_m", t.triangle.base_m);
-        self.positive("targets.triangle.height_m", t.triangle.height_m);
-        self.range(
-            "targets.triangle.nir_reflectivity",
-            t.triangle.nir_reflectivity,
-            0.0,
-            1.0,
-        );
-        self.positive("targets.v_corner.face_width_m", t.v_corner.face_width_m);
-        self.positive("targets.v_corner.height_m", t.v_corner.height_m);
-        self.range(
-            "targets.v_corner.opening_deg",
-            t.v_corner.opening_deg,
-            10.0,
-            170.0,
-        );
-        self.range(
-            "targets.v_corner.nir_reflectivity",
-            t.v_corner.nir_reflectivity,
-            0.0,
-            1.0,
-        );
-        let c = &t.chessboard;
-        self.count(
-            "targets.chessboard.inner_corners[0]",
-            c.inner_corners[0],
-            2,
-            64,
-        );
-        self.count(
-            "targets.chessboard.inner_corners[1]",
-            c.inner_corners[1],
-            2,
-            64,
-        );
-        self.positive("targets.chessboard.square_m", c.square_m);
-        self.range("targets.chessboard.margin_m", c.margin_m, 0.0, 10.0);
-        self.positive("targets.chessboard.centre_height_m", c.centre_height_m);
-        self.range(
-            "targets.chessboard.nir_reflectivity_white",
-            c.nir_reflectivity_white,
-            0.0,
-            1.0,
-        );
-        self.range(
-            "targets.chessboard.nir_reflectivity_black",
-            c.nir_reflectivity_black,
-            0.0,
-            1.0,
-        );
-    }
-
-    fn finish(self) -> Result<(), ScenarioError> {
-        match self.first {
-            Some(e) => Err(e),
-            None => Ok(()),
-        }
-    }
+fn sensor_list(s: &Scenario) -> String {
+    s.sensors
+        .iter()
+        .map(|x| x.name.as_str())
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 #[cfg(test)]
@@ -703,6 +695,37 @@ mod tests {
             .to_string();
         assert!(err.contains("sensors[1].rotation_deg[0]"), "{err}");
         assert!(err.contains("x.toml"), "{err}");
+    }
+
+    #[test]
+    fn every_problem_is_reported_not_only_the_first() {
+        let src = paper_with(|v| {
+            v["sensors"][0]["translation_m"][2] = toml::Value::Float(1e308);
+            v["sensors"][1]["name"] = toml::Value::String("../000001/lidar_left".into());
+            v["sensors"][2]["camera"]["width_px"] = toml::Value::Integer(0);
+            v["ground"]["extent_m"] = toml::Value::Float(-1.0);
+        });
+        let Err(ScenarioError::Invalid(p)) = Scenario::from_toml_str(&src, "x.toml") else {
+            panic!("not refused");
+        };
+        for f in [
+            "sensors[0].translation_m[2]",
+            "sensors[1].name",
+            "sensors[2].camera.width_px",
+            "ground.extent_m",
+        ] {
+            assert!(p.names_field(f), "{f} not in {p}");
+        }
+        let text = p.to_string();
+        assert!(text.starts_with(&format!(
+            "{} problems in scenario x.toml:",
+            p.problems.len()
+        )));
+        assert_eq!(text.lines().count(), p.problems.len() + 1, "{text}");
+        assert!(text
+            .lines()
+            .skip(1)
+            .all(|l| l.starts_with("scenario x.toml: field `")));
     }
 
     #[test]

@@ -8,7 +8,7 @@ use std::path::Path;
 
 use super::input::{FrameInput, LidarScan, LoggedTarget, ScanPoint, SolveInput};
 use super::{noise, scan_average, Calibration, Method, SolveError, Warning};
-use crate::dataset::{pcd::PcdPoint, RecordedDataset};
+use crate::dataset::{pcd::PcdPoint, png, RecordedDataset};
 use crate::rig::{SensorKind, TargetKind};
 
 /// Finds a chessboard's inner corners (row-major) in a camera image — `solve::chessboard::detect` wrapped.
@@ -33,7 +33,8 @@ fn scan_point(p: &PcdPoint) -> ScanPoint {
 }
 
 /// Read `dir` into a [`SolveInput`]. Frames whose board is not detected get no corners (and a warning later);
-/// an unreadable image or scan is a warning, not an error, so the solve goes on without it.
+/// a missing or unreadable image or scan is a warning, not an error, so the solve goes on without it; an image
+/// that contradicts the camera's datasheet (size, not 8-bit) is an error.
 pub fn load(
     dir: &Path,
     detector: Option<&dyn BoardDetector>,
@@ -104,7 +105,18 @@ pub fn load_scans(
                 sensors.iter().find(|s| s.kind == SensorKind::Camera),
             ) {
                 let path = frame_dir.join(format!("{}.png", cam.name));
-                match image::open(&path) {
+                let read = match &cam.camera {
+                    Some(sheet) => png::read_camera_image(&path, &cam.name, sheet),
+                    // `RecordedDataset::open` checked that every camera carries its datasheet.
+                    None => Err(png::PngError::Mismatch {
+                        path: path.clone(),
+                        message: format!("camera {:?} has no datasheet", cam.name),
+                    }),
+                };
+                match read {
+                    // An image that contradicts the datasheet (size, bit depth) is bad input, not a
+                    // frame to skip: every frame of that camera would be measured against the wrong sensor.
+                    Err(e) if e.is_mismatch() => return Err(SolveError::Dataset(e.to_string())),
                     Ok(img) => match det.detect(&img.to_luma8(), board) {
                         Ok(c) => board_corners_px = c,
                         Err(e) => warnings.push(Warning::StepSkipped {
@@ -116,7 +128,7 @@ pub fn load_scans(
                     Err(e) => warnings.push(Warning::StepSkipped {
                         sensor: cam.name.clone(),
                         step: format!("frame {} image", logged.frame),
-                        reason: format!("{}: {e}", path.display()),
+                        reason: e.to_string(),
                     }),
                 }
             }

@@ -1,9 +1,9 @@
 //! `rigcal verify`: compares a calibration with the dataset's ground truth, gathering every violation before
 //! failing once (like rerun's `rrd verify`), and draws the paper's pictures (fig. 21–23).
 //!
-//! Reads `calibration.json` through [`CalibrationFile`] — only `sensors[].{name, translation_m, rotation_deg,
-//! fx_px, fy_px, principal_point_px, distortion}` (the last four optional: what is absent is taken from the
-//! camera model) — so a calibration made by any tool in that shape can be verified.
+//! Reads `calibration.json` through [`crate::calibration::read`] (shared with `export`), which checks it against
+//! the dataset's rig — only `sensors[].{name, translation_m, rotation_deg}` are required (intrinsics absent are
+//! taken from the camera model) — so a calibration made by any tool in that shape can be verified.
 
 pub mod draw;
 pub mod errors;
@@ -21,7 +21,6 @@ use crate::geometry::RigidTransform;
 use crate::pinhole::Intrinsics;
 use crate::rig::SensorDescription;
 use crate::rig::{SensorKind, TargetKind};
-use crate::solve::{Gauge, RelativePose, SensorUncertainty};
 
 #[derive(Debug, Error)]
 pub enum VerifyError {
@@ -81,51 +80,8 @@ pub const DEFAULT_OVERLAY_TOLERANCE_PX: f64 = 0.2;
 pub const DEFAULT_REPROJECTION_TOLERANCE_PX: f64 = 0.1;
 pub const DEFAULT_ABSOLUTE_SIGMAS: f64 = 3.0;
 
-/// The part of a `calibration.json` that verify reads.
-#[derive(Debug, Clone, Deserialize)]
-pub struct CalibrationFile {
-    pub sensors: Vec<CalibratedSensor>,
-    /// Relative poses with their 1σ, and the gauge as the calibration fixed it (rigcal's joint method).
-    #[serde(default)]
-    pub relative: Vec<RelativePose>,
-    #[serde(default)]
-    pub gauge: Option<Gauge>,
-    #[serde(default)]
-    pub warnings: Vec<serde_json::Value>,
-}
-
-#[derive(Debug, Clone, Deserialize)]
-pub struct CalibratedSensor {
-    pub name: String,
-    pub translation_m: [f64; 3],
-    pub rotation_deg: [f64; 3],
-    #[serde(default)]
-    pub fx_px: Option<f64>,
-    #[serde(default)]
-    pub fy_px: Option<f64>,
-    #[serde(default)]
-    pub principal_point_px: Option<[f64; 2]>,
-    #[serde(default)]
-    pub distortion: Option<[f64; 5]>,
-    #[serde(default)]
-    pub uncertainty: Option<SensorUncertainty>,
-    /// `false` when the solve could not determine the sensor (`crate::solve::SensorCalibration::calibrated`;
-    /// absent reads as `true`): verify lists it as not calibrated and measures nothing of it.
-    #[serde(default = "crate::solve::calibrated_by_default")]
-    pub calibrated: bool,
-    #[serde(default)]
-    pub not_calibrated: Vec<String>,
-}
-
-impl CalibratedSensor {
-    pub fn vehicle_from_sensor(&self) -> RigidTransform {
-        crate::geometry::PoseDeg {
-            translation_m: self.translation_m,
-            rotation_deg: self.rotation_deg,
-        }
-        .to_transform()
-    }
-}
+/// `calibration.json` as verify reads it: the one reader shared with `export` (`crate::calibration`).
+pub use crate::calibration::{CalibratedSensor, CalibrationFile};
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct SensorErrors {
@@ -379,7 +335,8 @@ pub fn verify(
     out_dir: &Path,
 ) -> Result<VerifyReport, VerifyError> {
     let manifest: Manifest = dataset::read_manifest(dataset_dir)?;
-    let calibration: CalibrationFile = dataset::read_json(calibration_path)?;
+    // Checked against the dataset's rig: no duplicated or unknown sensor, kinds as the rig's, values bounded.
+    let calibration = crate::calibration::read(calibration_path, &manifest.nominal)?;
     // A sensor the solve could not determine is reported as such, and measured nowhere below.
     let not_calibrated: BTreeMap<String, Vec<String>> = calibration
         .sensors
@@ -751,8 +708,10 @@ fn overlays_without_truth(
     calibration: &CalibrationFile,
     out_dir: &Path,
 ) -> Result<Vec<PathBuf>, VerifyError> {
-    let log: dataset::CaptureLog =
-        dataset::read_json(&dataset_dir.join(dataset::CAPTURE_LOG_FILE))?;
+    let log: dataset::CaptureLog = dataset::read_capture_log(
+        &dataset_dir.join(dataset::CAPTURE_LOG_FILE),
+        &manifest.nominal,
+    )?;
     let board_frames: std::collections::BTreeSet<usize> = log
         .frames
         .iter()
