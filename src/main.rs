@@ -225,6 +225,32 @@ impl From<MethodArg> for solve::Method {
     }
 }
 
+/// At most this many scenario warnings are printed one by one; the rest are counted.
+const MAX_PRINTED_WARNINGS: usize = 20;
+
+/// Prints the scenario's named warnings (`warning: <name>: <message>`) on stderr, before anything is rendered.
+fn print_scenario_warnings(loaded: &LoadedScenario) {
+    let warnings = loaded.scenario.warnings();
+    for w in warnings.iter().take(MAX_PRINTED_WARNINGS) {
+        eprintln!("warning: {}: {}", w.name, w.message);
+    }
+    if warnings.len() > MAX_PRINTED_WARNINGS {
+        eprintln!(
+            "warning: … and {} more warnings of scenario {}",
+            warnings.len() - MAX_PRINTED_WARNINGS,
+            loaded.origin
+        );
+    }
+    if !warnings.is_empty() {
+        eprintln!(
+            "warning: scenario {} has {} warning(s): the dataset is generated, but what they name will not \
+             calibrate (docs/scenario.md, \"Validation and warnings\")",
+            loaded.origin,
+            warnings.len()
+        );
+    }
+}
+
 /// Solves `dataset` and writes the calibration to `out`; prints a summary.
 /// Solves `dataset` into `out`; `Ok(false)` when a sensor of the written calibration is not calibrated.
 fn run_solve(dataset: &Path, out: &Path, method: MethodArg) -> Result<bool> {
@@ -441,6 +467,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             shard,
         } => {
             let loaded = LoadedScenario::load(&scenario)?;
+            print_scenario_warnings(&loaded);
             let opts = GenerateOptions {
                 seed,
                 ideal,
@@ -503,6 +530,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             tolerances,
         } => {
             let loaded = LoadedScenario::load(&scenario)?;
+            print_scenario_warnings(&loaded);
             let out = out.unwrap_or_else(|| {
                 PathBuf::from("datasets").join(format!("demo-{}", loaded.scenario.name))
             });

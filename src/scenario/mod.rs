@@ -2,13 +2,16 @@
 //!
 //! The schema is documented in `docs/scenario.md`; the built-in preset `paper` (`assets/scenarios/paper.toml`,
 //! compiled into the binary) reproduces the setup of Luo et al. 2012. Every field a user writes is checked by
-//! [`Scenario::validate`], which gathers every problem, each naming the file and the field.
+//! [`Scenario::validate`], which gathers every problem, each naming the file and the field; a valid scenario
+//! that cannot calibrate gets named warnings ([`Scenario::warnings`]) before anything is rendered.
 
 mod model;
 pub mod operator;
 pub mod rigs;
+mod warnings;
 
 pub use model::*;
+pub use warnings::*;
 
 use std::path::{Path, PathBuf};
 

@@ -618,7 +618,7 @@ fn v_ahead(lidar: &Mount, id: u32, range_m: f64, jitter_deg: f64) -> TargetPlace
 }
 
 /// The bearing of a vehicle point in `lidar`'s own frame, degrees (the point taken at the lidar's height).
-fn bearing_in(lidar: &RigidTransform, p: DVec2) -> f64 {
+pub(super) fn bearing_in(lidar: &RigidTransform, p: DVec2) -> f64 {
     let q = lidar
         .inverse()
         .transform_point(DVec3::new(p.x, p.y, lidar.translation.z));
@@ -626,7 +626,7 @@ fn bearing_in(lidar: &RigidTransform, p: DVec2) -> f64 {
 }
 
 /// The outer corners of a board centred `centre_height_m` above `position` facing `yaw_deg`, vehicle frame.
-fn board_outer_corners(
+pub(super) fn board_outer_corners(
     c: &ChessboardTarget,
     ground_m: f64,
     position: [f64; 2],
@@ -994,10 +994,10 @@ fn plan(spec: &RigSpec) -> Result<Planned, RigError> {
 // The rules.
 
 /// A horizontal segment of a footprint, vehicle frame.
-type Segment = (DVec2, DVec2);
+pub(super) type Segment = (DVec2, DVec2);
 
 /// The target's footprint on the ground: the triangle's base, the V's two faces.
-fn footprint(t: &TargetPlacement, dims: &TargetDimensions) -> Vec<Segment> {
+pub(super) fn footprint(t: &TargetPlacement, dims: &TargetDimensions) -> Vec<Segment> {
     let p = DVec2::from_array(t.position_m);
     let yaw = t.yaw_deg.to_radians();
     let rotate = |v: DVec2| {
@@ -1024,7 +1024,7 @@ fn footprint(t: &TargetPlacement, dims: &TargetDimensions) -> Vec<Segment> {
     }
 }
 
-fn samples(segments: &[Segment]) -> Vec<DVec2> {
+pub(super) fn samples(segments: &[Segment]) -> Vec<DVec2> {
     segments
         .iter()
         .flat_map(|&(a, b)| {
@@ -1098,7 +1098,7 @@ fn clutter_footprint(c: &Clutter) -> Option<(String, Vec<Segment>)> {
 /// The height above the ground at which a beam of `lidar` at `azimuth_deg` / `elevation_deg` (its frame)
 /// reaches the horizontal distance of `at` from the lidar (or meets the vertical plane through `at` with the
 /// horizontal `normal`, when given).
-fn beam_height(
+pub(super) fn beam_height(
     lidar: &RigidTransform,
     azimuth_deg: f64,
     elevation_deg: f64,
