@@ -1,10 +1,12 @@
 //! Replays the corpus of malformed inputs in `tests/corpus/`: every case listed in `tests/corpus/README.md`
 //! gives the error (or the reading) the table states, fast and without a panic; every file there is listed.
+//! Every error names the file; the validation layer's (`rigcal::validate`) names every problem of it.
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use rigcal::dataset::{pcd, shard};
+use rigcal::dataset::{self, pcd, shard, RigDescription};
+use rigcal::scenario::LoadedScenario;
 use rigcal::scene::gltf_io;
 
 /// Longest a case may take: a reader that allocates or loops without bound would take far longer (or abort).
@@ -56,6 +58,13 @@ fn cases() -> Vec<Case> {
         .collect()
 }
 
+/// The rig capture logs and calibrations of the corpus are read against: the `small` preset's nominal rig as
+/// `generate --seed 0` states it (`lidar_left`, `lidar_right`, `camera`).
+fn small_rig() -> RigDescription {
+    let small = LoadedScenario::load("small").unwrap();
+    rigcal::generate::manifest_for(&small.scenario, &Default::default()).nominal
+}
+
 /// Reads one case as its format's reader does: `Ok(summary)` or `Err(message)`.
 fn replay(path: &Path, scratch: &Path) -> Result<String, String> {
     let kind = path
@@ -86,6 +95,39 @@ fn replay(path: &Path, scratch: &Path) -> Result<String, String> {
             );
             r
         }
+        "manifest" => dataset::read_manifest_file(path)
+            .map(|m| {
+                format!(
+                    "{} sensors, {}",
+                    m.nominal.sensors.len(),
+                    if m.ground_truth.is_some() {
+                        "ground truth"
+                    } else {
+                        "no ground truth"
+                    }
+                )
+            })
+            .map_err(|e| e.to_string()),
+        "capture_log" => dataset::read_capture_log(path, &small_rig())
+            .map(|l| format!("{} frames", l.frames.len()))
+            .map_err(|e| e.to_string()),
+        "calibration" => rigcal::calibration::read(path, &small_rig())
+            .map(|c| format!("{} sensors", c.sensors.len()))
+            .map_err(|e| e.to_string()),
+        "scenario" => LoadedScenario::load(&path.display().to_string())
+            .map(|l| {
+                let warnings = l.scenario.warnings();
+                let mut s = format!(
+                    "{} frames, {} warnings",
+                    l.scenario.frames.len(),
+                    warnings.len()
+                );
+                for w in warnings {
+                    s.push_str(&format!("\n{w}"));
+                }
+                s
+            })
+            .map_err(|e| e.to_string()),
         other => panic!("{}: no reader for corpus kind {other:?}", path.display()),
     }
 }
