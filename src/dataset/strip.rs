@@ -9,7 +9,7 @@
 use std::path::{Path, PathBuf};
 
 use super::{
-    frame_dir_name, list_frames, pcd, read_json, read_manifest, to_json_bytes, write_atomic,
+    frame_dir_name, list_frames, pcd, read_capture_log, read_manifest, to_json_bytes, write_atomic,
     CaptureLog, DatasetError, Manifest, CAPTURE_LOG_FILE, FRAMES_DIR, MANIFEST_FILE,
 };
 use crate::outputs;
@@ -44,7 +44,7 @@ pub fn strip_truth(src: &Path, dst: &Path, overwrite: bool) -> Result<StripSumma
         });
     }
     let manifest: Manifest = read_manifest(src)?;
-    let capture_log: CaptureLog = read_json(&src.join(CAPTURE_LOG_FILE))?;
+    let capture_log = read_capture_log(&src.join(CAPTURE_LOG_FILE), &manifest.nominal)?;
     let src_input = [outputs::Input::tree(src, "source dataset")];
     outputs::check_dir_output(dst, &src_input)?;
     let staged = outputs::StagedDir::begin(dst, overwrite, &[outputs::DATASET])?;
