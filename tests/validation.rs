@@ -591,7 +591,7 @@ fn a_scenario_that_cannot_calibrate_gets_named_warnings_first_and_still_generate
 }
 
 /// "A scenario of 10,000 frames either generates at the usual rate with flat memory, or is refused with the
-/// limit named": 10,000 generates (`tests/many_frames.rs`); beyond `MAX_FRAMES` it is refused, the limit named.
+/// limit named": 10,000 generates (`cargo bench --bench many_frames`); beyond `MAX_FRAMES` it is refused, the limit named.
 #[test]
 fn a_scenario_beyond_max_frames_is_refused_with_the_limit_named() {
     use rigcal::scenario::LoadedScenario;

@@ -1,10 +1,11 @@
-//! "A scenario of 10,000 frames either generates at the usual rate with flat memory, or is refused with the
-//! limit named" (issue 14). rigcal generates it: a frame is simulated, written and dropped, so neither the rate
-//! nor the memory depends on how many came before (what grows — the capture log, a few hundred bytes a frame —
-//! is bounded by `validate::MAX_FRAMES`, beyond which a scenario is refused: `tests/validation.rs`). This runs
-//! 10,000 frames of a one-lidar scenario in-process (its own test binary, so nothing else allocates here) and
-//! compares the process's resident memory and CPU time per frame at frame 1,000 and at the end. The full rig's
-//! 1,000-frame measurement is `cargo bench --bench corpus -- memory`.
+//! `cargo bench --bench many_frames`: "a scenario of 10,000 frames either generates at the usual rate with flat
+//! memory, or is refused with the limit named" (issue 14). rigcal generates it: a frame is simulated, written
+//! and dropped, so neither the rate nor the memory depends on how many came before (what grows — the capture
+//! log, a few hundred bytes a frame — is bounded by `validate::MAX_FRAMES`, beyond which a scenario is refused:
+//! `tests/validation.rs`). This runs 10,000 frames of a one-lidar scenario in-process and prints, as ratios
+//! against its own early frames, the CPU time per frame at the end and the growth of resident memory; it exits
+//! non-zero when either is out of bounds. The full rig's 1,000-frame measurement is
+//! `cargo bench --bench corpus -- memory`.
 
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -111,8 +112,7 @@ fn wait_for(dir: &Path, f: usize, done: &dyn Fn() -> bool, peak: &mut f64) -> (f
     (cpu_s(), rss)
 }
 
-#[test]
-fn ten_thousand_frames_generate_at_a_steady_rate_in_flat_memory() {
+fn main() {
     let loaded = LoadedScenario {
         scenario: scenario(),
         origin: "many.toml".into(),
@@ -142,20 +142,18 @@ fn ten_thousand_frames_generate_at_a_steady_rate_in_flat_memory() {
     assert_eq!(summary.frames, FRAMES);
     let early = t2 - t1;
     let late = t10 - t9;
-    eprintln!(
-        "CPU time of frames 1000–2000 {early:.2} s, 9000–9999 {late:.2} s; RSS {rss1:.1} MiB at frame 1000, peak {peak:.1} MiB \
-         over frames 2000–9999"
-    );
-    assert!(
-        late <= MAX_SLOWDOWN * early.max(0.05),
-        "the last 1,000 frames took {late:.2} s of CPU against {early:.2} s for frames 1,000–2,000"
-    );
-    assert!(
-        peak - rss1 <= MAX_GROWTH_MIB,
-        "resident memory grew {:.1} MiB from frame 1,000 to 10,000 ({rss1:.1} → {peak:.1} MiB)",
-        peak - rss1
-    );
     let log: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("capture_log.json")).unwrap()).unwrap();
     assert_eq!(log["frames"].as_array().map(Vec::len), Some(FRAMES));
+    let slowdown = late / early.max(0.05);
+    let growth = peak - rss1;
+    println!(
+        "many_frames: {FRAMES} frames; CPU of frames 9000–9999 / frames 1000–1999: {slowdown:.2} ({late:.2} s / \
+         {early:.2} s; bound {MAX_SLOWDOWN}); resident memory {rss1:.1} MiB at frame 1000, peak {peak:.1} MiB \
+         over frames 2000–9999: +{growth:.1} MiB (bound {MAX_GROWTH_MIB})"
+    );
+    if slowdown > MAX_SLOWDOWN || growth > MAX_GROWTH_MIB {
+        eprintln!("many_frames: out of bounds");
+        std::process::exit(1);
+    }
 }
