@@ -2,9 +2,10 @@
 //! memory, or is refused with the limit named" (issue 14). rigcal generates it: a frame is simulated, written
 //! and dropped, so neither the rate nor the memory depends on how many came before (what grows — the capture
 //! log, a few hundred bytes a frame — is bounded by `validate::MAX_FRAMES`, beyond which a scenario is refused:
-//! `tests/validation.rs`). This runs 10,000 frames of a one-lidar scenario in-process and prints, as ratios
-//! against its own early frames, the CPU time per frame at the end and the growth of resident memory; it exits
-//! non-zero when either is out of bounds. The full rig's 1,000-frame measurement is
+//! `tests/validation.rs`). This generates 10,000 frames of a one-lidar scenario in-process and prints the CPU
+//! time of frames 8,000–10,000 against frames 1,000–3,000 and the growth of resident memory from frame 1,000 to
+//! the end (the scenario itself, all 10,000 frames of it, is in memory from the start); it exits non-zero when
+//! either is out of bounds. The full rig's 1,000-frame measurement is
 //! `cargo bench --bench corpus -- memory`.
 
 use std::path::Path;
@@ -14,13 +15,15 @@ use rigcal::generate::{generate_with, GenerateHooks, GenerateOptions};
 use rigcal::scenario::{LoadedScenario, Scenario};
 
 const FRAMES: usize = 10_000;
-/// Resident memory may grow by at most this much between frame 1,000 and frame 10,000, MiB (a leak of a
-/// kilobyte a frame would add 9 MiB; the capture log adds ≈ 2 MiB).
+/// The early and the late window of frames compared (2,000 frames each: enough CPU ticks to compare).
+const EARLY: (usize, usize) = (1_000, 3_000);
+const LATE: (usize, usize) = (7_999, 9_999);
+/// Resident memory may grow by at most this much from frame 1,000 to the end, MiB (a leak of a kilobyte a frame
+/// would add 9 MiB; the capture log adds ≈ 2 MiB).
 const MAX_GROWTH_MIB: f64 = 16.0;
-/// The last 1,000 frames may take at most this many times the process CPU time of frames 1,000–2,000 (CPU time,
-/// not wall time: the machine is shared; still a generous bound, far below what a per-frame cost growing with the
-/// frame count would give).
-const MAX_SLOWDOWN: f64 = 3.0;
+/// The late window may take at most this many times the CPU time of the early one (CPU time, not wall time: the
+/// machine is shared; a per-frame cost growing with the frame count would give ≈ 5).
+const MAX_SLOWDOWN: f64 = 1.5;
 
 /// CPU time of this process so far (user + system), seconds.
 fn cpu_s() -> f64 {
@@ -33,19 +36,8 @@ fn cpu_s() -> f64 {
     ticks / 100.0
 }
 
-fn rss_mib() -> f64 {
-    let status = std::fs::read_to_string("/proc/self/status").unwrap();
-    let kib: f64 = status
-        .lines()
-        .find_map(|l| l.strip_prefix("VmRSS:"))
-        .and_then(|v| v.split_whitespace().next())
-        .and_then(|v| v.parse().ok())
-        .unwrap();
-    kib / 1024.0
-}
-
 /// One lidar with a narrow one-layer field and a triangle in front of it in every frame.
-fn scenario() -> Scenario {
+fn scenario(frames: usize) -> Scenario {
     let mut src = String::from(
         r#"name = "many"
 [ground]
@@ -82,7 +74,7 @@ nir_reflectivity_white = 0.8
 nir_reflectivity_black = 0.06
 "#,
     );
-    for f in 0..FRAMES {
+    for f in 0..frames {
         src.push_str(&format!(
             "[[frames]]\n[[frames.targets]]\nid = 1\nkind = \"triangle\"\nposition_m = [{:.2}, 0.0]\nyaw_deg = 75.0\naimed_at = \"lidar\"\n",
             6.0 + (f % 7) as f64 * 0.5
@@ -100,26 +92,49 @@ nir_reflectivity_black = 0.06
     s
 }
 
-/// Waits until frame `f`'s directory exists (or the run ends); returns the CPU time and the RSS then.
-fn wait_for(dir: &Path, f: usize, done: &dyn Fn() -> bool, peak: &mut f64) -> (f64, f64) {
-    let path = dir.join(format!("frames/{f:06}"));
-    while !path.exists() && !done() {
+/// Current resident memory of this process, MiB.
+fn rss_mib() -> f64 {
+    let status = std::fs::read_to_string("/proc/self/status").unwrap();
+    let kib: f64 = status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))
+        .and_then(|v| v.split_whitespace().next())
+        .and_then(|v| v.parse().ok())
+        .unwrap();
+    kib / 1024.0
+}
+
+/// Whether frame `f` has been written: generate writes into a hidden sibling of `out` and renames it into
+/// place at the end (crate::outputs), so look there.
+fn frame_written(parent: &Path, f: usize) -> bool {
+    let name = format!("frames/{f:06}");
+    std::fs::read_dir(parent).is_ok_and(|rd| {
+        rd.flatten().any(|e| {
+            let n = e.file_name().to_string_lossy().into_owned();
+            n.starts_with(".many.rigcal-new-") && e.path().join(&name).exists()
+        })
+    })
+}
+
+/// Waits until frame `f` is written (or the run ends); returns the CPU time then, and keeps `peak` (RSS).
+fn wait_for(parent: &Path, f: usize, done: &dyn Fn() -> bool, peak: &mut f64) -> f64 {
+    while !frame_written(parent, f) && !done() {
         *peak = peak.max(rss_mib());
-        std::thread::sleep(Duration::from_millis(5));
+        std::thread::sleep(Duration::from_millis(2));
     }
-    let rss = rss_mib();
-    *peak = peak.max(rss);
-    (cpu_s(), rss)
+    *peak = peak.max(rss_mib());
+    cpu_s()
 }
 
 fn main() {
     let loaded = LoadedScenario {
-        scenario: scenario(),
+        scenario: scenario(FRAMES),
         origin: "many.toml".into(),
         base_dir: None,
     };
     let tmp = tempfile::tempdir().unwrap();
-    let out = tmp.path().join("many");
+    let parent = tmp.path().to_path_buf();
+    let out = parent.join("many");
     let handle = {
         let out = out.clone();
         std::thread::spawn(move || {
@@ -133,24 +148,31 @@ fn main() {
     };
     let done = || handle.is_finished();
     let mut peak = 0.0f64;
-    let (t1, rss1) = wait_for(&out, 1_000, &done, &mut peak);
-    let (t2, _) = wait_for(&out, 2_000, &done, &mut peak);
+    let t_early = wait_for(&parent, EARLY.0, &done, &mut peak);
+    let rss_early = rss_mib();
+    let t_early_end = wait_for(&parent, EARLY.1, &done, &mut peak);
     peak = 0.0;
-    let (t9, _) = wait_for(&out, 9_000, &done, &mut peak);
-    let (t10, _) = wait_for(&out, FRAMES - 1, &done, &mut peak);
+    let t_late = wait_for(&parent, LATE.0, &done, &mut peak);
+    let t_late_end = wait_for(&parent, LATE.1, &done, &mut peak);
+    let finished_early = done();
     let summary = handle.join().unwrap().unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(summary.frames, FRAMES);
-    let early = t2 - t1;
-    let late = t10 - t9;
+    assert!(
+        !finished_early,
+        "the run ended before frame {} was seen: the frames are not where this looks",
+        LATE.1
+    );
     let log: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("capture_log.json")).unwrap()).unwrap();
     assert_eq!(log["frames"].as_array().map(Vec::len), Some(FRAMES));
-    let slowdown = late / early.max(0.05);
-    let growth = peak - rss1;
+    let (early, late) = (t_early_end - t_early, t_late_end - t_late);
+    let slowdown = late / early.max(0.01);
+    let growth = peak - rss_early;
     println!(
-        "many_frames: {FRAMES} frames; CPU of frames 9000–9999 / frames 1000–1999: {slowdown:.2} ({late:.2} s / \
-         {early:.2} s; bound {MAX_SLOWDOWN}); resident memory {rss1:.1} MiB at frame 1000, peak {peak:.1} MiB \
-         over frames 2000–9999: +{growth:.1} MiB (bound {MAX_GROWTH_MIB})"
+        "many_frames: {FRAMES} frames; CPU of frames {}–{} / frames {}–{}: {slowdown:.2} ({late:.2} s / {early:.2} s; \
+         bound {MAX_SLOWDOWN}); resident memory {rss_early:.1} MiB at frame {}, peak {peak:.1} MiB over frames \
+         {}–{}: {growth:+.1} MiB (bound {MAX_GROWTH_MIB})",
+        LATE.0, LATE.1, EARLY.0, EARLY.1, EARLY.0, LATE.0, LATE.1
     );
     if slowdown > MAX_SLOWDOWN || growth > MAX_GROWTH_MIB {
         eprintln!("many_frames: out of bounds");

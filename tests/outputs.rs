@@ -3,17 +3,11 @@
 //! complete), and a failing command leaves nothing behind. Every case runs the binary and checks that the
 //! input tree hashes the same before and after.
 
-use std::collections::BTreeMap;
-use std::hash::{Hash, Hasher};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 
-fn rigcal(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_rigcal"))
-        .args(args)
-        .output()
-        .unwrap()
-}
+mod common;
+use common::{rigcal, tree};
 
 fn text(o: &Output) -> String {
     format!(
@@ -21,27 +15,6 @@ fn text(o: &Output) -> String {
         String::from_utf8_lossy(&o.stdout),
         String::from_utf8_lossy(&o.stderr)
     )
-}
-
-/// Every file under `dir` (relative path → hash of its bytes), directories included as entries.
-fn tree(dir: &Path) -> BTreeMap<PathBuf, u64> {
-    fn walk(root: &Path, dir: &Path, out: &mut BTreeMap<PathBuf, u64>) {
-        for e in std::fs::read_dir(dir).unwrap() {
-            let p = e.unwrap().path();
-            let rel = p.strip_prefix(root).unwrap().to_path_buf();
-            if p.is_dir() {
-                out.insert(rel, 0);
-                walk(root, &p, out);
-            } else {
-                let mut h = std::collections::hash_map::DefaultHasher::new();
-                std::fs::read(&p).unwrap().hash(&mut h);
-                out.insert(rel, h.finish());
-            }
-        }
-    }
-    let mut out = BTreeMap::new();
-    walk(dir, dir, &mut out);
-    out
 }
 
 fn copy_dir(from: &Path, to: &Path) {

@@ -4,18 +4,13 @@
 //! named warnings before anything is rendered and still generates. The same inputs as files, one per case:
 //! `tests/corpus/` (`cargo test --test corpus`).
 
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 
 use serde_json::{json, Value};
 
-fn rigcal(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_rigcal"))
-        .args(args)
-        .output()
-        .unwrap()
-}
+mod common;
+use common::{rigcal, tree};
 
 fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
@@ -23,31 +18,6 @@ fn stderr(o: &Output) -> String {
 
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()
-}
-
-/// Every file under `dir` with a hash of its bytes (FNV-1a), by relative path: what "the input tree hashes the
-/// same" compares.
-fn tree(dir: &Path) -> BTreeMap<PathBuf, (u64, u64)> {
-    fn walk(root: &Path, dir: &Path, out: &mut BTreeMap<PathBuf, (u64, u64)>) {
-        for e in std::fs::read_dir(dir).unwrap() {
-            let p = e.unwrap().path();
-            if p.is_dir() {
-                walk(root, &p, out);
-            } else {
-                let bytes = std::fs::read(&p).unwrap();
-                let hash = bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
-                    (h ^ u64::from(*b)).wrapping_mul(0x0100_0000_01b3)
-                });
-                out.insert(
-                    p.strip_prefix(root).unwrap().to_path_buf(),
-                    (bytes.len() as u64, hash),
-                );
-            }
-        }
-    }
-    let mut out = BTreeMap::new();
-    walk(dir, dir, &mut out);
-    out
 }
 
 /// Runs `args` and asserts that it leaves every tree of `inputs` as it was.
@@ -607,5 +577,36 @@ fn a_scenario_beyond_max_frames_is_refused_with_the_limit_named() {
             "scenario big.toml: field `frames` lists 100001 frames, more than MAX_FRAMES = 100000"
         ),
         "{e}"
+    );
+}
+
+/// verify reads the camera images itself (the detector's accuracy against the labels): one it cannot read is
+/// named in the report, not skipped in silence.
+#[test]
+fn verify_names_a_camera_image_it_cannot_read() {
+    let t = tempfile::tempdir().unwrap();
+    let ds = t.path().join("ds");
+    let o = rigcal(&[
+        "generate",
+        "--scenario",
+        "small",
+        "--ideal",
+        "--quiet",
+        "--out",
+        s(&ds),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = rigcal(&["solve", s(&ds)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let png = ds.join("frames/000000/camera.png");
+    std::fs::write(&png, b"not a png").unwrap();
+    let o = rigcal(&["verify", s(&ds)]);
+    let report: Value =
+        serde_json::from_slice(&std::fs::read(ds.join("verify/report.json")).unwrap()).unwrap();
+    let notes = report["residual_notes"].to_string();
+    assert!(
+        notes.contains("could not be read") && notes.contains("000000/camera.png"),
+        "exit {:?}, notes {notes}",
+        o.status.code()
     );
 }

@@ -343,7 +343,7 @@ fn check_camera(v: &mut Collector, f: &str, m: &CameraModel) {
         1,
         4096,
     );
-    if let Err((field, message)) = m.ccd.check() {
+    for (field, message) in m.ccd.problems() {
         v.fail(format!("{f}.ccd.{field}"), message);
     }
 }

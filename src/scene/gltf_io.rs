@@ -313,6 +313,64 @@ fn check_position_accessors(bytes: &[u8], origin: &str) -> Result<(), GltfError>
     Ok(())
 }
 
+/// The component types and shapes glTF 2.0 allows for what is read of a primitive ("Meshes", the attribute
+/// table): gltf 1.4's readers reach `unreachable!()` on any other (a panic, found by fuzzing: `tests/corpus/
+/// gltf/texcoord-of-u32.glb`).
+fn check_accessor_types(
+    prim: &gltf::mesh::Primitive,
+    mesh: usize,
+    origin: &str,
+) -> Result<(), GltfError> {
+    use gltf::accessor::{DataType, Dimensions};
+    use gltf::Semantic;
+    let p = prim.index();
+    let check = |what: &str,
+                 accessor: Option<gltf::Accessor>,
+                 types: &[DataType],
+                 dims: Dimensions|
+     -> Result<(), GltfError> {
+        let Some(a) = accessor else { return Ok(()) };
+        if types.contains(&a.data_type()) && a.dimensions() == dims {
+            return Ok(());
+        }
+        Err(GltfError::Unsupported {
+            origin: origin.to_string(),
+            message: format!(
+                "meshes[{mesh}].primitives[{p}].{what} is accessor {} of {:?} {:?}; glTF 2.0 allows {dims:?} of \
+                 {types:?}",
+                a.index(),
+                a.dimensions(),
+                a.data_type()
+            ),
+        })
+    };
+    let vec3 = [DataType::F32];
+    check(
+        "attributes.POSITION",
+        prim.get(&Semantic::Positions),
+        &vec3,
+        Dimensions::Vec3,
+    )?;
+    check(
+        "attributes.NORMAL",
+        prim.get(&Semantic::Normals),
+        &vec3,
+        Dimensions::Vec3,
+    )?;
+    check(
+        "attributes.TEXCOORD_0",
+        prim.get(&Semantic::TexCoords(0)),
+        &[DataType::U8, DataType::U16, DataType::F32],
+        Dimensions::Vec2,
+    )?;
+    check(
+        "indices",
+        prim.indices(),
+        &[DataType::U8, DataType::U16, DataType::U32],
+        Dimensions::Scalar,
+    )
+}
+
 fn extras_json(e: &gltf::json::Extras) -> Option<Value> {
     e.as_ref()
         .and_then(|raw| serde_json::from_str(raw.get()).ok())
@@ -479,6 +537,7 @@ pub fn read_glb(bytes: &[u8], origin: &str) -> Result<Scene, GltfError> {
                     max: MAX_TRIANGLES,
                 });
             }
+            check_accessor_types(&prim, mesh.index(), origin)?;
             let reader = prim.reader(|b| buffers.get(b.index()).map(|d| &d.0[..]));
             let Some(positions) = reader.read_positions() else {
                 continue;

@@ -131,13 +131,23 @@ pub struct DetectorStats {
     pub max_px: f64,
 }
 
-/// The detector's error on every labelled board of `camera` (image `<camera>.png` beside the labels).
-fn detector_stats(frames: &[FrameData], camera: &str) -> Option<DetectorStats> {
+/// The detector's error on every labelled board of `camera` (image `<camera>.png` beside the labels). An
+/// image that cannot be read is named in `unreadable` (and its boards measured nowhere).
+fn detector_stats(
+    frames: &[FrameData],
+    camera: &str,
+    unreadable: &mut Vec<String>,
+) -> Option<DetectorStats> {
     let mut stats = DetectorStats::default();
     let mut errors = Vec::new();
     for f in frames {
-        let Ok(img) = image::open(f.dir.join(format!("{camera}.png"))) else {
-            continue;
+        let png = f.dir.join(format!("{camera}.png"));
+        let img = match image::open(&png) {
+            Ok(img) => img,
+            Err(e) => {
+                unreadable.push(format!("{}: {e}", png.display()));
+                continue;
+            }
         };
         let img = img.to_luma8();
         for t in f
@@ -601,7 +611,15 @@ pub fn verify(
             report.reprojection = Some(stats);
         }
         report.reprojection_absolute = corners_of(&pose_est);
-        report.detector = detector_stats(&frames, &cam_truth.name);
+        let mut unreadable = Vec::new();
+        report.detector = detector_stats(&frames, &cam_truth.name, &mut unreadable);
+        if !unreadable.is_empty() {
+            report.residual_notes.push(format!(
+                "{} camera image(s) could not be read, their boards measured nowhere: {}",
+                unreadable.len(),
+                unreadable.join("; ")
+            ));
+        }
         for lidar_truth in truth.sensors.iter().filter(|s| s.kind == SensorKind::Lidar) {
             let Some(lidar_est) = calibration
                 .sensors

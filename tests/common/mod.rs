@@ -129,3 +129,40 @@ pub fn assert_ran_one_test(out: &Output, passed: bool) {
         out.status
     );
 }
+
+/// Every file under `dir` with its length and a hash of its bytes (FNV-1a), by relative path: what "the input
+/// tree hashes the same before and after the command" compares.
+pub fn tree(dir: &std::path::Path) -> std::collections::BTreeMap<PathBuf, (u64, u64)> {
+    fn walk(
+        root: &std::path::Path,
+        dir: &std::path::Path,
+        out: &mut std::collections::BTreeMap<PathBuf, (u64, u64)>,
+    ) {
+        for e in std::fs::read_dir(dir).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                walk(root, &p, out);
+            } else {
+                let bytes = std::fs::read(&p).unwrap();
+                let hash = bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+                    (h ^ u64::from(*b)).wrapping_mul(0x0100_0000_01b3)
+                });
+                out.insert(
+                    p.strip_prefix(root).unwrap().to_path_buf(),
+                    (bytes.len() as u64, hash),
+                );
+            }
+        }
+    }
+    let mut out = std::collections::BTreeMap::new();
+    walk(dir, dir, &mut out);
+    out
+}
+
+/// Runs the built `rigcal` binary with `args`.
+pub fn rigcal(args: &[&str]) -> Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_rigcal"))
+        .args(args)
+        .output()
+        .unwrap()
+}

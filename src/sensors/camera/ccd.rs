@@ -114,8 +114,9 @@ impl CcdModel {
         }
     }
 
-    /// Checks ranges; `field` prefixes the names in the message.
-    pub fn check(&self) -> Result<(), (String, String)> {
+    /// Every field out of range, as `(field, message)` (empty when the model is valid).
+    pub fn problems(&self) -> Vec<(String, String)> {
+        let mut out = Vec::new();
         let positive = [
             ("exposure_time_s", self.exposure_time_s),
             (
@@ -128,7 +129,7 @@ impl CcdModel {
         ];
         for (name, v) in positive {
             if !v.is_finite() || v <= 0.0 {
-                return Err((name.into(), format!("must be a positive number (got {v})")));
+                out.push((name.into(), format!("must be a positive number (got {v})")));
             }
         }
         let non_negative = [
@@ -136,16 +137,21 @@ impl CcdModel {
             ("dsnu_e", self.dsnu_e),
             ("read_noise_e", self.read_noise_e),
             ("black_level_dn", self.black_level_dn),
-            ("psf_sigma_px", self.psf_sigma_px),
             ("smear_ratio", self.smear_ratio),
         ];
         for (name, v) in non_negative {
             if !v.is_finite() || v < 0.0 {
-                return Err((
+                out.push((
                     name.into(),
                     format!("must be a non-negative number (got {v})"),
                 ));
             }
+        }
+        if !self.psf_sigma_px.is_finite() || !(0.0..=20.0).contains(&self.psf_sigma_px) {
+            out.push((
+                "psf_sigma_px".into(),
+                format!("must lie in [0, 20] px (got {})", self.psf_sigma_px),
+            ));
         }
         let unit = [
             ("quantum_efficiency", self.quantum_efficiency),
@@ -153,16 +159,10 @@ impl CcdModel {
         ];
         for (name, v) in unit {
             if !v.is_finite() || !(0.0..=1.0).contains(&v) {
-                return Err((name.into(), format!("must lie in [0, 1] (got {v})")));
+                out.push((name.into(), format!("must lie in [0, 1] (got {v})")));
             }
         }
-        if self.psf_sigma_px > 20.0 {
-            return Err((
-                "psf_sigma_px".into(),
-                format!("must be at most 20 px (got {})", self.psf_sigma_px),
-            ));
-        }
-        Ok(())
+        out
     }
 }
 
@@ -335,8 +335,9 @@ pub fn electrons(
     camera_name: &str,
     noise_seed: u64,
 ) -> Result<Vec<f64>, CameraError> {
-    ccd.check()
-        .map_err(|(field, message)| CameraError::InvalidModel(format!("ccd.{field} {message}")))?;
+    if let Some((field, message)) = ccd.problems().into_iter().next() {
+        return Err(CameraError::InvalidModel(format!("ccd.{field} {message}")));
+    }
     let (w, h) = (frame.width as usize, frame.height as usize);
     if frame.irradiance.len() != w * h {
         return Err(CameraError::InvalidModel(format!(
@@ -470,6 +471,20 @@ pub fn expose(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn every_out_of_range_field_is_named_not_only_the_first() {
+        assert!(CcdModel::default().problems().is_empty());
+        let bad = CcdModel {
+            gamma: 0.0,
+            read_noise_e: -1.0,
+            psf_sigma_px: 25.0,
+            prnu: 2.0,
+            ..CcdModel::default()
+        };
+        let fields: Vec<String> = bad.problems().into_iter().map(|(f, _)| f).collect();
+        assert_eq!(fields, ["gamma", "read_noise_e", "psf_sigma_px", "prnu"]);
+    }
 
     fn flat_frame(w: u32, h: u32, value: f32) -> RenderedFrame {
         RenderedFrame {
