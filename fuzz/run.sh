@@ -23,7 +23,9 @@ for t in "${targets[@]}"; do
   rc=0
   cargo +nightly fuzz run -s none "$t" -- -runs="$runs" -max_total_time="$limit" -timeout=10 \
     -rss_limit_mb=1024 -print_final_stats=1 >"$log" 2>&1 || rc=$?
-  secs=$(( $(date +%s) - start ))
+  # libFuzzer's own clock (the build before it is not counted); the wall clock if it died before saying.
+  secs=$(grep -oE 'Done [0-9]+ runs in [0-9]+ second' "$log" | grep -oE 'in [0-9]+' | grep -oE '[0-9]+' || true)
+  [ -n "$secs" ] || secs=$(( $(date +%s) - start ))
   cases=$(grep -oE 'stat::number_of_executed_units: *[0-9]+' "$log" | grep -oE '[0-9]+$' || echo "?")
   cov=$(grep -oE 'cov: [0-9]+' "$log" | tail -1 | grep -oE '[0-9]+' || echo "?")
   rate=$(awk -v c="$cases" -v s="$secs" 'BEGIN { if (s > 0 && c ~ /^[0-9]+$/) printf "%d", c / s; else print "?" }')

@@ -115,16 +115,7 @@ impl CalibrationFile {
         };
         for (i, s) in self.sensors.iter().enumerate() {
             let f = format!("sensors[{i}]");
-            v.bounded(
-                &format!("{f}.translation_m"),
-                &s.translation_m,
-                MAX_TRANSLATION_M,
-            );
-            v.bounded(
-                &format!("{f}.rotation_deg"),
-                &s.rotation_deg,
-                MAX_ROTATION_DEG,
-            );
+            v.pose(&f, &s.translation_m, &s.rotation_deg);
             if let Some(u) = &s.uncertainty {
                 let uf = format!("{f}.uncertainty");
                 sigmas(&mut v, &format!("{uf}.translation_m"), &u.translation_m);

@@ -13,7 +13,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::geometry::{PoseDeg, RigidTransform};
-use crate::validate::{Collector, Problem, Problems, MAX_ROTATION_DEG, MAX_TRANSLATION_M};
+use crate::validate::{Collector, Problem, Problems, MAX_TRANSLATION_M};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -299,16 +299,7 @@ impl RigDescription {
         );
         for (i, s) in self.sensors.iter().enumerate() {
             let f = format!("sensors[{i}]");
-            v.bounded(
-                &format!("{f}.translation_m"),
-                &s.translation_m,
-                MAX_TRANSLATION_M,
-            );
-            v.bounded(
-                &format!("{f}.rotation_deg"),
-                &s.rotation_deg,
-                MAX_ROTATION_DEG,
-            );
+            v.pose(&f, &s.translation_m, &s.rotation_deg);
             v.ranges(
                 &format!("{f}.translation_sigma_m"),
                 &s.translation_sigma_m,
@@ -559,22 +550,12 @@ fn check_camera(v: &mut Collector, f: &str, c: &CameraDatasheet) {
         100.0,
     );
     // Inside the image (checked against a valid image size only: a width of 0 is named above).
-    let size = [f64::from(c.width_px), f64::from(c.height_px)];
-    let sizes_valid = [c.width_px, c.height_px]
-        .iter()
-        .all(|n| (IMAGE_SIZE_PX[0]..=IMAGE_SIZE_PX[1]).contains(n));
-    for (i, p) in c.principal_point_px.iter().enumerate() {
-        if sizes_valid {
-            v.range(
-                &format!("{f}.principal_point_px[{i}]"),
-                *p,
-                -0.5,
-                size[i] - 0.5,
-            );
-        } else {
-            v.finite(&format!("{f}.principal_point_px[{i}]"), &[*p]);
-        }
-    }
+    v.principal_point(
+        &format!("{f}.principal_point_px"),
+        &c.principal_point_px,
+        [c.width_px, c.height_px],
+        IMAGE_SIZE_PX,
+    );
     v.ranges(
         &format!("{f}.principal_point_sigma_px"),
         &c.principal_point_sigma_px,

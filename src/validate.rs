@@ -200,6 +200,43 @@ impl Collector {
         }
     }
 
+    /// A pose as files state it: `{field}.translation_m` within ±[`MAX_TRANSLATION_M`] and
+    /// `{field}.rotation_deg` within ±[`MAX_ROTATION_DEG`].
+    pub fn pose(&mut self, field: &str, translation_m: &[f64; 3], rotation_deg: &[f64; 3]) {
+        self.bounded(
+            &format!("{field}.translation_m"),
+            translation_m,
+            MAX_TRANSLATION_M,
+        );
+        self.bounded(
+            &format!("{field}.rotation_deg"),
+            rotation_deg,
+            MAX_ROTATION_DEG,
+        );
+    }
+
+    /// A principal point inside a `size_px` image (pixel centres from 0, so `[-0.5, size - 0.5]`); only
+    /// finite when the size itself is out of `valid_sizes` (reported on its own).
+    pub fn principal_point(
+        &mut self,
+        field: &str,
+        principal_point_px: &[f64; 2],
+        size_px: [u32; 2],
+        valid_sizes: [u32; 2],
+    ) {
+        let sizes_valid = size_px
+            .iter()
+            .all(|n| (valid_sizes[0]..=valid_sizes[1]).contains(n));
+        for (i, p) in principal_point_px.iter().enumerate() {
+            let f = format!("{field}[{i}]");
+            if sizes_valid {
+                self.range(&f, *p, -0.5, f64::from(size_px[i]) - 0.5);
+            } else {
+                self.finite(&f, &[*p]);
+            }
+        }
+    }
+
     /// Every value in `[lo, hi]` (an array of ranges of the same kind).
     pub fn ranges(&mut self, field: &str, values: &[f64], lo: f64, hi: f64) {
         for (i, v) in values.iter().enumerate() {

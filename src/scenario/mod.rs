@@ -320,22 +320,12 @@ fn check_camera(v: &mut Collector, f: &str, m: &CameraModel) {
         v.range_above(&format!("{f}.pixel_pitch_um[{i}]"), *p, 0.0, 1000.0);
     }
     // Inside the image (checked against a valid image size only: a width of 0 is named above).
-    let size = [f64::from(m.width_px), f64::from(m.height_px)];
-    let sizes_valid = [m.width_px, m.height_px]
-        .iter()
-        .all(|n| (IMAGE_SIZE_PX[0]..=IMAGE_SIZE_PX[1]).contains(n));
-    for (i, p) in m.principal_point_px.iter().enumerate() {
-        if sizes_valid {
-            v.range(
-                &format!("{f}.principal_point_px[{i}]"),
-                *p,
-                -0.5,
-                size[i] - 0.5,
-            );
-        } else {
-            v.finite(&format!("{f}.principal_point_px[{i}]"), &[*p]);
-        }
-    }
+    v.principal_point(
+        &format!("{f}.principal_point_px"),
+        &m.principal_point_px,
+        [m.width_px, m.height_px],
+        IMAGE_SIZE_PX,
+    );
     v.bounded(&format!("{f}.distortion"), &m.distortion, 10.0);
     v.count(
         &format!("{f}.samples_per_pixel"),
