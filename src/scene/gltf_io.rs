@@ -277,8 +277,8 @@ fn check_glb_header(bytes: &[u8], origin: &str) -> Result<(), GltfError> {
     Ok(())
 }
 
-/// Every mesh primitive's `POSITION` must name an accessor that exists: gltf 1.4's validator indexes the
-/// accessor list with it unchecked (a panic, found by fuzzing: `tests/corpus/gltf/
+/// Every buffer and image must be embedded, and every mesh primitive's `POSITION` must name an accessor that
+/// exists: gltf 1.4's validator indexes the accessor list with it unchecked (a panic, found by fuzzing: `tests/corpus/gltf/
 /// position-accessor-out-of-range.gltf`). Read without validation first, and say which primitive.
 fn check_position_accessors(bytes: &[u8], origin: &str) -> Result<(), GltfError> {
     let doc =
@@ -287,6 +287,34 @@ fn check_position_accessors(bytes: &[u8], origin: &str) -> Result<(), GltfError>
             source,
         })?;
     let root = doc.document.as_json();
+    // Only embedded data is read. A relative URI is refused here: gltf 1.4 percent-decodes it with an
+    // `unwrap()` (a panic on bytes that are not UTF-8, found by fuzzing: `tests/corpus/gltf/
+    // relative-uri-not-utf8.gltf`).
+    let uris = root
+        .buffers
+        .iter()
+        .enumerate()
+        .map(|(i, b)| (format!("buffers[{i}].uri"), b.uri.as_deref()))
+        .chain(
+            root.images
+                .iter()
+                .enumerate()
+                .map(|(i, im)| (format!("images[{i}].uri"), im.uri.as_deref())),
+        );
+    for (field, uri) in uris {
+        if let Some(uri) = uri {
+            if !uri.starts_with("data:") {
+                return Err(GltfError::Unsupported {
+                    origin: origin.to_string(),
+                    message: format!(
+                        "{field} refers to another file ({:?}); only embedded data (the GLB's BIN chunk or a \
+                         `data:` URI) is read",
+                        uri.chars().take(64).collect::<String>()
+                    ),
+                });
+            }
+        }
+    }
     let accessors = root.accessors.len();
     for (m, mesh) in root.meshes.iter().enumerate() {
         for (p, prim) in mesh.primitives.iter().enumerate() {
@@ -331,7 +359,11 @@ fn check_accessor_types(
      -> Result<(), GltfError> {
         let Some(a) = accessor else { return Ok(()) };
         if types.contains(&a.data_type()) && a.dimensions() == dims {
-            return Ok(());
+            return check_accessor_extent(
+                &a,
+                &format!("meshes[{mesh}].primitives[{p}].{what}"),
+                origin,
+            );
         }
         Err(GltfError::Unsupported {
             origin: origin.to_string(),
@@ -369,6 +401,48 @@ fn check_accessor_types(
         &[DataType::U8, DataType::U16, DataType::U32],
         Dimensions::Scalar,
     )
+}
+
+/// An accessor gltf 1.4 reads without checking: at least one element (it computes `count - 1`), not sparse,
+/// a stride no smaller than an element, and every element inside its buffer view (found by fuzzing: an
+/// accessor of count 0 underflows; the case found, `tests/corpus/gltf/accessor-past-its-view.glb`, also had one
+/// running past its view).
+fn check_accessor_extent(a: &gltf::Accessor, what: &str, origin: &str) -> Result<(), GltfError> {
+    let fail = |message: String| GltfError::Unsupported {
+        origin: origin.to_string(),
+        message: format!("{what} (accessor {}) {message}", a.index()),
+    };
+    if a.count() == 0 {
+        return Err(fail(
+            "has count 0; it must hold at least one element".into(),
+        ));
+    }
+    if a.sparse().is_some() {
+        return Err(fail("is sparse; sparse accessors are not read".into()));
+    }
+    let Some(view) = a.view() else {
+        return Ok(());
+    };
+    let size = a.size();
+    let stride = view.stride().unwrap_or(size);
+    if stride < size {
+        return Err(fail(format!(
+            "has a byte stride of {stride}, below its element size {size}"
+        )));
+    }
+    let end = stride
+        .checked_mul(a.count() - 1)
+        .and_then(|n| n.checked_add(a.offset()))
+        .and_then(|n| n.checked_add(size));
+    match end {
+        Some(end) if end <= view.length() => Ok(()),
+        _ => Err(fail(format!(
+            "runs past its buffer view of {} bytes ({} elements of {size} bytes, stride {stride}, offset {})",
+            view.length(),
+            a.count(),
+            a.offset()
+        ))),
+    }
 }
 
 fn extras_json(e: &gltf::json::Extras) -> Option<Value> {
