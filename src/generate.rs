@@ -142,7 +142,7 @@ pub fn generate_with(
     opts: &GenerateOptions,
     hooks: GenerateHooks<'_>,
 ) -> Result<GenerateSummary, GenerateError> {
-    outputs::check_dir_output(out, &outputs::inputs_of(&loaded.input_files()))?;
+    outputs::check_dir_output(out, &loaded.input_files())?;
     if let Some(names) = &opts.sensors {
         for n in names {
             if loaded.scenario.sensor(n).is_none() {

@@ -255,8 +255,7 @@ fn print_scenario_warnings(loaded: &LoadedScenario) {
 /// Solves `dataset` and writes the calibration to `out`; prints a summary.
 /// Solves `dataset` into `out`; `Ok(false)` when a sensor of the written calibration is not calibrated.
 fn run_solve(dataset: &Path, out: &Path, method: MethodArg) -> Result<bool> {
-    let inputs = outputs::dataset_inputs(dataset);
-    outputs::check_file_output(out, &outputs::inputs_of(&inputs))?;
+    outputs::check_file_output(out, &outputs::dataset_inputs(dataset))?;
     let spinner = indicatif::ProgressBar::new_spinner();
     spinner.set_message(format!("solving {}", dataset.display()));
     spinner.enable_steady_tick(std::time::Duration::from_millis(120));
@@ -353,8 +352,8 @@ fn run_verify(
     tolerances: &verify::Tolerances,
 ) -> Result<bool> {
     let mut inputs = outputs::dataset_inputs(dataset);
-    inputs.push((calibration.to_path_buf(), "calibration", false));
-    outputs::check_dir_output(out, &outputs::inputs_of(&inputs))?;
+    inputs.push(outputs::Input::at(calibration, "calibration"));
+    outputs::check_dir_output(out, &inputs)?;
     // Removed again (with what went into it) if verify fails: a failed run leaves no empty directory.
     let created = outputs::CreatedDirs::create(out)?;
     let report = verify::verify(dataset, calibration, tolerances, out).with_context(|| {
@@ -638,8 +637,8 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 )
             })?;
             let mut inputs = outputs::dataset_inputs(&dataset);
-            inputs.push((calibration.clone(), "calibration", false));
-            outputs::check_dir_output(&out, &outputs::inputs_of(&inputs))?;
+            inputs.push(outputs::Input::at(&calibration, "calibration"));
+            outputs::check_dir_output(&out, &inputs)?;
             let created = outputs::CreatedDirs::create(&out)?;
             for p in rig.write_all(&out)? {
                 println!("{}", p.display());

@@ -78,31 +78,31 @@ pub fn resolve(path: &Path) -> Result<PathBuf, OutputError> {
 }
 
 /// Something a command reads.
-#[derive(Debug, Clone, Copy)]
-pub struct Input<'a> {
-    pub path: &'a Path,
+#[derive(Debug, Clone)]
+pub struct Input {
+    pub path: PathBuf,
     /// What it is to the command, for the message ("dataset's frames", "scenario file").
-    pub role: &'a str,
+    pub role: &'static str,
     /// Whether everything below `path` is read too (a directory of scans): then no output may lie inside it.
     /// A dataset directory whose listed files are the inputs is not whole: `solve` writes its
     /// `calibration.json` beside them.
     pub whole: bool,
 }
 
-impl<'a> Input<'a> {
+impl Input {
     /// A file, or a directory that may hold outputs beside what is read in it.
-    pub fn at(path: &'a Path, role: &'a str) -> Self {
+    pub fn at(path: impl Into<PathBuf>, role: &'static str) -> Self {
         Self {
-            path,
+            path: path.into(),
             role,
             whole: false,
         }
     }
 
     /// A directory read as a whole.
-    pub fn tree(path: &'a Path, role: &'a str) -> Self {
+    pub fn tree(path: impl Into<PathBuf>, role: &'static str) -> Self {
         Self {
-            path,
+            path: path.into(),
             role,
             whole: true,
         }
@@ -111,38 +111,18 @@ impl<'a> Input<'a> {
 
 /// The inputs of a command that reads dataset `dir`: its manifest, capture log and frames, and the
 /// directory itself (which no output may be, or contain).
-pub fn dataset_inputs(dir: &Path) -> Vec<(PathBuf, &'static str, bool)> {
+pub fn dataset_inputs(dir: &Path) -> Vec<Input> {
     vec![
-        (dir.to_path_buf(), "dataset", false),
-        (
-            dir.join(dataset::MANIFEST_FILE),
-            "dataset's manifest",
-            false,
-        ),
-        (
-            dir.join(dataset::CAPTURE_LOG_FILE),
-            "dataset's capture log",
-            false,
-        ),
-        (dir.join(dataset::FRAMES_DIR), "dataset's frames", true),
+        Input::at(dir, "dataset"),
+        Input::at(dir.join(dataset::MANIFEST_FILE), "dataset's manifest"),
+        Input::at(dir.join(dataset::CAPTURE_LOG_FILE), "dataset's capture log"),
+        Input::tree(dir.join(dataset::FRAMES_DIR), "dataset's frames"),
     ]
-}
-
-/// [`Input`]s borrowed from owned `(path, role, whole)` triples (as [`dataset_inputs`] returns them).
-pub fn inputs_of<'a>(owned: &'a [(PathBuf, &'static str, bool)]) -> Vec<Input<'a>> {
-    owned
-        .iter()
-        .map(|(path, role, whole)| Input {
-            path,
-            role,
-            whole: *whole,
-        })
-        .collect()
 }
 
 fn overlap(output: &Path, input: &Input, output_is_dir: bool) -> Result<(), OutputError> {
     let out = resolve(output)?;
-    let inp = resolve(input.path)?;
+    let inp = resolve(&input.path)?;
     let relation = if out == inp {
         Some("is")
     } else if input.whole && out.starts_with(&inp) {
@@ -157,7 +137,7 @@ fn overlap(output: &Path, input: &Input, output_is_dir: bool) -> Result<(), Outp
             output: output.to_path_buf(),
             relation,
             role: input.role.to_string(),
-            input: input.path.to_path_buf(),
+            input: input.path.clone(),
         }),
         None => Ok(()),
     }
@@ -516,8 +496,7 @@ mod tests {
         let t = tempfile::tempdir().unwrap();
         let ds = t.path().join("ds");
         fake_dataset(&ds);
-        let owned = dataset_inputs(&ds);
-        let inputs = inputs_of(&owned);
+        let inputs = dataset_inputs(&ds);
         for (out, relation) in [
             (ds.join("frames/.."), "is"),
             (ds.clone(), "is"),

@@ -66,17 +66,17 @@ pub struct LoadedScenario {
 }
 
 impl LoadedScenario {
-    /// The files a run of this scenario reads, as `(path, role, whole)` for [`crate::outputs::inputs_of`]:
-    /// the scenario file and its clutter models (a preset reads none).
-    pub fn input_files(&self) -> Vec<(PathBuf, &'static str, bool)> {
+    /// The files a run of this scenario reads: the scenario file and its clutter models (a preset reads none).
+    pub fn input_files(&self) -> Vec<crate::outputs::Input> {
+        use crate::outputs::Input;
         let mut v = Vec::new();
         if self.base_dir.is_some() {
-            v.push((PathBuf::from(&self.origin), "scenario file", false));
+            v.push(Input::at(&self.origin, "scenario file"));
         }
         let base = self.base_dir.clone().unwrap_or_default();
         for c in &self.scenario.clutter {
             if !c.model.starts_with("builtin:") {
-                v.push((base.join(&c.model), "clutter model", false));
+                v.push(Input::at(base.join(&c.model), "clutter model"));
             }
         }
         v

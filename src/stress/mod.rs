@@ -306,7 +306,7 @@ pub fn run(opts: &StressOptions) -> Result<StressSummary, StressError> {
     }
     let out = &opts.out;
     // Resuming writes into `out`: it must be this command's own (or new), and hold no input.
-    outputs::check_dir_output(out, &outputs::inputs_of(&opts.scenario.input_files()))
+    outputs::check_dir_output(out, &opts.scenario.input_files())
         .map_err(|e| StressError::Dataset(e.into()))?;
     match outputs::classify(out).map_err(|e| StressError::Dataset(e.into()))? {
         outputs::Existing::Missing
