@@ -116,7 +116,7 @@ enum Command {
         /// `PARAM=START:STOP:STEPS[:log]`, one parameter per sweep (repeatable); `--list` names the parameters.
         #[arg(long = "sweep")]
         sweeps: Vec<String>,
-        /// Built-in sweeps (repeatable): noise, reflectivity, camera, placement, operator, or all.
+        /// Built-in sweeps (repeatable): noise, reflectivity, camera, placement, operator, basin, or all.
         #[arg(long = "preset")]
         presets: Vec<String>,
         /// Seeds per grid point (0..K).

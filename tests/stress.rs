@@ -184,3 +184,138 @@ fn a_tiny_sweep_writes_rows_plots_and_summary_and_resumes_to_the_same_csv() {
     );
     assert!(!resumed.join(".work").exists());
 }
+
+/// Every file under `dir`, relative path → bytes.
+fn tree_bytes(dir: &Path) -> std::collections::BTreeMap<String, Vec<u8>> {
+    fn walk(root: &Path, dir: &Path, out: &mut std::collections::BTreeMap<String, Vec<u8>>) {
+        for e in std::fs::read_dir(dir).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                walk(root, &p, out);
+            } else {
+                let rel = p.strip_prefix(root).unwrap().to_string_lossy().into_owned();
+                out.insert(rel, std::fs::read(&p).unwrap());
+            }
+        }
+    }
+    let mut out = std::collections::BTreeMap::new();
+    walk(dir, dir, &mut out);
+    out
+}
+
+#[test]
+fn a_basin_sweep_relabels_one_recording_exactly_and_says_whether_its_breaks_are_loud() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("basin");
+    let o = Command::new(env!("CARGO_BIN_EXE_rigcal"))
+        .args([
+            "stress",
+            "--scenario",
+            "small",
+            "--sweep",
+            "nominal_yaw_error_deg=0:20:2",
+            "--seeds",
+            "1",
+            "--quiet",
+            "--keep",
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+
+    // A nominal-only point records what `generate` records for its scenario, byte for byte: the base's scans
+    // and images, relabelled with the wrong drawing's manifest.
+    let scenario = tmp.path().join("small-wrong-drawing.toml");
+    let o = Command::new(env!("CARGO_BIN_EXE_rigcal"))
+        .args(["scenario", "small"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let mut toml = String::from_utf8(o.stdout).unwrap();
+    toml.push_str("\n[operator.drawing_error]\nyaw_deg = 20.0\n");
+    std::fs::write(&scenario, toml).unwrap();
+    let direct = tmp.path().join("direct");
+    let o = Command::new(env!("CARGO_BIN_EXE_rigcal"))
+        .args(["generate", "--seed", "0", "--scenario"])
+        .arg(&scenario)
+        .arg("--out")
+        .arg(&direct)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let kept = out.join("datasets/nominal_yaw_error_deg=20-seed0");
+    let kept_files: std::collections::BTreeMap<String, Vec<u8>> = tree_bytes(&kept)
+        .into_iter()
+        .filter(|(k, _)| k == "manifest.json" || k == "capture_log.json" || k.starts_with("frames"))
+        .collect();
+    let direct_files = tree_bytes(&direct);
+    assert_eq!(
+        kept_files.keys().collect::<Vec<_>>(),
+        direct_files.keys().collect::<Vec<_>>()
+    );
+    for (k, v) in &direct_files {
+        assert!(kept_files[k] == *v, "{k} differs from `rigcal generate`'s");
+    }
+    // The nominal yaws are 20° off the zero point's, in both directions over the sensors.
+    let yaws = |dir: &Path| -> Vec<f64> {
+        let m: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(dir.join("manifest.json")).unwrap()).unwrap();
+        m["nominal"]["sensors"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|s| s["rotation_deg"][2].as_f64().unwrap())
+            .collect()
+    };
+    let zero = yaws(&out.join("datasets/nominal_yaw_error_deg=0-seed0"));
+    let off: Vec<f64> = yaws(&kept).iter().zip(&zero).map(|(a, b)| a - b).collect();
+    assert!(off.iter().all(|d| (d.abs() - 20.0).abs() < 1e-9), "{off:?}");
+
+    let summary = std::fs::read_to_string(out.join("summary.md")).unwrap();
+    assert!(
+        summary.contains("**Every break is loud**") || summary.contains("**Silent failures**"),
+        "{summary}"
+    );
+    assert!(
+        summary.contains("- **joint** outcomes (2 rows):"),
+        "{summary}"
+    );
+    // The joint solve of a 20°-off drawing finds the targets (the yaw search), calibrates every sensor, says
+    // the nominal is contradicted, and lands where the right drawing's solve lands.
+    let csv = std::fs::read_to_string(out.join("results.csv")).unwrap();
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let row = |value: &str| -> Vec<String> {
+        csv.lines()
+            .find(|l| l.starts_with(&format!("nominal_yaw_error_deg,{value},0,joint,")))
+            .unwrap_or_else(|| panic!("no joint row at {value}:\n{csv}"))
+            .split(',')
+            .map(str::to_string)
+            .collect()
+    };
+    let (right, wrong) = (row("0"), row("20"));
+    assert!(
+        !wrong[col("warnings")].contains("not_calibrated"),
+        "{wrong:?}"
+    );
+    assert!(
+        wrong[col("warnings")].contains("nominal_contradicted"),
+        "{wrong:?}"
+    );
+    for c in [
+        "rel_rot_err_max_deg",
+        "rel_trans_err_max_m",
+        "overlay_rms_max_px",
+    ] {
+        let (a, b): (f64, f64) = (
+            right[col(c)].parse().unwrap(),
+            wrong[col(c)].parse().unwrap(),
+        );
+        assert!(
+            (a - b).abs() <= 0.05 * a.abs() + 1e-4,
+            "{c}: {b} at 20° against {a} at 0°"
+        );
+    }
+}

@@ -1,7 +1,8 @@
 //! A result is either calibrated or marked as not (issue 19): through the binary, on the `small` preset, a
 //! lidar's nominal yaw 22° off still calibrates (the yaw search, `solve::yaw_search`), and the solve never exits
 //! 0 with a sensor left at its nominal — a lidar's nominal yaw 40° off, a lidar that sees none of its targets, a
-//! camera that sees no board — and `verify` and `export` say so.
+//! camera that sees no board — and `verify` and `export` say so. Returns found 1.3 m from where a placement is
+//! logged are not associated with it: reported, and not fitted.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -251,4 +252,68 @@ fn the_solve_never_exits_0_with_a_sensor_at_its_nominal() {
         }
     }
     solve_expecting(&dir, &[("camera", "board")]);
+
+    // 4. A mislogged placement: one triangle logged 1.3 m to the side of where it stands (the log states
+    // ±0.5 m). The search windows still reach it; what they find is not associated with the log entry
+    // (`preprocess::check_association`): reported as not found, for that reason, and not fitted.
+    let dir = tmp.path().join("mislogged");
+    copy_dir(&base, &dir);
+    let log_path = dir.join("capture_log.json");
+    let mut log = json(&log_path);
+    let (frame, id) = {
+        let f = log["frames"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|f| {
+                f["targets"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .any(|t| t["kind"] == "triangle")
+            })
+            .expect("a triangle placement");
+        let t = f["targets"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|t| t["kind"] == "triangle")
+            .unwrap();
+        (f["frame"].as_u64().unwrap(), t["id"].as_u64().unwrap())
+    };
+    let labels = json(&dir.join(format!("frames/{frame:06}/labels.json")));
+    let key = labels["targets"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|t| t["id"].as_u64() == Some(id))
+        .unwrap()["key_points_in_vehicle"]
+        .clone();
+    let base_mid =
+        [0, 1].map(|k| 0.5 * (key[0][k].as_f64().unwrap() + key[1][k].as_f64().unwrap()));
+    for f in log["frames"].as_array_mut().unwrap() {
+        if f["frame"].as_u64() == Some(frame) {
+            for t in f["targets"].as_array_mut().unwrap() {
+                if t["id"].as_u64() == Some(id) {
+                    t["approx_position_m"] = serde_json::json!([base_mid[0], base_mid[1] + 1.3]);
+                }
+            }
+        }
+    }
+    std::fs::write(&log_path, serde_json::to_vec_pretty(&log).unwrap()).unwrap();
+    let o = rigcal(&["solve", dir.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    let warnings = json(&dir.join("calibration.json"))["warnings"].clone();
+    let rejected: Vec<&serde_json::Value> = warnings
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|w| w["warning"] == "target_not_found" && w["frame"].as_u64() == Some(frame))
+        .collect();
+    assert!(
+        rejected.iter().any(|w| w["target_id"].as_u64() == Some(id)
+            && w["reason"].as_str().unwrap().contains("another target's")),
+        "{}",
+        text(&o)
+    );
 }

@@ -537,6 +537,15 @@ impl Validator {
             0.0,
             10.0,
         );
+        let d = &o.drawing_error;
+        v.range("operator.drawing_error.yaw_deg", d.yaw_deg, 0.0, 180.0);
+        v.range("operator.drawing_error.tilt_deg", d.tilt_deg, 0.0, 90.0);
+        v.range(
+            "operator.drawing_error.translation_m",
+            d.translation_m,
+            0.0,
+            10.0,
+        );
     }
 
     /// Finiteness of what a `nominal` states (the ranges are checked on the drawn rig description), the pose

@@ -176,6 +176,32 @@ pub struct OperatorModel {
     /// truth (the rotation is still the design's and the focal length the lens marking). For comparisons
     /// only; `rigcal generate --perfect-operator` sets it, and the manifest records it.
     pub perfect: bool,
+    /// A drawing that is wrong: gross errors on top of the tape and the design angles, which the operator does
+    /// not know of (the σ stated stay the usual ones). Zero by default; the basin sweeps of `rigcal stress`
+    /// set it.
+    #[serde(skip_serializing_if = "DrawingError::is_none")]
+    pub drawing_error: DrawingError,
+}
+
+/// Gross errors of the drawing the nominal rig is read from: a bracket mounted the wrong way, a sensor
+/// re-fitted after a repair, a drawing never updated. Each sensor's error has these magnitudes, with signs
+/// drawn per sensor and axis from the dataset seed (so one seed's rig is off in a mix of directions), on a
+/// sensor's stated `nominal` as on a drawn one.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DrawingError {
+    /// Every sensor's nominal yaw off by ± this, degrees.
+    pub yaw_deg: f64,
+    /// Every sensor's nominal roll and pitch off by ± this each, degrees.
+    pub tilt_deg: f64,
+    /// Every sensor's nominal x, y and z off by ± this each, metres.
+    pub translation_m: f64,
+}
+
+impl DrawingError {
+    pub fn is_none(&self) -> bool {
+        *self == Self::default()
+    }
 }
 
 impl Default for OperatorModel {
@@ -191,6 +217,7 @@ impl Default for OperatorModel {
             lidar_range_accuracy_m: 0.1,
             layer_elevation_sigma_deg: 0.0,
             perfect: false,
+            drawing_error: DrawingError::default(),
         }
     }
 }

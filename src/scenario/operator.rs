@@ -26,6 +26,13 @@ mod quantity {
     pub const TRANSLATION: u64 = 1;
     pub const PRINCIPAL_POINT: u64 = 2;
     pub const LAYERS: u64 = 3;
+    pub const DRAWING: u64 = 4;
+}
+
+/// The signs of a sensor's drawing errors, `[roll, pitch, yaw, x, y, z]`, ±1 each.
+fn drawing_signs(seed: u64, sensor: u64) -> [f64; 6] {
+    let z = normals(seed, &[sensor, quantity::DRAWING], 6);
+    [0, 1, 2, 3, 4, 5].map(|k| if z[k] < 0.0 { -1.0 } else { 1.0 })
 }
 
 fn normals(seed: u64, keys: &[u64], n: usize) -> Vec<f64> {
@@ -65,13 +72,25 @@ pub fn draw(scenario: &Scenario, model: &OperatorModel, seed: u64) -> OperatorDr
             let z = normals(seed, &[i, quantity::TRANSLATION], 3);
             [0, 1, 2].map(|k| model.translation_sigma_m * z[k])
         };
+        // A wrong drawing (zero unless asked for): on top of the tape and the design angles.
+        let gross = model.drawing_error;
+        let signs = if gross.is_none() {
+            [0.0; 6]
+        } else {
+            drawing_signs(seed, i)
+        };
+        // A stated nominal is read off the same drawing: the error applies to it too.
         let translation_m = n
             .translation_m
             .unwrap_or([0, 1, 2].map(|k| spec.translation_m[k] + tape[k]));
+        let translation_m =
+            [0, 1, 2].map(|k| translation_m[k] + gross.translation_m * signs[3 + k]);
         let rotation_deg = n.rotation_deg.unwrap_or(
             spec.rotation_deg
                 .map(|a| round_to(a, model.rotation_rounding_deg)),
         );
+        let angle_error = [gross.tilt_deg, gross.tilt_deg, gross.yaw_deg];
+        let rotation_deg = [0, 1, 2].map(|k| rotation_deg[k] + angle_error[k] * signs[k]);
         sensors.push(SensorDescription {
             name: spec.name.clone(),
             kind: spec.kind,
@@ -179,12 +198,51 @@ fn camera_datasheet(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::scenario::LoadedScenario;
+    use crate::scenario::{DrawingError, LoadedScenario};
 
     fn paper() -> Scenario {
         LoadedScenario::load("paper")
             .unwrap_or_else(|e| panic!("{e}"))
             .scenario
+    }
+
+    #[test]
+    fn a_wrong_drawing_moves_every_nominal_by_its_magnitude_in_seeded_directions() {
+        let sc = paper();
+        let right = OperatorModel::default();
+        let wrong = OperatorModel {
+            drawing_error: DrawingError {
+                yaw_deg: 20.0,
+                tilt_deg: 4.0,
+                translation_m: 0.1,
+            },
+            ..OperatorModel::default()
+        };
+        let mut signs = std::collections::BTreeSet::new();
+        for seed in 0..4 {
+            let a = draw(&sc, &right, seed);
+            let b = draw(&sc, &wrong, seed);
+            // Only the nominal poses change: the truth and the stated σ stay.
+            assert_eq!(a.truth, b.truth);
+            for (x, y) in a.nominal.sensors.iter().zip(&b.nominal.sensors) {
+                assert_eq!(x.rotation_sigma_deg, y.rotation_sigma_deg);
+                assert_eq!(x.translation_sigma_m, y.translation_sigma_m);
+                let dr = [0, 1, 2].map(|k| y.rotation_deg[k] - x.rotation_deg[k]);
+                let dt = [0, 1, 2].map(|k| y.translation_m[k] - x.translation_m[k]);
+                for (d, m) in dr.iter().zip([4.0, 4.0, 20.0]) {
+                    assert!((d.abs() - m).abs() < 1e-9, "{dr:?}");
+                }
+                for d in dt {
+                    assert!((d.abs() - 0.1).abs() < 1e-9, "{dt:?}");
+                }
+                signs.insert(dr[2] > 0.0);
+            }
+        }
+        assert_eq!(signs.len(), 2, "the yaw errors all went one way");
+        // None by default, and a default drawing error is not written into the manifest's scenario.
+        assert!(right.drawing_error.is_none());
+        let json = serde_json::to_string(&right).unwrap();
+        assert!(!json.contains("drawing_error"), "{json}");
     }
 
     #[test]

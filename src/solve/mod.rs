@@ -539,7 +539,27 @@ fn solve_tilt(
             tilt_exact(sensor, range_sigma, found, dims, t_z, roll0, pitch0, ground)
         }
     };
-    let first_report = solve_once(&first, Vec::new(), &mut Vec::new());
+    let mut first_report = solve_once(&first, Vec::new(), &mut Vec::new());
+    // A nominal tilt degrees off (a wrong drawing) puts the targets' returns below the nominal ground, where
+    // pass 1 drops them: then pass 1 again without the height test (the shared-plane fit still tells a target,
+    // hit by every layer, from the ground, hit by one at a time), kept where it finds more.
+    let logged = input
+        .frames
+        .iter()
+        .filter(|f| f.scans.contains_key(&sensor.name))
+        .flat_map(|f| &f.targets)
+        .filter(|t| t.kind == TargetKind::Triangle && is_for(t, &sensor.name))
+        .count();
+    let mut first = first;
+    if first.len() < logged || first_report.is_none() {
+        let loose = pass(&vehicle_from_lidar, f64::NEG_INFINITY, &mut Vec::new());
+        if loose.len() > first.len() {
+            if let Some(r) = solve_once(&loose, Vec::new(), &mut Vec::new()) {
+                first_report = Some(r);
+                first = loose;
+            }
+        }
+    }
     let found = match &first_report {
         Some(r) => {
             let levelled =

@@ -13,6 +13,7 @@
 //!   `keep` (then `OUT/datasets/`).
 
 pub mod cache;
+pub mod outcome;
 pub mod params;
 pub mod report;
 pub mod results;
@@ -26,7 +27,7 @@ use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use crate::dataset;
-use crate::generate::{generate_with, CameraSource, GenerateHooks, GenerateOptions};
+use crate::generate::{generate_with, manifest_for, CameraSource, GenerateHooks, GenerateOptions};
 use crate::outputs;
 use crate::scenario::LoadedScenario;
 use crate::sensors::camera::Renderer;
@@ -120,6 +121,17 @@ pub const PRESETS: &[Preset] = &[
             "translation_sigma_m=0:0.05:6",
             "principal_point_offset_px=0:20:5",
             "lens_k1=-0.4:0.4:5",
+        ],
+    },
+    Preset {
+        name: "basin",
+        description: "a wrong drawing, the operator unaware: every sensor's nominal yaw 0–30°, roll/pitch 0–6° and \
+                      translation 0–20 cm off (signs seeded per sensor); the summary says whether every break is \
+                      loud",
+        sweeps: &[
+            "nominal_yaw_error_deg=0:30:4",
+            "nominal_tilt_error_deg=0:6:4",
+            "nominal_translation_error_m=0:0.2:5",
         ],
     },
 ];
@@ -374,6 +386,7 @@ pub fn run(opts: &StressOptions) -> Result<StressSummary, StressError> {
     } else {
         indicatif::ProgressBar::hidden()
     };
+    let recorded = Recorded::default();
     let limit = opts.max_points.unwrap_or(usize::MAX).min(pending.len());
     let next = AtomicUsize::new(0);
     let ran = AtomicUsize::new(0);
@@ -392,17 +405,18 @@ pub fn run(opts: &StressOptions) -> Result<StressSummary, StressError> {
                 let p = pending[i];
                 bar.set_message(p.stem());
                 let camera = cache.as_ref().map(|c| c as &dyn CameraSource);
-                let result = run_point(opts, &base_loaded, &p, camera).and_then(|rows| {
-                    let file = PointFile {
-                        version: POINT_VERSION,
-                        param: p.param,
-                        value: p.value,
-                        seed: p.seed,
-                        rows,
-                    };
-                    dataset::write_atomic(&point_path(&p), &dataset::to_json_bytes(&file))
-                        .map_err(StressError::from)
-                });
+                let result =
+                    run_point(opts, &base_loaded, &p, camera, &recorded).and_then(|rows| {
+                        let file = PointFile {
+                            version: POINT_VERSION,
+                            param: p.param,
+                            value: p.value,
+                            seed: p.seed,
+                            rows,
+                        };
+                        dataset::write_atomic(&point_path(&p), &dataset::to_json_bytes(&file))
+                            .map_err(StressError::from)
+                    });
                 match result {
                     Ok(()) => {
                         ran.fetch_add(1, Ordering::Relaxed);
@@ -458,12 +472,84 @@ pub fn run(opts: &StressOptions) -> Result<StressSummary, StressError> {
     })
 }
 
+/// The datasets of the sweeps' base scenario, one per seed, generated on first use: what a point whose
+/// parameter changes only the nominal ([`Param::nominal_only`]) recorded.
+#[derive(Default)]
+struct Recorded {
+    by_seed: Mutex<BTreeMap<u64, Result<PathBuf, String>>>,
+}
+
+impl Recorded {
+    /// The base dataset of `seed` (generated now if it is not yet), or why it could not be generated.
+    fn dataset(
+        &self,
+        opts: &StressOptions,
+        base: &LoadedScenario,
+        seed: u64,
+        hooks: GenerateHooks<'_>,
+    ) -> Result<PathBuf, String> {
+        let mut map = self.by_seed.lock().unwrap_or_else(|p| p.into_inner());
+        if let Some(r) = map.get(&seed) {
+            return r.clone();
+        }
+        let dir = opts.out.join(WORK_DIR).join(format!("recorded-seed{seed}"));
+        let gen = GenerateOptions {
+            seed,
+            overwrite: true,
+            ..Default::default()
+        };
+        let r = generate_with(base, &dir, &gen, hooks)
+            .map(|_| dir)
+            .map_err(|e| e.to_string());
+        map.insert(seed, r.clone());
+        r
+    }
+}
+
+/// `dst` as a copy of the dataset `src` whose manifest is `manifest`: frames and capture log hard-linked
+/// (copied where the file system cannot link), the manifest written last as `generate` does.
+fn relabel_dataset(
+    src: &Path,
+    dst: &Path,
+    manifest: &dataset::Manifest,
+) -> Result<(), StressError> {
+    fn link_tree(src: &Path, dst: &Path) -> std::io::Result<()> {
+        std::fs::create_dir_all(dst)?;
+        for entry in std::fs::read_dir(src)? {
+            let entry = entry?;
+            let to = dst.join(entry.file_name());
+            if entry.file_type()?.is_dir() {
+                link_tree(&entry.path(), &to)?;
+            } else if std::fs::hard_link(entry.path(), &to).is_err() {
+                std::fs::copy(entry.path(), &to)?;
+            }
+        }
+        Ok(())
+    }
+    link_tree(
+        &src.join(dataset::FRAMES_DIR),
+        &dst.join(dataset::FRAMES_DIR),
+    )
+    .map_err(|e| out_err(dst, e))?;
+    std::fs::copy(
+        src.join(dataset::CAPTURE_LOG_FILE),
+        dst.join(dataset::CAPTURE_LOG_FILE),
+    )
+    .map_err(|e| out_err(dst, e))?;
+    dataset::write_atomic(
+        &dst.join(dataset::MANIFEST_FILE),
+        &dataset::to_json_bytes(manifest),
+    )?;
+    Ok(())
+}
+
 /// Generate → solve (each method) → verify one point; its rows in method order.
 fn run_point(
     opts: &StressOptions,
     base: &LoadedScenario,
     p: &Point,
     camera: Option<&dyn CameraSource>,
+    recorded: &Recorded,
 ) -> Result<Vec<Row>, StressError> {
     let parent = if opts.keep { KEPT_DIR } else { WORK_DIR };
     let dir = opts.out.join(parent).join(p.stem());
@@ -492,7 +578,13 @@ fn run_point(
         write_exr: opts.keep,
         write_scene: opts.keep,
     };
-    if let Err(e) = generate_with(&loaded, &dir, &gen, hooks) {
+    if p.param.nominal_only() {
+        // The sensors record the base's scans and images; only what the operator states differs.
+        match recorded.dataset(opts, base, p.seed, hooks) {
+            Ok(src) => relabel_dataset(&src, &dir, &manifest_for(&loaded.scenario, &gen))?,
+            Err(e) => return Ok(fail_all(Status::GenerateFailed, e)),
+        }
+    } else if let Err(e) = generate_with(&loaded, &dir, &gen, hooks) {
         return Ok(fail_all(Status::GenerateFailed, e.to_string()));
     }
     let mut rows = Vec::with_capacity(opts.methods.len());

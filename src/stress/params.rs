@@ -46,6 +46,13 @@ pub enum Param {
     /// farther from its lidar along the line from the lidar, the clutter and the ground's extent scaled alike
     /// about the vehicle origin so the background stays behind the targets (dimensionless, ≥ 1).
     PlacementRangeFactor,
+    /// A wrong drawing: every sensor's nominal yaw off by ± this (signs seeded per sensor), stated with the
+    /// usual σ (`operator.drawing_error.yaw_deg`), degrees.
+    NominalYawErrorDeg,
+    /// Every sensor's nominal roll and pitch off by ± this each (`operator.drawing_error.tilt_deg`), degrees.
+    NominalTiltErrorDeg,
+    /// Every sensor's nominal x, y and z off by ± this each (`operator.drawing_error.translation_m`), metres.
+    NominalTranslationErrorM,
 }
 
 /// Every parameter, in the order of docs/stress.md.
@@ -65,6 +72,9 @@ pub const ALL_PARAMS: &[Param] = &[
     Param::TranslationSigmaM,
     Param::PrincipalPointOffsetPx,
     Param::PlacementRangeFactor,
+    Param::NominalYawErrorDeg,
+    Param::NominalTiltErrorDeg,
+    Param::NominalTranslationErrorM,
 ];
 
 impl Param {
@@ -86,6 +96,9 @@ impl Param {
             Param::TranslationSigmaM => "translation_sigma_m",
             Param::PrincipalPointOffsetPx => "principal_point_offset_px",
             Param::PlacementRangeFactor => "placement_range_factor",
+            Param::NominalYawErrorDeg => "nominal_yaw_error_deg",
+            Param::NominalTiltErrorDeg => "nominal_tilt_error_deg",
+            Param::NominalTranslationErrorM => "nominal_translation_error_m",
         }
     }
 
@@ -94,9 +107,13 @@ impl Param {
             Param::RangeNoiseM
             | Param::RangeQuantizationM
             | Param::VApexOffsetM
-            | Param::TranslationSigmaM => "m",
+            | Param::TranslationSigmaM
+            | Param::NominalTranslationErrorM => "m",
             Param::TargetReflectivity | Param::LensK1 | Param::PlacementRangeFactor => "",
-            Param::BeamDivergenceDeg | Param::BoardSlantDeg => "°",
+            Param::BeamDivergenceDeg
+            | Param::BoardSlantDeg
+            | Param::NominalYawErrorDeg
+            | Param::NominalTiltErrorDeg => "°",
             Param::ReadNoiseE => "e⁻",
             Param::ExposureMs => "ms",
             Param::PsfSigmaPx | Param::PrincipalPointOffsetPx => "px",
@@ -122,6 +139,9 @@ impl Param {
             Param::TranslationSigmaM => "tape σ",
             Param::PrincipalPointOffsetPx => "principal point offset",
             Param::PlacementRangeFactor => "range factor",
+            Param::NominalYawErrorDeg => "nominal yaw error",
+            Param::NominalTiltErrorDeg => "nominal roll/pitch error",
+            Param::NominalTranslationErrorM => "nominal translation error",
         }
     }
 
@@ -163,6 +183,15 @@ impl Param {
             Param::PlacementRangeFactor => {
                 "every triangle and yaw-step V placement moved this many times farther from its lidar (boards stay; clutter and ground scaled alike)"
             }
+            Param::NominalYawErrorDeg => {
+                "a wrong drawing: every sensor's nominal yaw off by ± this (signs seeded per sensor), stated with the usual σ (`operator.drawing_error.yaw_deg`)"
+            }
+            Param::NominalTiltErrorDeg => {
+                "a wrong drawing: every sensor's nominal roll and pitch off by ± this each, stated with the usual σ (`operator.drawing_error.tilt_deg`)"
+            }
+            Param::NominalTranslationErrorM => {
+                "a wrong drawing: every sensor's nominal x, y and z off by ± this each, stated with the tape's σ (`operator.drawing_error.translation_m`)"
+            }
         }
     }
 
@@ -173,6 +202,17 @@ impl Param {
     /// Whether values are whole numbers.
     pub fn integer(self) -> bool {
         matches!(self, Param::Placements | Param::ScansPerFrame)
+    }
+
+    /// Whether a value changes only what the operator states (the nominal rig), not what the sensors record:
+    /// such a point's scans and images are those of the sweep's base, and only its manifest differs.
+    pub fn nominal_only(self) -> bool {
+        matches!(
+            self,
+            Param::NominalYawErrorDeg
+                | Param::NominalTiltErrorDeg
+                | Param::NominalTranslationErrorM
+        )
     }
 
     /// Whether a value changes what the camera sees (and so needs new renders).
@@ -346,6 +386,27 @@ impl Param {
                 }
                 s.ground.extent_m *= value;
             }
+            Param::NominalYawErrorDeg
+            | Param::NominalTiltErrorDeg
+            | Param::NominalTranslationErrorM => {
+                let max = match self {
+                    Param::NominalYawErrorDeg => MAX_YAW_ERROR_DEG,
+                    Param::NominalTiltErrorDeg => MAX_TILT_ERROR_DEG,
+                    _ => MAX_TRANSLATION_ERROR_M,
+                };
+                if !(0.0..=max).contains(&value) {
+                    return Err(self.out_of_range(
+                        value,
+                        &format!("must be a magnitude in [0, {max}] {}", self.unit()),
+                    ));
+                }
+                let d = &mut s.operator.drawing_error;
+                match self {
+                    Param::NominalYawErrorDeg => d.yaw_deg = value,
+                    Param::NominalTiltErrorDeg => d.tilt_deg = value,
+                    _ => d.translation_m = value,
+                }
+            }
             Param::Placements => {
                 if value < 1.0 || value.fract() != 0.0 {
                     return Err(StressError::Sweep {
@@ -392,6 +453,10 @@ pub const MAX_TAPE_SIGMA_M: f64 = 1.0;
 pub const MAX_ABS_K1: f64 = 1.0;
 /// Largest `placement_range_factor`.
 pub const MAX_RANGE_FACTOR: f64 = 10.0;
+/// Largest drawing errors the basin sweeps may set: yaw and roll/pitch (degrees), translation (metres).
+pub const MAX_YAW_ERROR_DEG: f64 = 90.0;
+pub const MAX_TILT_ERROR_DEG: f64 = 30.0;
+pub const MAX_TRANSLATION_ERROR_M: f64 = 1.0;
 
 /// The centre of a camera's sensor in pixels (the pixel convention of docs/conventions.md): where the operator
 /// puts the nominal principal point.
@@ -572,6 +637,26 @@ mod tests {
         assert!(Sweep::parse("range_noise_m=0:1").is_err());
         assert!(Sweep::parse("range_noise_m=0:1:0").is_err());
         assert!(Sweep::parse("exposure_ms=0:1:3:log").is_err());
+    }
+
+    #[test]
+    fn basin_sweeps_set_the_drawing_error_within_bounds() {
+        let base = LoadedScenario::load("small").unwrap().scenario;
+        let s = Param::NominalYawErrorDeg.apply(&base, 25.0).unwrap();
+        assert_eq!(s.operator.drawing_error.yaw_deg, 25.0);
+        only_changed(&base, &s, |x| x.operator.drawing_error.yaw_deg = 25.0);
+        let s = Param::NominalTiltErrorDeg.apply(&base, 5.0).unwrap();
+        only_changed(&base, &s, |x| x.operator.drawing_error.tilt_deg = 5.0);
+        let s = Param::NominalTranslationErrorM.apply(&base, 0.1).unwrap();
+        only_changed(&base, &s, |x| x.operator.drawing_error.translation_m = 0.1);
+        for (p, bad) in [
+            (Param::NominalYawErrorDeg, 91.0),
+            (Param::NominalTiltErrorDeg, -1.0),
+            (Param::NominalTranslationErrorM, f64::NAN),
+        ] {
+            let e = p.apply(&base, bad).unwrap_err().to_string();
+            assert!(e.contains(p.name()) && e.contains("magnitude"), "{e}");
+        }
     }
 
     #[test]

@@ -7,6 +7,7 @@ use std::sync::OnceLock;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
+use super::outcome::{self, Outcome};
 use super::results::{self, Row, Status};
 use super::{rows_by_sweep, Param, StressError, StressOptions, Sweep, SUMMARY_FILE};
 use crate::dataset;
@@ -238,6 +239,86 @@ fn breaking_text(sweep: &Sweep, fails: &[bool], tolerance: String) -> String {
     )
 }
 
+/// The run's verdict on loudness: how many rows broke silently, over every sweep and method.
+fn loudness_headline(
+    opts: &StressOptions,
+    grouped: &[(&Sweep, BTreeMap<usize, Vec<&Row>>)],
+) -> String {
+    let mut silent = Vec::new();
+    for (sweep, by_value) in grouped {
+        for &m in &opts.methods {
+            let n = outcome::tally(by_value, m, &opts.tolerances).count(Outcome::Silent);
+            if n > 0 {
+                silent.push(format!(
+                    "{} `{}` ×{n}",
+                    results::method_name(m),
+                    sweep.param.name()
+                ));
+            }
+        }
+    }
+    if silent.is_empty() {
+        format!(
+            "**Every break is loud**: no row anywhere on the grid has every sensor reported calibrated while a \
+             metric is beyond {}× its tolerance (a metric the method met on that seed at the sweep's first \
+             value); where the solve could not calibrate, it said so (`\"calibrated\": false`, exit 3).\n\n",
+            outcome::BREAK_FACTOR
+        )
+    } else {
+        format!(
+            "**Silent failures** (every sensor reported calibrated, a metric beyond {}× its tolerance): {}.\n\n",
+            outcome::BREAK_FACTOR,
+            silent.join(", ")
+        )
+    }
+}
+
+/// One method's outcomes over a sweep, in words (module [`outcome`]).
+fn loudness_line(
+    sweep: &Sweep,
+    by_value: &BTreeMap<usize, Vec<&Row>>,
+    method: Method,
+    t: &Tolerances,
+) -> String {
+    let tally = outcome::tally(by_value, method, t);
+    let total: usize = tally.counts.values().sum();
+    if total == 0 {
+        return String::new();
+    }
+    let mut line = format!(
+        "- **{}** outcomes ({total} rows): {} pass, {} miss a tolerance by < {}×, {} refused loudly (not \
+         calibrated), {} silent",
+        results::method_name(method),
+        tally.count(Outcome::Pass),
+        tally.count(Outcome::Miss),
+        outcome::BREAK_FACTOR,
+        tally.count(Outcome::Refused),
+        tally.count(Outcome::Silent),
+    );
+    if !tally.silent_at.is_empty() {
+        line.push_str(&format!(
+            " (**at {} = {}**)",
+            sweep.param.symbol(),
+            tally
+                .silent_at
+                .iter()
+                .map(|&i| fmt_value(sweep.param, sweep.values[i]))
+                .collect::<Vec<_>>()
+                .join(", ")
+        ));
+    }
+    if !tally.broken_at_base.is_empty() {
+        line.push_str(&format!(
+            "; not judged, beyond {}× already at {}: {}",
+            outcome::BREAK_FACTOR,
+            fmt_value(sweep.param, sweep.values[0]),
+            tally.broken_at_base.join(", ")
+        ));
+    }
+    line.push_str(".\n");
+    line
+}
+
 /// Writes every sweep's plot and summary.md; returns the files written.
 pub fn write(
     opts: &StressOptions,
@@ -298,6 +379,7 @@ fn summary(
     if !complete {
         s.push_str("**Incomplete run**: some grid points have no results yet; rerun the same command to finish.\n\n");
     }
+    s.push_str(&loudness_headline(opts, grouped));
     for (sweep, by_value) in grouped {
         let p = sweep.param;
         let all_rows: Vec<&Row> = by_value.values().flatten().copied().collect();
@@ -355,6 +437,9 @@ fn summary(
                 ));
             }
             s.push_str(&format!(" {}.\n", parts.join("; ")));
+        }
+        for &m in &opts.methods {
+            s.push_str(&loudness_line(sweep, by_value, m, t));
         }
         // The medians, one row per grid value.
         s.push_str("\n| ");
