@@ -23,6 +23,7 @@ pub mod generate;
 pub mod geometry;
 pub mod outputs;
 pub mod pinhole;
+pub mod plot;
 pub mod rig;
 pub mod scenario;
 pub mod scene;

@@ -2,7 +2,6 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::sync::OnceLock;
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -13,9 +12,7 @@ use crate::dataset;
 use crate::solve::Method;
 use crate::verify::Tolerances;
 
-/// The font every plot's text is set in (DejaVu Sans, Bitstream Vera licence: assets/fonts/).
-const FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
-const FONT_FAMILY: &str = "sans-serif";
+use crate::plot::FONT_FAMILY;
 const FIGURE_SIZE: (u32, u32) = (1800, 900);
 /// Panels per figure, rows × columns (one per metric, the last left empty).
 const PANELS: (usize, usize) = (2, 4);
@@ -112,19 +109,12 @@ fn method_colour(m: Method) -> RGBColor {
     }
 }
 
+/// The bundled font ([`crate::plot::register_font`]), its failure as an output error.
 fn register_font() -> Result<(), StressError> {
-    static REGISTERED: OnceLock<bool> = OnceLock::new();
-    let ok = *REGISTERED.get_or_init(|| {
-        plotters::style::register_font(FONT_FAMILY, FontStyle::Normal, FONT).is_ok()
-    });
-    if ok {
-        Ok(())
-    } else {
-        Err(StressError::Output {
-            path: PathBuf::from("assets/fonts/DejaVuSans.ttf"),
-            message: "the bundled font does not parse".into(),
-        })
-    }
+    crate::plot::register_font().map_err(|e| StressError::Output {
+        path: PathBuf::from("assets/fonts/DejaVuSans.ttf"),
+        message: e.to_string(),
+    })
 }
 
 /// A metric's values over seeds at one grid value for one method; a row that did not get through (or did not
@@ -449,17 +439,10 @@ fn plot_sweep(
         path: png_path.clone(),
         message: "plot buffer does not match the figure size".into(),
     })?;
-    let mut png = Vec::new();
-    let encoder = image::codecs::png::PngEncoder::new_with_quality(
-        &mut png,
-        image::codecs::png::CompressionType::Best,
-        image::codecs::png::FilterType::Adaptive,
-    );
-    img.write_with_encoder(encoder)
-        .map_err(|e| StressError::Output {
-            path: png_path.clone(),
-            message: e.to_string(),
-        })?;
+    let png = crate::plot::png_bytes(&img, true).map_err(|e| StressError::Output {
+        path: png_path.clone(),
+        message: e.to_string(),
+    })?;
     dataset::write_atomic(&png_path, &png)?;
     Ok(vec![svg_path, png_path])
 }
