@@ -7,6 +7,7 @@
 
 pub mod draw;
 pub mod errors;
+pub mod figures;
 pub mod residuals;
 
 use std::collections::BTreeMap;
@@ -276,7 +277,11 @@ pub struct VerifyReport {
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub not_calibrated: BTreeMap<String, Vec<String>>,
     pub violations: Vec<String>,
+    /// The raster pictures (PNG): every lidar-on-camera overlay, then every lidar's before/after top view.
     pub pictures: Vec<PathBuf>,
+    /// The top views again as SVG (`<lidar>_before_after.svg` beside its PNG): what `index.html` shows.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub vector_pictures: Vec<PathBuf>,
 }
 
 impl VerifyReport {
@@ -406,6 +411,7 @@ pub fn verify(
             .collect(),
         not_calibrated,
         pictures: Vec::new(),
+        vector_pictures: Vec::new(),
     };
     let (rows, notes) = residuals::residuals(
         dataset_dir,
@@ -678,17 +684,16 @@ pub fn verify(
             &with_board,
             &lidars,
             &calibration,
+            &manifest.nominal,
             cam_nominal,
             &k_est,
             out_dir,
         )?);
     }
-    report.pictures.extend(pictures::lidar_before_after(
-        &frames,
-        &manifest,
-        &calibration,
-        out_dir,
-    )?);
+    for (png, svg) in pictures::lidar_before_after(&frames, &manifest, &calibration, out_dir)? {
+        report.pictures.push(png);
+        report.vector_pictures.push(svg);
+    }
     Ok(report)
 }
 
@@ -792,6 +797,7 @@ fn overlays_without_truth(
             &refs,
             &lidars,
             calibration,
+            &manifest.nominal,
             cam,
             &k,
             out_dir,
@@ -802,25 +808,26 @@ fn overlays_without_truth(
 
 mod pictures {
     use super::*;
+    use crate::rig::RigDescription;
     use image::RgbImage;
+    use std::collections::HashSet;
 
-    fn save(img: &RgbImage, path: PathBuf) -> Result<PathBuf, VerifyError> {
-        img.save(&path).map_err(|e| VerifyError::Input {
-            path: path.clone(),
+    fn figure_error(path: &Path) -> impl Fn(crate::plot::PlotError) -> VerifyError + '_ {
+        move |e| VerifyError::Input {
+            path: path.to_path_buf(),
             message: e.to_string(),
-        })?;
-        Ok(path)
+        }
     }
 
-    /// The paper's fig. 21–22: each lidar's returns in the vehicle frame, top view, with the nominal pose
-    /// (before calibration, red) and the calibrated pose (after, blue); ground-truth target outlines in green.
+    /// The paper's fig. 21–22: each lidar's target returns of every frame in the vehicle frame, top view, with
+    /// the nominal pose (before calibration) and the calibrated pose (after), the ground-truth target outlines
+    /// drawn over them (`figures::TopView`). Writes `<lidar>_before_after.png` and `.svg`; returns both paths.
     pub fn lidar_before_after(
         frames: &[FrameData],
         manifest: &Manifest,
         calibration: &CalibrationFile,
         out_dir: &Path,
-    ) -> Result<Vec<PathBuf>, VerifyError> {
-        const SIZE: u32 = 800;
+    ) -> Result<Vec<(PathBuf, PathBuf)>, VerifyError> {
         let mut out = Vec::new();
         for nominal in manifest
             .nominal
@@ -836,80 +843,102 @@ mod pictures {
             // The view: every target this lidar hit, plus a margin.
             let mut lo = DVec3::splat(f64::INFINITY);
             let mut hi = DVec3::splat(f64::NEG_INFINITY);
+            let mut outlines = Vec::new();
+            let mut shown = Vec::new();
             for f in frames {
+                let mut hit = false;
                 for t in f
                     .labels
                     .targets
                     .iter()
                     .filter(|t| t.lidar_returns.contains_key(&nominal.name))
                 {
+                    hit = true;
                     for p in &t.key_points_in_vehicle {
                         lo = lo.min(DVec3::from_array(*p));
                         hi = hi.max(DVec3::from_array(*p));
                     }
+                    let k = &t.key_points_in_vehicle;
+                    let xy = |i: usize| k.get(i).map(|p| [p[0], p[1]]);
+                    let segs = match t.kind {
+                        TargetKind::Triangle => vec![(xy(0), xy(1))],
+                        TargetKind::VCorner => vec![(xy(0), xy(2)), (xy(0), xy(3))],
+                        TargetKind::Chessboard => vec![],
+                    };
+                    outlines.extend(segs.into_iter().filter_map(|(a, b)| Some([a?, b?])));
+                }
+                if hit && f.scans.contains_key(&nominal.name) {
+                    shown.push(f.labels.frame);
                 }
             }
             if !lo.is_finite() {
                 continue;
             }
-            let centre = (lo + hi) / 2.0;
-            let half = ((hi - lo).max_element() / 2.0 + 1.0).max(2.0);
-            let scale = SIZE as f64 / (2.0 * half);
-            // Image x = −vehicle y (left is left), image y = −vehicle x (forward is up).
-            let to_px = |p: DVec3| {
-                (
-                    (centre.y - p.y) * scale + SIZE as f64 / 2.0,
-                    (centre.x - p.x) * scale + SIZE as f64 / 2.0,
-                )
-            };
-            let mut img = RgbImage::new(SIZE, SIZE);
-            draw::fill(&mut img, [255, 255, 255]);
+            // A metre of margin around the targets, and room at the top for the legend.
+            let (x0, x1) = (lo.x - 1.0, hi.x + 1.0);
+            let (y0, y1) = (lo.y - 1.0, hi.y + 1.0);
+            let span = (x1 - x0).max(y1 - y0);
+            // Every return once per cell of about a quarter of a pixel: a recording's 100 scans of a standing
+            // target repeat each other, and the figure needs each place once.
+            let cell = span / 3000.0;
+            let key = |p: DVec3| ((p.x / cell).round() as i64, (p.y / cell).round() as i64);
+            let (mut seen_nominal, mut seen_calibrated) = (HashSet::new(), HashSet::new());
+            let mut nominal_xy = Vec::new();
+            let mut calibrated_xy = Vec::new();
+            // The returns on the targets (the ground and the clutter would hide them); all returns where
+            // the scans name no target.
+            let on_target = frames
+                .iter()
+                .filter_map(|f| f.scans.get(&nominal.name))
+                .any(|points| points.iter().any(|p| p.target != 0));
             for f in frames {
-                for t in f
-                    .labels
-                    .targets
-                    .iter()
-                    .filter(|t| t.lidar_returns.contains_key(&nominal.name))
-                {
-                    let k: Vec<DVec3> = t
-                        .key_points_in_vehicle
-                        .iter()
-                        .map(|p| DVec3::from_array(*p))
-                        .collect();
-                    let segs: Vec<(DVec3, DVec3)> = match t.kind {
-                        TargetKind::Triangle => vec![(k[0], k[1])],
-                        TargetKind::VCorner => vec![(k[0], k[2]), (k[0], k[3])],
-                        TargetKind::Chessboard => vec![],
-                    };
-                    for (a, b) in segs {
-                        draw::line(&mut img, to_px(a), to_px(b), [0, 160, 0]);
-                    }
-                }
                 let Some(points) = f.scans.get(&nominal.name) else {
                     continue;
                 };
-                for p in points {
+                for p in points.iter().filter(|p| !on_target || p.target != 0) {
                     let q = DVec3::new(p.x, p.y, p.z);
-                    let (bx, by) = to_px(before.transform_point(q));
-                    draw::disc(&mut img, bx, by, 1.2, [220, 40, 40]);
-                    let (ax, ay) = to_px(after.transform_point(q));
-                    draw::disc(&mut img, ax, ay, 1.2, [30, 60, 220]);
+                    let (b, a) = (before.transform_point(q), after.transform_point(q));
+                    if seen_nominal.insert(key(b)) {
+                        nominal_xy.push([b.x, b.y]);
+                    }
+                    if seen_calibrated.insert(key(a)) {
+                        calibrated_xy.push([a.x, a.y]);
+                    }
                 }
             }
-            out.push(save(
-                &img,
-                out_dir.join(format!("{}_before_after.png", nominal.name)),
-            )?);
+            let view = figures::TopView {
+                title: format!(
+                    "{}: {}returns in the vehicle frame, top view — frame{} {}",
+                    nominal.name,
+                    if on_target { "target " } else { "" },
+                    if shown.len() == 1 { "" } else { "s" },
+                    figures::frame_list(&shown)
+                ),
+                nominal: nominal_xy,
+                calibrated: calibrated_xy,
+                outlines,
+                x_range: [x0, x1 + 0.22 * span],
+                y_range: [y0, y1],
+            };
+            let png = out_dir.join(format!("{}_before_after.png", nominal.name));
+            let svg = out_dir.join(format!("{}_before_after.svg", nominal.name));
+            let (svg_text, png_bytes) = view.render_svg_png().map_err(figure_error(&png))?;
+            dataset::write_atomic(&png, &png_bytes)?;
+            dataset::write_atomic(&svg, svg_text.as_bytes())?;
+            out.push((png, svg));
         }
         Ok(out)
     }
 
-    /// The paper's fig. 23: every lidar's returns projected into the camera image with the calibration,
-    /// coloured by range, for each frame with a chessboard.
+    /// The paper's fig. 23: every lidar's returns projected into the camera image, for each frame with a
+    /// chessboard: with the calibration (discs coloured by range) and with the nominal rig (magenta
+    /// crosses, under them), titled, with the range colour bar and a legend (`figures::decorate_overlay`).
+    /// The image keeps the camera's size.
     pub fn camera_overlays(
         frames: &[&FrameData],
         lidars: &[&str],
         calibration: &CalibrationFile,
+        nominal: &RigDescription,
         camera: &SensorDescription,
         k_est: &Intrinsics,
         out_dir: &Path,
@@ -921,6 +950,15 @@ mod pictures {
             return Ok(Vec::new());
         };
         let pose = est_cam.vehicle_from_sensor();
+        let (nominal_pose, k_nominal) = (
+            camera.pose().to_transform(),
+            Intrinsics::from_datasheet(model),
+        );
+        let drawn: Vec<&str> = lidars
+            .iter()
+            .copied()
+            .filter(|l| calibration.sensors.iter().any(|s| s.name == *l))
+            .collect();
         let mut out = Vec::new();
         for f in frames {
             let png = f.dir.join(format!("{}.png", camera.name));
@@ -932,7 +970,22 @@ mod pictures {
                     i
                 }
             };
-            for lidar in lidars {
+            // The nominal rig first, the calibrated one over it.
+            for lidar in &drawn {
+                let (Some(points), Some(lidar_nominal)) =
+                    (f.scans.get(*lidar), nominal.sensor(lidar))
+                else {
+                    continue;
+                };
+                let vehicle_from_lidar = lidar_nominal.pose().to_transform();
+                for p in points {
+                    let q = vehicle_from_lidar.transform_point(DVec3::new(p.x, p.y, p.z));
+                    if let Some([u, v]) = k_nominal.project_vehicle(&nominal_pose, q) {
+                        draw::cross(&mut img, u, v, 2.0, figures::OVERLAY_NOMINAL_COLOUR);
+                    }
+                }
+            }
+            for lidar in &drawn {
                 let Some(est) = calibration.sensors.iter().find(|s| s.name == *lidar) else {
                     continue;
                 };
@@ -943,7 +996,7 @@ mod pictures {
                 for p in points {
                     let q = vehicle_from_lidar.transform_point(DVec3::new(p.x, p.y, p.z));
                     if let Some([u, v]) = k_est.project_vehicle(&pose, q) {
-                        draw::disc(&mut img, u, v, 1.5, draw::ramp((p.range_m - 3.0) / 20.0));
+                        draw::disc(&mut img, u, v, 1.5, draw::ramp(figures::range_t(p.range_m)));
                     }
                 }
             }
@@ -953,10 +1006,16 @@ mod pictures {
                 .and_then(|n| n.to_str())
                 .unwrap_or("frame")
                 .to_string();
-            out.push(save(
-                &img,
-                out_dir.join(format!("lidar_on_camera_{name}.png")),
-            )?);
+            let path = out_dir.join(format!("lidar_on_camera_{name}.png"));
+            let title = format!(
+                "{} on {}, frame {name}: nominal vs calibrated rig",
+                drawn.join(" + "),
+                camera.name
+            );
+            figures::decorate_overlay(&mut img, &title).map_err(figure_error(&path))?;
+            let bytes = crate::plot::png_bytes(&img, false).map_err(figure_error(&path))?;
+            dataset::write_atomic(&path, &bytes)?;
+            out.push(path);
         }
         Ok(out)
     }
@@ -996,7 +1055,7 @@ pub fn to_markdown(r: &VerifyReport) -> String {
         residuals_markdown(&mut s, r);
         warnings_markdown(&mut s, r);
         if !r.pictures.is_empty() {
-            s.push_str("\n## Pictures\nEvery lidar's returns projected into the camera image with the calibration, coloured by range (blue near, red far): they should lie on the targets.\n\n");
+            s.push_str("\n## Pictures\nEvery lidar's returns projected into the camera image with the calibration, coloured by range (blue near, red far; the colour bar), and with the nominal rig as magenta crosses: the calibrated ones should lie on the targets.\n\n");
             for p in &r.pictures {
                 let name = p.file_name().and_then(|n| n.to_str()).unwrap_or("");
                 s.push_str(&format!("![{name}]({name})\n"));
@@ -1128,7 +1187,7 @@ pub fn to_markdown(r: &VerifyReport) -> String {
     residuals_markdown(&mut s, r);
     warnings_markdown(&mut s, r);
     if !r.pictures.is_empty() {
-        s.push_str("\n## Pictures\nRed: returns with the nominal pose (before); blue: with the calibration (after); green: ground-truth target outlines. Camera overlays: returns coloured by range (blue near, red far).\n\n");
+        s.push_str("\n## Pictures\nTop views (`<lidar>_before_after`, SVG beside each PNG): red, returns with the nominal pose (before); blue, with the calibration (after); green, the ground-truth target outlines, drawn over the returns. Camera overlays: returns with the calibration coloured by range (blue near, red far; the colour bar), with the nominal rig as magenta crosses.\n\n");
         for p in &r.pictures {
             let name = p.file_name().and_then(|n| n.to_str()).unwrap_or("");
             s.push_str(&format!("![{name}]({name})\n"));
