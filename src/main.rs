@@ -101,7 +101,7 @@ enum Command {
         /// Calibration to verify [default: DATASET/calibration.json].
         #[arg(long)]
         calibration: Option<PathBuf>,
-        /// Where report.json, report.md and the pictures go [default: DATASET/verify].
+        /// Where report.json, report.md, index.html and the pictures go [default: DATASET/verify].
         #[arg(long)]
         out: Option<PathBuf>,
         #[command(flatten)]
@@ -344,7 +344,7 @@ impl ToleranceArgs {
     }
 }
 
-/// Runs verify, writes report.json / report.md, prints the table; returns whether it passed.
+/// Runs verify, writes report.json / report.md / index.html, prints the table; returns whether it passed.
 fn run_verify(
     dataset: &Path,
     calibration: &Path,
@@ -364,11 +364,12 @@ fn run_verify(
         )
     })?;
     let md = verify::to_markdown(&report);
-    rigcal::dataset::write_atomic(
-        &out.join("report.json"),
-        &rigcal::dataset::to_json_bytes(&report),
-    )?;
+    let json = rigcal::dataset::to_json_bytes(&report);
+    rigcal::dataset::write_atomic(&out.join("report.json"), &json)?;
     rigcal::dataset::write_atomic(&out.join("report.md"), md.as_bytes())?;
+    // One self-contained page: the verdict, the tables and every picture, for a browser opened from disk.
+    let html = verify::html::page(&report, &md, &String::from_utf8_lossy(&json))?;
+    rigcal::dataset::write_atomic(&out.join(verify::html::INDEX_FILE), html.as_bytes())?;
     let table: String = md
         .lines()
         .take_while(|l| !l.starts_with("## Pictures"))
@@ -377,6 +378,7 @@ fn run_verify(
         .join("\n");
     println!("{}", table.trim());
     println!("\nreport: {}", out.join("report.md").display());
+    println!("page: {}", out.join(verify::html::INDEX_FILE).display());
     for p in &report.pictures {
         println!("picture: {}", p.display());
     }

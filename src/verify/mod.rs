@@ -8,6 +8,7 @@
 pub mod draw;
 pub mod errors;
 pub mod figures;
+pub mod html;
 pub mod residuals;
 
 use std::collections::BTreeMap;
