@@ -67,9 +67,11 @@ pub struct TopViewFigure {
     pub svg: String,
     pub image: RgbImage,
     pub window: Window,
-    /// The plotting area's pixel columns and rows, `[start, end)`.
-    pub plot_px: ([i32; 2], [i32; 2]),
+    pub plot_px: PlotPx,
 }
+
+/// A plotting area's pixel columns and rows, each `[start, end)`.
+pub type PlotPx = ([i32; 2], [i32; 2]);
 
 impl TopView {
     /// The window shown in a plotting area of `plot_px` (width, height): the view's region, widened in one
@@ -171,7 +173,7 @@ type DrawResult<DB, T = ()> = Result<T, DrawingAreaErrorKind<<DB as DrawingBacke
 fn draw_top_view<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     view: &TopView,
-) -> DrawResult<DB, (Window, ([i32; 2], [i32; 2]))> {
+) -> DrawResult<DB, (Window, PlotPx)> {
     root.fill(&WHITE)?;
     let area = root.titled(&view.title, (FONT_FAMILY, TITLE_FONT_PX))?;
     let (aw, ah) = area.dim_in_pixel();
@@ -218,17 +220,17 @@ fn draw_top_view<DB: DrawingBackend>(
         )?
         .label(CALIBRATED_LABEL)
         .legend(|(x, y)| Circle::new((x + 10, y), 4, CALIBRATED_COLOUR.filled()));
-    // The truth over the returns: a thin dark line that no return hides.
+    // The truth over the returns, one pixel wide: no return hides it, and it hides no return.
     chart
         .draw_series(view.outlines.iter().map(|[a, b]| {
             PathElement::new(
                 vec![(-a[1], a[0]), (-b[1], b[0])],
-                OUTLINE_COLOUR.stroke_width(2),
+                OUTLINE_COLOUR.stroke_width(1),
             )
         }))?
         .label(OUTLINE_LABEL)
         .legend(|(x, y)| {
-            PathElement::new(vec![(x, y), (x + 20, y)], OUTLINE_COLOUR.stroke_width(2))
+            PathElement::new(vec![(x, y), (x + 20, y)], OUTLINE_COLOUR.stroke_width(1))
         });
     // The scale bar, bottom right.
     let span = w.h[1] - w.h[0];
