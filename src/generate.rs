@@ -394,7 +394,12 @@ fn capture_frame(
             chessboard_id,
         });
     }
-    Ok(CaptureFrame { frame, targets })
+    Ok(CaptureFrame {
+        frame,
+        targets,
+        start_stamp_ns: None,
+        stop_stamp_ns: None,
+    })
 }
 
 fn pcd_point(r: &LidarReturn, scan: u16) -> PcdPoint {

@@ -147,6 +147,21 @@ pub struct CaptureTarget {
 pub struct CaptureFrame {
     pub frame: usize,
     pub targets: Vec<CaptureTarget>,
+    /// A recording's span of this standing frame, in the recording's clock (ROS time: nanoseconds since the
+    /// epoch, the messages' `header.stamp`), both ends included: `dataset import-bag` takes the lidar scans
+    /// stamped inside it and the camera image nearest its middle. Both or neither; absent in a generated
+    /// dataset (`dataset export-bag` writes the spans of the timeline it synthesises).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub start_stamp_ns: Option<u64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stop_stamp_ns: Option<u64>,
+}
+
+impl CaptureFrame {
+    /// `[start, stop]` when the frame logs its span.
+    pub fn span_ns(&self) -> Option<[u64; 2]> {
+        Some([self.start_stamp_ns?, self.stop_stamp_ns?])
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -267,6 +282,7 @@ impl CaptureLog {
             );
         }
         let mut frames = BTreeMap::new();
+        let mut spans = Vec::new();
         for (i, frame) in self.frames.iter().enumerate() {
             let f = format!("frames[{i}]");
             v.count(
@@ -284,6 +300,34 @@ impl CaptureLog {
                         frame.frame
                     ),
                 );
+            }
+            match (frame.start_stamp_ns, frame.stop_stamp_ns) {
+                (Some(start), Some(stop)) => {
+                    if start > stop {
+                        v.fail(
+                            format!("{f}.stop_stamp_ns"),
+                            format!("must not be before start_stamp_ns ({stop} < {start})"),
+                        );
+                    } else if start > MAX_STAMP_NS || stop > MAX_STAMP_NS {
+                        v.fail(
+                            format!("{f}.stop_stamp_ns"),
+                            format!(
+                                "must lie in ROS 2 time, 0 … {MAX_STAMP_NS} ns (int32 seconds; got {stop})"
+                            ),
+                        );
+                    } else {
+                        spans.push((start, stop, i));
+                    }
+                }
+                (Some(_), None) => v.fail(
+                    format!("{f}.stop_stamp_ns"),
+                    "is missing: a span needs both start_stamp_ns and stop_stamp_ns",
+                ),
+                (None, Some(_)) => v.fail(
+                    format!("{f}.start_stamp_ns"),
+                    "is missing: a span needs both start_stamp_ns and stop_stamp_ns",
+                ),
+                (None, None) => {}
             }
             let mut ids = BTreeMap::new();
             let mut id = |v: &mut Collector, field: String, id: u32| {
@@ -339,9 +383,40 @@ impl CaptureLog {
                 }
             }
         }
+        // Spans are standing frames: one scan belongs to one frame at most.
+        spans.sort_unstable();
+        for w in spans.windows(2) {
+            let ((_, stop, a), (start, _, b)) = (w[0], w[1]);
+            if start <= stop {
+                v.fail(
+                    format!("frames[{b}].start_stamp_ns"),
+                    format!(
+                        "overlaps the span of frames[{a}] (starts at {start}, which is not after its \
+                         stop_stamp_ns {stop}): a scan belongs to one standing frame"
+                    ),
+                );
+            }
+        }
+        let with_span = self.frames.iter().filter(|f| f.span_ns().is_some()).count();
+        if with_span != 0 && with_span != self.frames.len() {
+            if let Some(i) = self
+                .frames
+                .iter()
+                .position(|f| f.start_stamp_ns.is_none() && f.stop_stamp_ns.is_none())
+            {
+                v.fail(
+                    format!("frames[{i}]"),
+                    "has no span (start_stamp_ns, stop_stamp_ns) while other frames have one: a recording's \
+                     log gives every frame its span",
+                );
+            }
+        }
         v.into_problems()
     }
 }
+
+/// The latest stamp a ROS 2 `builtin_interfaces/Time` holds (`int32` seconds), nanoseconds.
+pub const MAX_STAMP_NS: u64 = i32::MAX as u64 * 1_000_000_000 + 999_999_999;
 
 /// Reads and checks `capture_log.json` against the nominal rig (`CaptureLog::problems`).
 pub fn read_capture_log(path: &Path, rig: &RigDescription) -> Result<CaptureLog, DatasetError> {

@@ -660,6 +660,8 @@ mod tests {
                 .map(|&frame| super::super::CaptureFrame {
                     frame,
                     targets: vec![],
+                    start_stamp_ns: None,
+                    stop_stamp_ns: None,
                 })
                 .collect(),
         };
