@@ -201,6 +201,43 @@ enum DatasetCommand {
         #[arg(long)]
         overwrite: bool,
     },
+    /// Read a ROS 2 recording (rosbag2 in MCAP: a .mcap file or a rosbag2 directory) as a dataset without
+    /// ground truth, cut into standing frames by the capture log's spans (docs/dataset.md, "ROS 2 bags").
+    ImportBag {
+        /// The bag: a .mcap file, or a rosbag2 directory holding metadata.yaml and its .mcap files.
+        bag: PathBuf,
+        /// The operator's capture log, each frame with its span (`start_stamp_ns`, `stop_stamp_ns`).
+        #[arg(long)]
+        capture_log: PathBuf,
+        /// The nominal rig with every σ, the datasheets and the targets: a rig description, or a dataset
+        /// manifest (its `nominal` is taken).
+        #[arg(long)]
+        nominal: PathBuf,
+        /// Output dataset directory (must not exist, or be empty, unless --overwrite).
+        #[arg(long)]
+        out: PathBuf,
+        /// The topic of a sensor, `SENSOR=TOPIC` (repeatable); a sensor not named is found by message type.
+        #[arg(long = "topic", value_name = "SENSOR=TOPIC")]
+        topics: Vec<String>,
+        /// Take the sensor poses from the bag's /tf_static and the camera intrinsics from its CameraInfo
+        /// (the σ, datasheets and targets still from --nominal).
+        #[arg(long)]
+        nominal_from_bag: bool,
+        #[arg(long)]
+        overwrite: bool,
+    },
+    /// Write a dataset as a ROS 2 bag (rosbag2 MCAP) for ros2 bag play, Foxglove and RViz, and its capture
+    /// log with the spans of the synthesised timeline beside it (BAG.capture_log.json).
+    ExportBag {
+        /// The dataset.
+        dir: PathBuf,
+        /// The bag file to write (.mcap).
+        #[arg(long)]
+        out: PathBuf,
+        /// A calibration (calibration.json) to add to /tf_static as a second tree (`*_calibrated` frames).
+        #[arg(long)]
+        calibration: Option<PathBuf>,
+    },
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -678,6 +715,91 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 s.frames,
                 s.scans,
                 s.images
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Dataset {
+            command:
+                DatasetCommand::ImportBag {
+                    bag,
+                    capture_log,
+                    nominal,
+                    out,
+                    topics,
+                    nominal_from_bag,
+                    overwrite,
+                },
+        } => {
+            let mut pairs = Vec::new();
+            for t in &topics {
+                let Some((sensor, topic)) = t.split_once('=') else {
+                    anyhow::bail!(
+                        "--topic {t:?}: expected SENSOR=TOPIC (e.g. lidar_left=/lidar_left/points)"
+                    );
+                };
+                pairs.push((sensor.to_string(), topic.to_string()));
+            }
+            let opts = rigcal::dataset::bag::import::ImportOptions {
+                bag: bag.clone(),
+                capture_log,
+                nominal,
+                out: out.clone(),
+                topics: pairs,
+                nominal_from_bag,
+                overwrite,
+            };
+            let s = rigcal::dataset::bag::import::import_bag(&opts).with_context(|| {
+                format!("importing the bag {} into {}", bag.display(), out.display())
+            })?;
+            for note in &s.notes {
+                eprintln!("note: {note}");
+            }
+            if s.no_return > 0 {
+                eprintln!(
+                    "note: {} points with a NaN or infinite coordinate (no return) left out",
+                    s.no_return
+                );
+            }
+            for (sensor, topic, n) in &s.topics {
+                println!("{sensor}: {topic} ({n} messages kept)");
+            }
+            println!(
+                "wrote {} ({} frames; no ground truth)",
+                s.out.display(),
+                s.frames
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Dataset {
+            command:
+                DatasetCommand::ExportBag {
+                    dir,
+                    out,
+                    calibration,
+                },
+        } => {
+            let s = rigcal::dataset::bag::export::export_bag(&dir, &out, calibration.as_deref())
+                .with_context(|| {
+                    format!("exporting {} as the bag {}", dir.display(), out.display())
+                })?;
+            for (topic, n) in &s.messages {
+                println!("{topic}: {n} messages");
+            }
+            println!(
+                "wrote {} ({} frames; /tf_static: {}{}) and {}",
+                s.bag.display(),
+                s.frames,
+                if s.truth {
+                    "ground truth"
+                } else {
+                    "nominal rig (no ground truth)"
+                },
+                if s.calibrated {
+                    " + calibrated tree (*_calibrated)"
+                } else {
+                    ""
+                },
+                s.capture_log.display()
             );
             Ok(ExitCode::SUCCESS)
         }

@@ -14,6 +14,7 @@
 //! [`RecordedDataset`] is the solver's view: it deserialises only what a real rig records (the nominal rig,
 //! target dimensions, the capture log and the sensor files) — ground truth is not in its types.
 
+pub mod bag;
 pub mod pcd;
 pub mod png;
 pub mod shard;
