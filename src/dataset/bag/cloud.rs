@@ -343,7 +343,7 @@ mod tests {
             beam,
             scan: 0,
             azimuth_deg: 10.5,
-            elevation_deg: -0.4,
+            elevation_deg: -0.375,
             range_m: 2.5,
             target: 0,
         }
@@ -427,9 +427,10 @@ mod tests {
         assert_eq!(p.layer, 2, "0.4° is the third layer");
         assert_eq!(p.beam, 280, "(20 − (−50)) / 0.25");
         assert!((p.range_m - r).abs() < 1e-5 && p.intensity.is_nan());
-        // An elevation between layers cannot be assigned.
+        // An elevation beyond the layers (≈ 2.9° at 10 m; the top layer is 1.2°, half a spacing 0.4°) cannot be
+        // assigned.
         let mut far = pc.clone();
-        let z = 0.14f32; // ≈ 0.8° up at 10 m: between the layers at 0.4° and 1.2°
+        let z = 0.5f32;
         far.data[4..8].copy_from_slice(&z.to_be_bytes());
         let e = decode(&far, &lidar, 0).unwrap_err();
         assert!(e.contains("no layer"), "{e}");

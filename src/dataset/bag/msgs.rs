@@ -367,18 +367,19 @@ mod tests {
             [0, 1, 0, 0, 1, 0, 0, 0, 2, 0, 0, 0, 2, 0, 0, 0, b'a', 0]
         );
         assert_eq!(decode::<Header>(&bytes).unwrap(), h);
-        // A float64 after the header's 18 body bytes starts at body offset 24 (8-aligned), payload offset 28.
+        // The header's body is 14 bytes (time 0..8, length 8..12, "a\0" 12..14): child_frame_id's length is
+        // padded to body offset 16 (payload 20), and the first float64 to body offset 24 (payload 28), not to
+        // a multiple of 8 of the payload.
         let v = TransformStamped {
             header: h,
             child_frame_id: String::new(),
             transform: Transform::default(),
         };
         let bytes = encode(&v);
-        // child_frame_id: length at body 20 (18 padded to 20), 1 byte NUL at 24, then the f64s at 32.
-        assert_eq!(&bytes[4 + 20..4 + 24], &[1, 0, 0, 0]);
-        assert_eq!(bytes[4 + 24], 0);
-        assert_eq!(bytes.len(), 4 + 32 + 7 * 8);
-        assert_eq!(&bytes[4 + 32 + 6 * 8..], &1.0f64.to_le_bytes());
+        assert_eq!(&bytes[4 + 16..4 + 20], &[1, 0, 0, 0]);
+        assert_eq!(bytes[4 + 20], 0);
+        assert_eq!(bytes.len(), 4 + 24 + 7 * 8);
+        assert_eq!(&bytes[4 + 24 + 6 * 8..], &1.0f64.to_le_bytes());
         assert_eq!(decode::<TransformStamped>(&bytes).unwrap(), v);
     }
 
