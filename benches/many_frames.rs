@@ -1,5 +1,5 @@
 //! `cargo bench --bench many_frames`: "a scenario of 10,000 frames either generates at the usual rate with flat
-//! memory, or is refused with the limit named" (issue 14). rigcal generates it: a frame is simulated, written
+//! memory, or is refused with the limit named". rigcal generates it: a frame is simulated, written
 //! and dropped, so neither the rate nor the memory depends on how many came before (what grows — the capture
 //! log, a few hundred bytes a frame — is bounded by `validate::MAX_FRAMES`, beyond which a scenario is refused:
 //! `tests/validation.rs`). This generates 10,000 frames of a one-lidar scenario in-process and prints the CPU
@@ -142,6 +142,7 @@ fn main() {
                 camera: None,
                 write_exr: false,
                 write_scene: false,
+                ..GenerateHooks::default()
             };
             generate_with(&loaded, &out, &GenerateOptions::default(), hooks)
         })

@@ -1,4 +1,4 @@
-//! How the solve's errors fall with the number of placements (issue 4): every dataset given is solved with the
+//! How the solve's errors fall with the number of placements (docs/placements.md): every dataset given is solved with the
 //! first k placements of one step's frames (the other steps keep all theirs) and verified against its ground
 //! truth; the table gives, per k, the mean |error| over the datasets (worst in brackets).
 //!

@@ -14,15 +14,18 @@ use crate::dataset::{
 };
 use crate::geometry::{PoseDeg, RigidTransform};
 use crate::outputs::{self, OutputError, StagedDir};
+use crate::progress::{Progress, Silent};
 use crate::scenario::{
     operator, CameraModel, Lighting, LoadedScenario, OperatorModel, Scenario, SensorSpec,
     TargetKind,
 };
 use crate::scene::build::{PlacedTarget, SceneBuilder, SceneError};
-use crate::scene::{gltf_io, models, Scene};
+use crate::scene::gltf_io::{self, GltfError};
+use crate::scene::{models, Scene};
 use crate::seeds::{self, stream};
 use crate::sensors::camera::{self, CameraError, RenderedFrame, Renderer};
-use crate::sensors::lidar::{self, LidarReturn, SceneTracer};
+use crate::sensors::lidar::{self, LidarError, LidarReturn, SceneTracer};
+use crate::validate::Problems;
 
 /// Stated accuracy of the capture log's target positions, metres (the operator's tape and eye).
 pub const CAPTURE_LOG_TOLERANCE_M: f64 = 0.5;
@@ -37,12 +40,37 @@ pub enum GenerateError {
     Dataset(#[from] DatasetError),
     #[error(transparent)]
     Camera(#[from] CameraError),
-    #[error("{path}: {message}")]
-    Output { path: PathBuf, message: String },
     #[error(transparent)]
     OutputPath(#[from] OutputError),
-    #[error("frame {frame}: {message}")]
-    Frame { frame: usize, message: String },
+    #[error("{}: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{}: --sensors names {name:?}, which is not a sensor of scenario {scenario} (sensors: {})", out.display(), sensors.join(", "))]
+    UnknownSensor {
+        out: PathBuf,
+        name: String,
+        scenario: String,
+        sensors: Vec<String>,
+    },
+    #[error("{}: the nominal rig the scenario's operator model states is not valid:\n{source}", out.display())]
+    InvalidNominal { out: PathBuf, source: Problems },
+    #[error("frame {frame}: sensor {sensor}: {source}")]
+    Lidar {
+        frame: usize,
+        sensor: String,
+        source: LidarError,
+    },
+    #[error("frame {frame}: sensor {sensor}: the labels of target {target}: {source}")]
+    Label {
+        frame: usize,
+        sensor: String,
+        target: u32,
+        source: serde_json::Error,
+    },
+    #[error("frame {frame}: {source}")]
+    Glb { frame: usize, source: GltfError },
 }
 
 #[derive(Debug, Clone, Default)]
@@ -54,8 +82,6 @@ pub struct GenerateOptions {
     pub perfect_operator: bool,
     /// Replace an existing dataset at the output path.
     pub overwrite: bool,
-    /// Draw a progress bar on stderr.
-    pub progress: bool,
     /// Simulate only these sensors (all when `None`); the manifest still describes the whole rig.
     pub sensors: Option<Vec<String>>,
     /// Write only this shard's frames, its capture log and `shard.json` instead of the whole dataset
@@ -104,6 +130,8 @@ pub struct GenerateHooks<'a> {
     pub write_exr: bool,
     /// Write `scene.glb` beside each frame.
     pub write_scene: bool,
+    /// Told of every frame written.
+    pub progress: &'a dyn Progress,
 }
 
 impl Default for GenerateHooks<'_> {
@@ -112,6 +140,7 @@ impl Default for GenerateHooks<'_> {
             camera: None,
             write_exr: true,
             write_scene: true,
+            progress: &Silent,
         }
     }
 }
@@ -146,34 +175,29 @@ pub fn generate_with(
     if let Some(names) = &opts.sensors {
         for n in names {
             if loaded.scenario.sensor(n).is_none() {
-                return Err(GenerateError::Output {
-                    path: out.to_path_buf(),
-                    message: format!(
-                        "--sensors names {n:?}, which is not a sensor of scenario {} (sensors: {})",
-                        loaded.origin,
-                        loaded
-                            .scenario
-                            .sensors
-                            .iter()
-                            .map(|s| s.name.as_str())
-                            .collect::<Vec<_>>()
-                            .join(", ")
-                    ),
+                return Err(GenerateError::UnknownSensor {
+                    out: out.to_path_buf(),
+                    name: n.clone(),
+                    scenario: loaded.origin.clone(),
+                    sensors: loaded
+                        .scenario
+                        .sensors
+                        .iter()
+                        .map(|s| s.name.clone())
+                        .collect(),
                 });
             }
         }
     }
     // The manifest (the operator's nominal rig, the truth) first; then everything simulates the drawn truth.
     let manifest = manifest_for(&loaded.scenario, opts);
-    if let Err(p) = manifest
+    if let Err(source) = manifest
         .nominal
         .validate(&format!("scenario {}", loaded.origin), "nominal")
     {
-        return Err(GenerateError::Output {
-            path: out.to_path_buf(),
-            message: format!(
-                "the nominal rig the scenario's operator model states is not valid:\n{p}"
-            ),
+        return Err(GenerateError::InvalidNominal {
+            out: out.to_path_buf(),
+            source,
         });
     }
     let truth = LoadedScenario {
@@ -244,7 +268,7 @@ fn truth_record(spec: &SensorSpec, ideal: bool) -> SensorRecord {
 }
 
 /// The scenario as a run records it: with a perfect operator when `opts` asks for one.
-pub fn recorded_scenario(scenario: &Scenario, opts: &GenerateOptions) -> Scenario {
+fn recorded_scenario(scenario: &Scenario, opts: &GenerateOptions) -> Scenario {
     let mut s = scenario.clone();
     if opts.perfect_operator {
         s.operator = OperatorModel::perfect();
@@ -253,7 +277,7 @@ pub fn recorded_scenario(scenario: &Scenario, opts: &GenerateOptions) -> Scenari
 }
 
 /// The seeded operator draw of a run: the truth it simulates and the nominal rig the solver gets.
-pub fn operator_draw(scenario: &Scenario, opts: &GenerateOptions) -> operator::OperatorDraw {
+fn operator_draw(scenario: &Scenario, opts: &GenerateOptions) -> operator::OperatorDraw {
     let recorded = recorded_scenario(scenario, opts);
     operator::draw(&recorded, &recorded.operator, opts.seed)
 }
@@ -297,20 +321,7 @@ fn generate_into(
         None => (0..total).collect(),
     };
     let n = frames.len();
-    let bar = if opts.progress {
-        let b = indicatif::ProgressBar::new(n as u64);
-        b.set_style(
-            indicatif::ProgressStyle::with_template(
-                "{prefix:>10} [{bar:40}] {pos}/{len} frames {elapsed}<{eta} {msg}",
-            )
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-            .progress_chars("=> "),
-        );
-        b.set_prefix("generate");
-        b
-    } else {
-        indicatif::ProgressBar::hidden()
-    };
+    hooks.progress.start("generate", "frames", n as u64);
     let mut totals: BTreeMap<String, usize> = BTreeMap::new();
     let mut capture = Vec::with_capacity(n);
     for &frame in &frames {
@@ -319,9 +330,9 @@ fn generate_into(
             *totals.entry(k).or_default() += v;
         }
         capture.push(capture_frame(builder, frame, opts.seed)?);
-        bar.inc(1);
+        hooks.progress.advance(1);
     }
-    bar.finish_and_clear();
+    hooks.progress.finish();
     let log = CaptureLog {
         position_tolerance_m: CAPTURE_LOG_TOLERANCE_M,
         frames: capture,
@@ -488,9 +499,9 @@ fn write_frame(
     let frames_dir = out.join(dataset::FRAMES_DIR);
     let name = dataset::frame_dir_name(frame);
     let tmp = frames_dir.join(format!(".{name}.partial-{}", std::process::id()));
-    let io = |path: &Path, e: std::io::Error| GenerateError::Output {
+    let io = |path: &Path, source: std::io::Error| GenerateError::Io {
         path: path.to_path_buf(),
-        message: e.to_string(),
+        source,
     };
     if tmp.exists() {
         std::fs::remove_dir_all(&tmp).map_err(|e| io(&tmp, e))?;
@@ -509,17 +520,18 @@ fn write_frame(
         let seed = seeds::derive(&[frame_seed, sensor_index as u64, stream::LIDAR]);
         let mut points: Vec<PcdPoint> = Vec::new();
         for scan in 0..model.scans_per_frame {
-            // Scan 0 keeps the sensor's seed, so a one-scan frame is what it was before scans existed.
+            // Scan 0 keeps the sensor's own seed: a one-scan frame draws the same noise as the frame's first scan.
             let scan_seed = if scan == 0 {
                 seed
             } else {
                 seeds::derive(&[seed, u64::from(scan)])
             };
             let returns =
-                lidar::scan(&tracer, &model, &vehicle_from_lidar, scan_seed).map_err(|e| {
-                    GenerateError::Frame {
+                lidar::scan(&tracer, &model, &vehicle_from_lidar, scan_seed).map_err(|source| {
+                    GenerateError::Lidar {
                         frame,
-                        message: format!("sensor {}: {e}", spec.name),
+                        sensor: spec.name.clone(),
+                        source,
                     }
                 })?;
             if scan == 0 {
@@ -568,19 +580,20 @@ fn write_frame(
                 &corners,
                 t.vehicle_from_target.translation,
             )?;
-            let value = serde_json::to_value(&board_label).map_err(|e| GenerateError::Frame {
-                frame,
-                message: e.to_string(),
-            })?;
+            let value =
+                serde_json::to_value(&board_label).map_err(|source| GenerateError::Label {
+                    frame,
+                    sensor: spec.name.clone(),
+                    target: t.id,
+                    source,
+                })?;
             label.cameras.insert(spec.name.clone(), value);
         }
     }
 
     if hooks.write_scene {
-        let glb = gltf_io::write_glb(&scene).map_err(|e| GenerateError::Frame {
-            frame,
-            message: e.to_string(),
-        })?;
+        let glb =
+            gltf_io::write_glb(&scene).map_err(|source| GenerateError::Glb { frame, source })?;
         let glb_path = tmp.join(dataset::SCENE_FILE);
         std::fs::write(&glb_path, glb).map_err(|e| io(&glb_path, e))?;
     }
@@ -598,4 +611,46 @@ fn write_frame(
     }
     std::fs::rename(&tmp, &final_dir).map_err(|e| io(&final_dir, e))?;
     Ok(stats)
+}
+
+#[cfg(test)]
+mod tests {
+    use std::sync::atomic::Ordering::Relaxed;
+
+    use super::*;
+    use crate::progress::Counter;
+
+    /// The library reports each frame through the `Progress` it is given (the binary draws it), once started,
+    /// once finished, with the shard's frame count as the total.
+    #[test]
+    fn generate_reports_every_frame_to_its_progress() {
+        let loaded = LoadedScenario::load("small").unwrap();
+        let tmp = tempfile::tempdir().unwrap();
+        let lidars: Vec<String> = loaded
+            .scenario
+            .sensors
+            .iter()
+            .filter(|s| s.lidar.is_some())
+            .map(|s| s.name.clone())
+            .collect();
+        let opts = GenerateOptions {
+            sensors: Some(lidars),
+            shard: Some("1/2".parse().unwrap()),
+            ..GenerateOptions::default()
+        };
+        let counter = Counter::default();
+        let hooks = GenerateHooks {
+            write_exr: false,
+            write_scene: false,
+            progress: &counter,
+            ..GenerateHooks::default()
+        };
+        let summary = generate_with(&loaded, &tmp.path().join("ds"), &opts, hooks).unwrap();
+        let frames = SceneBuilder::new(&loaded).unwrap().frame_count();
+        assert_eq!(summary.frames, frames / 2, "shard 1/2 of {frames} frames");
+        assert_eq!(counter.started.load(Relaxed), 1);
+        assert_eq!(counter.total.load(Relaxed), summary.frames as u64);
+        assert_eq!(counter.steps.load(Relaxed), summary.frames as u64);
+        assert_eq!(counter.finished.load(Relaxed), 1);
+    }
 }

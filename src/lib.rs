@@ -24,6 +24,7 @@ pub mod geometry;
 pub mod outputs;
 pub mod pinhole;
 pub mod plot;
+pub mod progress;
 pub mod rig;
 pub mod scenario;
 pub mod scene;

@@ -19,7 +19,7 @@ pub enum PlotError {
     #[error("plot: {0}")]
     Draw(String),
     #[error("PNG encoding: {0}")]
-    Png(String),
+    Png(#[from] image::ImageError),
 }
 
 /// Registers [`FONT`] with plotters (once per process): the bitmap backend draws no text without it.
@@ -53,8 +53,7 @@ pub fn png_bytes(img: &RgbImage, best: bool) -> Result<Vec<u8>, PlotError> {
         },
         FilterType::Adaptive,
     );
-    img.write_with_encoder(encoder)
-        .map_err(|e| PlotError::Png(e.to_string()))?;
+    img.write_with_encoder(encoder)?;
     Ok(png)
 }
 

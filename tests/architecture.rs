@@ -48,3 +48,62 @@ fn the_solver_names_no_simulator_module() {
         found.join("\n")
     );
 }
+
+/// The top-level entries of docs/architecture.md's module tree (`├── name` at the first level).
+fn documented_top_level() -> Vec<String> {
+    let doc =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/architecture.md"))
+            .expect("docs/architecture.md");
+    let tree = doc
+        .split("```text\nsrc/\n")
+        .nth(1)
+        .and_then(|t| t.split("```").next())
+        .expect("docs/architecture.md has a ```text block starting with `src/`");
+    tree.lines()
+        .filter_map(|l| {
+            l.strip_prefix("├── ")
+                .or_else(|| l.strip_prefix("└── "))
+                .and_then(|rest| rest.split_whitespace().next())
+                .map(str::to_string)
+        })
+        .collect()
+}
+
+/// docs/architecture.md and the module tree agree: every module `src/lib.rs` declares has its line in the
+/// doc's tree, and every entry of the tree exists under `src/`.
+#[test]
+fn the_architecture_doc_lists_every_top_level_module() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+    let lib = std::fs::read_to_string(root.join("lib.rs")).unwrap();
+    let modules: Vec<&str> = lib
+        .lines()
+        .filter_map(|l| {
+            let l = l.trim();
+            l.strip_prefix("pub mod ")
+                .or_else(|| l.strip_prefix("mod "))
+                .and_then(|m| m.strip_suffix(';'))
+        })
+        .collect();
+    assert!(modules.len() >= 15, "modules of src/lib.rs: {modules:?}");
+    let documented = documented_top_level();
+    let missing: Vec<&&str> = modules
+        .iter()
+        .filter(|m| {
+            !documented
+                .iter()
+                .any(|d| d == &format!("{m}.rs") || d == &format!("{m}/"))
+        })
+        .collect();
+    assert!(
+        missing.is_empty(),
+        "modules without a line in docs/architecture.md's tree: {missing:?}"
+    );
+    let stale: Vec<&String> = documented
+        .iter()
+        .filter(|d| !root.join(d.trim_end_matches('/')).exists())
+        .collect();
+    assert!(
+        stale.is_empty(),
+        "docs/architecture.md names what src/ does not have: {stale:?}"
+    );
+}

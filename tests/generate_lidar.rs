@@ -1,4 +1,4 @@
-//! Issue 2's checks on generated lidar data: geometry against an analytic intersection, the ground-truth
+//! Generated lidar data checked: geometry against an analytic intersection, the ground-truth
 //! pose, determinism across seeds and thread counts, and clear errors on bad input.
 
 mod files;

@@ -1,4 +1,4 @@
-//! Nothing given is destroyed (issue 14, docs/conventions.md "Outputs"): no command writes over, into or
+//! Nothing given is destroyed (docs/conventions.md "Outputs"): no command writes over, into or
 //! around one of its inputs, `--overwrite` replaces only rigcal's own output (and only once the new one is
 //! complete), and a failing command leaves nothing behind. Every case runs the binary and checks that the
 //! input tree hashes the same before and after.

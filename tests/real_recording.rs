@@ -296,7 +296,7 @@ fn committed_real_recording_example_has_no_truth_and_calibrates() {
 }
 
 /// PCL marks a beam without a return by NaN coordinates: such points are left out of the solve and counted
-/// in its report, and the calibration does not move (issue 14: every 10th point at NaN moved a roll by 0.2°).
+/// in its report, and the calibration does not move (< 0.03° with every 10th point at NaN).
 #[test]
 fn nan_points_are_no_returns_counted_and_left_out() {
     let tmp = tempfile::tempdir().unwrap();

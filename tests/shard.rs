@@ -1,4 +1,4 @@
-//! Issue 6's scale-out check: `generate --shard I/3` for I = 0, 1, 2 then `dataset merge` equals an unsharded
+//! The scale-out check: `generate --shard I/3` for I = 0, 1, 2 then `dataset merge` equals an unsharded
 //! `generate`, every file byte for byte (manifest and capture log included); and sets of shards that do not
 //! belong together are refused with a clear error, leaving nothing at the output.
 

@@ -791,7 +791,7 @@ fn without_ground(mut c: Case) -> Case {
     c
 }
 
-/// The issue-13 targets on the data that need no noise model: a tape-measured rig (translations 1 cm off,
+/// The accuracy targets (README, "Where it stands") on the data that need no noise model: a tape-measured rig (translations 1 cm off,
 /// the principal point drawn 5 px from the centre the operator states), exact scans.
 #[test]
 fn joint_calibrates_a_tape_measured_rig_on_ideal_scans() {

@@ -1,4 +1,4 @@
-//! A result is either calibrated or marked as not (issue 19): through the binary, on the `small` preset, a
+//! A result is either calibrated or marked as not (README, "Calibrated or not"): through the binary, on the `small` preset, a
 //! lidar's nominal yaw 22° off still calibrates (the yaw search, `solve::yaw_search`), and the solve never exits
 //! 0 with a sensor left at its nominal — a lidar's nominal yaw 40° off, a lidar that sees none of its targets, a
 //! camera that sees no board — and `verify` and `export` say so. Returns found 1.3 m from where a placement is

@@ -1,5 +1,5 @@
-//! The validation layer as a user meets it (issue 14, "validate at the edge"): every bad input of the issue's
-//! list is refused by the command that reads it — exit 2, one line per problem, each naming the file and the
+//! The validation layer as a user meets it (docs/dataset.md and docs/scenario.md, "Validation"): every bad input
+//! below is refused by the command that reads it — exit 2, one line per problem, each naming the file and the
 //! field and what is allowed — and leaves its input tree as it was; a scenario that cannot calibrate gets
 //! named warnings before anything is rendered and still generates. The same inputs as files, one per case:
 //! `tests/corpus/` (`cargo test --test corpus`).
@@ -103,7 +103,7 @@ fn truth_calibration(dataset: &Path) -> Value {
     json!({ "sensors": sensors })
 }
 
-/// The issue's "a yaw or translation of 1e308 solves successfully to 1e308": refused, both fields named, and
+/// A yaw or translation of 1e308 in the nominal rig is refused, both fields named, and
 /// nothing written (no calibration.json in the dataset).
 #[test]
 fn a_nominal_yaw_and_translation_of_1e308_are_refused_naming_both_fields() {

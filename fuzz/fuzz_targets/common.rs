@@ -1,6 +1,6 @@
 #![allow(dead_code)] // each target uses part of it
-//! Shared by every target: an allocator that aborts on any single allocation over 1 GiB (the bound,
-//! whatever the sanitizer), and a scratch dataset directory for the readers that take paths.
+//! Shared by every target: an allocator that aborts on any single allocation over 1 GiB (the fuzzing bound of
+//! docs/fuzzing.md, whatever the sanitizer), and a scratch dataset directory for the readers that take paths.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::path::{Path, PathBuf};

@@ -621,7 +621,7 @@ pub fn read_manifest(dir: &Path) -> Result<Manifest, DatasetError> {
 }
 
 /// `dir`'s manifest path, or an error saying what `dir` is instead: a shard to merge first, or no dataset.
-pub fn require_dataset(dir: &Path) -> Result<PathBuf, DatasetError> {
+fn require_dataset(dir: &Path) -> Result<PathBuf, DatasetError> {
     let manifest_path = dir.join(MANIFEST_FILE);
     if manifest_path.exists() {
         return Ok(manifest_path);

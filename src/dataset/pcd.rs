@@ -223,6 +223,61 @@ pub fn decode_cloud(bytes: &[u8], origin: &str) -> Result<PcdCloud, PcdError> {
         message,
     };
     let mut cursor = std::io::Cursor::new(bytes);
+    let h = read_header(&mut cursor, origin, &header_err)?;
+    let (data, n, fields) = checked_fields(h, &header_err)?;
+    let (stride, columns, col) = row_layout(&fields, &header_err)?;
+    let index = |name: &str| fields.iter().position(|f| f.name == name);
+    let (Some(ix), Some(iy), Some(iz)) = (index("x"), index("y"), index("z")) else {
+        return Err(header_err("FIELDS", "must contain x, y and z".into()));
+    };
+    let ilayer = index("layer").ok_or_else(|| {
+        header_err(
+            "FIELDS",
+            "must contain `layer` (the scan layer of each point)".into(),
+        )
+    })?;
+    let body = &bytes[usize::try_from(cursor.position())
+        .unwrap_or(bytes.len())
+        .min(bytes.len())..];
+    let cols = Columns {
+        origin,
+        fields: &fields,
+        col: &col,
+        x: ix,
+        y: iy,
+        z: iz,
+        layer: ilayer,
+        intensity: index("intensity"),
+        echo: index("echo"),
+        beam: index("beam"),
+        scan: index("scan"),
+        azimuth: index("azimuth_deg"),
+        elevation: index("elevation_deg"),
+        range: index("range_m"),
+        target: index("target"),
+    };
+    let mut cloud = PcdCloud::default();
+    match data.as_str() {
+        "ascii" => decode_ascii(body, n, columns, &cols, &mut cloud, &header_err)?,
+        "binary" => decode_binary(body, n, stride, &cols, &mut cloud, &header_err)?,
+        other => {
+            return Err(header_err(
+                "DATA",
+                format!("{other:?} is not supported (ascii or binary)"),
+            ))
+        }
+    }
+    Ok(cloud)
+}
+
+type HeaderErr<'a> = dyn Fn(&str, String) -> PcdError + 'a;
+
+/// The header's lines up to and including `DATA`, each value parsed; the cursor left at the body.
+fn read_header(
+    cursor: &mut std::io::Cursor<&[u8]>,
+    origin: &str,
+    header_err: &HeaderErr<'_>,
+) -> Result<Header, PcdError> {
     let mut h = Header::default();
     let mut line = String::new();
     loop {
@@ -288,6 +343,15 @@ pub fn decode_cloud(bytes: &[u8], origin: &str) -> Result<PcdCloud, PcdError> {
             other => return Err(header_err(other, "is not a PCD v0.7 header line".into())),
         }
     }
+    Ok(h)
+}
+
+/// The header checked whole: `DATA` and `POINTS` present, one SIZE/TYPE/COUNT per field, `WIDTH × HEIGHT =
+/// POINTS`, every field of a supported type, counted at least once and named once.
+fn checked_fields(
+    h: Header,
+    header_err: &HeaderErr<'_>,
+) -> Result<(String, usize, Vec<Field>), PcdError> {
     let data = h
         .data
         .ok_or_else(|| header_err("DATA", "is missing (ascii or binary)".into()))?;
@@ -377,17 +441,25 @@ pub fn decode_cloud(bytes: &[u8], origin: &str) -> Result<PcdCloud, PcdError> {
         }
         fields.push(f);
     }
+    Ok((data, n, fields))
+}
+
+/// Bytes per point, values per point (COUNT > 1 fields take several of each) and each field's first
+/// value column, with checked arithmetic.
+fn row_layout(
+    fields: &[Field],
+    header_err: &HeaderErr<'_>,
+) -> Result<(usize, usize, Vec<usize>), PcdError> {
     let too_wide = || {
         header_err(
             "COUNT",
             format!("the fields take more than {} bytes per point", usize::MAX),
         )
     };
-    // Bytes per point and values per point (COUNT > 1 fields take several of each).
     let mut stride = 0usize;
     let mut columns = 0usize;
     let mut col = Vec::with_capacity(fields.len());
-    for f in &fields {
+    for f in fields {
         col.push(columns);
         stride = f
             .size
@@ -396,113 +468,95 @@ pub fn decode_cloud(bytes: &[u8], origin: &str) -> Result<PcdCloud, PcdError> {
             .ok_or_else(too_wide)?;
         columns = columns.checked_add(f.count).ok_or_else(too_wide)?;
     }
-    let index = |name: &str| fields.iter().position(|f| f.name == name);
-    let (Some(ix), Some(iy), Some(iz)) = (index("x"), index("y"), index("z")) else {
-        return Err(header_err("FIELDS", "must contain x, y and z".into()));
-    };
-    let ilayer = index("layer").ok_or_else(|| {
-        header_err(
-            "FIELDS",
-            "must contain `layer` (the scan layer of each point)".into(),
-        )
-    })?;
-    let body = &bytes[usize::try_from(cursor.position())
-        .unwrap_or(bytes.len())
-        .min(bytes.len())..];
-    let cols = Columns {
-        origin,
-        fields: &fields,
-        col: &col,
-        x: ix,
-        y: iy,
-        z: iz,
-        layer: ilayer,
-        intensity: index("intensity"),
-        echo: index("echo"),
-        beam: index("beam"),
-        scan: index("scan"),
-        azimuth: index("azimuth_deg"),
-        elevation: index("elevation_deg"),
-        range: index("range_m"),
-        target: index("target"),
-    };
-    let mut cloud = PcdCloud::default();
+    Ok((stride, columns, col))
+}
+
+/// An ascii body: one non-empty line per point, `columns` numbers each.
+fn decode_ascii(
+    body: &[u8],
+    n: usize,
+    columns: usize,
+    cols: &Columns<'_>,
+    cloud: &mut PcdCloud,
+    header_err: &HeaderErr<'_>,
+) -> Result<(), PcdError> {
+    let (origin, fields, col) = (cols.origin, cols.fields, cols.col);
     let mut row: Vec<f64> = Vec::new();
-    match data.as_str() {
-        "ascii" => {
-            let text = std::str::from_utf8(body).map_err(|e| {
-                header_err("DATA", format!("ascii: the body is not UTF-8 text ({e})"))
-            })?;
-            let lines = || text.lines().filter(|l| !l.trim().is_empty());
-            let present = lines().count();
-            if present != n {
-                return Err(header_err(
-                    "POINTS",
-                    format!(
-                        "says {n} points but the ascii body has {present} lines (POINTS must equal the number of data lines)"
-                    ),
-                ));
-            }
-            cloud.points.reserve(n);
-            for (i, l) in lines().enumerate() {
-                row.clear();
-                for s in l.split_whitespace() {
-                    if row.len() == columns {
-                        // More values than declared: counted for the message, not stored.
-                        let extra = l.split_whitespace().count();
-                        return Err(cols.row_len_err(i, extra, columns));
-                    }
-                    let v = s.parse::<f64>().map_err(|_| {
-                        let k = col.partition_point(|&c| c <= row.len()) - 1;
-                        PcdError::Data {
-                            path: origin.to_string(),
-                            point: i,
-                            field: fields[k].name.clone(),
-                            message: format!("{s:?} is not a number"),
-                        }
-                    })?;
-                    row.push(v);
-                }
-                if row.len() != columns {
-                    return Err(cols.row_len_err(i, row.len(), columns));
-                }
-                cols.push(i, &row, &mut cloud)?;
-            }
-        }
-        "binary" => {
-            let needed = stride.checked_mul(n);
-            if needed.is_none_or(|b| b > body.len()) {
-                return Err(header_err(
-                    "POINTS",
-                    format!(
-                        "says {n} points of {stride} bytes ({} bytes) but the binary body holds {} bytes (at most {} points)",
-                        needed.map_or_else(|| "more than 2^64".to_string(), |b| b.to_string()),
-                        body.len(),
-                        body.len() / stride.max(1)
-                    ),
-                ));
-            }
-            cloud.points.reserve(n);
-            for (i, chunk) in body.chunks_exact(stride.max(1)).take(n).enumerate() {
-                row.clear();
-                let mut off = 0;
-                for f in &fields {
-                    for _ in 0..f.count {
-                        row.push(scalar(&chunk[off..off + f.size], f.kind));
-                        off += f.size;
-                    }
-                }
-                cols.push(i, &row, &mut cloud)?;
-            }
-        }
-        other => {
-            return Err(header_err(
-                "DATA",
-                format!("{other:?} is not supported (ascii or binary)"),
-            ))
-        }
+    let text = std::str::from_utf8(body)
+        .map_err(|e| header_err("DATA", format!("ascii: the body is not UTF-8 text ({e})")))?;
+    let lines = || text.lines().filter(|l| !l.trim().is_empty());
+    let present = lines().count();
+    if present != n {
+        return Err(header_err(
+            "POINTS",
+            format!(
+                "says {n} points but the ascii body has {present} lines (POINTS must equal the number of data lines)"
+            ),
+        ));
     }
-    Ok(cloud)
+    cloud.points.reserve(n);
+    for (i, l) in lines().enumerate() {
+        row.clear();
+        for s in l.split_whitespace() {
+            if row.len() == columns {
+                // More values than declared: counted for the message, not stored.
+                let extra = l.split_whitespace().count();
+                return Err(cols.row_len_err(i, extra, columns));
+            }
+            let v = s.parse::<f64>().map_err(|_| {
+                let k = col.partition_point(|&c| c <= row.len()) - 1;
+                PcdError::Data {
+                    path: origin.to_string(),
+                    point: i,
+                    field: fields[k].name.clone(),
+                    message: format!("{s:?} is not a number"),
+                }
+            })?;
+            row.push(v);
+        }
+        if row.len() != columns {
+            return Err(cols.row_len_err(i, row.len(), columns));
+        }
+        cols.push(i, &row, cloud)?;
+    }
+    Ok(())
+}
+
+/// A binary body: `n` packed points of `stride` bytes.
+fn decode_binary(
+    body: &[u8],
+    n: usize,
+    stride: usize,
+    cols: &Columns<'_>,
+    cloud: &mut PcdCloud,
+    header_err: &HeaderErr<'_>,
+) -> Result<(), PcdError> {
+    let mut row: Vec<f64> = Vec::new();
+    let needed = stride.checked_mul(n);
+    if needed.is_none_or(|b| b > body.len()) {
+        return Err(header_err(
+            "POINTS",
+            format!(
+                "says {n} points of {stride} bytes ({} bytes) but the binary body holds {} bytes (at most {} points)",
+                needed.map_or_else(|| "more than 2^64".to_string(), |b| b.to_string()),
+                body.len(),
+                body.len() / stride.max(1)
+            ),
+        ));
+    }
+    cloud.points.reserve(n);
+    for (i, chunk) in body.chunks_exact(stride.max(1)).take(n).enumerate() {
+        row.clear();
+        let mut off = 0;
+        for f in cols.fields {
+            for _ in 0..f.count {
+                row.push(scalar(&chunk[off..off + f.size], f.kind));
+                off += f.size;
+            }
+        }
+        cols.push(i, &row, cloud)?;
+    }
+    Ok(())
 }
 
 /// Where each of rigcal's fields sits in a decoded row of values.

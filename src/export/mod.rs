@@ -335,12 +335,12 @@ impl ExportRig {
 }
 
 /// `<camera>.opencv.yaml`.
-pub fn opencv_file(camera: &str) -> String {
+fn opencv_file(camera: &str) -> String {
     format!("{camera}.opencv.yaml")
 }
 
 /// `<camera>.camera_info.yaml`.
-pub fn camera_info_file(camera: &str) -> String {
+fn camera_info_file(camera: &str) -> String {
     format!("{camera}.camera_info.yaml")
 }
 
@@ -536,21 +536,15 @@ pub fn opencv_yaml(camera: &ExportSensor, k: &CameraIntrinsics) -> String {
         "optical_from_vehicle",
         4,
         4,
-        &row_major_4x4(&optical_from_vehicle(camera)),
+        &row_major_4x4(&crate::pinhole::optical_from_vehicle(
+            &camera.vehicle_from_sensor,
+        )),
     );
     s
 }
 
-/// `optical_from_vehicle` of a camera.
-pub fn optical_from_vehicle(camera: &ExportSensor) -> RigidTransform {
-    camera
-        .vehicle_from_sensor
-        .then(&body_from_optical())
-        .inverse()
-}
-
 /// Row-major 4×4 of a rigid transform.
-pub fn row_major_4x4(t: &RigidTransform) -> [f64; 16] {
+fn row_major_4x4(t: &RigidTransform) -> [f64; 16] {
     let r = t.rotation;
     let p = t.translation;
     [

@@ -43,8 +43,11 @@ pub enum ScenarioError {
         #[source]
         source: std::io::Error,
     },
-    #[error("scenario {origin} is not valid TOML for the rigcal schema: {message}")]
-    Parse { origin: String, message: String },
+    #[error("scenario {origin} is not valid TOML for the rigcal schema: {source}")]
+    Parse {
+        origin: String,
+        source: toml::de::Error,
+    },
     /// Every problem of the scenario, one line each (`scenario x.toml: field `sensors[0].name` …`).
     #[error("{0}")]
     Invalid(Problems),
@@ -120,9 +123,9 @@ impl LoadedScenario {
 impl Scenario {
     /// Parses and validates a scenario from TOML text. `origin` names the source in errors.
     pub fn from_toml_str(src: &str, origin: &str) -> Result<Self, ScenarioError> {
-        let scenario: Scenario = toml::from_str(src).map_err(|e| ScenarioError::Parse {
+        let scenario: Scenario = toml::from_str(src).map_err(|source| ScenarioError::Parse {
             origin: origin.to_string(),
-            message: e.to_string(),
+            source,
         })?;
         scenario.validate(origin)?;
         Ok(scenario)

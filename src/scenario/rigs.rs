@@ -229,7 +229,7 @@ pub struct RigSpec {
 
 /// The LUX-like lidar of the generated rigs: [`SCANS_PER_FRAME`] scans per frame, the left-hand scan field
 /// (−50° … +35°) or its mirror.
-pub fn lux(right_hand: bool) -> LidarModel {
+fn lux(right_hand: bool) -> LidarModel {
     let (lo, hi) = if right_hand {
         (-35.0, 50.0)
     } else {
@@ -244,7 +244,7 @@ pub fn lux(right_hand: bool) -> LidarModel {
 }
 
 /// The PAL CCD of the `paper` preset (1/3 inch, 720 × 576, 64 samples per pixel) behind another lens.
-pub fn pal_ccd(focal_mm: f64, distortion: [f64; 5]) -> CameraModel {
+fn pal_ccd(focal_mm: f64, distortion: [f64; 5]) -> CameraModel {
     CameraModel {
         focal_mm,
         distortion,
@@ -356,7 +356,7 @@ pub fn wide() -> RigSpec {
 }
 
 /// Every generated rig: `(file name under assets/scenarios/, spec)`.
-pub fn specs() -> Vec<(&'static str, RigSpec)> {
+fn specs() -> Vec<(&'static str, RigSpec)> {
     vec![
         ("bumper.toml", bumper()),
         ("roof.toml", roof()),
@@ -382,7 +382,7 @@ pub fn scenario(spec: &RigSpec) -> Result<Scenario, RigError> {
 
 /// The TOML file of `spec` (header comment, one comment per placement), checked to load back as
 /// [`scenario`]`(spec)`.
-pub fn toml_text(spec: &RigSpec) -> Result<String, RigError> {
+fn toml_text(spec: &RigSpec) -> Result<String, RigError> {
     let planned = plan(spec)?;
     let text = write_toml(spec, &planned);
     let again =
@@ -852,7 +852,7 @@ pub fn paper_targets() -> TargetDimensions {
 }
 
 /// The clutter of the `paper` preset: a building wall ahead, two poles, a parked box-car.
-pub fn paper_clutter() -> Vec<Clutter> {
+fn paper_clutter() -> Vec<Clutter> {
     let c = |model: &str, t: [f64; 3], yaw: f64| Clutter {
         model: model.to_string(),
         translation_m: t,
@@ -1125,6 +1125,7 @@ pub(super) fn beam_height(
 }
 
 /// Every broken placement rule of `s`, frame by frame.
+// Long: one block per placement rule of docs/scenario.md, in the doc's order, sharing the frame's geometry.
 pub fn violations(s: &Scenario) -> Vec<Violation> {
     let dims = &s.targets;
     let ground = s.ground.height_m;
@@ -1490,6 +1491,7 @@ fn quoted(s: &str) -> String {
     toml::Value::String(s.to_string()).to_string()
 }
 
+// Long: the generated TOML's sections in file order, one `push_str` run each.
 fn write_toml(spec: &RigSpec, p: &Planned) -> String {
     let s = &p.scenario;
     let mut o: Vec<String> = Vec::new();

@@ -192,6 +192,7 @@ fn target_label(frame: usize, t: &TargetPlacement) -> String {
 impl Scenario {
     /// Every warning of the scenario ([`WARNING_NAMES`]), sensors first, then frame by frame. A scenario that
     /// calibrates has none; every bundled preset has none (a test checks it).
+    // Long: one short check per named warning, in the order WARNING_NAMES documents them.
     pub fn warnings(&self) -> Vec<ScenarioWarning> {
         let mut out = Vec::new();
         let ground = &self.ground;

@@ -156,7 +156,7 @@ impl SceneBuilder {
 }
 
 /// A target standing on the ground at `position_m`, its local +x turned to `yaw_deg`.
-pub fn placement_pose(t: &TargetPlacement, ground_height_m: f64) -> RigidTransform {
+fn placement_pose(t: &TargetPlacement, ground_height_m: f64) -> RigidTransform {
     RigidTransform::from_rpy(
         DVec3::new(t.position_m[0], t.position_m[1], ground_height_m),
         0.0,

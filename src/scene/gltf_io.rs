@@ -72,8 +72,22 @@ pub enum GltfError {
         triangles: usize,
         max: usize,
     },
+    #[error("cannot encode the scene as GLB: texture {name} holds {bytes} bytes, not 4 × {width} × {height}")]
+    TextureSize {
+        name: String,
+        bytes: usize,
+        width: u32,
+        height: u32,
+    },
+    #[error("cannot encode the scene as GLB: texture {name}: {source}")]
+    TexturePng {
+        name: String,
+        source: image::ImageError,
+    },
     #[error("cannot encode the scene as GLB: {0}")]
-    Encode(String),
+    Json(#[from] serde_json::Error),
+    #[error("cannot encode the scene as GLB: {0}")]
+    Glb(#[from] gltf::Error),
 }
 
 /// Accumulates the binary chunk with 4-byte aligned buffer views.
@@ -148,11 +162,19 @@ pub fn write_glb(scene: &Scene) -> Result<Vec<u8>, GltfError> {
     let mut images = Vec::new();
     for tex in &scene.textures {
         let img = image::RgbaImage::from_raw(tex.width, tex.height, tex.rgba8.clone()).ok_or_else(
-            || GltfError::Encode(format!("texture {} has the wrong byte count", tex.name)),
+            || GltfError::TextureSize {
+                name: tex.name.clone(),
+                bytes: tex.rgba8.len(),
+                width: tex.width,
+                height: tex.height,
+            },
         )?;
         let mut png = Vec::new();
         img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
-            .map_err(|e| GltfError::Encode(e.to_string()))?;
+            .map_err(|source| GltfError::TexturePng {
+                name: tex.name.clone(),
+                source,
+            })?;
         let view = bin.view(&png, None);
         images.push(json!({"bufferView": view, "mimeType": "image/png", "name": tex.name}));
     }
@@ -237,7 +259,7 @@ pub fn write_glb(scene: &Scene) -> Result<Vec<u8>, GltfError> {
         doc["samplers"] =
             json!([{"magFilter": 9729, "minFilter": 9987, "wrapS": 10497, "wrapT": 10497}]);
     }
-    let mut json_bytes = serde_json::to_vec(&doc).map_err(|e| GltfError::Encode(e.to_string()))?;
+    let mut json_bytes = serde_json::to_vec(&doc)?;
     while json_bytes.len() % 4 != 0 {
         json_bytes.push(b' ');
     }
@@ -250,7 +272,7 @@ pub fn write_glb(scene: &Scene) -> Result<Vec<u8>, GltfError> {
         json: Cow::Owned(json_bytes),
         bin: Some(Cow::Owned(bin.bin)),
     };
-    glb.to_vec().map_err(|e| GltfError::Encode(e.to_string()))
+    Ok(glb.to_vec()?)
 }
 
 /// Length of the GLB header (magic, version, length).
@@ -459,63 +481,11 @@ pub fn read_glb(bytes: &[u8], origin: &str) -> Result<Scene, GltfError> {
         origin: origin.to_string(),
         source,
     })?;
-    let mut scene = Scene::default();
-    for img in &images {
-        use gltf::image::Format;
-        let px = img.width as usize * img.height as usize;
-        let rgba8 = match img.format {
-            Format::R8G8B8A8 => img.pixels.clone(),
-            Format::R8G8B8 => img
-                .pixels
-                .chunks_exact(3)
-                .flat_map(|c| [c[0], c[1], c[2], 255])
-                .collect(),
-            Format::R8 => img.pixels.iter().flat_map(|&g| [g, g, g, 255]).collect(),
-            Format::R8G8 => img
-                .pixels
-                .chunks_exact(2)
-                .flat_map(|c| [c[0], c[0], c[0], c[1]])
-                .collect(),
-            other => {
-                return Err(GltfError::Unsupported {
-                    origin: origin.to_string(),
-                    message: format!("texture format {other:?} is not supported (use 8-bit PNG)"),
-                })
-            }
-        };
-        debug_assert_eq!(rgba8.len(), px * 4);
-        scene.textures.push(Texture {
-            name: String::new(),
-            width: img.width,
-            height: img.height,
-            rgba8,
-        });
-    }
-    for img in doc.images() {
-        if let Some(tex) = scene.textures.get_mut(img.index()) {
-            tex.name = img.name().unwrap_or("").to_string();
-        }
-    }
-    // Texture index in glTF is a `textures[]` entry; map it to its image.
-    let tex_to_image: Vec<usize> = doc.textures().map(|t| t.source().index()).collect();
-    for m in doc.materials() {
-        let pbr = m.pbr_metallic_roughness();
-        let nir = extras_json(m.extras())
-            .and_then(|v| v.get("nir_reflectivity").and_then(Value::as_f64))
-            .map(|v| v as f32)
-            .unwrap_or(DEFAULT_NIR_REFLECTIVITY);
-        scene.materials.push(Material {
-            name: m.name().unwrap_or("").to_string(),
-            base_color: pbr.base_color_factor(),
-            metallic: pbr.metallic_factor(),
-            roughness: pbr.roughness_factor(),
-            base_color_texture: pbr
-                .base_color_texture()
-                .and_then(|t| tex_to_image.get(t.texture().index()).copied()),
-            nir_reflectivity: nir,
-            double_sided: m.double_sided(),
-        });
-    }
+    let mut scene = Scene {
+        textures: read_textures(&doc, &images, origin)?,
+        materials: read_materials(&doc),
+        ..Scene::default()
+    };
     let default_material = scene.materials.len();
     let mut needs_default = false;
     let vehicle_from_gltf = DMat4::from_mat3(GLTF_FROM_VEHICLE.transpose());
@@ -591,82 +561,18 @@ pub fn read_glb(bytes: &[u8], origin: &str) -> Result<Scene, GltfError> {
         let Some(mesh) = node.mesh() else { continue };
         let (pose, bake) = rigid_or_bake(&world);
         let mut primitives = Vec::new();
+        let ctx = PrimitiveCtx {
+            buffers: &buffers,
+            node: node.index(),
+            bake,
+            default_material,
+            origin,
+        };
         for prim in mesh.primitives() {
-            if prim.mode() != gltf::mesh::Mode::Triangles {
-                continue;
+            if let Some(p) = read_primitive(&prim, &mesh, &ctx, &mut triangles, &mut needs_default)?
+            {
+                primitives.push(p);
             }
-            // Counted from the accessors' declared counts, before anything is read.
-            let declared = prim
-                .indices()
-                .or_else(|| prim.get(&gltf::Semantic::Positions))
-                .map_or(0, |a| a.count() / 3);
-            triangles = triangles.saturating_add(declared);
-            if triangles > MAX_TRIANGLES {
-                return Err(GltfError::TooManyTriangles {
-                    origin: origin.to_string(),
-                    mesh: mesh.index(),
-                    name: mesh.name().unwrap_or("").to_string(),
-                    node: node.index(),
-                    triangles,
-                    max: MAX_TRIANGLES,
-                });
-            }
-            check_accessor_types(&prim, mesh.index(), origin)?;
-            let reader = prim.reader(|b| buffers.get(b.index()).map(|d| &d.0[..]));
-            let Some(positions) = reader.read_positions() else {
-                continue;
-            };
-            let mut positions: Vec<[f32; 3]> = positions.collect();
-            let mut normals: Vec<[f32; 3]> = reader
-                .read_normals()
-                .map(|n| n.collect())
-                .unwrap_or_default();
-            let uvs: Vec<[f32; 2]> = reader
-                .read_tex_coords(0)
-                .map(|t| t.into_f32().collect())
-                .unwrap_or_default();
-            let indices: Vec<u32> = match reader.read_indices() {
-                Some(i) => i.into_u32().collect(),
-                None => (0..positions.len() as u32).collect(),
-            };
-            if indices.iter().any(|&i| i as usize >= positions.len()) {
-                return Err(GltfError::Unsupported {
-                    origin: origin.to_string(),
-                    message: format!(
-                        "mesh {:?} has an index out of range",
-                        mesh.name().unwrap_or("")
-                    ),
-                });
-            }
-            if let Some(m) = bake {
-                let nm = DMat3::from_mat4(m).inverse().transpose();
-                for p in &mut positions {
-                    *p = m
-                        .transform_point3(DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64))
-                        .as_vec3()
-                        .to_array();
-                }
-                for n in &mut normals {
-                    *n = (nm * DVec3::new(n[0] as f64, n[1] as f64, n[2] as f64))
-                        .normalize_or_zero()
-                        .as_vec3()
-                        .to_array();
-                }
-            }
-            let material = match prim.material().index() {
-                Some(i) => i,
-                None => {
-                    needs_default = true;
-                    default_material
-                }
-            };
-            primitives.push(Primitive {
-                positions,
-                normals,
-                uvs,
-                indices,
-                material,
-            });
         }
         let extras = extras_json(node.extras());
         let target_id = extras
@@ -699,6 +605,182 @@ pub fn read_glb(bytes: &[u8], origin: &str) -> Result<Scene, GltfError> {
         });
     }
     Ok(scene)
+}
+
+/// The document's images as RGBA8 textures, named as the document names them.
+fn read_textures(
+    doc: &gltf::Document,
+    images: &[gltf::image::Data],
+    origin: &str,
+) -> Result<Vec<Texture>, GltfError> {
+    let mut textures = Vec::with_capacity(images.len());
+    for img in images {
+        use gltf::image::Format;
+        let px = img.width as usize * img.height as usize;
+        let rgba8 = match img.format {
+            Format::R8G8B8A8 => img.pixels.clone(),
+            Format::R8G8B8 => img
+                .pixels
+                .chunks_exact(3)
+                .flat_map(|c| [c[0], c[1], c[2], 255])
+                .collect(),
+            Format::R8 => img.pixels.iter().flat_map(|&g| [g, g, g, 255]).collect(),
+            Format::R8G8 => img
+                .pixels
+                .chunks_exact(2)
+                .flat_map(|c| [c[0], c[0], c[0], c[1]])
+                .collect(),
+            other => {
+                return Err(GltfError::Unsupported {
+                    origin: origin.to_string(),
+                    message: format!("texture format {other:?} is not supported (use 8-bit PNG)"),
+                })
+            }
+        };
+        debug_assert_eq!(rgba8.len(), px * 4);
+        textures.push(Texture {
+            name: String::new(),
+            width: img.width,
+            height: img.height,
+            rgba8,
+        });
+    }
+    for img in doc.images() {
+        if let Some(tex) = textures.get_mut(img.index()) {
+            tex.name = img.name().unwrap_or("").to_string();
+        }
+    }
+    Ok(textures)
+}
+
+/// The document's materials, with their NIR reflectivity from `extras` (the default where none is given).
+fn read_materials(doc: &gltf::Document) -> Vec<Material> {
+    // Texture index in glTF is a `textures[]` entry; map it to its image.
+    let tex_to_image: Vec<usize> = doc.textures().map(|t| t.source().index()).collect();
+    let mut materials = Vec::new();
+    for m in doc.materials() {
+        let pbr = m.pbr_metallic_roughness();
+        let nir = extras_json(m.extras())
+            .and_then(|v| v.get("nir_reflectivity").and_then(Value::as_f64))
+            .map(|v| v as f32)
+            .unwrap_or(DEFAULT_NIR_REFLECTIVITY);
+        materials.push(Material {
+            name: m.name().unwrap_or("").to_string(),
+            base_color: pbr.base_color_factor(),
+            metallic: pbr.metallic_factor(),
+            roughness: pbr.roughness_factor(),
+            base_color_texture: pbr
+                .base_color_texture()
+                .and_then(|t| tex_to_image.get(t.texture().index()).copied()),
+            nir_reflectivity: nir,
+            double_sided: m.double_sided(),
+        });
+    }
+    materials
+}
+
+/// Where a primitive is read from, and what reading it counts.
+struct PrimitiveCtx<'a> {
+    buffers: &'a [gltf::buffer::Data],
+    node: usize,
+    /// The node's world transform when it is not rigid (baked into the vertices), `None` when it is.
+    bake: Option<DMat4>,
+    default_material: usize,
+    origin: &'a str,
+}
+
+/// One triangle primitive of `mesh`, transformed by `ctx.bake`; `None` for another mode or no positions.
+/// `triangles` counts the scene's triangles from the accessors' declared counts, before anything is read;
+/// `needs_default` is set when the primitive has no material.
+fn read_primitive(
+    prim: &gltf::Primitive,
+    mesh: &gltf::Mesh,
+    ctx: &PrimitiveCtx<'_>,
+    triangles: &mut usize,
+    needs_default: &mut bool,
+) -> Result<Option<Primitive>, GltfError> {
+    let PrimitiveCtx {
+        buffers,
+        node,
+        bake,
+        default_material,
+        origin,
+    } = *ctx;
+    if prim.mode() != gltf::mesh::Mode::Triangles {
+        return Ok(None);
+    }
+    // Counted from the accessors' declared counts, before anything is read.
+    let declared = prim
+        .indices()
+        .or_else(|| prim.get(&gltf::Semantic::Positions))
+        .map_or(0, |a| a.count() / 3);
+    *triangles = triangles.saturating_add(declared);
+    if *triangles > MAX_TRIANGLES {
+        return Err(GltfError::TooManyTriangles {
+            origin: origin.to_string(),
+            mesh: mesh.index(),
+            name: mesh.name().unwrap_or("").to_string(),
+            node,
+            triangles: *triangles,
+            max: MAX_TRIANGLES,
+        });
+    }
+    check_accessor_types(prim, mesh.index(), origin)?;
+    let reader = prim.reader(|b| buffers.get(b.index()).map(|d| &d.0[..]));
+    let Some(positions) = reader.read_positions() else {
+        return Ok(None);
+    };
+    let mut positions: Vec<[f32; 3]> = positions.collect();
+    let mut normals: Vec<[f32; 3]> = reader
+        .read_normals()
+        .map(|n| n.collect())
+        .unwrap_or_default();
+    let uvs: Vec<[f32; 2]> = reader
+        .read_tex_coords(0)
+        .map(|t| t.into_f32().collect())
+        .unwrap_or_default();
+    let indices: Vec<u32> = match reader.read_indices() {
+        Some(i) => i.into_u32().collect(),
+        None => (0..positions.len() as u32).collect(),
+    };
+    if indices.iter().any(|&i| i as usize >= positions.len()) {
+        return Err(GltfError::Unsupported {
+            origin: origin.to_string(),
+            message: format!(
+                "mesh {:?} has an index out of range",
+                mesh.name().unwrap_or("")
+            ),
+        });
+    }
+    if let Some(m) = bake {
+        let nm = DMat3::from_mat4(m).inverse().transpose();
+        for p in &mut positions {
+            *p = m
+                .transform_point3(DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64))
+                .as_vec3()
+                .to_array();
+        }
+        for n in &mut normals {
+            *n = (nm * DVec3::new(n[0] as f64, n[1] as f64, n[2] as f64))
+                .normalize_or_zero()
+                .as_vec3()
+                .to_array();
+        }
+    }
+    let material = match prim.material().index() {
+        Some(i) => i,
+        None => {
+            *needs_default = true;
+            default_material
+        }
+    };
+    Ok(Some(Primitive {
+        positions,
+        normals,
+        uvs,
+        indices,
+        material,
+    }))
 }
 
 /// Who lists a node: the scene (a root node) or another node.

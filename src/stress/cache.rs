@@ -65,7 +65,7 @@ fn hash_transform<H: Hasher>(h: &mut H, t: &RigidTransform) {
 }
 
 /// Hash of every input the renderer reads (the CCD model and NIR reflectivities excluded).
-pub fn view_key(
+fn view_key(
     scene: &Scene,
     model: &CameraModel,
     lighting: &Lighting,

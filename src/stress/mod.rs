@@ -21,15 +21,18 @@ pub mod results;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use crate::dataset;
-use crate::generate::{generate_with, manifest_for, CameraSource, GenerateHooks, GenerateOptions};
+use crate::generate::{
+    generate_with, manifest_for, CameraSource, GenerateError, GenerateHooks, GenerateOptions,
+};
 use crate::outputs;
-use crate::scenario::LoadedScenario;
+use crate::progress::{Progress, Silent};
+use crate::scenario::{LoadedScenario, Scenario};
 use crate::sensors::camera::Renderer;
 use crate::solve::{self, Method};
 use crate::verify::{self, Tolerances};
@@ -57,8 +60,21 @@ pub enum StressError {
     Sweep { param: String, message: String },
     #[error("unknown preset {0:?} (presets: {presets})", presets = PRESETS.iter().map(|p| p.name).collect::<Vec<_>>().join(", "))]
     UnknownPreset(String),
-    #[error("{path}: {message}")]
-    Output { path: PathBuf, message: String },
+    #[error("{}: {message}", path.display())]
+    Output {
+        path: PathBuf,
+        message: &'static str,
+    },
+    #[error("{}: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{}: {source}", path.display())]
+    Plot {
+        path: PathBuf,
+        source: crate::plot::PlotError,
+    },
     #[error(transparent)]
     Dataset(#[from] dataset::DatasetError),
     #[error(transparent)]
@@ -168,7 +184,8 @@ pub struct StressOptions {
     pub keep: bool,
     /// Points run at once.
     pub jobs: usize,
-    pub progress: bool,
+    /// Told of every point run.
+    pub progress: Arc<dyn Progress>,
     pub tolerances: Tolerances,
     pub methods: Vec<Method>,
     /// What the parameters that are not swept are held at.
@@ -186,7 +203,7 @@ impl StressOptions {
             out,
             keep: false,
             jobs: std::thread::available_parallelism().map_or(1, |n| n.get()),
-            progress: false,
+            progress: Arc::new(Silent),
             tolerances: Tolerances::default(),
             methods: STRESS_METHODS.to_vec(),
             base: Base::Scenario,
@@ -262,10 +279,10 @@ fn read_point(path: &Path, methods: usize) -> Option<PointFile> {
         .filter(|f| f.version == POINT_VERSION && f.rows.len() == methods)
 }
 
-fn out_err(path: &Path, e: impl std::fmt::Display) -> StressError {
-    StressError::Output {
+fn out_err(path: &Path, source: std::io::Error) -> StressError {
+    StressError::Io {
         path: path.to_path_buf(),
-        message: e.to_string(),
+        source,
     }
 }
 
@@ -275,11 +292,12 @@ fn check_settings(out: &Path, settings: &RunSettings) -> Result<(), StressError>
     if path.exists() {
         let old = std::fs::read(&path).map_err(|e| out_err(&path, e))?;
         if old != dataset::to_json_bytes(settings) {
-            return Err(out_err(
-                &path,
-                "holds a stress run with another scenario, rigcal version, method list or tolerances; \
-                 pick another --out (or delete the directory) to start afresh",
-            ));
+            return Err(StressError::Output {
+                path,
+                message:
+                    "holds a stress run with another scenario, rigcal version, method list or \
+                          tolerances; pick another --out (or delete the directory) to start afresh",
+            });
         }
         return Ok(());
     }
@@ -287,13 +305,8 @@ fn check_settings(out: &Path, settings: &RunSettings) -> Result<(), StressError>
     Ok(())
 }
 
-/// Runs the sweeps (skipping what an earlier run into `opts.out` finished), then writes `results.csv`, the
-/// plots and `summary.md`.
-pub fn run(opts: &StressOptions) -> Result<StressSummary, StressError> {
-    if opts.sweeps.is_empty() {
-        return Err(StressError::NoSweep);
-    }
-    let base = &opts.base.apply(&opts.scenario.scenario);
+/// Every point of the grid (sweep, value, seed), each value applied (and so validated) before anything runs.
+fn grid_points(opts: &StressOptions, base: &Scenario) -> Result<Vec<Point>, StressError> {
     for (i, s) in opts.sweeps.iter().enumerate() {
         if opts.sweeps[..i].iter().any(|o| o.param == s.param) {
             return Err(StressError::Sweep {
@@ -302,7 +315,6 @@ pub fn run(opts: &StressOptions) -> Result<StressSummary, StressError> {
             });
         }
     }
-    // Every grid value is applied (and so validated) before anything runs.
     let mut points = Vec::new();
     for sweep in &opts.sweeps {
         for &value in &sweep.values {
@@ -316,6 +328,12 @@ pub fn run(opts: &StressOptions) -> Result<StressSummary, StressError> {
             }
         }
     }
+    Ok(points)
+}
+
+/// Makes `opts.out` ready to run into: this command's own (or new) and holding no input, with the run's
+/// settings recorded, and without the half-written datasets of an interrupted run.
+fn prepare_output(opts: &StressOptions, base: &Scenario) -> Result<(), StressError> {
     let out = &opts.out;
     // Resuming writes into `out`: it must be this command's own (or new), and hold no input.
     outputs::check_dir_output(out, &opts.scenario.input_files())
@@ -325,10 +343,12 @@ pub fn run(opts: &StressOptions) -> Result<StressSummary, StressError> {
         | outputs::Existing::Empty
         | outputs::Existing::Rigcal(outputs::STRESS_RUN) => {}
         _ => {
-            return Err(out_err(
-                out,
-                "is not empty and holds no stress run (no stress.json); choose a new or empty directory",
-            ))
+            return Err(StressError::Output {
+                path: out.to_path_buf(),
+                message:
+                    "is not empty and holds no stress run (no stress.json); choose a new or empty \
+                          directory",
+            })
         }
     }
     std::fs::create_dir_all(out.join(POINTS_DIR)).map_err(|e| out_err(out, e))?;
@@ -341,11 +361,24 @@ pub fn run(opts: &StressOptions) -> Result<StressSummary, StressError> {
             tolerances: opts.tolerances.clone(),
         },
     )?;
-    // Leftovers of an interrupted run: half-written datasets.
     let work = out.join(WORK_DIR);
     if work.exists() {
         std::fs::remove_dir_all(&work).map_err(|e| out_err(&work, e))?;
     }
+    Ok(())
+}
+
+/// Runs the sweeps (skipping what an earlier run into `opts.out` finished), then writes `results.csv`, the
+/// plots and `summary.md`.
+pub fn run(opts: &StressOptions) -> Result<StressSummary, StressError> {
+    if opts.sweeps.is_empty() {
+        return Err(StressError::NoSweep);
+    }
+    let base = &opts.base.apply(&opts.scenario.scenario);
+    let points = grid_points(opts, base)?;
+    let out = &opts.out;
+    prepare_output(opts, base)?;
+    let work = out.join(WORK_DIR);
     let point_path = |p: &Point| out.join(POINTS_DIR).join(format!("{}.json", p.stem()));
     let done = |p: &Point| read_point(&point_path(p), opts.methods.len()).is_some();
     let pending: Vec<Point> = points.iter().copied().filter(|p| !done(p)).collect();
@@ -365,27 +398,15 @@ pub fn run(opts: &StressOptions) -> Result<StressSummary, StressError> {
         base_dir: opts.scenario.base_dir.clone(),
     };
 
-    let bar = if opts.progress {
-        let b = indicatif::ProgressBar::new(pending.len() as u64);
-        b.set_style(
-            indicatif::ProgressStyle::with_template(
-                "{prefix:>8} [{bar:40}] {pos}/{len} points {elapsed}<{eta} {msg}",
-            )
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-            .progress_chars("=> "),
-        );
-        b.set_prefix("stress");
-        if skipped > 0 {
-            b.println(format!(
-                "{skipped} of {} points already done in {}",
-                points.len(),
-                out.display()
-            ));
-        }
-        b
-    } else {
-        indicatif::ProgressBar::hidden()
-    };
+    let progress = opts.progress.as_ref();
+    progress.start("stress", "points", pending.len() as u64);
+    if skipped > 0 {
+        progress.note(&format!(
+            "{skipped} of {} points already done in {}",
+            points.len(),
+            out.display()
+        ));
+    }
     let recorded = Recorded::default();
     let limit = opts.max_points.unwrap_or(usize::MAX).min(pending.len());
     let next = AtomicUsize::new(0);
@@ -403,7 +424,7 @@ pub fn run(opts: &StressOptions) -> Result<StressSummary, StressError> {
                     return;
                 }
                 let p = pending[i];
-                bar.set_message(p.stem());
+                progress.current(&p.stem());
                 let camera = cache.as_ref().map(|c| c as &dyn CameraSource);
                 let result =
                     run_point(opts, &base_loaded, &p, camera, &recorded).and_then(|rows| {
@@ -420,7 +441,7 @@ pub fn run(opts: &StressOptions) -> Result<StressSummary, StressError> {
                 match result {
                     Ok(()) => {
                         ran.fetch_add(1, Ordering::Relaxed);
-                        bar.inc(1);
+                        progress.advance(1);
                     }
                     Err(e) => {
                         failed.store(true, Ordering::Relaxed);
@@ -432,7 +453,7 @@ pub fn run(opts: &StressOptions) -> Result<StressSummary, StressError> {
             });
         }
     });
-    bar.finish_and_clear();
+    progress.finish();
     if let Some(e) = first_error.into_inner().unwrap_or_else(|p| p.into_inner()) {
         return Err(e);
     }
@@ -476,7 +497,7 @@ pub fn run(opts: &StressOptions) -> Result<StressSummary, StressError> {
 /// parameter changes only the nominal ([`Param::nominal_only`]) recorded.
 #[derive(Default)]
 struct Recorded {
-    by_seed: Mutex<BTreeMap<u64, Result<PathBuf, String>>>,
+    by_seed: Mutex<BTreeMap<u64, Result<PathBuf, Arc<GenerateError>>>>,
 }
 
 impl Recorded {
@@ -487,7 +508,7 @@ impl Recorded {
         base: &LoadedScenario,
         seed: u64,
         hooks: GenerateHooks<'_>,
-    ) -> Result<PathBuf, String> {
+    ) -> Result<PathBuf, Arc<GenerateError>> {
         let mut map = self.by_seed.lock().unwrap_or_else(|p| p.into_inner());
         if let Some(r) = map.get(&seed) {
             return r.clone();
@@ -500,7 +521,7 @@ impl Recorded {
         };
         let r = generate_with(base, &dir, &gen, hooks)
             .map(|_| dir)
-            .map_err(|e| e.to_string());
+            .map_err(Arc::new);
         map.insert(seed, r.clone());
         r
     }
@@ -577,12 +598,13 @@ fn run_point(
         camera,
         write_exr: opts.keep,
         write_scene: opts.keep,
+        ..GenerateHooks::default()
     };
     if p.param.nominal_only() {
         // The sensors record the base's scans and images; only what the operator states differs.
         match recorded.dataset(opts, base, p.seed, hooks) {
             Ok(src) => relabel_dataset(&src, &dir, &manifest_for(&loaded.scenario, &gen))?,
-            Err(e) => return Ok(fail_all(Status::GenerateFailed, e)),
+            Err(e) => return Ok(fail_all(Status::GenerateFailed, e.to_string())),
         }
     } else if let Err(e) = generate_with(&loaded, &dir, &gen, hooks) {
         return Ok(fail_all(Status::GenerateFailed, e.to_string()));

@@ -228,6 +228,8 @@ impl Param {
     }
 
     /// `scenario` with this parameter at `value`.
+    // Long: one match arm per sweep parameter, each a few lines; together they are the list of what a sweep
+    // can change.
     pub fn apply(self, scenario: &Scenario, value: f64) -> Result<Scenario, StressError> {
         let mut s = scenario.clone();
         let lidars = |s: &mut Scenario, f: &dyn Fn(&mut crate::scenario::LidarModel)| {

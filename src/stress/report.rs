@@ -112,9 +112,9 @@ fn method_colour(m: Method) -> RGBColor {
 
 /// The bundled font ([`crate::plot::register_font`]), its failure as an output error.
 fn register_font() -> Result<(), StressError> {
-    crate::plot::register_font().map_err(|e| StressError::Output {
+    crate::plot::register_font().map_err(|source| StressError::Plot {
         path: PathBuf::from("assets/fonts/DejaVuSans.ttf"),
-        message: e.to_string(),
+        source,
     })
 }
 
@@ -328,6 +328,8 @@ pub fn write(
     Ok(files)
 }
 
+// Long: summary.md in file order — the settings, the loudness headline, then per sweep its breaking points,
+// its loudness lines and its table.
 fn summary(
     opts: &StressOptions,
     grouped: &[(&Sweep, BTreeMap<usize, Vec<&Row>>)],
@@ -490,9 +492,9 @@ fn summary(
 }
 
 fn draw_err<E: std::fmt::Debug>(path: &Path) -> impl Fn(E) -> StressError + '_ {
-    move |e| StressError::Output {
+    move |e| StressError::Plot {
         path: path.to_path_buf(),
-        message: format!("plot: {e:?}"),
+        source: crate::plot::draw_error(e),
     }
 }
 
@@ -522,11 +524,11 @@ fn plot_sweep(
     }
     let img = image::RgbImage::from_raw(w, h, buf).ok_or_else(|| StressError::Output {
         path: png_path.clone(),
-        message: "plot buffer does not match the figure size".into(),
+        message: "plot buffer does not match the figure size",
     })?;
-    let png = crate::plot::png_bytes(&img, true).map_err(|e| StressError::Output {
+    let png = crate::plot::png_bytes(&img, true).map_err(|source| StressError::Plot {
         path: png_path.clone(),
-        message: e.to_string(),
+        source,
     })?;
     dataset::write_atomic(&png_path, &png)?;
     Ok(vec![svg_path, png_path])
@@ -561,6 +563,7 @@ type SeedPoint = (f64, Vec<f64>);
 
 type DrawResult<DB> = Result<(), DrawingAreaErrorKind<<DB as DrawingBackend>::ErrorType>>;
 
+// Long: one figure's layers (axes, bands, per-method series, break markers, legend) in drawing order.
 fn draw_figure<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     opts: &StressOptions,

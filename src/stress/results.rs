@@ -109,7 +109,7 @@ fn storable(v: f64) -> f64 {
 }
 
 /// The name of the pair `a`, `b` in column names (`lidar_left~camera`).
-pub fn pair_name(a: &str, b: &str) -> String {
+fn pair_name(a: &str, b: &str) -> String {
     format!("{a}~{b}")
 }
 
@@ -126,7 +126,7 @@ fn pairs(scenario: &Scenario) -> Vec<(&str, &str)> {
 }
 
 /// The error columns for `scenario`'s rig, in CSV order.
-pub fn error_columns(scenario: &Scenario) -> Vec<String> {
+fn error_columns(scenario: &Scenario) -> Vec<String> {
     let mut c = Vec::new();
     // Absolute, per sensor (gauge included).
     for s in &scenario.sensors {
@@ -214,7 +214,7 @@ pub fn columns(scenario: &Scenario) -> Vec<String> {
 }
 
 /// The warning's name (its serde tag).
-pub fn warning_name(w: &Warning) -> String {
+fn warning_name(w: &Warning) -> String {
     serde_json::to_value(w)
         .ok()
         .and_then(|v| {

@@ -140,7 +140,7 @@ fn fmt_m(v: f64) -> String {
 }
 
 /// The longest of 1, 2, 5 × 10ⁿ metres not over `max` (the scale bar's length).
-pub fn scale_bar_m(max: f64) -> f64 {
+fn scale_bar_m(max: f64) -> f64 {
     let mut best = 0.01;
     for e in -2..=3 {
         for m in [1.0, 2.0, 5.0] {

@@ -60,7 +60,7 @@ pub fn base64(bytes: &[u8]) -> String {
 }
 
 /// `s` with `& < > " '` escaped for HTML text and attributes.
-pub fn escape(s: &str) -> String {
+fn escape(s: &str) -> String {
     let mut o = String::with_capacity(s.len());
     for ch in s.chars() {
         match ch {
@@ -141,7 +141,7 @@ fn picture(line: &str) -> Option<(&str, &str)> {
 /// The subset of Markdown that [`super::to_markdown`] writes — `#`/`##` headings, pipe tables, `- ` lists,
 /// paragraphs, `**bold**`, `` `code` ``, `![alt](src)` pictures — as HTML. A picture's `src` is looked up
 /// in `images` (file name → `data:` URI); a picture not there is named as missing in the page.
-pub fn markdown_to_html(md: &str, images: &BTreeMap<String, String>) -> String {
+fn markdown_to_html(md: &str, images: &BTreeMap<String, String>) -> String {
     let mut out = String::new();
     let lines: Vec<&str> = md.lines().collect();
     let mut i = 0;

@@ -18,7 +18,9 @@ use glam::DVec3;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use crate::dataset::{self, pcd, DatasetError, FrameLabels, Manifest, SensorRecord};
+use crate::dataset::{
+    self, pcd, DatasetError, FrameLabels, GroundTruthRig, Manifest, SensorRecord,
+};
 use crate::geometry::RigidTransform;
 use crate::pinhole::Intrinsics;
 use crate::rig::SensorDescription;
@@ -377,7 +379,79 @@ pub fn verify(
         path: out_dir.to_path_buf(),
         source,
     })?;
-    let mut report = VerifyReport {
+    let mut report = new_report(
+        dataset_dir,
+        calibration_path,
+        &manifest,
+        &calibration,
+        tolerances,
+        not_calibrated,
+    );
+    let (rows, notes) = residuals::residuals(
+        dataset_dir,
+        calibration_path,
+        &calibration,
+        &manifest.nominal,
+    );
+    report.residuals = rows;
+    report.residual_notes = notes;
+    let Some(truth) = manifest.ground_truth.clone() else {
+        report.pictures = overlays_without_truth(dataset_dir, &manifest, &calibration, out_dir)?;
+        return Ok(report);
+    };
+    let mut missing = Vec::new();
+    let frames: Vec<FrameData> = dataset::list_frames(dataset_dir)?
+        .into_iter()
+        .map(|(_, dir)| {
+            let labels = dataset::read_json(&dir.join(dataset::LABELS_FILE))?;
+            let scans = read_scans(&dir, lidar_names(&truth.sensors), &mut missing)?;
+            Ok(FrameData { dir, labels, scans })
+        })
+        .collect::<Result<_, DatasetError>>()?;
+    if !missing.is_empty() {
+        report.residual_notes.push(format!(
+            "{} scan file(s) missing, measured without them: {}",
+            missing.len(),
+            missing.join(", ")
+        ));
+    }
+    let posed = sensor_errors(&mut report, &truth, &calibration, tolerances);
+    let without_gauge = pair_and_gauge_errors(&mut report, &posed, &calibration, tolerances);
+    report.lidar_to_lidar = lidar_to_lidar(&frames, &posed);
+    let views = CameraViews {
+        frames: &frames,
+        truth: &truth,
+        manifest: &manifest,
+        calibration: &calibration,
+        without_gauge: &without_gauge,
+        tolerances,
+        out_dir,
+    };
+    for cam_truth in truth
+        .sensors
+        .iter()
+        .filter(|s| s.kind == SensorKind::Camera)
+    {
+        camera_errors(&mut report, &views, cam_truth)?;
+    }
+    for (png, svg) in pictures::lidar_before_after(&frames, &manifest, &calibration, out_dir)? {
+        report.pictures.push(png);
+        report.vector_pictures.push(svg);
+    }
+    Ok(report)
+}
+
+/// The report before anything is measured: what the calibration says of itself, and the sensors it could
+/// not calibrate as violations.
+fn new_report(
+    dataset_dir: &Path,
+    calibration_path: &Path,
+    manifest: &Manifest,
+    calibration: &CalibrationFile,
+    tolerances: &Tolerances,
+    not_calibrated: BTreeMap<String, Vec<String>>,
+) -> VerifyReport {
+    VerifyReport {
         dataset: dataset_dir.to_path_buf(),
         calibration: calibration_path.to_path_buf(),
         has_ground_truth: manifest.ground_truth.is_some(),
@@ -413,37 +487,17 @@ pub fn verify(
         not_calibrated,
         pictures: Vec::new(),
         vector_pictures: Vec::new(),
-    };
-    let (rows, notes) = residuals::residuals(
-        dataset_dir,
-        calibration_path,
-        &calibration,
-        &manifest.nominal,
-    );
-    report.residuals = rows;
-    report.residual_notes = notes;
-    let Some(truth) = manifest.ground_truth.clone() else {
-        report.pictures = overlays_without_truth(dataset_dir, &manifest, &calibration, out_dir)?;
-        return Ok(report);
-    };
-    let mut missing = Vec::new();
-    let frames: Vec<FrameData> = dataset::list_frames(dataset_dir)?
-        .into_iter()
-        .map(|(_, dir)| {
-            let labels = dataset::read_json(&dir.join(dataset::LABELS_FILE))?;
-            let scans = read_scans(&dir, lidar_names(&truth.sensors), &mut missing)?;
-            Ok(FrameData { dir, labels, scans })
-        })
-        .collect::<Result<_, DatasetError>>()?;
-    if !missing.is_empty() {
-        report.residual_notes.push(format!(
-            "{} scan file(s) missing, measured without them: {}",
-            missing.len(),
-            missing.join(", ")
-        ));
     }
+}
 
-    // Absolute per-sensor errors (gauge included), against the stated σ where there is one.
+/// Absolute per-sensor errors (gauge included), against the stated σ where there is one; the
+/// `(name, estimated, true)` poses of the sensors the calibration holds.
+fn sensor_errors(
+    report: &mut VerifyReport,
+    truth: &GroundTruthRig,
+    calibration: &CalibrationFile,
+    tolerances: &Tolerances,
+) -> Vec<(String, RigidTransform, RigidTransform)> {
     let mut posed = Vec::new();
     for t in &truth.sensors {
         let Some(est) = calibration.sensors.iter().find(|s| s.name == t.name) else {
@@ -511,8 +565,17 @@ pub fn verify(
             focal_error_pct,
         });
     }
-    // Relative errors of every pair, and the gauge's.
-    report.pairs = errors::pair_errors(&posed, &calibration.relative);
+    posed
+}
+
+/// Relative errors of every pair and the gauge's; each sensor's estimated pose with the gauge removed.
+fn pair_and_gauge_errors(
+    report: &mut VerifyReport,
+    posed: &[(String, RigidTransform, RigidTransform)],
+    calibration: &CalibrationFile,
+    tolerances: &Tolerances,
+) -> BTreeMap<String, RigidTransform> {
+    report.pairs = errors::pair_errors(posed, &calibration.relative);
     for p in &report.pairs {
         if p.rotation_error_total_deg > tolerances.relative_rotation_deg {
             report.violations.push(format!(
@@ -545,157 +608,173 @@ pub fn verify(
             }
         }
     }
-    let without_gauge: BTreeMap<String, RigidTransform> = posed
+    posed
         .iter()
         .map(|p| p.0.clone())
         .zip(errors::remove_gauge(&est_poses, &true_poses))
-        .collect();
-    report.lidar_to_lidar = lidar_to_lidar(&frames, &posed);
+        .collect()
+}
 
-    // Camera: ground-truth corners under the estimated vs the true camera; lidar points in the image.
-    for cam_truth in truth
+/// What [`camera_errors`] measures each camera against.
+struct CameraViews<'a> {
+    frames: &'a [FrameData],
+    truth: &'a GroundTruthRig,
+    manifest: &'a Manifest,
+    calibration: &'a CalibrationFile,
+    without_gauge: &'a BTreeMap<String, RigidTransform>,
+    tolerances: &'a Tolerances,
+    out_dir: &'a Path,
+}
+
+/// One camera: ground-truth corners under the estimated vs the true camera, the detector against the
+/// labels, every lidar's returns in the image; its overlay pictures.
+fn camera_errors(
+    report: &mut VerifyReport,
+    v: &CameraViews<'_>,
+    cam_truth: &SensorRecord,
+) -> Result<(), VerifyError> {
+    let CameraViews {
+        frames,
+        truth,
+        manifest,
+        calibration,
+        without_gauge,
+        tolerances,
+        out_dir,
+    } = *v;
+    let Some(est) = calibration
         .sensors
         .iter()
-        .filter(|s| s.kind == SensorKind::Camera)
-    {
-        let Some(est) = calibration
+        .find(|s| s.name == cam_truth.name)
+    else {
+        return Ok(());
+    };
+    let Some(cam_nominal) = manifest.nominal.sensor(&cam_truth.name) else {
+        report.violations.push(format!(
+            "{}: not in the dataset's nominal rig",
+            cam_truth.name
+        ));
+        return Ok(());
+    };
+    let (Some(k_true), Some(k_est)) = (
+        cam_truth.camera.as_ref().map(Intrinsics::from_model),
+        intrinsics_with(cam_nominal, est),
+    ) else {
+        return Ok(());
+    };
+    let (pose_true, pose_est) = (cam_truth.pose().to_transform(), est.vehicle_from_sensor());
+    let image_size = cam_truth.camera.as_ref().map_or([0.0; 2], |m| {
+        [f64::from(m.width_px), f64::from(m.height_px)]
+    });
+    let pose_relative = without_gauge
+        .get(&cam_truth.name)
+        .copied()
+        .unwrap_or(pose_est);
+    let corners_of = |pose_est: &RigidTransform| {
+        let mut errors = Vec::new();
+        for f in frames {
+            for t in f
+                .labels
+                .targets
+                .iter()
+                .filter(|t| t.kind == TargetKind::Chessboard)
+            {
+                for p in &t.key_points_in_vehicle {
+                    let p = DVec3::from_array(*p);
+                    if let (Some(a), Some(b)) = (
+                        k_true.project_vehicle(&pose_true, p),
+                        k_est.project_vehicle(pose_est, p),
+                    ) {
+                        errors.push((a[0] - b[0]).hypot(a[1] - b[1]));
+                    }
+                }
+            }
+        }
+        (!errors.is_empty()).then(|| PixelStats::from_errors(&errors))
+    };
+    if let Some(stats) = corners_of(&pose_relative) {
+        if stats.rms_px > tolerances.reprojection_rms_px {
+            report.violations.push(format!(
+                "{}: ground-truth corners reproject with {:.3} px RMS (gauge removed), above {} px",
+                cam_truth.name, stats.rms_px, tolerances.reprojection_rms_px
+            ));
+        }
+        report.reprojection = Some(stats);
+    }
+    report.reprojection_absolute = corners_of(&pose_est);
+    let mut unreadable = Vec::new();
+    report.detector = detector_stats(&frames, &cam_truth.name, &mut unreadable);
+    if !unreadable.is_empty() {
+        report.residual_notes.push(format!(
+            "{} camera image(s) could not be read, their boards measured nowhere: {}",
+            unreadable.len(),
+            unreadable.join("; ")
+        ));
+    }
+    for lidar_truth in truth.sensors.iter().filter(|s| s.kind == SensorKind::Lidar) {
+        let Some(lidar_est) = calibration
             .sensors
             .iter()
-            .find(|s| s.name == cam_truth.name)
+            .find(|s| s.name == lidar_truth.name)
         else {
             continue;
         };
-        let Some(cam_nominal) = manifest.nominal.sensor(&cam_truth.name) else {
-            report.violations.push(format!(
-                "{}: not in the dataset's nominal rig",
-                cam_truth.name
-            ));
-            continue;
-        };
-        let (Some(k_true), Some(k_est)) = (
-            cam_truth.camera.as_ref().map(Intrinsics::from_model),
-            intrinsics_with(cam_nominal, est),
-        ) else {
-            continue;
-        };
-        let (pose_true, pose_est) = (cam_truth.pose().to_transform(), est.vehicle_from_sensor());
-        let image_size = cam_truth.camera.as_ref().map_or([0.0; 2], |m| {
-            [f64::from(m.width_px), f64::from(m.height_px)]
-        });
-        let pose_relative = without_gauge
-            .get(&cam_truth.name)
-            .copied()
-            .unwrap_or(pose_est);
-        let corners_of = |pose_est: &RigidTransform| {
-            let mut errors = Vec::new();
-            for f in &frames {
-                for t in f
-                    .labels
-                    .targets
-                    .iter()
-                    .filter(|t| t.kind == TargetKind::Chessboard)
-                {
-                    for p in &t.key_points_in_vehicle {
-                        let p = DVec3::from_array(*p);
-                        if let (Some(a), Some(b)) = (
-                            k_true.project_vehicle(&pose_true, p),
-                            k_est.project_vehicle(pose_est, p),
-                        ) {
-                            errors.push((a[0] - b[0]).hypot(a[1] - b[1]));
-                        }
-                    }
-                }
-            }
-            (!errors.is_empty()).then(|| PixelStats::from_errors(&errors))
-        };
-        if let Some(stats) = corners_of(&pose_relative) {
-            if stats.rms_px > tolerances.reprojection_rms_px {
-                report.violations.push(format!(
-                    "{}: ground-truth corners reproject with {:.3} px RMS (gauge removed), above {} px",
-                    cam_truth.name, stats.rms_px, tolerances.reprojection_rms_px
-                ));
-            }
-            report.reprojection = Some(stats);
-        }
-        report.reprojection_absolute = corners_of(&pose_est);
-        let mut unreadable = Vec::new();
-        report.detector = detector_stats(&frames, &cam_truth.name, &mut unreadable);
-        if !unreadable.is_empty() {
-            report.residual_notes.push(format!(
-                "{} camera image(s) could not be read, their boards measured nowhere: {}",
-                unreadable.len(),
-                unreadable.join("; ")
-            ));
-        }
-        for lidar_truth in truth.sensors.iter().filter(|s| s.kind == SensorKind::Lidar) {
-            let Some(lidar_est) = calibration
-                .sensors
-                .iter()
-                .find(|s| s.name == lidar_truth.name)
-            else {
+        let (l_true, l_est) = (
+            lidar_truth.pose().to_transform(),
+            lidar_est.vehicle_from_sensor(),
+        );
+        let mut errs = Vec::new();
+        for f in frames {
+            let Some(points) = f.scans.get(&lidar_truth.name) else {
                 continue;
             };
-            let (l_true, l_est) = (
-                lidar_truth.pose().to_transform(),
-                lidar_est.vehicle_from_sensor(),
-            );
-            let mut errs = Vec::new();
-            for f in &frames {
-                let Some(points) = f.scans.get(&lidar_truth.name) else {
-                    continue;
-                };
-                for p in points.iter().filter(|p| p.target != 0) {
-                    let q = DVec3::new(p.x, p.y, p.z);
-                    // Only where the true camera sees the return: outside the image a distortion polynomial is
-                    // extrapolated, not calibrated.
-                    if let (Some(a), Some(b)) = (
-                        k_true.project_vehicle(&pose_true, l_true.transform_point(q)),
-                        k_est.project_vehicle(&pose_est, l_est.transform_point(q)),
-                    ) {
-                        if in_image(a, image_size) {
-                            errs.push((a[0] - b[0]).hypot(a[1] - b[1]));
-                        }
+            for p in points.iter().filter(|p| p.target != 0) {
+                let q = DVec3::new(p.x, p.y, p.z);
+                // Only where the true camera sees the return: outside the image a distortion polynomial is
+                // extrapolated, not calibrated.
+                if let (Some(a), Some(b)) = (
+                    k_true.project_vehicle(&pose_true, l_true.transform_point(q)),
+                    k_est.project_vehicle(&pose_est, l_est.transform_point(q)),
+                ) {
+                    if in_image(a, image_size) {
+                        errs.push((a[0] - b[0]).hypot(a[1] - b[1]));
                     }
                 }
             }
-            if !errs.is_empty() {
-                let stats = PixelStats::from_errors(&errs);
-                if stats.rms_px > tolerances.overlay_rms_px {
-                    report.violations.push(format!(
-                        "{} returns in {}: {:.3} px RMS off where the true calibration puts them, above {} px",
-                        lidar_truth.name, cam_truth.name, stats.rms_px, tolerances.overlay_rms_px
-                    ));
-                }
-                report
-                    .lidar_to_camera
-                    .insert(lidar_truth.name.clone(), stats);
-            }
         }
-        let with_board: Vec<&FrameData> = frames
-            .iter()
-            .filter(|f| {
-                f.labels
-                    .targets
-                    .iter()
-                    .any(|t| t.kind == TargetKind::Chessboard)
-            })
-            .collect();
-        let lidars: Vec<&str> = lidar_names(&truth.sensors).collect();
-        report.pictures.extend(pictures::camera_overlays(
-            &with_board,
-            &lidars,
-            &calibration,
-            &manifest.nominal,
-            cam_nominal,
-            &k_est,
-            out_dir,
-        )?);
+        if !errs.is_empty() {
+            let stats = PixelStats::from_errors(&errs);
+            if stats.rms_px > tolerances.overlay_rms_px {
+                report.violations.push(format!(
+                    "{} returns in {}: {:.3} px RMS off where the true calibration puts them, above {} px",
+                    lidar_truth.name, cam_truth.name, stats.rms_px, tolerances.overlay_rms_px
+                ));
+            }
+            report
+                .lidar_to_camera
+                .insert(lidar_truth.name.clone(), stats);
+        }
     }
-    for (png, svg) in pictures::lidar_before_after(&frames, &manifest, &calibration, out_dir)? {
-        report.pictures.push(png);
-        report.vector_pictures.push(svg);
-    }
-    Ok(report)
+    let with_board: Vec<&FrameData> = frames
+        .iter()
+        .filter(|f| {
+            f.labels
+                .targets
+                .iter()
+                .any(|t| t.kind == TargetKind::Chessboard)
+        })
+        .collect();
+    let lidars: Vec<&str> = lidar_names(&truth.sensors).collect();
+    report.pictures.extend(pictures::camera_overlays(
+        &with_board,
+        &lidars,
+        &calibration,
+        &manifest.nominal,
+        cam_nominal,
+        &k_est,
+        out_dir,
+    )?);
+    Ok(())
 }
 
 /// Whether pixel `uv` lies in an image of `size` = `[width, height]` (pixel centres at integers).
@@ -1043,25 +1122,37 @@ fn not_calibrated_markdown(s: &mut String, r: &VerifyReport) {
     s.push('\n');
 }
 
+/// `report.md`: the title with the dataset and calibration, [`summary_markdown`], and the pictures.
 pub fn to_markdown(r: &VerifyReport) -> String {
-    let mut s = String::new();
-    s.push_str(&format!(
+    let mut s = format!(
         "# rigcal verify\n\ndataset `{}`, calibration `{}`\n\n",
         r.dataset.display(),
         r.calibration.display()
-    ));
+    );
+    s.push_str(&summary_markdown(r));
+    if !r.pictures.is_empty() {
+        s.push_str(if r.has_ground_truth {
+            "\n## Pictures\nTop views (`<lidar>_before_after`, SVG beside each PNG): red, returns with the nominal pose (before); blue, with the calibration (after); green, the ground-truth target outlines, drawn over the returns. Camera overlays: returns with the calibration coloured by range (blue near, red far; the colour bar), with the nominal rig as magenta crosses.\n\n"
+        } else {
+            "\n## Pictures\nEvery lidar's returns projected into the camera image with the calibration, coloured by range (blue near, red far; the colour bar), and with the nominal rig as magenta crosses: the calibrated ones should lie on the targets.\n\n"
+        });
+        for p in &r.pictures {
+            let name = p.file_name().and_then(|n| n.to_str()).unwrap_or("");
+            s.push_str(&format!("![{name}]({name})\n"));
+        }
+    }
+    s
+}
+
+/// The report's text without its title and pictures: the verdict (or the note that there is no ground
+/// truth), the tables, the violations, the residuals and the warnings — what `rigcal verify` prints.
+pub fn summary_markdown(r: &VerifyReport) -> String {
+    let mut s = String::new();
     if !r.has_ground_truth {
         s.push_str(&format!("{NO_GROUND_TRUTH}\n"));
         not_calibrated_markdown(&mut s, r);
         residuals_markdown(&mut s, r);
         warnings_markdown(&mut s, r);
-        if !r.pictures.is_empty() {
-            s.push_str("\n## Pictures\nEvery lidar's returns projected into the camera image with the calibration, coloured by range (blue near, red far; the colour bar), and with the nominal rig as magenta crosses: the calibrated ones should lie on the targets.\n\n");
-            for p in &r.pictures {
-                let name = p.file_name().and_then(|n| n.to_str()).unwrap_or("");
-                s.push_str(&format!("![{name}]({name})\n"));
-            }
-        }
         return s;
     }
     s.push_str(&format!(
@@ -1187,13 +1278,6 @@ pub fn to_markdown(r: &VerifyReport) -> String {
     }
     residuals_markdown(&mut s, r);
     warnings_markdown(&mut s, r);
-    if !r.pictures.is_empty() {
-        s.push_str("\n## Pictures\nTop views (`<lidar>_before_after`, SVG beside each PNG): red, returns with the nominal pose (before); blue, with the calibration (after); green, the ground-truth target outlines, drawn over the returns. Camera overlays: returns with the calibration coloured by range (blue near, red far; the colour bar), with the nominal rig as magenta crosses.\n\n");
-        for p in &r.pictures {
-            let name = p.file_name().and_then(|n| n.to_str()).unwrap_or("");
-            s.push_str(&format!("![{name}]({name})\n"));
-        }
-    }
     s
 }
 

@@ -53,7 +53,7 @@ pub struct ExportBagSummary {
 }
 
 /// `BAG.capture_log.json` beside `BAG.mcap` (any extension is replaced).
-pub fn capture_log_path(bag: &Path) -> PathBuf {
+fn capture_log_path(bag: &Path) -> PathBuf {
     let stem = bag
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
@@ -258,7 +258,7 @@ fn transforms(
 
 /// A camera PNG as `sensor_msgs/Image`: grey as `mono8`, RGB as `rgb8`, RGBA as `rgba8` (grey + alpha drops
 /// the alpha: `mono8`).
-pub fn image_message(img: &DynamicImage, frame_id: &str, stamp: Time) -> msgs::Image {
+fn image_message(img: &DynamicImage, frame_id: &str, stamp: Time) -> msgs::Image {
     let (encoding, channels, data) = match img {
         DynamicImage::ImageRgb8(i) => ("rgb8", 3, i.as_raw().clone()),
         DynamicImage::ImageRgba8(i) => ("rgba8", 4, i.as_raw().clone()),
@@ -334,7 +334,7 @@ fn marker(
 /// outline (triangle: closed line strip through its corners; V: the apex edge and both faces' bottom edges as
 /// a line list), the V's apex edge ends (`v_apex`, spheres) and a board's inner corners (`board_corners`,
 /// spheres).
-pub fn label_markers(labels: &FrameLabels, stamp: Time) -> msgs::MarkerArray {
+fn label_markers(labels: &FrameLabels, stamp: Time) -> msgs::MarkerArray {
     let header = Header {
         stamp,
         frame_id: BASE_FRAME.into(),
@@ -420,6 +420,84 @@ fn rig_tree(
     ExportRig { sensors }.transforms()
 }
 
+/// Each lidar's scans of the frame in `fdir`, by scan index.
+fn frame_scans<'a>(
+    nominal: &'a RigDescription,
+    fdir: &Path,
+) -> Result<Vec<(&'a str, Vec<Vec<pcd::PcdPoint>>)>, BagError> {
+    let mut scans: Vec<(&str, Vec<Vec<pcd::PcdPoint>>)> = Vec::new();
+    for s in nominal
+        .sensors
+        .iter()
+        .filter(|s| s.kind == SensorKind::Lidar)
+    {
+        let path = fdir.join(format!("{}.pcd", s.name));
+        if !path.exists() {
+            continue;
+        }
+        let points = pcd::read(&path).map_err(dataset::DatasetError::from)?;
+        let n = points
+            .iter()
+            .map(|p| usize::from(p.scan) + 1)
+            .max()
+            .unwrap_or(1);
+        let mut by_scan = vec![Vec::new(); n];
+        for p in points {
+            by_scan[usize::from(p.scan)].push(p);
+        }
+        scans.push((s.name.as_str(), by_scan));
+    }
+    Ok(scans)
+}
+
+/// What is stamped at the middle of a frame's span: each camera's image and CameraInfo, and the labels.
+fn write_frame_middle(
+    ch: &mut Channels<impl std::io::Write + std::io::Seek>,
+    nominal: &RigDescription,
+    fdir: &Path,
+    middle: u64,
+) -> Result<(), BagError> {
+    let mid = Time::from_ns(middle);
+    for s in nominal
+        .sensors
+        .iter()
+        .filter(|s| s.kind == SensorKind::Camera)
+    {
+        let (Some(model), Some(k)) = (s.camera.as_ref(), nominal_intrinsics(nominal, &s.name))
+        else {
+            continue;
+        };
+        let path = fdir.join(format!("{}.png", s.name));
+        if !path.exists() {
+            continue;
+        }
+        let img = dataset::png::read_camera_image(&path, &s.name, model)
+            .map_err(dataset::DatasetError::from)?;
+        let optical = format!("{}_optical_frame", s.name);
+        let image = image_message(&img, &optical, mid);
+        ch.write(
+            &super::image_topic(&s.name),
+            msgs::IMAGE,
+            middle,
+            &msgs::encode(&image),
+        )?;
+        let info = camera_info(&k, &optical, mid);
+        ch.write(
+            &super::camera_info_topic(&s.name),
+            msgs::CAMERA_INFO,
+            middle,
+            &msgs::encode(&info),
+        )?;
+    }
+    let labels_path = fdir.join(LABELS_FILE);
+    if labels_path.exists() {
+        let labels: FrameLabels = dataset::read_json(&labels_path)?;
+        let m = label_markers(&labels, mid);
+        ch.write(LABELS_TOPIC, msgs::MARKER_ARRAY, middle, &msgs::encode(&m))?;
+    }
+    Ok(())
+}
+
 /// Writes dataset `dir` as the rosbag2 MCAP `out` and its capture log (with spans) beside it
 /// ([`capture_log_path`]); `calibration` adds the calibrated tree to `/tf_static`.
 pub fn export_bag(
@@ -492,29 +570,7 @@ pub fn export_bag(
         let Some(entry) = log.frames.iter().find(|f| f.frame == *index) else {
             continue;
         };
-        // Each lidar's scans, by scan index.
-        let mut scans: Vec<(&str, Vec<Vec<pcd::PcdPoint>>)> = Vec::new();
-        for s in nominal
-            .sensors
-            .iter()
-            .filter(|s| s.kind == SensorKind::Lidar)
-        {
-            let path = fdir.join(format!("{}.pcd", s.name));
-            if !path.exists() {
-                continue;
-            }
-            let points = pcd::read(&path).map_err(dataset::DatasetError::from)?;
-            let n = points
-                .iter()
-                .map(|p| usize::from(p.scan) + 1)
-                .max()
-                .unwrap_or(1);
-            let mut by_scan = vec![Vec::new(); n];
-            for p in points {
-                by_scan[usize::from(p.scan)].push(p);
-            }
-            scans.push((s.name.as_str(), by_scan));
-        }
+        let scans = frame_scans(&nominal, fdir)?;
         let n = scans.iter().map(|(_, s)| s.len()).max().unwrap_or(1) as u64;
         let stop = start + (n - 1) * SCAN_PERIOD_NS;
         let middle = start + (stop - start) / 2;
@@ -533,45 +589,7 @@ pub fn export_bag(
                 )?;
             }
             if stamp_ns <= middle && middle < stamp_ns + SCAN_PERIOD_NS {
-                let mid = Time::from_ns(middle);
-                for s in nominal
-                    .sensors
-                    .iter()
-                    .filter(|s| s.kind == SensorKind::Camera)
-                {
-                    let (Some(model), Some(k)) =
-                        (s.camera.as_ref(), nominal_intrinsics(&nominal, &s.name))
-                    else {
-                        continue;
-                    };
-                    let path = fdir.join(format!("{}.png", s.name));
-                    if !path.exists() {
-                        continue;
-                    }
-                    let img = dataset::png::read_camera_image(&path, &s.name, model)
-                        .map_err(dataset::DatasetError::from)?;
-                    let optical = format!("{}_optical_frame", s.name);
-                    let image = image_message(&img, &optical, mid);
-                    ch.write(
-                        &super::image_topic(&s.name),
-                        msgs::IMAGE,
-                        middle,
-                        &msgs::encode(&image),
-                    )?;
-                    let info = camera_info(&k, &optical, mid);
-                    ch.write(
-                        &super::camera_info_topic(&s.name),
-                        msgs::CAMERA_INFO,
-                        middle,
-                        &msgs::encode(&info),
-                    )?;
-                }
-                let labels_path = fdir.join(LABELS_FILE);
-                if labels_path.exists() {
-                    let labels: FrameLabels = dataset::read_json(&labels_path)?;
-                    let m = label_markers(&labels, mid);
-                    ch.write(LABELS_TOPIC, msgs::MARKER_ARRAY, middle, &msgs::encode(&m))?;
-                }
+                write_frame_middle(&mut ch, &nominal, fdir, middle)?;
             }
         }
         let mut e = entry.clone();

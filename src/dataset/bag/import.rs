@@ -157,7 +157,7 @@ fn read_bag(bag: &Path) -> Result<BTreeMap<String, Topic>, BagError> {
 }
 
 /// Reads the `--nominal` file: a rig description, or a manifest whose `nominal` it takes.
-pub fn read_nominal(path: &Path) -> Result<RigDescription, BagError> {
+fn read_nominal(path: &Path) -> Result<RigDescription, BagError> {
     let bytes = std::fs::read(path).map_err(io(path))?;
     let value: serde_json::Value = serde_json::from_slice(&bytes).map_err(|e| BagError::Input {
         path: path.to_path_buf(),
@@ -577,11 +577,13 @@ struct FrameOut {
     images: Vec<(String, Vec<u8>)>,
 }
 
-/// Reads the bag, cuts it into the capture log's frames and writes the dataset `opts.out`.
-pub fn import_bag(opts: &ImportOptions) -> Result<ImportSummary, BagError> {
-    let ctx = Ctx { bag: &opts.bag };
-    let file_nominal = read_nominal(&opts.nominal)?;
-    let log: CaptureLog = read_capture_log(&opts.capture_log, &file_nominal)?;
+/// What can be checked before the bag is read: every capture-log frame has its span, `--topic` names
+/// sensors of the rig, and the output is none of the inputs.
+fn check_inputs(
+    opts: &ImportOptions,
+    log: &CaptureLog,
+    file_nominal: &RigDescription,
+) -> Result<(), BagError> {
     for (i, f) in log.frames.iter().enumerate() {
         if f.span_ns().is_none() {
             return Err(BagError::Input {
@@ -618,7 +620,52 @@ pub fn import_bag(opts: &ImportOptions) -> Result<ImportSummary, BagError> {
         outputs::Input::at(&opts.bag, "bag")
     });
     outputs::check_dir_output(&opts.out, &inputs)?;
+    Ok(())
+}
 
+/// Writes the decoded frames, the capture log and the manifest as a dataset at `opts.out`, staged so that
+/// it appears complete or not at all.
+fn write_dataset(
+    opts: &ImportOptions,
+    frames: &[FrameOut],
+    log: &CaptureLog,
+    nominal: RigDescription,
+) -> Result<PathBuf, BagError> {
+    let staged = outputs::StagedDir::begin(&opts.out, opts.overwrite, &[outputs::DATASET])?;
+    let tmp = staged.path().to_path_buf();
+    let frames_dir = tmp.join(FRAMES_DIR);
+    for f in frames {
+        let dir = frames_dir.join(frame_dir_name(f.index));
+        std::fs::create_dir_all(&dir).map_err(io(&dir))?;
+        for (name, bytes) in &f.scans {
+            write_atomic(&dir.join(format!("{name}.pcd")), bytes)?;
+        }
+        for (name, bytes) in &f.images {
+            write_atomic(&dir.join(format!("{name}.png")), bytes)?;
+        }
+    }
+    write_atomic(&tmp.join(CAPTURE_LOG_FILE), &to_json_bytes(log))?;
+    let manifest = Manifest {
+        format: FORMAT_NAME.into(),
+        format_version: FORMAT_VERSION,
+        rigcal_version: env!("CARGO_PKG_VERSION").into(),
+        seed: None,
+        ideal: false,
+        frame_count: frames.len(),
+        scenario: None,
+        nominal,
+        ground_truth: None,
+    };
+    write_atomic(&tmp.join(MANIFEST_FILE), &to_json_bytes(&manifest))?;
+    Ok(staged.commit()?)
+}
+
+/// Reads the bag, cuts it into the capture log's frames and writes the dataset `opts.out`.
+pub fn import_bag(opts: &ImportOptions) -> Result<ImportSummary, BagError> {
+    let ctx = Ctx { bag: &opts.bag };
+    let file_nominal = read_nominal(&opts.nominal)?;
+    let log: CaptureLog = read_capture_log(&opts.capture_log, &file_nominal)?;
+    check_inputs(opts, &log, &file_nominal)?;
     let mut topics = read_bag(&opts.bag)?;
     let count = |k: SensorKind| file_nominal.sensors.iter().filter(|s| s.kind == k).count();
     let mut chosen: Vec<(String, SensorKind, String)> = Vec::new();
@@ -747,33 +794,7 @@ pub fn import_bag(opts: &ImportOptions) -> Result<ImportSummary, BagError> {
     // Every message is decoded: the bag's buffers can go before the dataset is written.
     topics.clear();
 
-    let staged = outputs::StagedDir::begin(&opts.out, opts.overwrite, &[outputs::DATASET])?;
-    let tmp = staged.path().to_path_buf();
-    let frames_dir = tmp.join(FRAMES_DIR);
-    for f in &frames {
-        let dir = frames_dir.join(frame_dir_name(f.index));
-        std::fs::create_dir_all(&dir).map_err(io(&dir))?;
-        for (name, bytes) in &f.scans {
-            write_atomic(&dir.join(format!("{name}.pcd")), bytes)?;
-        }
-        for (name, bytes) in &f.images {
-            write_atomic(&dir.join(format!("{name}.png")), bytes)?;
-        }
-    }
-    write_atomic(&tmp.join(CAPTURE_LOG_FILE), &to_json_bytes(&log))?;
-    let manifest = Manifest {
-        format: FORMAT_NAME.into(),
-        format_version: FORMAT_VERSION,
-        rigcal_version: env!("CARGO_PKG_VERSION").into(),
-        seed: None,
-        ideal: false,
-        frame_count: frames.len(),
-        scenario: None,
-        nominal,
-        ground_truth: None,
-    };
-    write_atomic(&tmp.join(MANIFEST_FILE), &to_json_bytes(&manifest))?;
-    let out = staged.commit()?;
+    let out = write_dataset(opts, &frames, &log, nominal)?;
     let notes = missing
         .iter()
         .filter_map(|(t, m)| m.describe().map(|d| format!("{t}: no {d}")))
