@@ -31,6 +31,37 @@ pub fn rotation_from_rpy(roll: f64, pitch: f64, yaw: f64) -> DMat3 {
     rot_z(yaw) * rot_y(pitch) * rot_x(roll)
 }
 
+/// `dRx/dα`.
+pub fn d_rot_x(a: f64) -> DMat3 {
+    let (s, c) = a.sin_cos();
+    DMat3::from_cols(DVec3::ZERO, DVec3::new(0.0, -s, c), DVec3::new(0.0, -c, -s))
+}
+
+/// `dRy/dα`.
+pub fn d_rot_y(a: f64) -> DMat3 {
+    let (s, c) = a.sin_cos();
+    DMat3::from_cols(DVec3::new(-s, 0.0, -c), DVec3::ZERO, DVec3::new(c, 0.0, -s))
+}
+
+/// `dRz/dα`.
+pub fn d_rot_z(a: f64) -> DMat3 {
+    let (s, c) = a.sin_cos();
+    DMat3::from_cols(DVec3::new(-s, c, 0.0), DVec3::new(-c, -s, 0.0), DVec3::ZERO)
+}
+
+/// `R = Rz·Ry·Rx` (eq. 4) and its derivatives by roll, pitch and yaw.
+pub fn rotation_and_derivatives(rpy: [f64; 3]) -> (DMat3, [DMat3; 3]) {
+    let (rx, ry, rz) = (rot_x(rpy[0]), rot_y(rpy[1]), rot_z(rpy[2]));
+    (
+        rz * ry * rx,
+        [
+            rz * ry * d_rot_x(rpy[0]),
+            rz * d_rot_y(rpy[1]) * rx,
+            d_rot_z(rpy[2]) * ry * rx,
+        ],
+    )
+}
+
 /// Inverse of [`rotation_from_rpy`]: `(roll, pitch, yaw)` in radians, pitch in `[-π/2, π/2]`.
 pub fn rpy_from_rotation(r: &DMat3) -> (f64, f64, f64) {
     // Column-major glam: r.col(j).x is r[0][j]. R = Rz Ry Rx gives
@@ -182,6 +213,36 @@ mod tests {
     use super::*;
 
     const EPS: f64 = 1e-12;
+
+    #[test]
+    fn derivative_matrices_match_finite_differences() {
+        let a = 0.37;
+        let h = 1e-6;
+        for (d, f) in [
+            (d_rot_x(a), rot_x as fn(f64) -> DMat3),
+            (d_rot_y(a), rot_y),
+            (d_rot_z(a), rot_z),
+        ] {
+            let num = (f(a + h) - f(a - h)) * (0.5 / h);
+            assert!(num.abs_diff_eq(d, 1e-8), "{num} vs {d}");
+        }
+    }
+
+    #[test]
+    fn rotation_derivatives_match_finite_differences() {
+        let rpy = [0.1, -0.2, 0.7];
+        let (r, d) = rotation_and_derivatives(rpy);
+        assert!(r.abs_diff_eq(rotation_from_rpy(rpy[0], rpy[1], rpy[2]), 1e-15));
+        let h = 1e-6;
+        for (m, dm) in d.iter().enumerate() {
+            let (mut up, mut down) = (rpy, rpy);
+            up[m] += h;
+            down[m] -= h;
+            let num =
+                (rotation_and_derivatives(up).0 - rotation_and_derivatives(down).0) * (0.5 / h);
+            assert!(num.abs_diff_eq(*dm, 1e-8), "{num} vs {dm}");
+        }
+    }
 
     #[test]
     fn euler_order_is_z_then_y_then_x() {

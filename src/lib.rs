@@ -30,6 +30,7 @@ pub mod scene;
 pub mod seeds;
 pub mod sensors;
 pub mod solve;
+pub mod stats;
 pub mod stress;
 pub mod validate;
 pub mod verify;

@@ -5,9 +5,11 @@
 //! optical frame (x right, y down, z forward) and `(x'', y'')` the distorted coordinates
 //! (`k1 k2 p1 p2 k3`, OpenCV's order). Pixel (0, 0) is the centre of the top-left pixel.
 
-use glam::DVec3;
+use glam::{DMat3, DVec3};
 
-use crate::geometry::{RigidTransform, BODY_FROM_OPTICAL};
+use crate::geometry::{
+    rotation_and_derivatives, rotation_from_rpy, RigidTransform, BODY_FROM_OPTICAL,
+};
 use crate::rig::CameraDatasheet;
 use crate::scenario::CameraModel;
 
@@ -17,11 +19,39 @@ pub const MIN_PROJECTION_DEPTH_M: f64 = 1e-3;
 /// Newton iterations used to invert the distortion (converges to < 1e-12 for realistic lenses).
 const UNDISTORT_ITERATIONS: usize = 20;
 
-/// `optical_from_vehicle` for a camera whose body pose is `vehicle_from_camera`.
+/// `optical_from_vehicle` for a camera whose body pose is `vehicle_from_camera`: the inverse of
+/// `vehicle_from_camera · body_from_optical`.
 pub fn optical_from_vehicle(vehicle_from_camera: &RigidTransform) -> RigidTransform {
-    vehicle_from_camera
-        .then(&RigidTransform::new(BODY_FROM_OPTICAL, DVec3::ZERO))
-        .inverse()
+    let rotation = optical_from_vehicle_rotation(vehicle_from_camera.rotation);
+    RigidTransform::new(rotation, -(rotation * vehicle_from_camera.translation))
+}
+
+/// The rotation of [`optical_from_vehicle`] for a camera body of rotation `vehicle_from_camera`:
+/// `(R·B)ᵀ` with `B` = [`BODY_FROM_OPTICAL`] (eq. 17).
+pub fn optical_from_vehicle_rotation(vehicle_from_camera: DMat3) -> DMat3 {
+    (vehicle_from_camera * BODY_FROM_OPTICAL).transpose()
+}
+
+/// [`optical_from_vehicle_rotation`] of a camera body at `(roll, pitch, yaw)` (radians, eq. 4).
+pub fn optical_from_vehicle_rpy(rpy: [f64; 3]) -> DMat3 {
+    optical_from_vehicle_rotation(rotation_from_rpy(rpy[0], rpy[1], rpy[2]))
+}
+
+/// `∂(optical_from_vehicle_rpy)/∂(roll, pitch, yaw)`.
+pub fn d_optical_from_vehicle_rpy(rpy: [f64; 3]) -> [DMat3; 3] {
+    let (_, d) = rotation_and_derivatives(rpy);
+    d.map(|dm| (dm * BODY_FROM_OPTICAL).transpose())
+}
+
+/// A pixel with its analytic derivatives ([`Intrinsics::project_with_jacobian`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ProjectionJacobian {
+    /// `(u, v)`.
+    pub pixel: [f64; 2],
+    /// `∂(u, v)/∂o`, `o` the point in the optical frame.
+    pub d_point: [DVec3; 2],
+    /// `∂(u, v)/∂[fx, fy, cx, cy, k1, k2, p1, p2, k3]` (the order of [`Intrinsics::to_array`]).
+    pub d_intrinsics: [[f64; 9]; 2],
 }
 
 /// Intrinsics in pixels.
@@ -56,6 +86,89 @@ impl Intrinsics {
             cy: d.principal_point_px[1],
             distortion: d.distortion,
         }
+    }
+
+    /// `[fx, fy, cx, cy, k1, k2, p1, p2, k3]`: the parameter vector of [`ProjectionJacobian::d_intrinsics`].
+    pub fn to_array(&self) -> [f64; 9] {
+        let [k1, k2, p1, p2, k3] = self.distortion;
+        [self.fx, self.fy, self.cx, self.cy, k1, k2, p1, p2, k3]
+    }
+
+    /// Inverse of [`Self::to_array`].
+    pub fn from_array(k: [f64; 9]) -> Self {
+        Self {
+            fx: k[0],
+            fy: k[1],
+            cx: k[2],
+            cy: k[3],
+            distortion: [k[4], k[5], k[6], k[7], k[8]],
+        }
+    }
+
+    /// The pixel of an optical-frame point `o` (Brown–Conrady, evaluated in full even without distortion) and
+    /// its analytic derivatives by `o` and by the intrinsics. No depth check: the caller keeps `o.z > 0`.
+    pub fn project_with_jacobian(&self, o: DVec3) -> ProjectionJacobian {
+        let (fx, fy) = (self.fx, self.fy);
+        let [k1, k2, p1, p2, k3] = self.distortion;
+        let iz = 1.0 / o.z;
+        let (x, y) = (o.x * iz, o.y * iz);
+        let r2 = x * x + y * y;
+        let radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
+        let d_radial = k1 + 2.0 * k2 * r2 + 3.0 * k3 * r2 * r2;
+        let xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x);
+        let yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y;
+        let dxd_dx = radial + 2.0 * x * x * d_radial + 2.0 * p1 * y + 6.0 * p2 * x;
+        let dxd_dy = 2.0 * x * y * d_radial + 2.0 * p1 * x + 2.0 * p2 * y;
+        let dyd_dx = 2.0 * x * y * d_radial + 2.0 * p1 * x + 2.0 * p2 * y;
+        let dyd_dy = radial + 2.0 * y * y * d_radial + 6.0 * p1 * y + 2.0 * p2 * x;
+        let dx_do = DVec3::new(iz, 0.0, -x * iz);
+        let dy_do = DVec3::new(0.0, iz, -y * iz);
+        let du_do = fx * (dxd_dx * dx_do + dxd_dy * dy_do);
+        let dv_do = fy * (dyd_dx * dx_do + dyd_dy * dy_do);
+        let du_dk = [
+            xd,
+            0.0,
+            1.0,
+            0.0,
+            fx * x * r2,
+            fx * x * r2 * r2,
+            fx * 2.0 * x * y,
+            fx * (r2 + 2.0 * x * x),
+            fx * x * r2 * r2 * r2,
+        ];
+        let dv_dk = [
+            0.0,
+            yd,
+            0.0,
+            1.0,
+            fy * y * r2,
+            fy * y * r2 * r2,
+            fy * (r2 + 2.0 * y * y),
+            fy * 2.0 * x * y,
+            fy * y * r2 * r2 * r2,
+        ];
+        ProjectionJacobian {
+            pixel: [fx * xd + self.cx, fy * yd + self.cy],
+            d_point: [du_do, dv_do],
+            d_intrinsics: [du_dk, dv_dk],
+        }
+    }
+
+    /// The distortion-free pinhole of eq. 22–24 written as the paper's steps 3–4 state it,
+    /// `u = u0 + fx·X/Z`, `v = v0 + fy·Y/Z` (distortion ignored), with `∂(u, v)/∂o` and `∂(u, v)/∂(fx, fy)`:
+    /// `(pixel, d_point, [∂u/∂fx, ∂v/∂fy])`. Its rounding is that of those equations, which the camera steps'
+    /// results depend on bit for bit; [`Self::project_with_jacobian`] is the general model.
+    pub fn project_pinhole_with_jacobian(&self, o: DVec3) -> ([f64; 2], [DVec3; 2], [f64; 2]) {
+        let (fx, fy) = (self.fx, self.fy);
+        let iz = 1.0 / o.z;
+        (
+            [self.cx + fx * o.x / o.z, self.cy + fy * o.y / o.z],
+            [
+                DVec3::new(fx * iz, 0.0, -fx * o.x * iz * iz),
+                DVec3::new(0.0, fy * iz, -fy * o.y * iz * iz),
+            ],
+            [o.x * iz, o.y * iz],
+        )
     }
 
     /// Brown–Conrady distortion of normalised coordinates.
@@ -186,6 +299,69 @@ mod tests {
         let cam = RigidTransform::from_rpy(DVec3::ZERO, 0.0, 1f64.to_radians(), 0.0);
         let [_, v] = k.project_vehicle(&cam, DVec3::new(10.0, 0.0, 0.0)).unwrap();
         assert!((v - (287.5 - 960.0 * 1f64.to_radians().tan())).abs() < 1e-9);
+    }
+
+    #[test]
+    fn projection_jacobian_matches_finite_differences() {
+        let k = Intrinsics {
+            fx: 900.0,
+            fy: 960.0,
+            cx: 359.5,
+            cy: 287.5,
+            distortion: [-0.2, 0.05, 0.001, -0.002, 0.01],
+        };
+        let o = DVec3::new(1.5, -1.0, 4.0);
+        let j = k.project_with_jacobian(o);
+        let want = k.project_optical(o).unwrap();
+        assert!((j.pixel[0] - want[0]).abs() < 1e-9 && (j.pixel[1] - want[1]).abs() < 1e-9);
+        // Central differences by the point.
+        let h = 1e-6;
+        for axis in 0..3 {
+            let mut step = DVec3::ZERO;
+            step[axis] = h;
+            let a = k.project_with_jacobian(o + step).pixel;
+            let b = k.project_with_jacobian(o - step).pixel;
+            for uv in 0..2 {
+                let num = (a[uv] - b[uv]) / (2.0 * h);
+                let ana = j.d_point[uv][axis];
+                assert!(
+                    (num - ana).abs() < 1e-5 * ana.abs().max(1.0),
+                    "d{uv}/do{axis}: {num} vs {ana}"
+                );
+            }
+        }
+        // Central differences by the intrinsics, each step relative to the parameter's scale.
+        let base = k.to_array();
+        for m in 0..9 {
+            let h = if m < 4 { 1e-4 } else { 1e-7 };
+            let (mut up, mut down) = (base, base);
+            up[m] += h;
+            down[m] -= h;
+            let a = Intrinsics::from_array(up).project_with_jacobian(o).pixel;
+            let b = Intrinsics::from_array(down).project_with_jacobian(o).pixel;
+            for uv in 0..2 {
+                let num = (a[uv] - b[uv]) / (2.0 * h);
+                let ana = j.d_intrinsics[uv][m];
+                assert!(
+                    (num - ana).abs() < 1e-5 * ana.abs().max(1.0),
+                    "d{uv}/dk{m}: {num} vs {ana}"
+                );
+            }
+        }
+        assert_eq!(Intrinsics::from_array(base), k);
+    }
+
+    #[test]
+    fn the_pinhole_is_the_general_model_without_distortion() {
+        let k = intr();
+        let o = DVec3::new(0.5, -0.2, 5.0);
+        let (uv, d_point, d_f) = k.project_pinhole_with_jacobian(o);
+        let j = k.project_with_jacobian(o);
+        for a in 0..2 {
+            assert!((uv[a] - j.pixel[a]).abs() < 1e-9);
+            assert!((d_point[a] - j.d_point[a]).abs().max_element() < 1e-12);
+            assert!((d_f[a] - j.d_intrinsics[a][a]).abs() < 1e-15);
+        }
     }
 
     #[test]

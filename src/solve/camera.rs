@@ -16,73 +16,66 @@
 //!   length and each board's heading (the board is vertical and centred above the apex, its heading is not
 //!   measured), which also solves eq. 27's focal length simultaneously with the orientation.
 
-use glam::{DMat3, DVec3};
+use glam::DVec3;
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
-use super::lidar_tilt::{d_rot_x, d_rot_y, d_rot_z};
 use super::lm::Model;
-use crate::geometry::{rot_x, rot_y, rot_z, rotation_from_rpy, BODY_FROM_OPTICAL};
+use crate::pinhole::{d_optical_from_vehicle_rpy, optical_from_vehicle_rpy, Intrinsics};
 use crate::rig::{CameraDatasheet, ChessboardTarget};
 
-/// Camera intrinsics the solver works with: pixel pitch and principal point known, focal length solved.
+/// Steps 3–4's camera: the datasheet's pinhole (its principal point, no distortion) with the focal length
+/// solved in millimetres and turned into pixels by the pixel pitch, `fx = f/dy`, `fy = f/dz` (eq. 22–24).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Intrinsics {
+pub struct FocalPinhole {
+    /// The datasheet's intrinsics: [`Self::at`] keeps their principal point.
+    pub nominal: Intrinsics,
+    /// Pixel pitch `[dy, dz]`, millimetres.
     pub pitch_mm: [f64; 2],
-    pub principal_px: [f64; 2],
 }
 
-impl Intrinsics {
+impl FocalPinhole {
     /// The datasheet's pixel pitch and nominal principal point.
     pub fn from_datasheet(m: &CameraDatasheet) -> Self {
         Self {
+            nominal: Intrinsics::from_datasheet(m),
             pitch_mm: [m.pixel_pitch_um[0] / 1000.0, m.pixel_pitch_um[1] / 1000.0],
-            principal_px: m.principal_point_px,
         }
     }
-}
 
-/// Eq. 22–24: pixel of a camera-optical-frame point.
-pub fn project(intr: &Intrinsics, focal_mm: f64, o: DVec3) -> [f64; 2] {
-    [
-        intr.principal_px[0] + focal_mm / intr.pitch_mm[0] * o.x / o.z,
-        intr.principal_px[1] + focal_mm / intr.pitch_mm[1] * o.y / o.z,
-    ]
-}
+    /// The pinhole intrinsics at focal length `focal_mm`.
+    pub fn at(&self, focal_mm: f64) -> Intrinsics {
+        Intrinsics {
+            fx: focal_mm / self.pitch_mm[0],
+            fy: focal_mm / self.pitch_mm[1],
+            distortion: [0.0; 5],
+            ..self.nominal
+        }
+    }
 
-/// `optical_from_vehicle` rotation for `(roll, pitch, yaw)` of `vehicle_from_camera`.
-pub fn optical_from_vehicle(rpy: [f64; 3]) -> DMat3 {
-    BODY_FROM_OPTICAL.transpose() * rotation_from_rpy(rpy[0], rpy[1], rpy[2]).transpose()
-}
+    /// Eq. 22–24: pixel of a camera-optical-frame point at focal length `focal_mm`.
+    pub fn project(&self, focal_mm: f64, o: DVec3) -> [f64; 2] {
+        self.at(focal_mm).project_pinhole_with_jacobian(o).0
+    }
 
-/// Rotation derivatives `∂(optical_from_vehicle)/∂(roll, pitch, yaw)`.
-fn d_optical_from_vehicle(rpy: [f64; 3]) -> [DMat3; 3] {
-    let (rx, ry, rz) = (rot_x(rpy[0]), rot_y(rpy[1]), rot_z(rpy[2]));
-    let bt = BODY_FROM_OPTICAL.transpose();
-    [
-        bt * (rz * ry * d_rot_x(rpy[0])).transpose(),
-        bt * (rz * d_rot_y(rpy[1]) * rx).transpose(),
-        bt * (d_rot_z(rpy[2]) * ry * rx).transpose(),
-    ]
-}
-
-/// `∂(u, v)/∂o` and `∂(u, v)/∂f`.
-fn projection_derivatives(intr: &Intrinsics, focal_mm: f64, o: DVec3) -> ([DVec3; 2], [f64; 2]) {
-    let fx = focal_mm / intr.pitch_mm[0];
-    let fy = focal_mm / intr.pitch_mm[1];
-    let iz = 1.0 / o.z;
-    (
-        [
-            DVec3::new(fx * iz, 0.0, -fx * o.x * iz * iz),
-            DVec3::new(0.0, fy * iz, -fy * o.y * iz * iz),
-        ],
-        [o.x * iz / intr.pitch_mm[0], o.y * iz / intr.pitch_mm[1]],
-    )
+    /// The pixel, `∂(u, v)/∂o` and `∂(u, v)/∂f` (`∂u/∂fx · 1/dy`, `∂v/∂fy · 1/dz`).
+    fn project_with_derivatives(
+        &self,
+        focal_mm: f64,
+        o: DVec3,
+    ) -> ([f64; 2], [DVec3; 2], [f64; 2]) {
+        let (uv, d_point, d_fxy) = self.at(focal_mm).project_pinhole_with_jacobian(o);
+        (
+            uv,
+            d_point,
+            [d_fxy[0] / self.pitch_mm[0], d_fxy[1] / self.pitch_mm[1]],
+        )
+    }
 }
 
 /// Eq. 26: board centres (vehicle frame) and their pixels; unknowns `[roll, pitch, yaw]`, focal fixed.
 pub struct CentreModel {
-    pub intr: Intrinsics,
+    pub intr: FocalPinhole,
     pub focal_mm: f64,
     pub camera_position: DVec3,
     pub centres: Vec<DVec3>,
@@ -91,10 +84,12 @@ pub struct CentreModel {
 
 impl Model for CentreModel {
     fn residuals(&self, x: &DVector<f64>) -> DVector<f64> {
-        let r = optical_from_vehicle([x[0], x[1], x[2]]);
+        let r = optical_from_vehicle_rpy([x[0], x[1], x[2]]);
         let mut out = DVector::zeros(2 * self.centres.len());
         for (i, (c, px)) in self.centres.iter().zip(&self.pixels).enumerate() {
-            let uv = project(&self.intr, self.focal_mm, r * (*c - self.camera_position));
+            let uv = self
+                .intr
+                .project(self.focal_mm, r * (*c - self.camera_position));
             out[2 * i] = uv[0] - px[0];
             out[2 * i + 1] = uv[1] - px[1];
         }
@@ -103,12 +98,12 @@ impl Model for CentreModel {
 
     fn jacobian(&self, x: &DVector<f64>) -> DMatrix<f64> {
         let rpy = [x[0], x[1], x[2]];
-        let r = optical_from_vehicle(rpy);
-        let dr = d_optical_from_vehicle(rpy);
+        let r = optical_from_vehicle_rpy(rpy);
+        let dr = d_optical_from_vehicle_rpy(rpy);
         let mut j = DMatrix::zeros(2 * self.centres.len(), 3);
         for (i, c) in self.centres.iter().enumerate() {
             let p = *c - self.camera_position;
-            let (duv, _) = projection_derivatives(&self.intr, self.focal_mm, r * p);
+            let (_, duv, _) = self.intr.project_with_derivatives(self.focal_mm, r * p);
             for (k, d) in dr.iter().enumerate() {
                 let dop = *d * p;
                 j[(2 * i, k)] = duv[0].dot(dop);
@@ -145,7 +140,7 @@ pub fn corner_offset(board: &ChessboardTarget, col: u32, row: u32) -> (f64, f64)
 
 /// Exact camera model: unknowns `[roll, pitch, yaw, focal_mm, γ_1 … γ_N]`.
 pub struct JointModel {
-    pub intr: Intrinsics,
+    pub intr: FocalPinhole,
     pub board: ChessboardTarget,
     pub camera_position: DVec3,
     pub views: Vec<BoardView>,
@@ -159,8 +154,8 @@ impl JointModel {
     ) {
         let rpy = [x[0], x[1], x[2]];
         let focal = x[3];
-        let r = optical_from_vehicle(rpy);
-        let dr = d_optical_from_vehicle(rpy);
+        let r = optical_from_vehicle_rpy(rpy);
+        let dr = d_optical_from_vehicle_rpy(rpy);
         let cols = self.board.inner_corners[0];
         let mut row_i = 0;
         for (i, view) in self.views.iter().enumerate() {
@@ -172,8 +167,7 @@ impl JointModel {
                 let (a, b) = corner_offset(&self.board, c, rr);
                 let p = view.centre + right * a + DVec3::Z * b - self.camera_position;
                 let o = r * p;
-                let uv = project(&self.intr, focal, o);
-                let (duv, df) = projection_derivatives(&self.intr, focal, o);
+                let (uv, duv, df) = self.intr.project_with_derivatives(focal, o);
                 let mut d = [[0.0; 2]; 4];
                 for (m, dm) in dr.iter().enumerate() {
                     let dop = *dm * p;
@@ -276,7 +270,7 @@ pub fn centre_pixel(board: &ChessboardTarget, canonical: &[[f64; 2]]) -> [f64; 2
 /// `h` its physical height, `d` the board centre's depth along the optical axis.
 pub fn eq27_focal_mm(
     board: &ChessboardTarget,
-    intr: &Intrinsics,
+    intr: &FocalPinhole,
     canonical: &[[f64; 2]],
     depth_m: f64,
 ) -> f64 {
@@ -320,8 +314,8 @@ mod tests {
         }
     }
 
-    fn intr() -> Intrinsics {
-        Intrinsics::from_datasheet(&crate::rig::tests::camera())
+    fn intr() -> FocalPinhole {
+        FocalPinhole::from_datasheet(&crate::rig::tests::camera())
     }
 
     #[test]
@@ -392,15 +386,13 @@ mod tests {
     #[test]
     fn projection_of_the_optical_axis_is_the_principal_point() {
         let i = intr();
-        let uv = project(&i, 6.0, DVec3::new(0.0, 0.0, 5.0));
-        assert_eq!(uv, i.principal_px);
+        let principal_px = [i.nominal.cx, i.nominal.cy];
+        let uv = i.project(6.0, DVec3::new(0.0, 0.0, 5.0));
+        assert_eq!(uv, principal_px);
         // Camera looking along vehicle +x: a point ahead and to the left lands left of centre (smaller u).
-        let r = optical_from_vehicle([0.0, 0.0, 0.0]);
+        let r = optical_from_vehicle_rpy([0.0, 0.0, 0.0]);
         let o = r * DVec3::new(5.0, 0.5, -0.2);
-        let uv = project(&i, 6.0, o);
-        assert!(
-            uv[0] < i.principal_px[0] && uv[1] > i.principal_px[1],
-            "{uv:?}"
-        );
+        let uv = i.project(6.0, o);
+        assert!(uv[0] < principal_px[0] && uv[1] > principal_px[1], "{uv:?}");
     }
 }

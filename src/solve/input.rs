@@ -6,7 +6,8 @@
 use std::collections::BTreeMap;
 
 pub use crate::rig::SensorDescription as NominalSensor;
-use crate::rig::{TargetDimensions, TargetKind};
+use crate::rig::{LidarDatasheet, TargetDimensions, TargetKind};
+use crate::stats::upper_median;
 
 /// One lidar return in the lidar frame (a PCD row without the simulator's `target` label).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -27,6 +28,15 @@ pub struct LidarScan {
     /// 1σ of a return's range in this scan, measured from the data ([`super::noise`]); `None` where the scan
     /// has too few smooth runs to tell (the steps then fall back to the datasheet's accuracy).
     pub range_sigma_m: Option<f64>,
+}
+
+impl LidarScan {
+    /// 1σ of one return's range in this scan: measured from the data ([`Self::range_sigma_m`]), else the
+    /// datasheet's range accuracy and resolution ([`super::noise::datasheet_sigma`]).
+    pub fn range_sigma(&self, sheet: &LidarDatasheet) -> f64 {
+        self.range_sigma_m
+            .unwrap_or_else(|| super::noise::datasheet_sigma(sheet))
+    }
 }
 
 /// A capture-log entry: which target stands roughly where (±0.5 m), as an operator notes it.
@@ -66,7 +76,7 @@ impl SolveInput {
     /// frames' estimates ([`super::noise::range_sigma`]), or the datasheet's range accuracy and resolution
     /// where no frame could tell.
     pub fn range_sigma_m(&self, lidar: &NominalSensor) -> f64 {
-        let mut s: Vec<f64> = self
+        let s: Vec<f64> = self
             .frames
             .iter()
             .filter_map(|f| f.scans.get(&lidar.name)?.range_sigma_m)
@@ -77,7 +87,6 @@ impl SolveInput {
                 .as_ref()
                 .map_or(0.0, super::noise::datasheet_sigma);
         }
-        s.sort_by(f64::total_cmp);
-        s[s.len() / 2]
+        upper_median(s).unwrap_or(0.0)
     }
 }

@@ -59,34 +59,26 @@
 
 use std::collections::BTreeMap;
 
-use glam::{DMat3, DVec3};
+use glam::DVec3;
 use nalgebra::{DMatrix, DVector};
 
 use super::camera::{board_right, canonical_corners, corner_offset};
-use super::lidar_tilt::{d_rot_x, d_rot_y, d_rot_z, levelled_from_lidar};
+use super::lidar_tilt::{levelled_from_lidar, MIN_RAY_INCIDENCE};
 use super::lm::{self, LmSummary, Model};
+use super::preprocess::chord_end_weight;
 use super::{
     above_ground, item_seed, preprocess, Calibration, JointReport, ResidualGroup,
     SensorUncertainty, SolveInput, Warning,
 };
-use crate::geometry::{rot_x, rot_y, rot_z, RigidTransform, BODY_FROM_OPTICAL};
+use crate::geometry::{
+    d_rot_z, rot_z, rotation_and_derivatives, RigidTransform, BODY_FROM_OPTICAL,
+};
+use crate::pinhole::Intrinsics;
 use crate::rig::{CameraDatasheet, LidarDatasheet, SensorKind, TargetDimensions, TargetKind};
+use crate::stats::upper_median;
 
-/// Rays closer than this (cosine to a plane's normal) to running along the plane give no row.
-pub const MIN_RAY_INCIDENCE: f64 = 0.02;
 /// A chord end whose along-chord σ is this has weight 1 in its group (the group's σ is re-estimated).
 pub const EDGE_SIGMA_REF_M: f64 = 0.005;
-/// Bounds of a chord end's weight.
-pub const EDGE_WEIGHT_RANGE: [f64; 2] = [0.05, 20.0];
-
-/// Weight of a chord end of along-chord σ `sigma_m` (1 without a σ).
-fn edge_weight(sigma_m: f64) -> f64 {
-    if sigma_m > 0.0 {
-        (EDGE_SIGMA_REF_M / sigma_m).clamp(EDGE_WEIGHT_RANGE[0], EDGE_WEIGHT_RANGE[1])
-    } else {
-        1.0
-    }
-}
 /// A quantity the rig description states with σ = 0 ("known exactly") is held by a prior this tight (in its
 /// unit: metres, radians, pixels).
 pub const EXACT_PRIOR_SIGMA: f64 = 1e-6;
@@ -368,63 +360,6 @@ fn along_ray(
     (e, out)
 }
 
-/// `R = Rz·Ry·Rx` and its derivatives by roll, pitch, yaw.
-fn rotation_and_derivatives(rpy: [f64; 3]) -> (DMat3, [DMat3; 3]) {
-    let (rx, ry, rz) = (rot_x(rpy[0]), rot_y(rpy[1]), rot_z(rpy[2]));
-    (
-        rz * ry * rx,
-        [
-            rz * ry * d_rot_x(rpy[0]),
-            rz * d_rot_y(rpy[1]) * rx,
-            d_rot_z(rpy[2]) * ry * rx,
-        ],
-    )
-}
-
-/// Brown–Conrady pixel of an optical-frame point with intrinsics `k = [fx, fy, cx, cy, k1, k2, p1, p2, k3]`:
-/// the pixel, `∂(u, v)/∂o` and `∂(u, v)/∂k`.
-fn project(k: &[f64; 9], o: DVec3) -> ([f64; 2], [DVec3; 2], [[f64; 9]; 2]) {
-    let [fx, fy, cx, cy, k1, k2, p1, p2, k3] = *k;
-    let iz = 1.0 / o.z;
-    let (x, y) = (o.x * iz, o.y * iz);
-    let r2 = x * x + y * y;
-    let radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
-    let d_radial = k1 + 2.0 * k2 * r2 + 3.0 * k3 * r2 * r2;
-    let xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x);
-    let yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y;
-    let dxd_dx = radial + 2.0 * x * x * d_radial + 2.0 * p1 * y + 6.0 * p2 * x;
-    let dxd_dy = 2.0 * x * y * d_radial + 2.0 * p1 * x + 2.0 * p2 * y;
-    let dyd_dx = 2.0 * x * y * d_radial + 2.0 * p1 * x + 2.0 * p2 * y;
-    let dyd_dy = radial + 2.0 * y * y * d_radial + 6.0 * p1 * y + 2.0 * p2 * x;
-    let dx_do = DVec3::new(iz, 0.0, -x * iz);
-    let dy_do = DVec3::new(0.0, iz, -y * iz);
-    let du_do = fx * (dxd_dx * dx_do + dxd_dy * dy_do);
-    let dv_do = fy * (dyd_dx * dx_do + dyd_dy * dy_do);
-    let du_dk = [
-        xd,
-        0.0,
-        1.0,
-        0.0,
-        fx * x * r2,
-        fx * x * r2 * r2,
-        fx * 2.0 * x * y,
-        fx * (r2 + 2.0 * x * x),
-        fx * x * r2 * r2 * r2,
-    ];
-    let dv_dk = [
-        0.0,
-        yd,
-        0.0,
-        1.0,
-        fy * y * r2,
-        fy * y * r2 * r2,
-        fy * (r2 + 2.0 * y * y),
-        fy * 2.0 * x * y,
-        fy * y * r2 * r2 * r2,
-    ];
-    ([fx * xd + cx, fy * yd + cy], [du_do, dv_do], [du_dk, dv_dk])
-}
-
 fn v3(x: &DVector<f64>, o: usize) -> DVec3 {
     DVec3::new(x[o], x[o + 1], x[o + 2])
 }
@@ -447,14 +382,14 @@ impl JointProblem {
         }
     }
 
-    fn intrinsics(&self, x: &DVector<f64>) -> Option<[f64; 9]> {
+    fn intrinsics(&self, x: &DVector<f64>) -> Option<Intrinsics> {
         let c = self.camera.as_ref()?;
         let o = c.offset + 6;
         let mut k = [x[o], x[o + 1], x[o + 2], x[o + 3], 0.0, 0.0, 0.0, 0.0, 0.0];
         if c.distortion {
             k[4..9].copy_from_slice(&[x[o + 4], x[o + 5], x[o + 6], x[o + 7], x[o + 8]]);
         }
-        Some(k)
+        Some(Intrinsics::from_array(k))
     }
 
     /// Raw (unscaled) rows of one observation: `f(value, gradient)`.
@@ -610,7 +545,9 @@ impl JointProblem {
                 let bt = BODY_FROM_OPTICAL.transpose();
                 let w = q - tc;
                 let o = bt * rc.transpose() * w;
-                let (uv, duv_do, duv_dk) = project(&k, o);
+                let projected = k.project_with_jacobian(o);
+                let (uv, duv_do, duv_dk) =
+                    (projected.pixel, projected.d_point, projected.d_intrinsics);
                 let nk = if cam.distortion { 9 } else { 4 };
                 for axis in 0..2 {
                     // ∂/∂q = Rc·B·∂/∂o.
@@ -791,7 +728,7 @@ impl JointProblem {
         for &(g, v) in &raw {
             by_group.entry(g).or_default().push(v.abs());
         }
-        for (g, mut v) in by_group {
+        for (g, v) in by_group {
             let grp = &mut self.groups[g];
             let floor = match grp.kind {
                 Kind::Faces => SIGMA_FLOORS[0],
@@ -800,8 +737,10 @@ impl JointProblem {
                 Kind::Corners => SIGMA_FLOORS[3],
                 Kind::Prior => continue,
             };
-            v.sort_by(f64::total_cmp);
-            grp.sigma = (1.4826 * v[v.len() / 2]).max(floor);
+            let Some(m) = upper_median(v) else {
+                continue;
+            };
+            grp.sigma = (1.4826 * m).max(floor);
         }
         for (row, &(g, v)) in raw.iter().enumerate() {
             let grp = &self.groups[g];
@@ -1179,7 +1118,7 @@ pub fn build(
                         placement: index,
                         p,
                         sign: if along < 0.0 { 1.0 } else { -1.0 },
-                        weight: edge_weight(sigma),
+                        weight: chord_end_weight(EDGE_SIGMA_REF_M, sigma),
                     },
                     group,
                 );
@@ -2267,8 +2206,8 @@ mod tests {
 
     #[test]
     fn projection_without_distortion_is_the_pinhole() {
-        let k = [900.0, 960.0, 359.5, 287.5, 0.0, 0.0, 0.0, 0.0, 0.0];
-        let (uv, _, _) = project(&k, DVec3::new(0.5, -0.2, 5.0));
+        let k = Intrinsics::from_array([900.0, 960.0, 359.5, 287.5, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        let uv = k.project_with_jacobian(DVec3::new(0.5, -0.2, 5.0)).pixel;
         assert!((uv[0] - (359.5 + 90.0)).abs() < 1e-12 && (uv[1] - (287.5 - 38.4)).abs() < 1e-12);
         let intr = crate::pinhole::Intrinsics {
             fx: 900.0,
@@ -2277,10 +2216,10 @@ mod tests {
             cy: 287.5,
             distortion: [-0.2, 0.05, 0.001, -0.002, 0.01],
         };
-        let mut kd = k;
+        let mut kd = k.to_array();
         kd[4..].copy_from_slice(&intr.distortion);
         let o = DVec3::new(1.5, -1.0, 4.0);
-        let (uv, _, _) = project(&kd, o);
+        let uv = Intrinsics::from_array(kd).project_with_jacobian(o).pixel;
         let want = intr.project_optical(o).unwrap();
         assert!((uv[0] - want[0]).abs() < 1e-9 && (uv[1] - want[1]).abs() < 1e-9);
     }

@@ -23,7 +23,7 @@ use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
 use super::lm::{self, LmSummary, Model};
-use crate::geometry::{rot_x, rot_y};
+use crate::geometry::{d_rot_x, d_rot_y, rot_x, rot_y};
 use crate::rig::TriangleTarget;
 
 /// Fig. 9(a) shows the paper working on "layer 4", our top layer (index 3).
@@ -39,24 +39,6 @@ pub const TILT_OBSERVABILITY_RATIO: f64 = 30.0;
 pub const MIN_RAY_INCIDENCE: f64 = 0.02;
 /// Target-1 placements whose bearings span less than this leave the rotation about that bearing unobservable.
 pub const MIN_BEARING_SPREAD_DEG: f64 = 5.0;
-
-/// `dRx/dα`.
-pub fn d_rot_x(a: f64) -> DMat3 {
-    let (s, c) = a.sin_cos();
-    DMat3::from_cols(DVec3::ZERO, DVec3::new(0.0, -s, c), DVec3::new(0.0, -c, -s))
-}
-
-/// `dRy/dα`.
-pub fn d_rot_y(a: f64) -> DMat3 {
-    let (s, c) = a.sin_cos();
-    DMat3::from_cols(DVec3::new(-s, 0.0, -c), DVec3::ZERO, DVec3::new(c, 0.0, -s))
-}
-
-/// `dRz/dα`.
-pub fn d_rot_z(a: f64) -> DMat3 {
-    let (s, c) = a.sin_cos();
-    DMat3::from_cols(DVec3::new(-s, c, 0.0), DVec3::new(-c, -s, 0.0), DVec3::ZERO)
-}
 
 /// `levelled_from_lidar = Ry(pitch)·Rx(roll)` (eq. 8, ERRATA's direction).
 pub fn levelled_from_lidar(roll: f64, pitch: f64) -> DMat3 {
@@ -396,20 +378,6 @@ mod tests {
             err < tol,
             "Jacobian mismatch {err}\nnumeric {numeric}\nanalytic {analytic}"
         );
-    }
-
-    #[test]
-    fn derivative_matrices_match_finite_differences() {
-        let a = 0.37;
-        let h = 1e-6;
-        for (d, f) in [
-            (d_rot_x(a), rot_x as fn(f64) -> DMat3),
-            (d_rot_y(a), rot_y),
-            (d_rot_z(a), crate::geometry::rot_z),
-        ] {
-            let num = (f(a + h) - f(a - h)) * (0.5 / h);
-            assert!(num.abs_diff_eq(d, 1e-8), "{num} vs {d}");
-        }
     }
 
     #[test]

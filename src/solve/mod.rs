@@ -36,8 +36,10 @@ pub use input::{FrameInput, LidarScan, LoggedTarget, NominalSensor, ScanPoint, S
 pub use recorded::{solve_dataset, solve_dataset_with, BoardDetector, SubPixelDetector};
 
 use crate::geometry::{rot_z, RigidTransform};
+use crate::pinhole::optical_from_vehicle_rpy;
 use crate::rig::{SensorKind, TargetKind};
-use camera::{BoardView, CameraSubsetRow, CentreModel, Intrinsics, JointModel};
+use crate::stats::upper_median;
+use camera::{BoardView, CameraSubsetRow, CentreModel, FocalPinhole, JointModel};
 use lidar_tilt::{
     ExactChord, ExactTiltModel, PairSolve, PaperTiltModel, TiltObservability, PAPER_LAYER,
 };
@@ -241,8 +243,6 @@ pub const CHORD_OUTLIER_FLOOR: f64 = 1.0;
 pub const CHORD_OUTLIER_ROUNDS: usize = 3;
 /// Floor of the in-plane σ the exact tilt model weighs chord ends against (noise-free data), metres.
 pub const PLANE_SIGMA_FLOOR_M: f64 = 0.002;
-/// Bounds of a chord end's along-the-base weight.
-pub const ALONG_WEIGHT_RANGE: [f64; 2] = [0.05, 20.0];
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PaperPlacement {
@@ -760,16 +760,6 @@ fn tilt_paper(
     })
 }
 
-/// Weight of a chord end's along-the-base row against the in-plane rows (σ `plane_sigma_m`): `plane/σ_end`,
-/// 1 for an end without a σ (older observations), within [`ALONG_WEIGHT_RANGE`].
-fn along_weight(plane_sigma_m: f64, end_sigma_m: f64) -> f64 {
-    if end_sigma_m > 0.0 {
-        (plane_sigma_m / end_sigma_m).clamp(ALONG_WEIGHT_RANGE[0], ALONG_WEIGHT_RANGE[1])
-    } else {
-        1.0
-    }
-}
-
 #[allow(clippy::too_many_arguments)]
 fn tilt_exact(
     sensor: &NominalSensor,
@@ -800,7 +790,9 @@ fn tilt_exact(
                     .map(|(c, _)| ExactChord {
                         edge_a: v3(c.edge_a),
                         edge_b: v3(c.edge_b),
-                        along_weight: c.edge_sigma_m.map(|s| along_weight(plane_sigma, s)),
+                        along_weight: c
+                            .edge_sigma_m
+                            .map(|s| preprocess::chord_end_weight(plane_sigma, s)),
                         interior: c.interior.iter().map(|p| v3(*p)).collect(),
                     })
                     .collect()
@@ -829,10 +821,8 @@ fn tilt_exact(
                 row += 4 + chord.interior.len();
             }
         }
-        let mut mags: Vec<f64> = along.iter().map(|a| a.2).collect();
-        mags.sort_by(f64::total_cmp);
-        let sigma =
-            (1.4826 * mags.get(mags.len() / 2).copied().unwrap_or(0.0)).max(CHORD_OUTLIER_FLOOR);
+        let mags: Vec<f64> = along.iter().map(|a| a.2).collect();
+        let sigma = (1.4826 * upper_median(mags).unwrap_or(0.0)).max(CHORD_OUTLIER_FLOOR);
         let mut changed = false;
         for &(i, c, r) in &along {
             // Every placement keeps at least one chord.
@@ -999,7 +989,7 @@ fn solve_camera(
             kind: "camera",
         })?;
     let board = &input.targets.chessboard;
-    let intr = Intrinsics::from_datasheet(cam_model);
+    let intr = FocalPinhole::from_datasheet(cam_model);
     let nominal_focal = cam_model.focal_mm;
     let cam_pos = v3(camera.translation_m);
     let step = "camera orientation (targets 2+3)".to_string();
@@ -1150,7 +1140,7 @@ fn solve_camera(
                 sum.map(|s| s / combos.len() as f64)
             };
             // Step 4, eq. 27 once with the orientation found with the nominal focal length.
-            let r = camera::optical_from_vehicle(rpy);
+            let r = optical_from_vehicle_rpy(rpy);
             let f: f64 = views
                 .iter()
                 .map(|v| {
@@ -1190,13 +1180,13 @@ fn solve_camera(
             termination: summary.termination.clone(),
         });
     }
-    let r = camera::optical_from_vehicle(rpy);
+    let r = optical_from_vehicle_rpy(rpy);
     let placements = apexes
         .iter()
         .zip(&views)
         .enumerate()
         .map(|(i, (a, v))| {
-            let uv = camera::project(&intr, focal, r * (v.centre - cam_pos));
+            let uv = intr.project(focal, r * (v.centre - cam_pos));
             let corners_rms_px = headings.as_ref().map(|h| {
                 let right = camera::board_right(h[i]);
                 let cols = board.inner_corners[0];
@@ -1207,7 +1197,7 @@ fn solve_camera(
                     .map(|(k, px)| {
                         let (a, b) = camera::corner_offset(board, k as u32 % cols, k as u32 / cols);
                         let p = v.centre + right * a + DVec3::Z * b;
-                        let q = camera::project(&intr, focal, r * (p - cam_pos));
+                        let q = intr.project(focal, r * (p - cam_pos));
                         (q[0] - px[0]).powi(2) + (q[1] - px[1]).powi(2)
                     })
                     .sum();

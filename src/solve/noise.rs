@@ -11,6 +11,7 @@ use std::collections::BTreeMap;
 
 use super::input::ScanPoint;
 use crate::rig::LidarDatasheet;
+use crate::stats::upper_median;
 
 /// Fewer triples than this and a scan's noise is not estimated.
 pub const MIN_TRIPLES: usize = 30;
@@ -38,8 +39,7 @@ pub fn range_sigma(points: &[ScanPoint], sheet: &LidarDatasheet) -> Option<f64> 
     if d2.len() < MIN_TRIPLES {
         return None;
     }
-    d2.sort_by(f64::total_cmp);
-    Some(1.4826 * d2[d2.len() / 2] / 6f64.sqrt())
+    upper_median(d2).map(|m| 1.4826 * m / 6f64.sqrt())
 }
 
 /// The datasheet's range σ: its accuracy and its resolution (uniform, step²/12) combined.

@@ -18,6 +18,7 @@ use super::lines::{closest_on_line_to_ray, fit_line2, fit_line3, intersect, rans
 use super::v_template::{fit_v_template, heading_from_lines, VTemplateFit};
 use crate::geometry::{beam_direction, rot_z, RigidTransform};
 use crate::rig::{LidarDatasheet, TriangleTarget, VCornerTarget};
+use crate::stats::upper_median;
 
 /// Returns farther than this from the logged position (beyond the target's own extent) are not the target:
 /// the log is good to ±0.5 m and the nominal yaw to ±2.5° (5° rounding) — at 20 m that is 0.9 m.
@@ -133,14 +134,23 @@ pub struct VObservation {
     pub opening_deg: f64,
 }
 
-/// A return's range σ in `scan`: measured from the data ([`super::noise`]), else the datasheet's.
-pub fn range_sigma(scan: &LidarScan, sheet: &LidarDatasheet) -> f64 {
-    scan.range_sigma_m
-        .unwrap_or_else(|| super::noise::datasheet_sigma(sheet))
+fn inlier_band(scan: &LidarScan, sheet: &LidarDatasheet) -> f64 {
+    INLIER_SIGMAS * scan.range_sigma(sheet) + INLIER_FLOOR_M
 }
 
-fn inlier_band(scan: &LidarScan, sheet: &LidarDatasheet) -> f64 {
-    INLIER_SIGMAS * range_sigma(scan, sheet) + INLIER_FLOOR_M
+/// Bounds of a chord end's weight ([`chord_end_weight`]).
+pub const CHORD_END_WEIGHT_RANGE: [f64; 2] = [0.05, 20.0];
+
+/// Weight of a chord end's row against rows of σ `reference_sigma_m`: `reference / σ_end` within
+/// [`CHORD_END_WEIGHT_RANGE`], 1 for an end without a σ (`Chord::edge_sigma_m` of 0). Step 1's exact tilt
+/// model weighs the ends' along-the-base rows against its in-plane rows with it, the joint model its edge rows.
+pub fn chord_end_weight(reference_sigma_m: f64, end_sigma_m: f64) -> f64 {
+    if end_sigma_m > 0.0 {
+        (reference_sigma_m / end_sigma_m)
+            .clamp(CHORD_END_WEIGHT_RANGE[0], CHORD_END_WEIGHT_RANGE[1])
+    } else {
+        1.0
+    }
 }
 
 fn to_vec(p: &ScanPoint) -> DVec3 {
@@ -730,12 +740,9 @@ fn nearest_segment(
         .min_by(|a, b| dist(a).total_cmp(&dist(b)))
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
-    if v.is_empty() {
-        return 0.0;
-    }
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
+/// The upper median ([`upper_median`]), 0 for no values.
+fn median(v: Vec<f64>) -> f64 {
+    upper_median(v).unwrap_or(0.0)
 }
 
 /// How target 2's apex is found.
@@ -858,7 +865,7 @@ pub fn find_v(
         VFit::Template => {
             let heading = heading_from_lines(&first, &second, apex).ok_or(NotFound::NoTwoFaces)?;
             Some(
-                fit_v_template(&xy, dims, apex, heading, band, range_sigma(scan, sheet))
+                fit_v_template(&xy, dims, apex, heading, band, scan.range_sigma(sheet))
                     .ok_or(NotFound::NoTwoFaces)?,
             )
         }

@@ -39,6 +39,7 @@ use glam::{DVec2, DVec3};
 use super::input::{NominalSensor, SolveInput};
 use crate::geometry::{rot_z, RigidTransform};
 use crate::rig::TargetKind;
+use crate::stats::upper_median;
 
 /// Offsets searched: ±this, degrees.
 pub const YAW_SEARCH_RANGE_DEG: f64 = 30.0;
@@ -135,8 +136,9 @@ fn bearing_offset_deg(frames: &Frames, nominal: RigidTransform, delta_deg: f64) 
             if layers.len() < 2 {
                 continue;
             }
-            b.sort_by(f64::total_cmp);
-            let seen = b[b.len() / 2];
+            let Some(seen) = upper_median(b) else {
+                continue;
+            };
             let d = bearing(*c) - seen;
             // Wrapped to (−π, π].
             offsets.push(
@@ -144,11 +146,7 @@ fn bearing_offset_deg(frames: &Frames, nominal: RigidTransform, delta_deg: f64) 
             );
         }
     }
-    if offsets.is_empty() {
-        return None;
-    }
-    offsets.sort_by(f64::total_cmp);
-    Some(offsets[offsets.len() / 2].to_degrees())
+    upper_median(offsets).map(f64::to_degrees)
 }
 
 /// Half the horizontal extent of a target about its logged reference point, metres.

@@ -28,6 +28,7 @@ mod synth;
 #[cfg(test)]
 mod tests;
 
+use crate::stats::median;
 use image::GrayImage;
 use plane::Plane;
 
@@ -269,19 +270,6 @@ pub fn detect_with(
         centre_px,
         corners_px,
     }))
-}
-
-fn median(mut v: Vec<f64>) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
 }
 
 /// Fits `pixel ~ H · (c, r, 1)` to the corners (normalised DLT, least squares with `h₃₃ = 1`) and returns
