@@ -20,8 +20,14 @@ use glam::DVec3;
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
-use super::lm::Model;
+use super::lm::{self, Model};
+use super::{
+    above_ground, item_seed, preprocess, v3, v_fit, CameraPlacement, CameraReport, Method,
+    NominalSensor, SolveError, SolveInput, Warning,
+};
+use crate::geometry::rot_z;
 use crate::pinhole::{d_optical_from_vehicle_rpy, optical_from_vehicle_rpy, Intrinsics};
+use crate::rig::TargetKind;
 use crate::rig::{CameraDatasheet, ChessboardTarget};
 
 /// Steps 3–4's camera: the datasheet's pinhole (its principal point, no distortion) with the focal length
@@ -295,6 +301,283 @@ pub struct CameraSubsetRow {
     pub residuals_px: Vec<f64>,
     pub converged: bool,
     pub condition_number: f64,
+}
+
+/// A V apex found by one lidar, in the vehicle frame via the calibrated lidar.
+struct Apex {
+    frame: usize,
+    target_id: u32,
+    lidar: String,
+    vehicle_xy: [f64; 2],
+}
+
+/// Steps 3–4. `lidars` are the calibrated lidars (name, vehicle_from_lidar-as-(roll, pitch, yaw), model).
+pub(super) fn solve_camera(
+    input: &SolveInput,
+    camera: &NominalSensor,
+    lidars: &[(NominalSensor, [f64; 3])],
+    method: Method,
+    warnings: &mut Vec<Warning>,
+) -> Result<Option<CameraReport>, SolveError> {
+    let cam_model = camera
+        .camera
+        .as_ref()
+        .ok_or_else(|| SolveError::MissingModel {
+            sensor: camera.name.clone(),
+            kind: "camera",
+        })?;
+    let board = &input.targets.chessboard;
+    let intr = FocalPinhole::from_datasheet(cam_model);
+    let nominal_focal = cam_model.focal_mm;
+    let cam_pos = v3(camera.translation_m);
+    let step = "camera orientation (targets 2+3)".to_string();
+    let mut apexes = Vec::new();
+    let mut views = Vec::new();
+    for frame in &input.frames {
+        for t in frame
+            .targets
+            .iter()
+            .filter(|t| t.kind == TargetKind::VCorner && t.carries_chessboard)
+        {
+            let Some(corners) = frame
+                .board_corners_px
+                .as_ref()
+                .and_then(|c| canonical_corners(board, c))
+            else {
+                warnings.push(Warning::BoardNotDetected {
+                    frame: frame.index,
+                    target_id: t.id,
+                });
+                continue;
+            };
+            // The lidar the log names first, then any other that finds the V.
+            let mut order: Vec<&(NominalSensor, [f64; 3])> = lidars.iter().collect();
+            order.sort_by_key(|(s, _)| t.aimed_at.as_deref() != Some(s.name.as_str()));
+            let mut apex = None;
+            let mut reasons = Vec::new();
+            for (s, rpy) in order {
+                let (Some(model), Some(scan)) = (s.lidar.as_ref(), frame.scans.get(&s.name)) else {
+                    continue;
+                };
+                let levelled = super::lidar_tilt::levelled_from_lidar(rpy[0], rpy[1]);
+                let seed = item_seed(frame.index, &s.name, t.id);
+                match preprocess::find_v(
+                    scan,
+                    model,
+                    &above_ground(s, input.ground_height_m),
+                    &levelled,
+                    t.approx_position_m,
+                    &input.targets.v_corner,
+                    seed,
+                    v_fit(method),
+                ) {
+                    Ok(v) => {
+                        // Eq. 19/21: levelled → vehicle is Rz(yaw) plus the known translation.
+                        let p = rot_z(rpy[2])
+                            * DVec3::new(v.apex_levelled[0], v.apex_levelled[1], 0.0)
+                            + v3(s.translation_m);
+                        apex = Some(Apex {
+                            frame: frame.index,
+                            target_id: t.id,
+                            lidar: s.name.clone(),
+                            vehicle_xy: [p.x, p.y],
+                        });
+                        break;
+                    }
+                    Err(e) => reasons.push(format!("{}: {e}", s.name)),
+                }
+            }
+            match apex {
+                Some(a) => {
+                    views.push(BoardView {
+                        centre: DVec3::new(
+                            a.vehicle_xy[0],
+                            a.vehicle_xy[1],
+                            input.ground_height_m + board.centre_height_m,
+                        ),
+                        corners_px: corners,
+                    });
+                    apexes.push(a);
+                }
+                None => warnings.push(Warning::TargetNotFound {
+                    frame: frame.index,
+                    target_id: t.id,
+                    kind: t.kind,
+                    sensor: t.aimed_at.clone().unwrap_or_default(),
+                    reason: if reasons.is_empty() {
+                        "no lidar scan".into()
+                    } else {
+                        reasons.join("; ")
+                    },
+                }),
+            }
+        }
+    }
+    if views.is_empty() {
+        warnings.push(Warning::StepSkipped {
+            sensor: camera.name.clone(),
+            step,
+            reason: "no board placement with both a lidar apex and detected corners".into(),
+        });
+        return Ok(None);
+    }
+    if views.len() < 3 {
+        warnings.push(Warning::TooFewPlacements {
+            sensor: camera.name.clone(),
+            step: step.clone(),
+            found: views.len(),
+            needed: 3,
+        });
+    }
+    let centre_px: Vec<[f64; 2]> = views
+        .iter()
+        .map(|v| centre_pixel(board, &v.corners_px))
+        .collect();
+    let x0 = nalgebra::DVector::from_vec(camera.rotation_deg.map(f64::to_radians).to_vec());
+    let centre_model = |focal: f64, idx: &[usize]| CentreModel {
+        intr,
+        focal_mm: focal,
+        camera_position: cam_pos,
+        centres: idx.iter().map(|&i| views[i].centre).collect(),
+        pixels: idx.iter().map(|&i| centre_px[i]).collect(),
+    };
+    let all: Vec<usize> = (0..views.len()).collect();
+    let mut subsets = Vec::new();
+    let (rpy, focal, summary, headings) = match method {
+        Method::Paper => {
+            // Tables 5–6: every 3-placement subset, the plain mean of their angles.
+            let combos = combinations3(views.len());
+            let mut sum = [0.0; 3];
+            for c in &combos {
+                let m = centre_model(nominal_focal, c);
+                let out = lm::solve(&m, x0.clone());
+                let r = [out.x[0], out.x[1], out.x[2]];
+                for k in 0..3 {
+                    sum[k] += r[k];
+                }
+                subsets.push(CameraSubsetRow {
+                    placements: c.iter().map(|&i| apexes[i].frame).collect(),
+                    rotation_deg: r.map(f64::to_degrees),
+                    residuals_px: out.residuals.iter().copied().collect(),
+                    converged: out.summary.converged,
+                    condition_number: out.summary.condition_number,
+                });
+                if !out.summary.converged {
+                    warnings.push(Warning::NotConverged {
+                        sensor: camera.name.clone(),
+                        step: format!("{step}, subset {c:?}"),
+                        termination: out.summary.termination.clone(),
+                    });
+                }
+            }
+            let m = centre_model(nominal_focal, &all);
+            let out = lm::solve(&m, x0.clone());
+            let rpy = if combos.is_empty() {
+                [out.x[0], out.x[1], out.x[2]]
+            } else {
+                sum.map(|s| s / combos.len() as f64)
+            };
+            // Step 4, eq. 27 once with the orientation found with the nominal focal length.
+            let r = optical_from_vehicle_rpy(rpy);
+            let f: f64 = views
+                .iter()
+                .map(|v| eq27_focal_mm(board, &intr, &v.corners_px, (r * (v.centre - cam_pos)).z))
+                .sum::<f64>()
+                / views.len() as f64;
+            (rpy, f, out.summary, None)
+        }
+        Method::Exact | Method::Joint => {
+            let jm = JointModel {
+                intr,
+                board: board.clone(),
+                camera_position: cam_pos,
+                views: views.clone(),
+            };
+            let mut x = vec![x0[0], x0[1], x0[2], nominal_focal];
+            for v in &views {
+                // Start facing the camera.
+                let d = cam_pos - v.centre;
+                x.push(d.y.atan2(d.x));
+            }
+            let out = lm::solve(&jm, nalgebra::DVector::from_vec(x));
+            let headings: Vec<f64> = (0..views.len()).map(|i| out.x[4 + i]).collect();
+            (
+                [out.x[0], out.x[1], out.x[2]],
+                out.x[3],
+                out.summary,
+                Some(headings),
+            )
+        }
+    };
+    if !summary.converged {
+        warnings.push(Warning::NotConverged {
+            sensor: camera.name.clone(),
+            step: step.clone(),
+            termination: summary.termination.clone(),
+        });
+    }
+    let r = optical_from_vehicle_rpy(rpy);
+    let placements = apexes
+        .iter()
+        .zip(&views)
+        .enumerate()
+        .map(|(i, (a, v))| {
+            let uv = intr.project(focal, r * (v.centre - cam_pos));
+            let corners_rms_px = headings.as_ref().map(|h| {
+                let right = board_right(h[i]);
+                let cols = board.inner_corners[0];
+                let ss: f64 = v
+                    .corners_px
+                    .iter()
+                    .enumerate()
+                    .map(|(k, px)| {
+                        let (a, b) = corner_offset(board, k as u32 % cols, k as u32 / cols);
+                        let p = v.centre + right * a + DVec3::Z * b;
+                        let q = intr.project(focal, r * (p - cam_pos));
+                        (q[0] - px[0]).powi(2) + (q[1] - px[1]).powi(2)
+                    })
+                    .sum();
+                (ss / v.corners_px.len() as f64).sqrt()
+            });
+            CameraPlacement {
+                frame: a.frame,
+                target_id: a.target_id,
+                lidar: a.lidar.clone(),
+                centre_vehicle_m: v.centre.to_array(),
+                centre_px: centre_px[i],
+                centre_residual_px: [uv[0] - centre_px[i][0], uv[1] - centre_px[i][1]],
+                corners_rms_px,
+                focal_eq27_mm: eq27_focal_mm(
+                    board,
+                    &intr,
+                    &v.corners_px,
+                    (r * (v.centre - cam_pos)).z,
+                ),
+                board_heading_deg: headings.as_ref().map(|h| h[i].to_degrees()),
+            }
+        })
+        .collect();
+    Ok(Some(CameraReport {
+        sensor: camera.name.clone(),
+        rotation_deg: rpy.map(f64::to_degrees),
+        focal_mm: focal,
+        nominal_focal_mm: nominal_focal,
+        lm: summary,
+        subsets,
+        placements,
+    }))
+}
+
+fn combinations3(n: usize) -> Vec<Vec<usize>> {
+    let mut out = Vec::new();
+    for a in 0..n {
+        for b in a + 1..n {
+            for c in b + 1..n {
+                out.push(vec![a, b, c]);
+            }
+        }
+    }
+    out
 }
 
 #[cfg(test)]

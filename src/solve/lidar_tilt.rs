@@ -23,8 +23,15 @@ use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
 use super::lm::{self, LmSummary, Model};
+use super::{
+    above_ground, is_for, item_seed, preprocess, v3, LidarScan, Method, NominalSensor,
+    PaperPlacement, SolveError, SolveInput, TargetsOnly, TiltPlacement, TiltReport, Warning,
+};
+use crate::geometry::RigidTransform;
 use crate::geometry::{d_rot_x, d_rot_y, rot_x, rot_y};
+use crate::rig::TargetKind;
 use crate::rig::TriangleTarget;
+use crate::stats::upper_median;
 
 /// Fig. 9(a) shows the paper working on "layer 4", our top layer (index 3).
 pub const PAPER_LAYER: u32 = 3;
@@ -358,6 +365,437 @@ pub fn solve_pair(p_a: DVec3, p_b: DVec3, dims: &TriangleTarget, t_z: f64) -> Op
         pitch_deg: out.x[1].to_degrees(),
         lm: out.summary,
         residuals_m: out.residuals.iter().copied().collect(),
+    })
+}
+
+// Step 1's driver: select target 1's returns for a lidar, solve eq. 8–15 (paper) or the exact model.
+
+/// A chord whose ends' along-base residual, in units of each end's own σ (`Chord::edge_sigma_m`), exceeds this
+/// many robust σ (1.4826·MAD over all chords of the lidar) is an outlier.
+pub const CHORD_OUTLIER_SIGMAS: f64 = 3.5;
+/// Floor of that robust σ (in the ends' σ): agreement better than the ends' own σ is luck.
+pub const CHORD_OUTLIER_FLOOR: f64 = 1.0;
+/// Rounds of reject-and-refit.
+pub const CHORD_OUTLIER_ROUNDS: usize = 3;
+/// Floor of the in-plane σ the exact tilt model weighs chord ends against (noise-free data), metres.
+pub const PLANE_SIGMA_FLOOR_M: f64 = 0.002;
+
+struct Found {
+    frame: usize,
+    target_id: u32,
+    obs: preprocess::TriangleObservation,
+}
+
+/// Step 1 for one lidar. Returns `None` (with warnings) when it cannot run.
+pub(super) fn solve_tilt(
+    input: &SolveInput,
+    sensor: &NominalSensor,
+    method: Method,
+    warnings: &mut Vec<Warning>,
+) -> Result<Option<TiltReport>, SolveError> {
+    let model = sensor
+        .lidar
+        .as_ref()
+        .ok_or_else(|| SolveError::MissingModel {
+            sensor: sensor.name.clone(),
+            kind: "lidar",
+        })?;
+    let vehicle_from_lidar = above_ground(sensor, input.ground_height_m);
+    let range_sigma = input.range_sigma_m(sensor);
+    // Eq. 9's t_z: the lidar's height above the ground the targets stand on.
+    let t_z = vehicle_from_lidar.translation.z;
+    let dims = &input.targets.triangle;
+    let [roll0, pitch0, _] = sensor.rotation_deg.map(f64::to_radians);
+    let step = "lidar roll/pitch (target 1)".to_string();
+    // Pass 1 with the nominal tilt; pass 2 re-selects the returns in the levelled frame of pass 1, where the
+    // ground can be told from the target by height.
+    let pass = |pose: &RigidTransform, clearance: f64, warnings: &mut Vec<Warning>| {
+        let mut found = Vec::new();
+        for frame in &input.frames {
+            let Some(scan) = frame.scans.get(&sensor.name) else {
+                continue;
+            };
+            for t in frame
+                .targets
+                .iter()
+                .filter(|t| t.kind == TargetKind::Triangle)
+            {
+                let aimed = is_for(t, &sensor.name);
+                // The paper uses the placements meant for this lidar; exact also tries every other triangle it sees.
+                if !aimed && method == Method::Paper {
+                    continue;
+                }
+                let seed = item_seed(frame.index, &sensor.name, t.id);
+                match preprocess::find_triangle(
+                    scan,
+                    model,
+                    pose,
+                    t.approx_position_m,
+                    dims,
+                    clearance,
+                    seed,
+                ) {
+                    Ok(obs) => found.push(Found {
+                        frame: frame.index,
+                        target_id: t.id,
+                        obs,
+                    }),
+                    Err(e) if aimed => warnings.push(Warning::TargetNotFound {
+                        frame: frame.index,
+                        target_id: t.id,
+                        kind: t.kind,
+                        sensor: sensor.name.clone(),
+                        reason: e.to_string(),
+                    }),
+                    Err(_) => {}
+                }
+            }
+        }
+        found
+    };
+    let mut scratch = Vec::new();
+    let first = pass(
+        &vehicle_from_lidar,
+        preprocess::GROUND_CLEARANCE_NOMINAL_M,
+        &mut scratch,
+    );
+    let solve_once = |found: &[Found], ground: Vec<DVec3>, warnings: &mut Vec<Warning>| match method
+    {
+        Method::Paper => tilt_paper(sensor, found, dims, t_z, warnings),
+        Method::Exact | Method::Joint => {
+            tilt_exact(sensor, range_sigma, found, dims, t_z, roll0, pitch0, ground)
+        }
+    };
+    let mut first_report = solve_once(&first, Vec::new(), &mut Vec::new());
+    // A nominal tilt degrees off (a wrong drawing) puts the targets' returns below the nominal ground, where
+    // pass 1 drops them: then pass 1 again without the height test (the shared-plane fit still tells a target,
+    // hit by every layer, from the ground, hit by one at a time), kept where it finds more.
+    let logged = input
+        .frames
+        .iter()
+        .filter(|f| f.scans.contains_key(&sensor.name))
+        .flat_map(|f| &f.targets)
+        .filter(|t| t.kind == TargetKind::Triangle && is_for(t, &sensor.name))
+        .count();
+    let mut first = first;
+    if first.len() < logged || first_report.is_none() {
+        let loose = pass(&vehicle_from_lidar, f64::NEG_INFINITY, &mut Vec::new());
+        if loose.len() > first.len() {
+            if let Some(r) = solve_once(&loose, Vec::new(), &mut Vec::new()) {
+                first_report = Some(r);
+                first = loose;
+            }
+        }
+    }
+    let found = match &first_report {
+        Some(r) => {
+            let levelled = levelled_from_lidar(r.roll_deg.to_radians(), r.pitch_deg.to_radians());
+            let pose = preprocess::levelled_vehicle_pose(&vehicle_from_lidar, &levelled);
+            pass(&pose, preprocess::GROUND_CLEARANCE_LEVELLED_M, warnings)
+        }
+        None => {
+            warnings.append(&mut scratch);
+            first
+        }
+    };
+    if found.is_empty() {
+        warnings.push(Warning::StepSkipped {
+            sensor: sensor.name.clone(),
+            step,
+            reason: "no target-1 placement found".into(),
+        });
+        return Ok(None);
+    }
+    if found.len() < 2 {
+        warnings.push(Warning::TooFewPlacements {
+            sensor: sensor.name.clone(),
+            step: step.clone(),
+            found: found.len(),
+            needed: 2,
+        });
+    }
+    let Some(mut report) = solve_once(&found, Vec::new(), warnings) else {
+        warnings.push(Warning::StepSkipped {
+            sensor: sensor.name.clone(),
+            step,
+            reason: "eq. 9 has no real root for any placement".into(),
+        });
+        return Ok(None);
+    };
+    let observability = report.observability.clone();
+    let bearings: Vec<f64> = report.placements.iter().map(|p| p.bearing_deg).collect();
+    let spread = bearings.iter().copied().fold(f64::MIN, f64::max)
+        - bearings.iter().copied().fold(f64::MAX, f64::min);
+    if method != Method::Paper {
+        // The model stands the triangles on the ground plane z = 0; the ground returns around the rig must lie on
+        // the same plane. Selected with the target-only tilt, then again, tighter, with the joint one — only
+        // where the beam is narrow enough for its echo to mark the ground under its centre ray (pencil beams;
+        // a real 0.8° beam at 2–3° depression does not qualify, and step 1 then rests on target 1 alone).
+        let scans: Vec<&LidarScan> = input
+            .frames
+            .iter()
+            .filter_map(|f| f.scans.get(&sensor.name))
+            .collect();
+        let targets_only = TargetsOnly {
+            roll_deg: report.roll_deg,
+            pitch_deg: report.pitch_deg,
+            lm: report.lm.clone(),
+        };
+        for tolerance in [
+            preprocess::GROUND_SELECT_WIDE,
+            preprocess::GROUND_SELECT_TIGHT,
+        ] {
+            let levelled =
+                levelled_from_lidar(report.roll_deg.to_radians(), report.pitch_deg.to_radians());
+            let ground = preprocess::select_ground(&scans, model, &levelled, t_z, tolerance);
+            if ground.len() < preprocess::MIN_GROUND_POINTS {
+                break;
+            }
+            if let Some(r) = solve_once(&found, ground, warnings) {
+                report = r;
+            }
+        }
+        report.observability = observability.clone();
+        report.targets_only = Some(targets_only);
+    }
+    if !report.lm.converged {
+        warnings.push(Warning::NotConverged {
+            sensor: sensor.name.clone(),
+            step: step.clone(),
+            termination: report.lm.termination.clone(),
+        });
+    }
+    // Target 1 alone: flagged when its information is lopsided or its placements share one bearing.
+    if observability.ratio > TILT_OBSERVABILITY_RATIO || spread < MIN_BEARING_SPREAD_DEG {
+        let about = if spread < MIN_BEARING_SPREAD_DEG {
+            bearings.iter().sum::<f64>() / bearings.len().max(1) as f64
+        } else {
+            observability.weak_axis_bearing_deg
+        };
+        warnings.push(Warning::TiltUnobservableAboutLineOfSight {
+            sensor: sensor.name.clone(),
+            about_bearing_deg: about,
+            ratio: observability.ratio,
+            bearing_spread_deg: spread,
+        });
+    }
+    Ok(Some(report))
+}
+
+fn tilt_paper(
+    sensor: &NominalSensor,
+    found: &[Found],
+    dims: &crate::rig::TriangleTarget,
+    t_z: f64,
+    warnings: &mut Vec<Warning>,
+) -> Option<TiltReport> {
+    let mut rows = Vec::new();
+    let mut points = Vec::new();
+    let mut z_star = Vec::new();
+    for f in found {
+        // The paper's layer, else the layer crossing the target with the most beams.
+        let chord = f
+            .obs
+            .chords
+            .iter()
+            .find(|c| c.layer == PAPER_LAYER)
+            .or_else(|| f.obs.chords.iter().max_by_key(|c| c.beams))?;
+        let (pa, pb) = (v3(chord.p_a), v3(chord.p_b));
+        // Eq. 9 reads the chord off the range difference |p_b| − |p_a|: only a chord close to the line of sight
+        // (a shallow placement, fig. 10) has one. A steep placement (for exact and joint) is not eq. 9's.
+        let sight_angle_deg = (pb - pa)
+            .normalize_or_zero()
+            .dot((pa + pb).normalize_or_zero())
+            .abs()
+            .min(1.0)
+            .acos()
+            .to_degrees();
+        if sight_angle_deg > PAPER_MAX_CHORD_SIGHT_ANGLE_DEG {
+            warnings.push(Warning::TargetNotFound {
+                frame: f.frame,
+                target_id: f.target_id,
+                kind: TargetKind::Triangle,
+                sensor: sensor.name.clone(),
+                reason: format!(
+                    "eq. 9 needs the chord within {}° of the line of sight; this one is at {sight_angle_deg:.0}° \
+                     (a steep placement, for exact and joint)",
+                    PAPER_MAX_CHORD_SIGHT_ANGLE_DEG
+                ),
+            });
+            continue;
+        }
+        let Some(alpha) = eq9_alpha(pa.length(), pb.length(), dims.base_m, dims.height_m, t_z)
+        else {
+            warnings.push(Warning::TargetNotFound {
+                frame: f.frame,
+                target_id: f.target_id,
+                kind: TargetKind::Triangle,
+                sensor: sensor.name.clone(),
+                reason: "eq. 9 has no real root for its range difference".into(),
+            });
+            continue;
+        };
+        let zs = -pa.length() * alpha.sin();
+        points.push(pa);
+        z_star.push(zs);
+        rows.push(TiltPlacement {
+            frame: f.frame,
+            target_id: f.target_id,
+            bearing_deg: pa.y.atan2(pa.x).to_degrees(),
+            layers: vec![chord.layer],
+            paper: Some(PaperPlacement {
+                layer: chord.layer,
+                p_a: chord.p_a,
+                p_b: chord.p_b,
+                alpha_deg: alpha.to_degrees(),
+                z_star_a_m: zs,
+                pair: solve_pair(pa, pb, dims, t_z),
+            }),
+            levelled_pose: None,
+            residuals_m: Vec::new(),
+            rejected_layers: Vec::new(),
+        });
+    }
+    if points.is_empty() {
+        return None;
+    }
+    let model = PaperTiltModel { points, z_star };
+    // §3.1.2: L-M from roll = pitch = 0 and p* = p.
+    let out = lm::solve(&model, model.initial(0.0, 0.0));
+    for (i, row) in rows.iter_mut().enumerate() {
+        row.residuals_m = out.residuals.rows(3 * i, 3).iter().copied().collect();
+    }
+    Some(TiltReport {
+        sensor: sensor.name.clone(),
+        roll_deg: out.x[0].to_degrees(),
+        pitch_deg: out.x[1].to_degrees(),
+        observability: tilt_observability(&out.jacobian),
+        lm: out.summary,
+        placements: rows,
+        targets_only: None,
+        ground_points: 0,
+    })
+}
+
+#[allow(clippy::too_many_arguments)]
+fn tilt_exact(
+    sensor: &NominalSensor,
+    range_sigma_m: f64,
+    found: &[Found],
+    dims: &crate::rig::TriangleTarget,
+    t_z: f64,
+    roll0: f64,
+    pitch0: f64,
+    ground: Vec<DVec3>,
+) -> Option<TiltReport> {
+    // keep[i][k]: chord k of placement i takes part.
+    let mut keep: Vec<Vec<bool>> = found
+        .iter()
+        .map(|f| vec![true; f.obs.chords.len()])
+        .collect();
+    let plane_sigma = range_sigma_m.max(PLANE_SIGMA_FLOOR_M);
+    let build = |keep: &[Vec<bool>], ground: Vec<DVec3>| ExactTiltModel {
+        placements: found
+            .iter()
+            .zip(keep)
+            .map(|(f, k)| {
+                f.obs
+                    .chords
+                    .iter()
+                    .zip(k)
+                    .filter(|(_, &k)| k)
+                    .map(|(c, _)| ExactChord {
+                        edge_a: v3(c.edge_a),
+                        edge_b: v3(c.edge_b),
+                        along_weight: c
+                            .edge_sigma_m
+                            .map(|s| preprocess::chord_end_weight(plane_sigma, s)),
+                        interior: c.interior.iter().map(|p| v3(*p)).collect(),
+                    })
+                    .collect()
+            })
+            .collect(),
+        base_m: dims.base_m,
+        height_m: dims.height_m,
+        t_z,
+        ground,
+    };
+    let mut model = build(&keep, ground.clone());
+    let mut out = lm::solve(&model, model.initial(roll0, pitch0));
+    // Reject chords whose ends disagree with the rest (robust σ from the median), refit, repeat.
+    for _ in 0..CHORD_OUTLIER_ROUNDS {
+        let mut along = Vec::new(); // (placement, chord, |residual|)
+        let mut row = 0;
+        for (i, k) in keep.iter().enumerate() {
+            for (c, chord) in found[i].obs.chords.iter().enumerate() {
+                if !k[c] {
+                    continue;
+                }
+                // Rows per chord: edge_a (plane, along), edge_b (plane, along), interior planes.
+                let (ra, rb) = (out.residuals[row + 1], out.residuals[row + 3]);
+                // In units of the ends' own σ (the rows carry plane_sigma / σ_end).
+                along.push((i, c, (0.5 * (ra * ra + rb * rb)).sqrt() / plane_sigma));
+                row += 4 + chord.interior.len();
+            }
+        }
+        let mags: Vec<f64> = along.iter().map(|a| a.2).collect();
+        let sigma = (1.4826 * upper_median(mags).unwrap_or(0.0)).max(CHORD_OUTLIER_FLOOR);
+        let mut changed = false;
+        for &(i, c, r) in &along {
+            // Every placement keeps at least one chord.
+            if r > CHORD_OUTLIER_SIGMAS * sigma && keep[i].iter().filter(|&&k| k).count() > 1 {
+                keep[i][c] = false;
+                changed = true;
+            }
+        }
+        if !changed {
+            break;
+        }
+        model = build(&keep, ground.clone());
+        // Same unknowns (every placement keeps a chord): start from the last solution.
+        let x = out.x.clone();
+        out = lm::solve(&model, x);
+    }
+    let ground_points = model.ground.len();
+    let mut rows = Vec::new();
+    let mut offset = 0;
+    for (i, f) in found.iter().enumerate() {
+        let used = f.obs.chords.iter().zip(&keep[i]).filter(|(_, &k)| k);
+        let n: usize = used.clone().map(|(c, _)| 4 + c.interior.len()).sum();
+        let part = out.residuals.rows(offset, n);
+        offset += n;
+        let pa = f.obs.chords.first().map_or(DVec3::X, |c| v3(c.edge_a));
+        rows.push(TiltPlacement {
+            frame: f.frame,
+            target_id: f.target_id,
+            bearing_deg: pa.y.atan2(pa.x).to_degrees(),
+            layers: used.map(|(c, _)| c.layer).collect(),
+            paper: None,
+            levelled_pose: Some([
+                out.x[2 + 3 * i],
+                out.x[3 + 3 * i],
+                out.x[4 + 3 * i].to_degrees(),
+            ]),
+            residuals_m: vec![(part.norm_squared() / n.max(1) as f64).sqrt()],
+            rejected_layers: f
+                .obs
+                .chords
+                .iter()
+                .zip(&keep[i])
+                .filter(|(_, &k)| !k)
+                .map(|(c, _)| c.layer)
+                .collect(),
+        });
+    }
+    Some(TiltReport {
+        sensor: sensor.name.clone(),
+        roll_deg: out.x[0].to_degrees(),
+        pitch_deg: out.x[1].to_degrees(),
+        observability: tilt_observability(&out.jacobian),
+        lm: out.summary,
+        placements: rows,
+        targets_only: None,
+        ground_points,
     })
 }
 

@@ -1,4 +1,3 @@
-
 use super::*;
 use crate::solve::lm::Problem;
 use levenberg_marquardt::differentiate_numerically;
