@@ -1,4 +1,3 @@
-
 use super::*;
 
 fn point(sheet: &LidarDatasheet, beam: i64, range_m: f64) -> ScanPoint {
