@@ -331,88 +331,7 @@ pub(super) fn solve_camera(
     let nominal_focal = cam_model.focal_mm;
     let cam_pos = v3(camera.translation_m);
     let step = "camera orientation (targets 2+3)".to_string();
-    let mut apexes = Vec::new();
-    let mut views = Vec::new();
-    for frame in &input.frames {
-        for t in frame
-            .targets
-            .iter()
-            .filter(|t| t.kind == TargetKind::VCorner && t.carries_chessboard)
-        {
-            let Some(corners) = frame
-                .board_corners_px
-                .as_ref()
-                .and_then(|c| canonical_corners(board, c))
-            else {
-                warnings.push(Warning::BoardNotDetected {
-                    frame: frame.index,
-                    target_id: t.id,
-                });
-                continue;
-            };
-            // The lidar the log names first, then any other that finds the V.
-            let mut order: Vec<&(NominalSensor, [f64; 3])> = lidars.iter().collect();
-            order.sort_by_key(|(s, _)| t.aimed_at.as_deref() != Some(s.name.as_str()));
-            let mut apex = None;
-            let mut reasons = Vec::new();
-            for (s, rpy) in order {
-                let (Some(model), Some(scan)) = (s.lidar.as_ref(), frame.scans.get(&s.name)) else {
-                    continue;
-                };
-                let levelled = super::lidar_tilt::levelled_from_lidar(rpy[0], rpy[1]);
-                let seed = item_seed(frame.index, &s.name, t.id);
-                match preprocess::find_v(
-                    scan,
-                    model,
-                    &above_ground(s, input.ground_height_m),
-                    &levelled,
-                    t.approx_position_m,
-                    &input.targets.v_corner,
-                    seed,
-                    v_fit(method),
-                ) {
-                    Ok(v) => {
-                        // Eq. 19/21: levelled → vehicle is Rz(yaw) plus the known translation.
-                        let p = rot_z(rpy[2])
-                            * DVec3::new(v.apex_levelled[0], v.apex_levelled[1], 0.0)
-                            + v3(s.translation_m);
-                        apex = Some(Apex {
-                            frame: frame.index,
-                            target_id: t.id,
-                            lidar: s.name.clone(),
-                            vehicle_xy: [p.x, p.y],
-                        });
-                        break;
-                    }
-                    Err(e) => reasons.push(format!("{}: {e}", s.name)),
-                }
-            }
-            match apex {
-                Some(a) => {
-                    views.push(BoardView {
-                        centre: DVec3::new(
-                            a.vehicle_xy[0],
-                            a.vehicle_xy[1],
-                            input.ground_height_m + board.centre_height_m,
-                        ),
-                        corners_px: corners,
-                    });
-                    apexes.push(a);
-                }
-                None => warnings.push(Warning::TargetNotFound {
-                    frame: frame.index,
-                    target_id: t.id,
-                    kind: t.kind,
-                    sensor: t.aimed_at.clone().unwrap_or_default(),
-                    reason: if reasons.is_empty() {
-                        "no lidar scan".into()
-                    } else {
-                        reasons.join("; ")
-                    },
-                }),
-            }
-        }
-    }
+    let (apexes, views) = board_views(input, lidars, method, warnings);
     if views.is_empty() {
         warnings.push(Warning::StepSkipped {
             sensor: camera.name.clone(),
@@ -516,14 +435,143 @@ pub(super) fn solve_camera(
             termination: summary.termination.clone(),
         });
     }
+    let placements = camera_placements(
+        board,
+        &intr,
+        cam_pos,
+        rpy,
+        focal,
+        &apexes,
+        &views,
+        &centre_px,
+        headings.as_deref(),
+    );
+    Ok(Some(CameraReport {
+        sensor: camera.name.clone(),
+        rotation_deg: rpy.map(f64::to_degrees),
+        focal_mm: focal,
+        nominal_focal_mm: nominal_focal,
+        lm: summary,
+        subsets,
+        placements,
+    }))
+}
+
+/// Every board placement with both detected corners (canonical order) and a lidar apex under it: the board
+/// centre in the vehicle frame from the lidar that finds the V (the one the log names first).
+fn board_views(
+    input: &SolveInput,
+    lidars: &[(NominalSensor, [f64; 3])],
+    method: Method,
+    warnings: &mut Vec<Warning>,
+) -> (Vec<Apex>, Vec<BoardView>) {
+    let board = &input.targets.chessboard;
+    let mut apexes = Vec::new();
+    let mut views = Vec::new();
+    for frame in &input.frames {
+        for t in frame
+            .targets
+            .iter()
+            .filter(|t| t.kind == TargetKind::VCorner && t.carries_chessboard)
+        {
+            let Some(corners) = frame
+                .board_corners_px
+                .as_ref()
+                .and_then(|c| canonical_corners(board, c))
+            else {
+                warnings.push(Warning::BoardNotDetected {
+                    frame: frame.index,
+                    target_id: t.id,
+                });
+                continue;
+            };
+            // The lidar the log names first, then any other that finds the V.
+            let mut order: Vec<&(NominalSensor, [f64; 3])> = lidars.iter().collect();
+            order.sort_by_key(|(s, _)| t.aimed_at.as_deref() != Some(s.name.as_str()));
+            let mut apex = None;
+            let mut reasons = Vec::new();
+            for (s, rpy) in order {
+                let (Some(model), Some(scan)) = (s.lidar.as_ref(), frame.scans.get(&s.name)) else {
+                    continue;
+                };
+                let levelled = super::lidar_tilt::levelled_from_lidar(rpy[0], rpy[1]);
+                let seed = item_seed(frame.index, &s.name, t.id);
+                match preprocess::find_v(
+                    scan,
+                    model,
+                    &above_ground(s, input.ground_height_m),
+                    &levelled,
+                    t.approx_position_m,
+                    &input.targets.v_corner,
+                    seed,
+                    v_fit(method),
+                ) {
+                    Ok(v) => {
+                        // Eq. 19/21: levelled → vehicle is Rz(yaw) plus the known translation.
+                        let p = rot_z(rpy[2])
+                            * DVec3::new(v.apex_levelled[0], v.apex_levelled[1], 0.0)
+                            + v3(s.translation_m);
+                        apex = Some(Apex {
+                            frame: frame.index,
+                            target_id: t.id,
+                            lidar: s.name.clone(),
+                            vehicle_xy: [p.x, p.y],
+                        });
+                        break;
+                    }
+                    Err(e) => reasons.push(format!("{}: {e}", s.name)),
+                }
+            }
+            match apex {
+                Some(a) => {
+                    views.push(BoardView {
+                        centre: DVec3::new(
+                            a.vehicle_xy[0],
+                            a.vehicle_xy[1],
+                            input.ground_height_m + board.centre_height_m,
+                        ),
+                        corners_px: corners,
+                    });
+                    apexes.push(a);
+                }
+                None => warnings.push(Warning::TargetNotFound {
+                    frame: frame.index,
+                    target_id: t.id,
+                    kind: t.kind,
+                    sensor: t.aimed_at.clone().unwrap_or_default(),
+                    reason: if reasons.is_empty() {
+                        "no lidar scan".into()
+                    } else {
+                        reasons.join("; ")
+                    },
+                }),
+            }
+        }
+    }
+    (apexes, views)
+}
+
+/// Each placement's residuals with the final camera (`rpy`, `focal`; exact: with its fitted board `headings`).
+#[allow(clippy::too_many_arguments)]
+fn camera_placements(
+    board: &ChessboardTarget,
+    intr: &FocalPinhole,
+    cam_pos: DVec3,
+    rpy: [f64; 3],
+    focal: f64,
+    apexes: &[Apex],
+    views: &[BoardView],
+    centre_px: &[[f64; 2]],
+    headings: Option<&[f64]>,
+) -> Vec<CameraPlacement> {
     let r = optical_from_vehicle_rpy(rpy);
-    let placements = apexes
+    apexes
         .iter()
-        .zip(&views)
+        .zip(views)
         .enumerate()
         .map(|(i, (a, v))| {
             let uv = intr.project(focal, r * (v.centre - cam_pos));
-            let corners_rms_px = headings.as_ref().map(|h| {
+            let corners_rms_px = headings.map(|h| {
                 let right = board_right(h[i]);
                 let cols = board.inner_corners[0];
                 let ss: f64 = v
@@ -549,23 +597,14 @@ pub(super) fn solve_camera(
                 corners_rms_px,
                 focal_eq27_mm: eq27_focal_mm(
                     board,
-                    &intr,
+                    intr,
                     &v.corners_px,
                     (r * (v.centre - cam_pos)).z,
                 ),
                 board_heading_deg: headings.as_ref().map(|h| h[i].to_degrees()),
             }
         })
-        .collect();
-    Ok(Some(CameraReport {
-        sensor: camera.name.clone(),
-        rotation_deg: rpy.map(f64::to_degrees),
-        focal_mm: focal,
-        nominal_focal_mm: nominal_focal,
-        lm: summary,
-        subsets,
-        placements,
-    }))
+        .collect()
 }
 
 fn combinations3(n: usize) -> Vec<Vec<usize>> {

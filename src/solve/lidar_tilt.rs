@@ -387,6 +387,7 @@ struct Found {
 }
 
 /// Step 1 for one lidar. Returns `None` (with warnings) when it cannot run.
+// Long: the two selection passes and the ground refinement share the closures `pass` and `solve_once`.
 pub(super) fn solve_tilt(
     input: &SolveInput,
     sensor: &NominalSensor,

@@ -107,6 +107,7 @@ impl JointProblem {
     }
 
     /// Raw (unscaled) rows of one observation: `f(value, gradient)`.
+    // Long: one match arm per kind of observation, each its residual and analytic gradient side by side.
     pub(super) fn eval(
         &self,
         x: &DVector<f64>,
