@@ -385,7 +385,7 @@ pub(super) fn solve_camera(
                     warnings.push(Warning::NotConverged {
                         sensor: camera.name.clone(),
                         step: format!("{step}, subset {c:?}"),
-                        termination: out.summary.termination.clone(),
+                        termination: out.summary.termination.to_string(),
                     });
                 }
             }
@@ -432,7 +432,7 @@ pub(super) fn solve_camera(
         warnings.push(Warning::NotConverged {
             sensor: camera.name.clone(),
             step: step.clone(),
-            termination: summary.termination.clone(),
+            termination: summary.termination.to_string(),
         });
     }
     let placements = camera_placements(

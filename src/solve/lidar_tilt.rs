@@ -563,7 +563,7 @@ pub(super) fn solve_tilt(
         warnings.push(Warning::NotConverged {
             sensor: sensor.name.clone(),
             step: step.clone(),
-            termination: report.lm.termination.clone(),
+            termination: report.lm.termination.to_string(),
         });
     }
     // Target 1 alone: flagged when its information is lopsided or its placements share one bearing.

@@ -46,11 +46,105 @@ impl<M: Model> LeastSquaresProblem<f64, Dyn, Dyn> for Problem<'_, M> {
 const LM_TOLERANCE: f64 = 1e-14;
 const LM_PATIENCE: usize = 200;
 
+/// Why a Levenberg–Marquardt solve stopped. `calibration.json` holds its text ([`std::fmt::Display`]): the
+/// `levenberg-marquardt` crate's `TerminationReason` as Rust debug-prints it (`"ResidualsZero"`,
+/// `"Converged { ftol: true, xtol: false }"`), or the joint solver's own phrase.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Termination {
+    /// The crate: the residuals are exactly zero.
+    ResidualsZero,
+    /// The crate: the residuals are (almost) orthogonal to the Jacobian's columns (its `gtol`).
+    Orthogonal,
+    /// The crate: the `ftol` or `xtol` criterion held.
+    Converged { ftol: bool, xtol: bool },
+    /// The crate: the evaluation budget ran out.
+    LostPatience,
+    /// The joint solver: the relative cost change fell below its tolerance.
+    CostChangeBelowTolerance,
+    /// The joint solver: no step lowers the cost at any damping.
+    NoDescentStep,
+    /// The joint solver: the iterations ran out.
+    IterationLimit,
+    /// The joint solver ran no robust round at all.
+    NoRounds,
+    /// Any other reason (the crate's failures with their message, or a text from a file), as printed.
+    Other(String),
+}
+
+impl Termination {
+    const COST_CHANGE: &'static str = "relative cost change below tolerance";
+    const NO_DESCENT: &'static str = "no descent step";
+    const ITERATION_LIMIT: &'static str = "iteration limit";
+    const NO_ROUNDS: &'static str = "no rounds";
+
+    /// The crate's reason.
+    pub fn from_crate(t: &TerminationReason) -> Self {
+        match t {
+            TerminationReason::ResidualsZero => Self::ResidualsZero,
+            TerminationReason::Orthogonal => Self::Orthogonal,
+            TerminationReason::Converged { ftol, xtol } => Self::Converged {
+                ftol: *ftol,
+                xtol: *xtol,
+            },
+            TerminationReason::LostPatience => Self::LostPatience,
+            other => Self::Other(format!("{other:?}")),
+        }
+    }
+
+    /// The inverse of [`std::fmt::Display`].
+    fn parse(text: &str) -> Self {
+        let converged = [(false, false), (false, true), (true, false), (true, true)]
+            .into_iter()
+            .map(|(ftol, xtol)| Self::Converged { ftol, xtol })
+            .find(|c| c.to_string() == text);
+        match text {
+            "ResidualsZero" => Self::ResidualsZero,
+            "Orthogonal" => Self::Orthogonal,
+            "LostPatience" => Self::LostPatience,
+            Self::COST_CHANGE => Self::CostChangeBelowTolerance,
+            Self::NO_DESCENT => Self::NoDescentStep,
+            Self::ITERATION_LIMIT => Self::IterationLimit,
+            Self::NO_ROUNDS => Self::NoRounds,
+            _ => converged.unwrap_or_else(|| Self::Other(text.to_string())),
+        }
+    }
+}
+
+impl std::fmt::Display for Termination {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::ResidualsZero => f.write_str("ResidualsZero"),
+            Self::Orthogonal => f.write_str("Orthogonal"),
+            Self::Converged { ftol, xtol } => {
+                write!(f, "Converged {{ ftol: {ftol}, xtol: {xtol} }}")
+            }
+            Self::LostPatience => f.write_str("LostPatience"),
+            Self::CostChangeBelowTolerance => f.write_str(Self::COST_CHANGE),
+            Self::NoDescentStep => f.write_str(Self::NO_DESCENT),
+            Self::IterationLimit => f.write_str(Self::ITERATION_LIMIT),
+            Self::NoRounds => f.write_str(Self::NO_ROUNDS),
+            Self::Other(text) => f.write_str(text),
+        }
+    }
+}
+
+impl Serialize for Termination {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_str(self)
+    }
+}
+
+impl<'de> Deserialize<'de> for Termination {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        String::deserialize(d).map(|text| Self::parse(&text))
+    }
+}
+
 /// What one Levenberg–Marquardt solve reports.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct LmSummary {
-    /// The crate's `TerminationReason`, as text.
-    pub termination: String,
+    /// Why the solve stopped (in the file: its text).
+    pub termination: Termination,
     /// `TerminationReason::was_successful()`.
     pub converged: bool,
     pub evaluations: usize,
@@ -71,10 +165,6 @@ pub struct LmOutcome {
     pub summary: LmSummary,
 }
 
-fn termination_text(t: &TerminationReason) -> String {
-    format!("{t:?}")
-}
-
 /// Minimise `½‖r(x)‖²` from `x0`.
 pub fn solve<M: Model>(model: &M, x0: DVector<f64>) -> LmOutcome {
     let problem = Problem { model, x: x0 };
@@ -89,7 +179,7 @@ pub fn solve<M: Model>(model: &M, x0: DVector<f64>) -> LmOutcome {
     let jacobian = model.jacobian(&x);
     let m = residuals.len();
     let summary = LmSummary {
-        termination: termination_text(&report.termination),
+        termination: Termination::from_crate(&report.termination),
         converged: report.termination.was_successful(),
         evaluations: report.number_of_evaluations,
         cost: 0.5 * residuals.norm_squared(),
@@ -236,5 +326,31 @@ mod tests {
             (v[(0, 0)] + v[(1, 0)]).abs() < 1e-9,
             "weak direction is (1, −1)/√2: {v}"
         );
+    }
+
+    #[test]
+    fn termination_text_round_trips_as_before() {
+        let all = [
+            Termination::from_crate(&TerminationReason::ResidualsZero),
+            Termination::from_crate(&TerminationReason::Converged {
+                ftol: true,
+                xtol: false,
+            }),
+            Termination::from_crate(&TerminationReason::User("residuals")),
+            Termination::CostChangeBelowTolerance,
+            Termination::NoDescentStep,
+            Termination::IterationLimit,
+            Termination::NoRounds,
+        ];
+        let text: Vec<String> = all.iter().map(|t| t.to_string()).collect();
+        assert_eq!(text[0], format!("{:?}", TerminationReason::ResidualsZero));
+        assert_eq!(text[1], "Converged { ftol: true, xtol: false }");
+        assert_eq!(text[2], "User(\"residuals\")");
+        assert_eq!(text[3], "relative cost change below tolerance");
+        for t in &all {
+            let json = serde_json::to_string(t).unwrap();
+            assert_eq!(json, format!("{:?}", t.to_string()));
+            assert_eq!(&serde_json::from_str::<Termination>(&json).unwrap(), t);
+        }
     }
 }

@@ -38,7 +38,9 @@ use glam::DVec3;
 use serde::{Deserialize, Serialize};
 
 pub use input::{FrameInput, LidarScan, LoggedTarget, NominalSensor, ScanPoint, SolveInput};
-pub use recorded::{solve_dataset, solve_dataset_with, BoardDetector, SubPixelDetector};
+pub use recorded::{
+    solve_dataset, solve_dataset_with, BoardDetectionError, BoardDetector, SubPixelDetector,
+};
 pub use report::{
     calibrated_by_default, gauge_of, Calibration, CameraPlacement, CameraReport, Gauge,
     JointReport, PaperPlacement, RelativePose, ResidualGroup, SensorCalibration, SensorUncertainty,
@@ -65,14 +67,22 @@ pub enum Method {
     Joint,
 }
 
+/// Why a solve could not run: bad input, never a target the data do not show (that is a [`Warning`]).
 #[derive(Debug, thiserror::Error)]
 pub enum SolveError {
+    /// A sensor of the rig description without its datasheet.
     #[error("sensor {sensor}: a {kind} without its model parameters")]
     MissingModel { sensor: String, kind: &'static str },
+    /// The rig has no sensor of a kind the steps need.
     #[error("the rig has no {0}")]
     NoSensor(&'static str),
+    /// The dataset cannot be read or contradicts itself; the error names the file (and, in a JSON file, the
+    /// field).
     #[error("dataset: {0}")]
-    Dataset(String),
+    Dataset(#[from] crate::dataset::DatasetError),
+    /// A camera image contradicts the camera's datasheet (size, bit depth); the error names the file.
+    #[error("dataset: {0}")]
+    Image(#[from] crate::dataset::png::PngError),
 }
 
 /// How each method finds target 2's apex (steps 2 and 3): exact fits the V template of known geometry, the

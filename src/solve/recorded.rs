@@ -13,11 +13,21 @@ use crate::rig::{SensorKind, TargetKind};
 
 /// Finds a chessboard's inner corners (row-major) in a camera image — `solve::chessboard::detect` wrapped.
 pub trait BoardDetector {
+    /// The corners, `None` where the image shows no board of `inner_corners`.
     fn detect(
         &self,
         image: &image::GrayImage,
         inner_corners: [u32; 2],
-    ) -> Result<Option<Vec<[f64; 2]>>, String>;
+    ) -> Result<Option<Vec<[f64; 2]>>, BoardDetectionError>;
+}
+
+/// Why a [`BoardDetector`] could not look for a board (a board it does not find is `Ok(None)`); the solve
+/// records it as a warning and goes on without that frame's corners.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum BoardDetectionError {
+    /// The sub-pixel detector refused its arguments (grid, image size).
+    #[error(transparent)]
+    Chessboard(#[from] super::chessboard::ChessboardError),
 }
 
 fn scan_point(p: &PcdPoint) -> ScanPoint {
@@ -48,7 +58,7 @@ pub fn load_scans(
     detector: Option<&dyn BoardDetector>,
     max_scans: usize,
 ) -> Result<(SolveInput, Vec<Warning>), SolveError> {
-    let ds = RecordedDataset::open(dir).map_err(|e| SolveError::Dataset(e.to_string()))?;
+    let ds = RecordedDataset::open(dir)?;
     let mut warnings = Vec::new();
     let ground = ds.nominal.ground_height_m;
     let sensors = ds.nominal.sensors.clone();
@@ -124,13 +134,13 @@ pub fn load_scans(
                 match read {
                     // An image that contradicts the datasheet (size, bit depth) is bad input, not a
                     // frame to skip: every frame of that camera would be measured against the wrong sensor.
-                    Err(e) if e.is_mismatch() => return Err(SolveError::Dataset(e.to_string())),
+                    Err(e) if e.is_mismatch() => return Err(SolveError::Image(e)),
                     Ok(img) => match det.detect(&img.to_luma8(), board) {
                         Ok(c) => board_corners_px = c,
                         Err(e) => warnings.push(Warning::StepSkipped {
                             sensor: cam.name.clone(),
                             step: format!("frame {} chessboard detection", logged.frame),
-                            reason: e,
+                            reason: e.to_string(),
                         }),
                     },
                     Err(e) => warnings.push(Warning::StepSkipped {
@@ -199,10 +209,8 @@ impl BoardDetector for SubPixelDetector {
         &self,
         image: &image::GrayImage,
         inner_corners: [u32; 2],
-    ) -> Result<Option<Vec<[f64; 2]>>, String> {
-        super::chessboard::detect(image, inner_corners)
-            .map(|b| b.map(|b| b.corners_px))
-            .map_err(|e| e.to_string())
+    ) -> Result<Option<Vec<[f64; 2]>>, BoardDetectionError> {
+        Ok(super::chessboard::detect(image, inner_corners)?.map(|b| b.corners_px))
     }
 }
 

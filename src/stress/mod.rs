@@ -636,7 +636,7 @@ struct SharedDetector {
     found: Mutex<BTreeMap<u64, DetectorResult>>,
 }
 
-type DetectorResult = Result<Option<Vec<[f64; 2]>>, String>;
+type DetectorResult = Result<Option<Vec<[f64; 2]>>, solve::BoardDetectionError>;
 
 impl solve::BoardDetector for SharedDetector {
     fn detect(&self, image: &image::GrayImage, inner_corners: [u32; 2]) -> DetectorResult {

@@ -42,7 +42,7 @@ const MIN_SEARCH_PX: usize = 16;
 const GAMMA_PROBE_CORNERS: usize = 12;
 
 /// Errors from bad arguments (never from what the image shows).
-#[derive(Debug, thiserror::Error, PartialEq)]
+#[derive(Debug, Clone, thiserror::Error, PartialEq)]
 pub enum ChessboardError {
     #[error("a chessboard needs at least 2 × 2 inner corners, got {0} × {1}")]
     GridTooSmall(u32, u32),

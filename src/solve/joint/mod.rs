@@ -375,7 +375,7 @@ pub fn refine(input: &SolveInput, cal: &mut Calibration, opts: &JointOptions) {
         warnings.push(Warning::NotConverged {
             sensor: String::new(),
             step: "joint refinement".into(),
-            termination: out.summary.termination.clone(),
+            termination: out.summary.termination.to_string(),
         });
         for (name, _) in &posed {
             if let Some(s) = cal.sensors.iter_mut().find(|s| &s.name == name) {

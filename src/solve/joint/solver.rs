@@ -2,6 +2,7 @@
 //! `levenberg-marquardt` crate) inside the Huber IRLS rounds.
 
 use super::*;
+use crate::solve::lm::Termination;
 
 impl JointProblem {
     /// Levenberg–Marquardt on the normal equations (see the module docs).
@@ -10,7 +11,7 @@ impl JointProblem {
         let (mut h, mut g, mut c) = self.normal_equations(&x);
         let mut lambda = 1e-4;
         let mut evaluations = 1;
-        let mut termination = "iteration limit".to_string();
+        let mut termination = Termination::IterationLimit;
         let mut converged = false;
         for _ in 0..LM_MAX_ITERATIONS {
             let mut a = h.clone();
@@ -32,14 +33,14 @@ impl JointProblem {
                 evaluations += 1;
                 lambda = (lambda * 0.3).max(1e-15);
                 if rel < LM_RELATIVE_COST_TOLERANCE {
-                    termination = "relative cost change below tolerance".into();
+                    termination = Termination::CostChangeBelowTolerance;
                     converged = true;
                     break;
                 }
             } else {
                 lambda *= 10.0;
                 if lambda > 1e16 {
-                    termination = "no descent step".into();
+                    termination = Termination::NoDescentStep;
                     converged = g.norm() < 1e-8 * (1.0 + c);
                     break;
                 }
@@ -52,7 +53,7 @@ impl JointProblem {
     pub(super) fn summary(
         &self,
         x: &DVector<f64>,
-        termination: String,
+        termination: Termination,
         converged: bool,
         evaluations: usize,
     ) -> LmSummary {
@@ -154,7 +155,8 @@ pub fn refine_problem(problem: &mut JointProblem, solver: LinearSolver) -> Joint
         x = xn;
         summary = Some(s);
     }
-    let mut summary = summary.unwrap_or_else(|| problem.summary(&x, "no rounds".into(), false, 0));
+    let mut summary =
+        summary.unwrap_or_else(|| problem.summary(&x, Termination::NoRounds, false, 0));
     // A prior the data contradict (a slipped tape) would still pull its quantity by σ_data²/σ_prior² of the
     // offset: name it, set it aside, and solve again so that the data decide it.
     let (mut h, mut covariance) = covariance_at(problem, &x);
