@@ -16,73 +16,72 @@
 //!   length and each board's heading (the board is vertical and centred above the apex, its heading is not
 //!   measured), which also solves eq. 27's focal length simultaneously with the orientation.
 
-use glam::{DMat3, DVec3};
+use glam::DVec3;
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
-use super::lidar_tilt::{d_rot_x, d_rot_y, d_rot_z};
-use super::lm::Model;
-use crate::geometry::{rot_x, rot_y, rot_z, rotation_from_rpy, BODY_FROM_OPTICAL};
+use super::lm::{self, Model};
+use super::{
+    above_ground, item_seed, preprocess, v3, v_fit, CameraPlacement, CameraReport, Method,
+    NominalSensor, SolveError, SolveInput, Warning,
+};
+use crate::geometry::rot_z;
+use crate::pinhole::{d_optical_from_vehicle_rpy, optical_from_vehicle_rpy, Intrinsics};
+use crate::rig::TargetKind;
 use crate::rig::{CameraDatasheet, ChessboardTarget};
 
-/// Camera intrinsics the solver works with: pixel pitch and principal point known, focal length solved.
+/// Steps 3–4's camera: the datasheet's pinhole (its principal point, no distortion) with the focal length
+/// solved in millimetres and turned into pixels by the pixel pitch, `fx = f/dy`, `fy = f/dz` (eq. 22–24).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Intrinsics {
+pub struct FocalPinhole {
+    /// The datasheet's intrinsics: [`Self::at`] keeps their principal point.
+    pub nominal: Intrinsics,
+    /// Pixel pitch `[dy, dz]`, millimetres.
     pub pitch_mm: [f64; 2],
-    pub principal_px: [f64; 2],
 }
 
-impl Intrinsics {
+impl FocalPinhole {
     /// The datasheet's pixel pitch and nominal principal point.
     pub fn from_datasheet(m: &CameraDatasheet) -> Self {
         Self {
+            nominal: Intrinsics::from_datasheet(m),
             pitch_mm: [m.pixel_pitch_um[0] / 1000.0, m.pixel_pitch_um[1] / 1000.0],
-            principal_px: m.principal_point_px,
         }
     }
-}
 
-/// Eq. 22–24: pixel of a camera-optical-frame point.
-pub fn project(intr: &Intrinsics, focal_mm: f64, o: DVec3) -> [f64; 2] {
-    [
-        intr.principal_px[0] + focal_mm / intr.pitch_mm[0] * o.x / o.z,
-        intr.principal_px[1] + focal_mm / intr.pitch_mm[1] * o.y / o.z,
-    ]
-}
+    /// The pinhole intrinsics at focal length `focal_mm`.
+    pub fn at(&self, focal_mm: f64) -> Intrinsics {
+        Intrinsics {
+            fx: focal_mm / self.pitch_mm[0],
+            fy: focal_mm / self.pitch_mm[1],
+            distortion: [0.0; 5],
+            ..self.nominal
+        }
+    }
 
-/// `optical_from_vehicle` rotation for `(roll, pitch, yaw)` of `vehicle_from_camera`.
-pub fn optical_from_vehicle(rpy: [f64; 3]) -> DMat3 {
-    BODY_FROM_OPTICAL.transpose() * rotation_from_rpy(rpy[0], rpy[1], rpy[2]).transpose()
-}
+    /// Eq. 22–24: pixel of a camera-optical-frame point at focal length `focal_mm`.
+    pub fn project(&self, focal_mm: f64, o: DVec3) -> [f64; 2] {
+        self.at(focal_mm).project_pinhole_with_jacobian(o).0
+    }
 
-/// Rotation derivatives `∂(optical_from_vehicle)/∂(roll, pitch, yaw)`.
-fn d_optical_from_vehicle(rpy: [f64; 3]) -> [DMat3; 3] {
-    let (rx, ry, rz) = (rot_x(rpy[0]), rot_y(rpy[1]), rot_z(rpy[2]));
-    let bt = BODY_FROM_OPTICAL.transpose();
-    [
-        bt * (rz * ry * d_rot_x(rpy[0])).transpose(),
-        bt * (rz * d_rot_y(rpy[1]) * rx).transpose(),
-        bt * (d_rot_z(rpy[2]) * ry * rx).transpose(),
-    ]
-}
-
-/// `∂(u, v)/∂o` and `∂(u, v)/∂f`.
-fn projection_derivatives(intr: &Intrinsics, focal_mm: f64, o: DVec3) -> ([DVec3; 2], [f64; 2]) {
-    let fx = focal_mm / intr.pitch_mm[0];
-    let fy = focal_mm / intr.pitch_mm[1];
-    let iz = 1.0 / o.z;
-    (
-        [
-            DVec3::new(fx * iz, 0.0, -fx * o.x * iz * iz),
-            DVec3::new(0.0, fy * iz, -fy * o.y * iz * iz),
-        ],
-        [o.x * iz / intr.pitch_mm[0], o.y * iz / intr.pitch_mm[1]],
-    )
+    /// The pixel, `∂(u, v)/∂o` and `∂(u, v)/∂f` (`∂u/∂fx · 1/dy`, `∂v/∂fy · 1/dz`).
+    fn project_with_derivatives(
+        &self,
+        focal_mm: f64,
+        o: DVec3,
+    ) -> ([f64; 2], [DVec3; 2], [f64; 2]) {
+        let (uv, d_point, d_fxy) = self.at(focal_mm).project_pinhole_with_jacobian(o);
+        (
+            uv,
+            d_point,
+            [d_fxy[0] / self.pitch_mm[0], d_fxy[1] / self.pitch_mm[1]],
+        )
+    }
 }
 
 /// Eq. 26: board centres (vehicle frame) and their pixels; unknowns `[roll, pitch, yaw]`, focal fixed.
 pub struct CentreModel {
-    pub intr: Intrinsics,
+    pub intr: FocalPinhole,
     pub focal_mm: f64,
     pub camera_position: DVec3,
     pub centres: Vec<DVec3>,
@@ -91,10 +90,12 @@ pub struct CentreModel {
 
 impl Model for CentreModel {
     fn residuals(&self, x: &DVector<f64>) -> DVector<f64> {
-        let r = optical_from_vehicle([x[0], x[1], x[2]]);
+        let r = optical_from_vehicle_rpy([x[0], x[1], x[2]]);
         let mut out = DVector::zeros(2 * self.centres.len());
         for (i, (c, px)) in self.centres.iter().zip(&self.pixels).enumerate() {
-            let uv = project(&self.intr, self.focal_mm, r * (*c - self.camera_position));
+            let uv = self
+                .intr
+                .project(self.focal_mm, r * (*c - self.camera_position));
             out[2 * i] = uv[0] - px[0];
             out[2 * i + 1] = uv[1] - px[1];
         }
@@ -103,12 +104,12 @@ impl Model for CentreModel {
 
     fn jacobian(&self, x: &DVector<f64>) -> DMatrix<f64> {
         let rpy = [x[0], x[1], x[2]];
-        let r = optical_from_vehicle(rpy);
-        let dr = d_optical_from_vehicle(rpy);
+        let r = optical_from_vehicle_rpy(rpy);
+        let dr = d_optical_from_vehicle_rpy(rpy);
         let mut j = DMatrix::zeros(2 * self.centres.len(), 3);
         for (i, c) in self.centres.iter().enumerate() {
             let p = *c - self.camera_position;
-            let (duv, _) = projection_derivatives(&self.intr, self.focal_mm, r * p);
+            let (_, duv, _) = self.intr.project_with_derivatives(self.focal_mm, r * p);
             for (k, d) in dr.iter().enumerate() {
                 let dop = *d * p;
                 j[(2 * i, k)] = duv[0].dot(dop);
@@ -145,7 +146,7 @@ pub fn corner_offset(board: &ChessboardTarget, col: u32, row: u32) -> (f64, f64)
 
 /// Exact camera model: unknowns `[roll, pitch, yaw, focal_mm, γ_1 … γ_N]`.
 pub struct JointModel {
-    pub intr: Intrinsics,
+    pub intr: FocalPinhole,
     pub board: ChessboardTarget,
     pub camera_position: DVec3,
     pub views: Vec<BoardView>,
@@ -159,8 +160,8 @@ impl JointModel {
     ) {
         let rpy = [x[0], x[1], x[2]];
         let focal = x[3];
-        let r = optical_from_vehicle(rpy);
-        let dr = d_optical_from_vehicle(rpy);
+        let r = optical_from_vehicle_rpy(rpy);
+        let dr = d_optical_from_vehicle_rpy(rpy);
         let cols = self.board.inner_corners[0];
         let mut row_i = 0;
         for (i, view) in self.views.iter().enumerate() {
@@ -172,8 +173,7 @@ impl JointModel {
                 let (a, b) = corner_offset(&self.board, c, rr);
                 let p = view.centre + right * a + DVec3::Z * b - self.camera_position;
                 let o = r * p;
-                let uv = project(&self.intr, focal, o);
-                let (duv, df) = projection_derivatives(&self.intr, focal, o);
+                let (uv, duv, df) = self.intr.project_with_derivatives(focal, o);
                 let mut d = [[0.0; 2]; 4];
                 for (m, dm) in dr.iter().enumerate() {
                     let dop = *dm * p;
@@ -276,7 +276,7 @@ pub fn centre_pixel(board: &ChessboardTarget, canonical: &[[f64; 2]]) -> [f64; 2
 /// `h` its physical height, `d` the board centre's depth along the optical axis.
 pub fn eq27_focal_mm(
     board: &ChessboardTarget,
-    intr: &Intrinsics,
+    intr: &FocalPinhole,
     canonical: &[[f64; 2]],
     depth_m: f64,
 ) -> f64 {
@@ -303,6 +303,322 @@ pub struct CameraSubsetRow {
     pub condition_number: f64,
 }
 
+/// A V apex found by one lidar, in the vehicle frame via the calibrated lidar.
+struct Apex {
+    frame: usize,
+    target_id: u32,
+    lidar: String,
+    vehicle_xy: [f64; 2],
+}
+
+/// Steps 3–4. `lidars` are the calibrated lidars (name, vehicle_from_lidar-as-(roll, pitch, yaw), model).
+pub(super) fn solve_camera(
+    input: &SolveInput,
+    camera: &NominalSensor,
+    lidars: &[(NominalSensor, [f64; 3])],
+    method: Method,
+    warnings: &mut Vec<Warning>,
+) -> Result<Option<CameraReport>, SolveError> {
+    let cam_model = camera
+        .camera
+        .as_ref()
+        .ok_or_else(|| SolveError::MissingModel {
+            sensor: camera.name.clone(),
+            kind: "camera",
+        })?;
+    let board = &input.targets.chessboard;
+    let intr = FocalPinhole::from_datasheet(cam_model);
+    let nominal_focal = cam_model.focal_mm;
+    let cam_pos = v3(camera.translation_m);
+    let step = "camera orientation (targets 2+3)".to_string();
+    let (apexes, views) = board_views(input, lidars, method, warnings);
+    if views.is_empty() {
+        warnings.push(Warning::StepSkipped {
+            sensor: camera.name.clone(),
+            step,
+            reason: "no board placement with both a lidar apex and detected corners".into(),
+        });
+        return Ok(None);
+    }
+    if views.len() < 3 {
+        warnings.push(Warning::TooFewPlacements {
+            sensor: camera.name.clone(),
+            step: step.clone(),
+            found: views.len(),
+            needed: 3,
+        });
+    }
+    let centre_px: Vec<[f64; 2]> = views
+        .iter()
+        .map(|v| centre_pixel(board, &v.corners_px))
+        .collect();
+    let x0 = nalgebra::DVector::from_vec(camera.rotation_deg.map(f64::to_radians).to_vec());
+    let centre_model = |focal: f64, idx: &[usize]| CentreModel {
+        intr,
+        focal_mm: focal,
+        camera_position: cam_pos,
+        centres: idx.iter().map(|&i| views[i].centre).collect(),
+        pixels: idx.iter().map(|&i| centre_px[i]).collect(),
+    };
+    let all: Vec<usize> = (0..views.len()).collect();
+    let mut subsets = Vec::new();
+    let (rpy, focal, summary, headings) = match method {
+        Method::Paper => {
+            // Tables 5–6: every 3-placement subset, the plain mean of their angles.
+            let combos = combinations3(views.len());
+            let mut sum = [0.0; 3];
+            for c in &combos {
+                let m = centre_model(nominal_focal, c);
+                let out = lm::solve(&m, x0.clone());
+                let r = [out.x[0], out.x[1], out.x[2]];
+                for k in 0..3 {
+                    sum[k] += r[k];
+                }
+                subsets.push(CameraSubsetRow {
+                    placements: c.iter().map(|&i| apexes[i].frame).collect(),
+                    rotation_deg: r.map(f64::to_degrees),
+                    residuals_px: out.residuals.iter().copied().collect(),
+                    converged: out.summary.converged,
+                    condition_number: out.summary.condition_number,
+                });
+                if !out.summary.converged {
+                    warnings.push(Warning::NotConverged {
+                        sensor: camera.name.clone(),
+                        step: format!("{step}, subset {c:?}"),
+                        termination: out.summary.termination.to_string(),
+                    });
+                }
+            }
+            let m = centre_model(nominal_focal, &all);
+            let out = lm::solve(&m, x0.clone());
+            let rpy = if combos.is_empty() {
+                [out.x[0], out.x[1], out.x[2]]
+            } else {
+                sum.map(|s| s / combos.len() as f64)
+            };
+            // Step 4, eq. 27 once with the orientation found with the nominal focal length.
+            let r = optical_from_vehicle_rpy(rpy);
+            let f: f64 = views
+                .iter()
+                .map(|v| eq27_focal_mm(board, &intr, &v.corners_px, (r * (v.centre - cam_pos)).z))
+                .sum::<f64>()
+                / views.len() as f64;
+            (rpy, f, out.summary, None)
+        }
+        Method::Exact | Method::Joint => {
+            let jm = JointModel {
+                intr,
+                board: board.clone(),
+                camera_position: cam_pos,
+                views: views.clone(),
+            };
+            let mut x = vec![x0[0], x0[1], x0[2], nominal_focal];
+            for v in &views {
+                // Start facing the camera.
+                let d = cam_pos - v.centre;
+                x.push(d.y.atan2(d.x));
+            }
+            let out = lm::solve(&jm, nalgebra::DVector::from_vec(x));
+            let headings: Vec<f64> = (0..views.len()).map(|i| out.x[4 + i]).collect();
+            (
+                [out.x[0], out.x[1], out.x[2]],
+                out.x[3],
+                out.summary,
+                Some(headings),
+            )
+        }
+    };
+    if !summary.converged {
+        warnings.push(Warning::NotConverged {
+            sensor: camera.name.clone(),
+            step: step.clone(),
+            termination: summary.termination.to_string(),
+        });
+    }
+    let placements = camera_placements(
+        board,
+        &intr,
+        cam_pos,
+        rpy,
+        focal,
+        &apexes,
+        &views,
+        &centre_px,
+        headings.as_deref(),
+    );
+    Ok(Some(CameraReport {
+        sensor: camera.name.clone(),
+        rotation_deg: rpy.map(f64::to_degrees),
+        focal_mm: focal,
+        nominal_focal_mm: nominal_focal,
+        lm: summary,
+        subsets,
+        placements,
+    }))
+}
+
+/// Every board placement with both detected corners (canonical order) and a lidar apex under it: the board
+/// centre in the vehicle frame from the lidar that finds the V (the one the log names first).
+fn board_views(
+    input: &SolveInput,
+    lidars: &[(NominalSensor, [f64; 3])],
+    method: Method,
+    warnings: &mut Vec<Warning>,
+) -> (Vec<Apex>, Vec<BoardView>) {
+    let board = &input.targets.chessboard;
+    let mut apexes = Vec::new();
+    let mut views = Vec::new();
+    for frame in &input.frames {
+        for t in frame
+            .targets
+            .iter()
+            .filter(|t| t.kind == TargetKind::VCorner && t.carries_chessboard)
+        {
+            let Some(corners) = frame
+                .board_corners_px
+                .as_ref()
+                .and_then(|c| canonical_corners(board, c))
+            else {
+                warnings.push(Warning::BoardNotDetected {
+                    frame: frame.index,
+                    target_id: t.id,
+                });
+                continue;
+            };
+            // The lidar the log names first, then any other that finds the V.
+            let mut order: Vec<&(NominalSensor, [f64; 3])> = lidars.iter().collect();
+            order.sort_by_key(|(s, _)| t.aimed_at.as_deref() != Some(s.name.as_str()));
+            let mut apex = None;
+            let mut reasons = Vec::new();
+            for (s, rpy) in order {
+                let (Some(model), Some(scan)) = (s.lidar.as_ref(), frame.scans.get(&s.name)) else {
+                    continue;
+                };
+                let levelled = super::lidar_tilt::levelled_from_lidar(rpy[0], rpy[1]);
+                let seed = item_seed(frame.index, &s.name, t.id);
+                match preprocess::find_v(
+                    scan,
+                    model,
+                    &above_ground(s, input.ground_height_m),
+                    &levelled,
+                    t.approx_position_m,
+                    &input.targets.v_corner,
+                    seed,
+                    v_fit(method),
+                ) {
+                    Ok(v) => {
+                        // Eq. 19/21: levelled → vehicle is Rz(yaw) plus the known translation.
+                        let p = rot_z(rpy[2])
+                            * DVec3::new(v.apex_levelled[0], v.apex_levelled[1], 0.0)
+                            + v3(s.translation_m);
+                        apex = Some(Apex {
+                            frame: frame.index,
+                            target_id: t.id,
+                            lidar: s.name.clone(),
+                            vehicle_xy: [p.x, p.y],
+                        });
+                        break;
+                    }
+                    Err(e) => reasons.push(format!("{}: {e}", s.name)),
+                }
+            }
+            match apex {
+                Some(a) => {
+                    views.push(BoardView {
+                        centre: DVec3::new(
+                            a.vehicle_xy[0],
+                            a.vehicle_xy[1],
+                            input.ground_height_m + board.centre_height_m,
+                        ),
+                        corners_px: corners,
+                    });
+                    apexes.push(a);
+                }
+                None => warnings.push(Warning::TargetNotFound {
+                    frame: frame.index,
+                    target_id: t.id,
+                    kind: t.kind,
+                    sensor: t.aimed_at.clone().unwrap_or_default(),
+                    reason: if reasons.is_empty() {
+                        "no lidar scan".into()
+                    } else {
+                        reasons.join("; ")
+                    },
+                }),
+            }
+        }
+    }
+    (apexes, views)
+}
+
+/// Each placement's residuals with the final camera (`rpy`, `focal`; exact: with its fitted board `headings`).
+#[allow(clippy::too_many_arguments)]
+fn camera_placements(
+    board: &ChessboardTarget,
+    intr: &FocalPinhole,
+    cam_pos: DVec3,
+    rpy: [f64; 3],
+    focal: f64,
+    apexes: &[Apex],
+    views: &[BoardView],
+    centre_px: &[[f64; 2]],
+    headings: Option<&[f64]>,
+) -> Vec<CameraPlacement> {
+    let r = optical_from_vehicle_rpy(rpy);
+    apexes
+        .iter()
+        .zip(views)
+        .enumerate()
+        .map(|(i, (a, v))| {
+            let uv = intr.project(focal, r * (v.centre - cam_pos));
+            let corners_rms_px = headings.map(|h| {
+                let right = board_right(h[i]);
+                let cols = board.inner_corners[0];
+                let ss: f64 = v
+                    .corners_px
+                    .iter()
+                    .enumerate()
+                    .map(|(k, px)| {
+                        let (a, b) = corner_offset(board, k as u32 % cols, k as u32 / cols);
+                        let p = v.centre + right * a + DVec3::Z * b;
+                        let q = intr.project(focal, r * (p - cam_pos));
+                        (q[0] - px[0]).powi(2) + (q[1] - px[1]).powi(2)
+                    })
+                    .sum();
+                (ss / v.corners_px.len() as f64).sqrt()
+            });
+            CameraPlacement {
+                frame: a.frame,
+                target_id: a.target_id,
+                lidar: a.lidar.clone(),
+                centre_vehicle_m: v.centre.to_array(),
+                centre_px: centre_px[i],
+                centre_residual_px: [uv[0] - centre_px[i][0], uv[1] - centre_px[i][1]],
+                corners_rms_px,
+                focal_eq27_mm: eq27_focal_mm(
+                    board,
+                    intr,
+                    &v.corners_px,
+                    (r * (v.centre - cam_pos)).z,
+                ),
+                board_heading_deg: headings.as_ref().map(|h| h[i].to_degrees()),
+            }
+        })
+        .collect()
+}
+
+fn combinations3(n: usize) -> Vec<Vec<usize>> {
+    let mut out = Vec::new();
+    for a in 0..n {
+        for b in a + 1..n {
+            for c in b + 1..n {
+                out.push(vec![a, b, c]);
+            }
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -320,8 +636,8 @@ mod tests {
         }
     }
 
-    fn intr() -> Intrinsics {
-        Intrinsics::from_datasheet(&crate::rig::tests::camera())
+    fn intr() -> FocalPinhole {
+        FocalPinhole::from_datasheet(&crate::rig::tests::camera())
     }
 
     #[test]
@@ -392,15 +708,13 @@ mod tests {
     #[test]
     fn projection_of_the_optical_axis_is_the_principal_point() {
         let i = intr();
-        let uv = project(&i, 6.0, DVec3::new(0.0, 0.0, 5.0));
-        assert_eq!(uv, i.principal_px);
+        let principal_px = [i.nominal.cx, i.nominal.cy];
+        let uv = i.project(6.0, DVec3::new(0.0, 0.0, 5.0));
+        assert_eq!(uv, principal_px);
         // Camera looking along vehicle +x: a point ahead and to the left lands left of centre (smaller u).
-        let r = optical_from_vehicle([0.0, 0.0, 0.0]);
+        let r = optical_from_vehicle_rpy([0.0, 0.0, 0.0]);
         let o = r * DVec3::new(5.0, 0.5, -0.2);
-        let uv = project(&i, 6.0, o);
-        assert!(
-            uv[0] < i.principal_px[0] && uv[1] > i.principal_px[1],
-            "{uv:?}"
-        );
+        let uv = i.project(6.0, o);
+        assert!(uv[0] < principal_px[0] && uv[1] > principal_px[1], "{uv:?}");
     }
 }

@@ -28,6 +28,7 @@ mod synth;
 #[cfg(test)]
 mod tests;
 
+use crate::stats::median;
 use image::GrayImage;
 use plane::Plane;
 
@@ -41,7 +42,7 @@ const MIN_SEARCH_PX: usize = 16;
 const GAMMA_PROBE_CORNERS: usize = 12;
 
 /// Errors from bad arguments (never from what the image shows).
-#[derive(Debug, thiserror::Error, PartialEq)]
+#[derive(Debug, Clone, thiserror::Error, PartialEq)]
 pub enum ChessboardError {
     #[error("a chessboard needs at least 2 × 2 inner corners, got {0} × {1}")]
     GridTooSmall(u32, u32),
@@ -269,19 +270,6 @@ pub fn detect_with(
         centre_px,
         corners_px,
     }))
-}
-
-fn median(mut v: Vec<f64>) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
 }
 
 /// Fits `pixel ~ H · (c, r, 1)` to the corners (normalised DLT, least squares with `h₃₃ = 1`) and returns
