@@ -13,6 +13,7 @@ use glam::DVec3;
 use rigcal::scenario::LoadedScenario;
 use rigcal::scene::Scene;
 use rigcal::sensors::camera::{self, testscene, Renderer};
+use wgpu::util::DeviceExt;
 
 /// Timed repetitions of each measurement (after one warm-up).
 const REPS: usize = 5;
@@ -20,6 +21,193 @@ const REPS: usize = 5;
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(|a, b| a.total_cmp(b));
     v[v.len() / 2]
+}
+
+/// The fill-rate floor of an adapter: `samples` passes of one full-screen triangle (`render::FILL_WGSL`),
+/// additively blended into a `width × height` R32Float target, then read back — the same sample loop the
+/// camera would run with nothing to draw.
+struct FillRateFloor {
+    layout: wgpu::BindGroupLayout,
+    pipeline: wgpu::RenderPipeline,
+}
+
+const FILL_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::R32Float;
+
+impl FillRateFloor {
+    fn new(device: &wgpu::Device) -> Self {
+        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("fill.wgsl"),
+            source: wgpu::ShaderSource::Wgsl(camera::render::FILL_WGSL.into()),
+        });
+        let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("fill"),
+            entries: &[wgpu::BindGroupLayoutEntry {
+                binding: 0,
+                visibility: wgpu::ShaderStages::FRAGMENT,
+                ty: wgpu::BindingType::Buffer {
+                    ty: wgpu::BufferBindingType::Uniform,
+                    has_dynamic_offset: false,
+                    min_binding_size: None,
+                },
+                count: None,
+            }],
+        });
+        let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("fill"),
+            bind_group_layouts: &[Some(&layout)],
+            immediate_size: 0,
+        });
+        let add = wgpu::BlendComponent {
+            src_factor: wgpu::BlendFactor::One,
+            dst_factor: wgpu::BlendFactor::One,
+            operation: wgpu::BlendOperation::Add,
+        };
+        let pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+            label: Some("fill-rate floor"),
+            layout: Some(&pipeline_layout),
+            vertex: wgpu::VertexState {
+                module: &module,
+                entry_point: Some("vs_fill"),
+                compilation_options: Default::default(),
+                buffers: &[],
+            },
+            primitive: wgpu::PrimitiveState {
+                topology: wgpu::PrimitiveTopology::TriangleList,
+                cull_mode: None,
+                ..Default::default()
+            },
+            depth_stencil: None,
+            multisample: wgpu::MultisampleState::default(),
+            fragment: Some(wgpu::FragmentState {
+                module: &module,
+                entry_point: Some("fs_fill"),
+                compilation_options: Default::default(),
+                targets: &[Some(wgpu::ColorTargetState {
+                    format: FILL_FORMAT,
+                    blend: Some(wgpu::BlendState {
+                        color: add,
+                        alpha: add,
+                    }),
+                    write_mask: wgpu::ColorWrites::RED,
+                })],
+            }),
+            multiview_mask: None,
+            cache: None,
+        });
+        Self { layout, pipeline }
+    }
+
+    /// Runs the floor once; returns the mean of the target (= 1 when every pass covered every pixel).
+    fn run(
+        &self,
+        device: &wgpu::Device,
+        queue: &wgpu::Queue,
+        width: u32,
+        height: u32,
+        samples: u32,
+    ) -> Result<f64, Box<dyn std::error::Error>> {
+        let n = samples.max(1);
+        let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let value = [1.0f32 / n as f32, 0.0, 0.0, 0.0];
+        let buf = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("fill"),
+            contents: bytemuck::cast_slice(&value),
+            usage: wgpu::BufferUsages::UNIFORM,
+        });
+        let group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("fill"),
+            layout: &self.layout,
+            entries: &[wgpu::BindGroupEntry {
+                binding: 0,
+                resource: buf.as_entire_binding(),
+            }],
+        });
+        let size = wgpu::Extent3d {
+            width,
+            height,
+            depth_or_array_layers: 1,
+        };
+        let target = device.create_texture(&wgpu::TextureDescriptor {
+            label: Some("fill"),
+            size,
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format: FILL_FORMAT,
+            usage: wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC,
+            view_formats: &[],
+        });
+        let view = target.create_view(&Default::default());
+        let mut encoder = device.create_command_encoder(&Default::default());
+        for k in 0..n {
+            let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("fill"),
+                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+                    view: &view,
+                    depth_slice: None,
+                    resolve_target: None,
+                    ops: wgpu::Operations {
+                        load: if k == 0 {
+                            wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT)
+                        } else {
+                            wgpu::LoadOp::Load
+                        },
+                        store: wgpu::StoreOp::Store,
+                    },
+                })],
+                depth_stencil_attachment: None,
+                timestamp_writes: None,
+                occlusion_query_set: None,
+                multiview_mask: None,
+            });
+            pass.set_pipeline(&self.pipeline);
+            pass.set_bind_group(0, &group, &[]);
+            pass.draw(0..3, 0..1);
+        }
+        let align = wgpu::COPY_BYTES_PER_ROW_ALIGNMENT;
+        let row_bytes = (width * 4).div_ceil(align) * align;
+        let readback = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("readback"),
+            size: row_bytes as u64 * height as u64,
+            usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
+            mapped_at_creation: false,
+        });
+        encoder.copy_texture_to_buffer(
+            target.as_image_copy(),
+            wgpu::TexelCopyBufferInfo {
+                buffer: &readback,
+                layout: wgpu::TexelCopyBufferLayout {
+                    offset: 0,
+                    bytes_per_row: Some(row_bytes),
+                    rows_per_image: Some(height),
+                },
+            },
+            size,
+        );
+        queue.submit([encoder.finish()]);
+        let (tx, rx) = std::sync::mpsc::channel();
+        readback.map_async(wgpu::MapMode::Read, .., move |r| {
+            let _ = tx.send(r);
+        });
+        device.poll(wgpu::PollType::Wait {
+            submission_index: None,
+            timeout: None,
+        })?;
+        rx.recv()??;
+        let mut sum = 0.0f64;
+        {
+            let mapped = readback.get_mapped_range(..)?;
+            for row in mapped.chunks_exact(row_bytes as usize) {
+                let texels: &[f32] = bytemuck::cast_slice(&row[..(width * 4) as usize]);
+                sum += texels.iter().map(|&x| x as f64).sum::<f64>();
+            }
+        }
+        readback.unmap();
+        if let Some(err) = pollster::block_on(scope.pop()) {
+            return Err(err.into());
+        }
+        Ok(sum / (width as f64 * height as f64))
+    }
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -53,6 +241,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     );
 
     let mut renderer = Renderer::new()?;
+    let fill = FillRateFloor::new(renderer.device());
     println!("adapter: {}", renderer.adapter_description());
     println!(
         "camera {}×{}, {} samples/pixel, {} triangles",
@@ -76,8 +265,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     // per-pair ratio is the robust figure.
     let floor = || -> Result<f64, Box<dyn std::error::Error>> {
         let start = Instant::now();
-        let mean =
-            renderer.fill_rate_floor(model.width_px, model.height_px, model.samples_per_pixel)?;
+        let mean = fill.run(
+            renderer.device(),
+            renderer.queue(),
+            model.width_px,
+            model.height_px,
+            model.samples_per_pixel,
+        )?;
         if (mean - 1.0).abs() > 1e-3 {
             return Err(format!("fill-rate floor covered {mean} of the target").into());
         }

@@ -18,7 +18,7 @@ use crate::scenario::{CameraModel, Lighting};
 use crate::scene::Scene;
 use crate::sensors::camera::{CameraError, RenderedFrame};
 
-type Slot = Arc<OnceLock<Result<Arc<RenderedFrame>, String>>>;
+type Slot = Arc<OnceLock<Result<Arc<RenderedFrame>, Arc<CameraError>>>>;
 
 /// A [`CameraSource`] in front of another that renders each distinct view once.
 pub struct RenderCache<'a> {
@@ -135,12 +135,12 @@ impl CameraSource for RenderCache<'_> {
             self.renders.fetch_add(1, Ordering::Relaxed);
             self.inner
                 .render(scene, model, lighting, vehicle_from_camera)
-                .map_err(|e| e.to_string())
+                .map_err(Arc::new)
         });
         if !rendered_here {
             self.hits.fetch_add(1, Ordering::Relaxed);
         }
-        result.clone().map_err(CameraError::Gpu)
+        result.clone().map_err(CameraError::Shared)
     }
 }
 

@@ -419,8 +419,7 @@ pub fn electrons(
         .for_each(|v| *v = v.clamp(0.0, ccd.full_well_e));
     // 6. Read noise.
     if ccd.read_noise_e > 0.0 {
-        let normal = Normal::new(0.0, ccd.read_noise_e)
-            .map_err(|err| CameraError::InvalidModel(format!("ccd.read_noise_e: {err}")))?;
+        let normal = Normal::new(0.0, ccd.read_noise_e).map_err(CameraError::ReadNoise)?;
         e.par_chunks_mut(w).enumerate().for_each(|(row, line)| {
             let mut rng = row_rng(noise_seed, STAGE_READ, row);
             for v in line {
@@ -585,10 +584,6 @@ mod tests {
         // PRNU from the brightest level: sqrt(s²_y − s²_y.dark) / (μy − μy.dark).
         let (mu, _, s_spatial) = pts[pts.len() - 1];
         let prnu = (s_spatial - s_dark).max(0.0).sqrt() / (mu - mu_dark);
-        eprintln!(
-            "photon transfer: K = {k:.5} DN/e⁻ (set {}), read noise {read_noise_e:.2} e⁻ (set {}), PRNU {:.4} (set {})",
-            ccd.system_gain_dn_per_e, ccd.read_noise_e, prnu, ccd.prnu
-        );
         let rel = (prnu - ccd.prnu).abs() / ccd.prnu;
         assert!(rel < 0.1, "PRNU {prnu} vs {} (rel {rel})", ccd.prnu);
     }

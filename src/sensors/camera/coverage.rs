@@ -18,7 +18,13 @@
 //! gets a slot of the coverage atlas (one scissored draw), and the resolve reads the `n` surface ids of each
 //! edge pixel back from its slot.
 
+use glam::{DVec3, Vec3};
 use rayon::prelude::*;
+
+use super::render::{RasterCamera, SceneGeometry, NEAR_PLANE_M};
+use crate::pinhole::Intrinsics;
+use crate::scenario::Lighting;
+use crate::scene::Scene;
 
 /// The per-pixel sample pattern and its map onto a finer raster.
 #[derive(Debug, Clone, PartialEq)]
@@ -319,6 +325,201 @@ impl Atlas<'_> {
     }
 }
 
+/// Sub-pixel sample offsets in `(-0.5, 0.5)²` (pixel units, u right, v down) for `samples` samples: the
+/// rank-1 lattice of [`SampleLattice`] (one sample in each of the n rows and n columns).
+pub(crate) fn sample_offsets(samples: u32) -> Vec<[f64; 2]> {
+    SampleLattice::new(samples).offsets()
+}
+
+/// Side of an edge tile in image pixels, at most (smaller when the slot would exceed [`MAX_SLOT_SIDE`]).
+pub(crate) const EDGE_TILE_PX: u32 = 8;
+/// Largest side of one edge tile's slot in the atlas, texels: sets the tile size for large sample counts.
+const MAX_SLOT_SIDE: i64 = 512;
+
+/// Side of an edge tile in image pixels: [`EDGE_TILE_PX`], halved until its atlas slot fits
+/// [`MAX_SLOT_SIDE`].
+pub(crate) fn coverage_tile_px(lattice: &SampleLattice) -> u32 {
+    let mut tile = EDGE_TILE_PX;
+    while tile > 1 {
+        let (lo, hi) = lattice.tile_extent(tile);
+        if (hi[0] - lo[0]).max(hi[1] - lo[1]) < MAX_SLOT_SIDE {
+            break;
+        }
+        tile /= 2;
+    }
+    tile
+}
+
+/// Tile range (inclusive, tile indices `x0, x1, y0, y1`) that the image bounding box of a triangle wholly in
+/// front of the near plane (plus a pixel) reaches in a `w × h` image of `t`-pixel tiles; `None` when it misses
+/// the image.
+fn triangle_tile_range(
+    k: &Intrinsics,
+    p: &[DVec3; 3],
+    w: i64,
+    h: i64,
+    t: i64,
+) -> Option<(i64, i64, i64, i64)> {
+    let (mut umin, mut umax, mut vmin, mut vmax) = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
+    for q in p {
+        let u = k.fx * q.x / q.z + k.cx;
+        let v = k.fy * q.y / q.z + k.cy;
+        umin = umin.min(u);
+        umax = umax.max(u);
+        vmin = vmin.min(v);
+        vmax = vmax.max(v);
+    }
+    let px = |u: f64, hi: i64| (u.clamp(-2.0, hi as f64 + 1.0)).round() as i64;
+    let (a, b) = (px(umin - 1.5, w), px(umax + 1.5, w));
+    let (c, d) = (px(vmin - 1.5, h), px(vmax + 1.5, h));
+    if b < 0 || a >= w || d < 0 || c >= h {
+        return None;
+    }
+    Some((
+        a.max(0) / t,
+        b.min(w - 1) / t,
+        c.max(0) / t,
+        d.min(h - 1) / t,
+    ))
+}
+
+/// The triangles each edge tile's coverage draw needs: those whose image bounding box (plus a pixel) reaches
+/// the tile, and every triangle crossing the near plane (its projection is unbounded); triangles wholly
+/// behind the near plane are left out. Returns indices into the de-indexed coverage vertices (three per
+/// triangle) and, per tile, its range of them.
+pub(crate) fn tile_triangles(
+    geometry: &SceneGeometry,
+    cam: &RasterCamera,
+    tiles: &[[u32; 2]],
+    tile: u32,
+) -> (Vec<u32>, Vec<std::ops::Range<u32>>) {
+    let (w, h) = (cam.width as i64, cam.height as i64);
+    let t = tile as i64;
+    let (tw, th) = ((w + t - 1) / t, (h + t - 1) / t);
+    let mut slot_of = vec![usize::MAX; (tw * th) as usize];
+    for (s, c) in tiles.iter().enumerate() {
+        slot_of[(c[1] as i64 / t * tw + c[0] as i64 / t) as usize] = s;
+    }
+    let mut lists: Vec<Vec<u32>> = vec![Vec::new(); tiles.len()];
+    for (tri, idx) in geometry.indices.chunks_exact(3).enumerate() {
+        let p: [DVec3; 3] = std::array::from_fn(|k| {
+            Vec3::from_array(geometry.vertices[idx[k] as usize].position).as_dvec3()
+        });
+        let behind = p.iter().filter(|p| p.z <= NEAR_PLANE_M).count();
+        if behind == 3 {
+            continue;
+        }
+        let range = if behind > 0 {
+            Some((0, tw - 1, 0, th - 1))
+        } else {
+            triangle_tile_range(&cam.intrinsics, &p, w, h, t)
+        };
+        let Some((x0, x1, y0, y1)) = range else {
+            continue;
+        };
+        for ty in y0..=y1 {
+            for tx in x0..=x1 {
+                let s = slot_of[(ty * tw + tx) as usize];
+                if s != usize::MAX {
+                    let v = 3 * tri as u32;
+                    lists[s].extend([v, v + 1, v + 2]);
+                }
+            }
+        }
+    }
+    let mut indices = Vec::with_capacity(lists.iter().map(Vec::len).sum());
+    let ranges = lists
+        .into_iter()
+        .map(|l| {
+            let start = indices.len() as u32;
+            indices.extend(l);
+            start..indices.len() as u32
+        })
+        .collect();
+    (indices, ranges)
+}
+
+/// What the resolve needs per triangle: its surface id, and the shade of a sample whose surface no
+/// neighbouring pixel centre sees (a feature thinner than a pixel): Lambertian sun + sky on the untextured
+/// base colour, no shadow, with the normal of the triangle's first vertex turned towards the camera.
+pub(crate) struct FallbackShade {
+    /// Per triangle: its surface id (1 + its draw's index, as the centre pass writes it).
+    pub surface: Vec<u32>,
+    /// Per triangle: (position, normal) of its first vertex, optical frame.
+    first_vertex: Vec<([f32; 3], [f32; 3])>,
+    /// Per triangle: its diffuse albedo, luma-weighted per channel (`base_color·(1 − metallic)`).
+    diffuse: Vec<[f32; 3]>,
+    sun: [f32; 3],
+    sun_irradiance: f32,
+    sky_irradiance: f32,
+}
+
+/// Rec. 709 / sRGB luminance weights of linear RGB (as `LUMA` in scene.wgsl).
+const LUMA: [f32; 3] = [0.2126, 0.7152, 0.0722];
+
+impl FallbackShade {
+    /// The fallback shades of `geometry`'s triangles under `lighting`, `sun` the unit sun direction in the
+    /// optical frame.
+    pub fn new(scene: &Scene, geometry: &SceneGeometry, lighting: &Lighting, sun: DVec3) -> Self {
+        let triangles = geometry.indices.len() / 3;
+        let mut diffuse = vec![[0.5f32; 3]; triangles];
+        let mut surface = vec![0u32; triangles];
+        for (d, draw) in geometry.draws.iter().enumerate() {
+            let albedo = scene
+                .materials
+                .get(draw.material)
+                .map(|m| {
+                    let k = 1.0 - m.metallic.clamp(0.0, 1.0);
+                    [
+                        m.base_color[0] * k,
+                        m.base_color[1] * k,
+                        m.base_color[2] * k,
+                    ]
+                })
+                .unwrap_or([0.5; 3]);
+            for t in draw.first / 3..(draw.first + draw.count) / 3 {
+                diffuse[t as usize] = albedo;
+                surface[t as usize] = d as u32 + 1;
+            }
+        }
+        let first_vertex = geometry
+            .indices
+            .chunks_exact(3)
+            .map(|t| {
+                let v = &geometry.vertices[t[0] as usize];
+                (v.position, v.normal)
+            })
+            .collect();
+        Self {
+            surface,
+            first_vertex,
+            diffuse,
+            sun: sun.as_vec3().to_array(),
+            sun_irradiance: lighting.sun_irradiance as f32,
+            sky_irradiance: lighting.sky_irradiance as f32,
+        }
+    }
+
+    /// The fallback shade of triangle `tri`.
+    pub fn of_triangle(&self, tri: usize) -> f32 {
+        let (p, n) = self.first_vertex[tri];
+        let v = -Vec3::from_array(p).normalize_or_zero();
+        let mut n = Vec3::from_array(n).normalize_or_zero();
+        if n.dot(v) < 0.0 {
+            n = -n;
+        }
+        let e =
+            self.sky_irradiance + self.sun_irradiance * n.dot(Vec3::from_array(self.sun)).max(0.0);
+        let d = self.diffuse[tri];
+        (d[0] * LUMA[0] + d[1] * LUMA[1] + d[2] * LUMA[2]) * e
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -506,5 +707,41 @@ mod tests {
         assert_eq!(out[0].0, 1);
         assert!((out[0].1 - 0.4).abs() < 1e-6, "{}", out[0].1);
         assert_eq!(out[1], (6, 3.0));
+    }
+
+    #[test]
+    fn sample_pattern_is_stratified_in_cells_rows_and_columns() {
+        let s = sample_offsets(64);
+        assert_eq!(s.len(), 64);
+        let mut xs: Vec<i64> = s
+            .iter()
+            .map(|p| ((p[0] + 0.5) * 64.0).floor() as i64)
+            .collect();
+        let mut ys: Vec<i64> = s
+            .iter()
+            .map(|p| ((p[1] + 0.5) * 64.0).floor() as i64)
+            .collect();
+        xs.sort();
+        ys.sort();
+        assert_eq!(xs, (0..64).collect::<Vec<_>>());
+        assert_eq!(ys, (0..64).collect::<Vec<_>>());
+        let mut cells: Vec<(i64, i64)> = s
+            .iter()
+            .map(|p| {
+                (
+                    ((p[0] + 0.5) * 8.0).floor() as i64,
+                    ((p[1] + 0.5) * 8.0).floor() as i64,
+                )
+            })
+            .collect();
+        cells.sort();
+        cells.dedup();
+        assert_eq!(cells.len(), 64);
+        let mean = s
+            .iter()
+            .fold([0.0, 0.0], |a, p| [a[0] + p[0] / 64.0, a[1] + p[1] / 64.0]);
+        assert!(mean[0].abs() < 1e-12 && mean[1].abs() < 1e-12);
+        assert_eq!(sample_offsets(1), vec![[0.0, 0.0]]);
+        assert!(sample_offsets(10).len() >= 10);
     }
 }

@@ -5,10 +5,12 @@
 
 use rayon::prelude::*;
 
+use super::coverage::sample_offsets;
 use super::projection::{normalised_from_pixel, undistort};
-use super::render::{sample_offsets, Pinhole, Renderer, SceneGeometry};
+use super::render::{RasterCamera, Renderer, SceneGeometry};
 use super::{CameraError, RenderedFrame};
 use crate::geometry::RigidTransform;
+use crate::pinhole::Intrinsics;
 use crate::scenario::{CameraModel, Lighting};
 use crate::scene::Scene;
 
@@ -56,13 +58,16 @@ pub(crate) fn render_distorted(
     }
     let fx = model.fx_px() * OVERSAMPLE;
     let fy = model.fy_px() * OVERSAMPLE;
-    let fine = Pinhole {
+    let fine = RasterCamera {
+        intrinsics: Intrinsics {
+            fx,
+            fy,
+            cx: -xmin * fx + MARGIN_PX,
+            cy: -ymin * fy + MARGIN_PX,
+            distortion: [0.0; 5],
+        },
         width: ((xmax - xmin) * fx + 2.0 * MARGIN_PX).ceil() as u32,
         height: ((ymax - ymin) * fy + 2.0 * MARGIN_PX).ceil() as u32,
-        fx,
-        fy,
-        u0: -xmin * fx + MARGIN_PX,
-        v0: -ymin * fy + MARGIN_PX,
     };
     let fine_samples = ((model.samples_per_pixel as f64) / (OVERSAMPLE * OVERSAMPLE))
         .ceil()
@@ -88,7 +93,8 @@ pub(crate) fn render_distorted(
     };
     let to_fine = |u: f64, v: f64| {
         let xn = undistort(model, normalised_from_pixel(model, [u, v]));
-        (fine.fx * xn.x + fine.u0, fine.fy * xn.y + fine.v0)
+        let k = &fine.intrinsics;
+        (k.fx * xn.x + k.cx, k.fy * xn.y + k.cy)
     };
     let taps = sample_offsets(RESAMPLE_TAPS);
     let (ow, oh) = (model.width_px as usize, model.height_px as usize);

@@ -23,19 +23,82 @@ pub use ccd::{expose, CameraImage, CcdModel};
 pub use projection::{in_image, optical_from_vehicle, project};
 pub use render::{Renderer, LAVAPIPE_HINT};
 
+/// What can go wrong in the camera: no usable GPU (each such error says how to install lavapipe), a GPU
+/// failure while rendering, an invalid camera model or scene, or a frame file that cannot be written or read.
 #[derive(Debug, Error)]
 pub enum CameraError {
-    /// No usable GPU adapter: the message says how to install lavapipe.
-    #[error("no GPU for the camera renderer: {0}")]
-    NoAdapter(String),
+    /// The Vulkan loader offers no adapter.
+    #[error("no GPU for the camera renderer: no Vulkan adapter ({0}); {LAVAPIPE_HINT}")]
+    NoAdapter(#[from] wgpu::RequestAdapterError),
+    #[error("no GPU for the camera renderer: adapter {adapter} cannot blend R32Float targets (FLOAT32_BLENDABLE); {LAVAPIPE_HINT}")]
+    NoFloatBlending { adapter: String },
+    #[error("no GPU for the camera renderer: adapter {adapter} supports textures of at most {max_px} px (need {need_px}); {LAVAPIPE_HINT}")]
+    TextureLimit {
+        adapter: String,
+        max_px: u32,
+        need_px: u32,
+    },
+    #[error("no GPU for the camera renderer: cannot open the Vulkan device {adapter}: {source}; {LAVAPIPE_HINT}")]
+    OpenDevice {
+        adapter: String,
+        #[source]
+        source: wgpu::RequestDeviceError,
+    },
+    /// A wgpu validation error caught around a frame.
     #[error("GPU error while rendering: {0}")]
-    Gpu(String),
+    Gpu(#[from] wgpu::Error),
+    #[error("GPU error while rendering: waiting for the GPU: {0}")]
+    Poll(#[from] wgpu::PollError),
+    #[error("GPU error while rendering: buffer map callback lost: {0}")]
+    MapCallbackLost(#[from] std::sync::mpsc::RecvError),
+    #[error("GPU error while rendering: cannot map the read-back buffer: {0}")]
+    Map(#[from] wgpu::BufferAsyncError),
+    #[error("GPU error while rendering: cannot read the mapped buffer: {0}")]
+    MapRange(#[from] wgpu::MapRangeError),
+    /// bytemuck's cast error (not a `std::error::Error` without its `std` feature, so not a source).
+    #[error("GPU error while rendering: coverage atlas read-back is not u32-aligned: {0:?}")]
+    ReadbackLayout(bytemuck::PodCastError),
+    /// A thread panicked while holding the renderer's kept coverage atlas.
+    #[error("GPU error while rendering: coverage atlas cache poisoned")]
+    AtlasCachePoisoned,
+    /// The error of another caller's render of the same view, shared with every caller waiting for it.
+    #[error(transparent)]
+    Shared(std::sync::Arc<CameraError>),
     #[error("invalid camera model: {0}")]
     InvalidModel(String),
+    #[error("invalid camera model: ccd.read_noise_e: {0}")]
+    ReadNoise(#[source] rand_distr::NormalError),
     #[error("invalid scene for the camera: {0}")]
     InvalidScene(String),
-    #[error("cannot write {path}: {message}")]
-    Write { path: PathBuf, message: String },
+    #[error("cannot write {path}: pixel buffer of {len} bytes does not match the {width}×{height} image size")]
+    PngSize {
+        path: PathBuf,
+        len: usize,
+        width: u32,
+        height: u32,
+    },
+    #[error("cannot write {path}: {source}")]
+    WritePng {
+        path: PathBuf,
+        #[source]
+        source: image::ImageError,
+    },
+    #[error("cannot write {path}: channel lengths do not match the frame size")]
+    ExrChannels { path: PathBuf },
+    #[error("cannot write {path}: {source}")]
+    WriteExr {
+        path: PathBuf,
+        #[source]
+        source: exr::error::Error,
+    },
+    #[error("cannot read {path}: {source}")]
+    ReadExr {
+        path: PathBuf,
+        #[source]
+        source: exr::error::Error,
+    },
+    #[error("cannot read {path}: no layer")]
+    ExrNoLayer { path: PathBuf },
 }
 
 /// One rendered frame before the sensor: row-major, top row first, `width × height` each.
@@ -170,19 +233,20 @@ pub fn chessboard_labels(
     })
 }
 
-fn write_error(path: &Path, e: impl std::fmt::Display) -> CameraError {
-    CameraError::Write {
-        path: path.to_path_buf(),
-        message: e.to_string(),
-    }
-}
-
 /// Writes the camera image as an 8-bit greyscale PNG at `path`.
 pub fn write_png(path: &Path, image: &CameraImage) -> Result<(), CameraError> {
     let buf = image::GrayImage::from_raw(image.width, image.height, image.pixels.clone())
-        .ok_or_else(|| write_error(path, "pixel buffer does not match the image size"))?;
+        .ok_or_else(|| CameraError::PngSize {
+            path: path.to_path_buf(),
+            len: image.pixels.len(),
+            width: image.width,
+            height: image.height,
+        })?;
     buf.save_with_format(path, image::ImageFormat::Png)
-        .map_err(|e| write_error(path, e))
+        .map_err(|source| CameraError::WritePng {
+            path: path.to_path_buf(),
+            source,
+        })
 }
 
 /// EXR channel names of [`write_exr`].
@@ -197,10 +261,9 @@ pub fn write_exr(path: &Path, frame: &RenderedFrame) -> Result<(), CameraError> 
     use exr::prelude::*;
     let n = (frame.width * frame.height) as usize;
     if frame.irradiance.len() != n || frame.depth_m.len() != n || frame.target_id.len() != n {
-        return Err(write_error(
-            path,
-            "channel lengths do not match the frame size",
-        ));
+        return Err(CameraError::ExrChannels {
+            path: path.to_path_buf(),
+        });
     }
     let channels = SmallVec::from_vec(vec![
         AnyChannel::new(EXR_IRRADIANCE, FlatSamples::F32(frame.irradiance.clone())),
@@ -221,21 +284,25 @@ pub fn write_exr(path: &Path, frame: &RenderedFrame) -> Result<(), CameraError> 
         .write()
         .non_parallel()
         .to_file(path)
-        .map_err(|e| write_error(path, e))
+        .map_err(|source| CameraError::WriteExr {
+            path: path.to_path_buf(),
+            source,
+        })
 }
 
 /// Reads back a file written by [`write_exr`] (for tests and tools).
 pub fn read_exr(path: &Path) -> Result<RenderedFrame, CameraError> {
     use exr::prelude::*;
-    let read_err = |e: &dyn std::fmt::Display| CameraError::Write {
+    let image = read_all_flat_layers_from_file(path).map_err(|source| CameraError::ReadExr {
         path: path.to_path_buf(),
-        message: format!("cannot read: {e}"),
-    };
-    let image = read_all_flat_layers_from_file(path).map_err(|e| read_err(&e))?;
+        source,
+    })?;
     let layer = image
         .layer_data
         .first()
-        .ok_or_else(|| read_err(&"no layer"))?;
+        .ok_or_else(|| CameraError::ExrNoLayer {
+            path: path.to_path_buf(),
+        })?;
     let (w, h) = (layer.size.0 as u32, layer.size.1 as u32);
     let mut frame = RenderedFrame {
         width: w,
