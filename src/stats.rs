@@ -1,4 +1,4 @@
-//! Order statistics shared by the solver's steps.
+//! Order statistics, each defined once: the solver's steps and the stress summary use them.
 
 /// The median of `v`: the middle value of the sorted values, or the mean of the two middle ones for an even
 /// count. NaN for an empty input (no value to report; NaN propagates so a caller cannot mistake it for data).

@@ -131,19 +131,6 @@ fn seed_values(rows: &[&Row], method: Method, metric: &Metric) -> Vec<f64> {
         .collect()
 }
 
-fn median(v: &[f64]) -> f64 {
-    let mut s = v.to_vec();
-    s.sort_by(f64::total_cmp);
-    let n = s.len();
-    if n == 0 {
-        f64::NAN
-    } else if n % 2 == 1 {
-        s[n / 2]
-    } else {
-        (s[n / 2 - 1] + s[n / 2]) / 2.0
-    }
-}
-
 fn fmt_value(param: Param, v: f64) -> String {
     let unit = param.unit();
     let n = if param.integer() {
@@ -458,7 +445,7 @@ fn summary(
                         if vals.is_empty() {
                             "—".into()
                         } else {
-                            fmt_error(median(&vals), metric.unit)
+                            fmt_error(crate::stats::median(vals), metric.unit)
                         }
                     ));
                 }
@@ -685,7 +672,8 @@ fn draw_figure<DB: DrawingBackend>(
             }
             chart
                 .draw_series(LineSeries::new(
-                    pts.iter().map(|(x, v)| (*x, clamp(median(v)))),
+                    pts.iter()
+                        .map(|(x, v)| (*x, clamp(crate::stats::median(v.to_vec())))),
                     c.stroke_width(2),
                 ))?
                 .label(results::method_name(*m))
@@ -805,7 +793,7 @@ mod tests {
             vec![f64::INFINITY]
         );
         assert!(measures([&huge], Method::Paper, abs));
-        assert_eq!(median(&[3.0, 1.0, 2.0]), 2.0);
-        assert_eq!(median(&[1.0, 2.0]), 1.5);
+        assert_eq!(crate::stats::median(vec![3.0, 1.0, 2.0]), 2.0);
+        assert_eq!(crate::stats::median(vec![1.0, 2.0]), 1.5);
     }
 }
