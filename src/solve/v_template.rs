@@ -2,7 +2,7 @@
 //! opening, in the levelled lidar frame. Three parameters — apex `(x, y)` and heading `θ` (the direction the V
 //! opens towards, the object's +x axis) — fitted to every layer's returns by Levenberg–Marquardt with
 //! point-to-segment residuals and a Huber loss, started from the two-line intersection. A face whose line fit
-//! was pulled by stray or mixed-edge returns can no longer tilt on its own: the faces share the apex and the
+//! is pulled by stray or mixed-edge returns cannot tilt on its own: the faces share the apex and the
 //! opening, so the apex (eq. 16's p_c*) is fixed by both faces at once.
 
 use glam::DVec2;

@@ -1,4 +1,4 @@
-//! Finding a lidar's targets without trusting its nominal yaw (issue 19's basin).
+//! Finding a lidar's targets without trusting its nominal yaw (a drawing degrees off: docs/stress.md's basin).
 //!
 //! Steps 1 and 2 look for each logged target's returns near its logged position, carried into the lidar
 //! frame by the nominal pose: a nominal yaw δ off moves a target at range r by ≈ r·δ sideways, and past

@@ -19,7 +19,7 @@
 //!   distance to the apex edge;
 //!   the apex zone included (the outer ends and the top are left out: mixed footprints, ends quantised by
 //!   the azimuth step). The apex zone matters: with plane distances alone (the two planes' intersection,
-//!   apex zone dropped) the apex of a V 10–14 m away came out 8–12 mm sideways on noisy data and the
+//!   apex zone dropped) the apex of a V 10–14 m away comes out 8–12 mm sideways on noisy data and the
 //!   lidars' yaw up to 0.05° off with it;
 //! * target 1's chord ends (the preprocessing's sub-step edges), each end's ray met with the triangle's plane,
 //!   against the slanted edges, weighed by [`EDGE_SIGMA_REF_M`] over the end's own σ;

@@ -308,7 +308,7 @@ fn run_chord(
     };
     let at = |az_deg: f64| {
         closest_on_line_to_ray(
-            &line,
+            line,
             DVec3::ZERO,
             beam_direction(az_deg.to_radians(), elevation),
         )
