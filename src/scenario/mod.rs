@@ -46,7 +46,7 @@ pub enum ScenarioError {
     #[error("scenario {origin} is not valid TOML for the rigcal schema: {source}")]
     Parse {
         origin: String,
-        source: toml::de::Error,
+        source: Box<toml::de::Error>,
     },
     /// Every problem of the scenario, one line each (`scenario x.toml: field `sensors[0].name` …`).
     #[error("{0}")]
@@ -125,7 +125,7 @@ impl Scenario {
     pub fn from_toml_str(src: &str, origin: &str) -> Result<Self, ScenarioError> {
         let scenario: Scenario = toml::from_str(src).map_err(|source| ScenarioError::Parse {
             origin: origin.to_string(),
-            source,
+            source: Box::new(source),
         })?;
         scenario.validate(origin)?;
         Ok(scenario)

@@ -82,7 +82,7 @@ pub enum GltfError {
     #[error("cannot encode the scene as GLB: texture {name}: {source}")]
     TexturePng {
         name: String,
-        source: image::ImageError,
+        source: Box<image::ImageError>,
     },
     #[error("cannot encode the scene as GLB: {0}")]
     Json(#[from] serde_json::Error),
@@ -173,7 +173,7 @@ pub fn write_glb(scene: &Scene) -> Result<Vec<u8>, GltfError> {
         img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
             .map_err(|source| GltfError::TexturePng {
                 name: tex.name.clone(),
-                source,
+                source: Box::new(source),
             })?;
         let view = bin.view(&png, None);
         images.push(json!({"bufferView": view, "mimeType": "image/png", "name": tex.name}));

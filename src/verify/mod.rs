@@ -703,7 +703,7 @@ fn camera_errors(
     }
     report.reprojection_absolute = corners_of(&pose_est);
     let mut unreadable = Vec::new();
-    report.detector = detector_stats(&frames, &cam_truth.name, &mut unreadable);
+    report.detector = detector_stats(frames, &cam_truth.name, &mut unreadable);
     if !unreadable.is_empty() {
         report.residual_notes.push(format!(
             "{} camera image(s) could not be read, their boards measured nowhere: {}",
@@ -768,7 +768,7 @@ fn camera_errors(
     report.pictures.extend(pictures::camera_overlays(
         &with_board,
         &lidars,
-        &calibration,
+        calibration,
         &manifest.nominal,
         cam_nominal,
         &k_est,

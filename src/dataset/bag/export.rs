@@ -420,11 +420,14 @@ fn rig_tree(
     ExportRig { sensors }.transforms()
 }
 
+/// A lidar's name and its points, one list per scan index.
+type LidarScans<'a> = (&'a str, Vec<Vec<pcd::PcdPoint>>);
+
 /// Each lidar's scans of the frame in `fdir`, by scan index.
 fn frame_scans<'a>(
     nominal: &'a RigDescription,
     fdir: &Path,
-) -> Result<Vec<(&'a str, Vec<Vec<pcd::PcdPoint>>)>, BagError> {
+) -> Result<Vec<LidarScans<'a>>, BagError> {
     let mut scans: Vec<(&str, Vec<Vec<pcd::PcdPoint>>)> = Vec::new();
     for s in nominal
         .sensors
