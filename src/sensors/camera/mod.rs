@@ -4,7 +4,7 @@
 //! and the per-frame files `camera.png` / `camera.exr` ([`write_png`], [`write_exr`]). See docs/camera.md.
 
 pub mod ccd;
-pub mod coverage;
+pub(crate) mod coverage;
 mod distortion;
 pub mod projection;
 pub mod render;
