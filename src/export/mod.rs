@@ -27,6 +27,7 @@ use thiserror::Error;
 
 use crate::dataset::{self, DatasetError, RigDescription};
 use crate::geometry::{rpy_from_rotation, RigidTransform, BODY_FROM_OPTICAL};
+use crate::pinhole::Intrinsics;
 use crate::rig::SensorKind;
 use crate::verify::CalibrationFile;
 
@@ -64,34 +65,32 @@ pub enum ExportError {
     },
 }
 
-/// A camera's intrinsics as exported.
+/// A camera's intrinsics as exported: the image size and rigcal's one camera model.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CameraIntrinsics {
     pub width_px: u32,
     pub height_px: u32,
-    pub fx: f64,
-    pub fy: f64,
-    pub cx: f64,
-    pub cy: f64,
-    /// `[k1, k2, p1, p2, k3]` (OpenCV's order, ROS `plumb_bob`).
-    pub distortion: [f64; 5],
+    /// fx, fy, cx, cy and `[k1, k2, p1, p2, k3]` (OpenCV's order, ROS `plumb_bob`).
+    pub pinhole: Intrinsics,
 }
 
 impl CameraIntrinsics {
     /// Row-major 3×3 camera matrix K.
     pub fn camera_matrix(&self) -> [f64; 9] {
+        let k = &self.pinhole;
         [
-            self.fx, 0.0, self.cx, //
-            0.0, self.fy, self.cy, //
+            k.fx, 0.0, k.cx, //
+            0.0, k.fy, k.cy, //
             0.0, 0.0, 1.0,
         ]
     }
 
     /// Row-major 3×4 projection matrix P of ROS `camera_info` for an unrectified monocular camera: `[K | 0]`.
     pub fn projection_matrix(&self) -> [f64; 12] {
+        let k = &self.pinhole;
         [
-            self.fx, 0.0, self.cx, 0.0, //
-            0.0, self.fy, self.cy, 0.0, //
+            k.fx, 0.0, k.cx, 0.0, //
+            0.0, k.fy, k.cy, 0.0, //
             0.0, 0.0, 1.0, 0.0,
         ]
     }
@@ -224,11 +223,13 @@ impl ExportRig {
                     Some(CameraIntrinsics {
                         width_px: model.width_px,
                         height_px: model.height_px,
-                        fx,
-                        fy,
-                        cx,
-                        cy,
-                        distortion,
+                        pinhole: Intrinsics {
+                            fx,
+                            fy,
+                            cx,
+                            cy,
+                            distortion,
+                        },
                     })
                 }
                 (SensorKind::Camera, None) => {
@@ -527,7 +528,13 @@ pub fn opencv_yaml(camera: &ExportSensor, k: &CameraIntrinsics) -> String {
     let _ = writeln!(s, "image_height: {}", k.height_px);
     opencv_matrix(&mut s, "camera_matrix", 3, 3, &k.camera_matrix());
     s.push_str("# k1, k2, p1, p2, k3\n");
-    opencv_matrix(&mut s, "distortion_coefficients", 1, 5, &k.distortion);
+    opencv_matrix(
+        &mut s,
+        "distortion_coefficients",
+        1,
+        5,
+        &k.pinhole.distortion,
+    );
     s.push_str(
         "# Points of the vehicle frame (base_link) into the optical frame (x right, y down, z forward).\n",
     );
@@ -579,7 +586,13 @@ pub fn camera_info_yaml(camera: &ExportSensor, k: &CameraIntrinsics) -> String {
     let _ = writeln!(s, "camera_name: {}", yaml_str(&camera.name));
     ros_matrix(&mut s, "camera_matrix", 3, 3, &k.camera_matrix());
     s.push_str("distortion_model: plumb_bob\n");
-    ros_matrix(&mut s, "distortion_coefficients", 1, 5, &k.distortion);
+    ros_matrix(
+        &mut s,
+        "distortion_coefficients",
+        1,
+        5,
+        &k.pinhole.distortion,
+    );
     ros_matrix(
         &mut s,
         "rectification_matrix",

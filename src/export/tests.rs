@@ -329,14 +329,17 @@ fn camera_info_yaml_reads_back() {
         reals(&m["data"])
     };
     assert_eq!(mat("camera_matrix", 3, 3), k.camera_matrix());
-    assert_eq!(mat("distortion_coefficients", 1, 5), k.distortion);
+    assert_eq!(mat("distortion_coefficients", 1, 5), k.pinhole.distortion);
     assert_eq!(
         mat("rectification_matrix", 3, 3),
         [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
     );
     let p = mat("projection_matrix", 3, 4);
     assert_eq!(p, k.projection_matrix());
-    assert_eq!([p[0], p[2], p[5], p[6]], [k.fx, k.cx, k.fy, k.cy]);
+    assert_eq!(
+        [p[0], p[2], p[5], p[6]],
+        [k.pinhole.fx, k.pinhole.cx, k.pinhole.fy, k.pinhole.cy]
+    );
 }
 
 #[test]
@@ -349,14 +352,14 @@ fn intrinsics_not_estimated_are_the_camera_models() {
         .and_then(|s| s.camera.clone())
         .unwrap();
     let k = *rig(false).cameras().next().unwrap().1;
-    assert_eq!((k.fx, k.fy), (model.fx_px(), model.fy_px()));
-    assert_eq!([k.cx, k.cy], model.principal_point_px);
-    assert_eq!(k.distortion, model.distortion);
+    assert_eq!((k.pinhole.fx, k.pinhole.fy), (model.fx_px(), model.fy_px()));
+    assert_eq!([k.pinhole.cx, k.pinhole.cy], model.principal_point_px);
+    assert_eq!(k.pinhole.distortion, model.distortion);
     assert_eq!((k.width_px, k.height_px), (model.width_px, model.height_px));
     // Estimated values win.
     let k = *rig(true).cameras().next().unwrap().1;
-    assert_eq!(k.fx, 912.345_678_901_234_5);
-    assert_eq!(k.distortion[0], -0.21);
+    assert_eq!(k.pinhole.fx, 912.345_678_901_234_5);
+    assert_eq!(k.pinhole.distortion[0], -0.21);
 }
 
 #[test]

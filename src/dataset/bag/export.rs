@@ -184,11 +184,7 @@ fn nominal_intrinsics(rig: &RigDescription, name: &str) -> Option<CameraIntrinsi
     Some(CameraIntrinsics {
         width_px: c.width_px,
         height_px: c.height_px,
-        fx: c.fx_px(),
-        fy: c.fy_px(),
-        cx: c.principal_point_px[0],
-        cy: c.principal_point_px[1],
-        distortion: c.distortion,
+        pinhole: crate::pinhole::Intrinsics::from_datasheet(c),
     })
 }
 
@@ -206,7 +202,7 @@ pub fn camera_info(k: &CameraIntrinsics, frame_id: &str, stamp: Time) -> msgs::C
         height: k.height_px,
         width: k.width_px,
         distortion_model: "plumb_bob".into(),
-        d: k.distortion.to_vec(),
+        d: k.pinhole.distortion.to_vec(),
         k: k.camera_matrix(),
         r,
         p: k.projection_matrix(),
