@@ -33,7 +33,7 @@ use crate::rig::{CameraDatasheet, ChessboardTarget};
 /// Steps 3–4's camera: the datasheet's pinhole (its principal point, no distortion) with the focal length
 /// solved in millimetres and turned into pixels by the pixel pitch, `fx = f/dy`, `fy = f/dz` (eq. 22–24).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct FocalPinhole {
+pub(crate) struct FocalPinhole {
     /// The datasheet's intrinsics: [`Self::at`] keeps their principal point.
     pub nominal: Intrinsics,
     /// Pixel pitch `[dy, dz]`, millimetres.
@@ -42,7 +42,7 @@ pub struct FocalPinhole {
 
 impl FocalPinhole {
     /// The datasheet's pixel pitch and nominal principal point.
-    pub fn from_datasheet(m: &CameraDatasheet) -> Self {
+    pub(crate) fn from_datasheet(m: &CameraDatasheet) -> Self {
         Self {
             nominal: Intrinsics::from_datasheet(m),
             pitch_mm: [m.pixel_pitch_um[0] / 1000.0, m.pixel_pitch_um[1] / 1000.0],
@@ -80,7 +80,7 @@ impl FocalPinhole {
 }
 
 /// Eq. 26: board centres (vehicle frame) and their pixels; unknowns `[roll, pitch, yaw]`, focal fixed.
-pub struct CentreModel {
+pub(crate) struct CentreModel {
     pub intr: FocalPinhole,
     pub focal_mm: f64,
     pub camera_position: DVec3,
@@ -123,7 +123,7 @@ impl Model for CentreModel {
 /// One placement for the joint model: board centre (vehicle frame) and all its corners' pixels in canonical
 /// order (row 0 at the top of the image, column 0 at its left).
 #[derive(Debug, Clone, PartialEq)]
-pub struct BoardView {
+pub(crate) struct BoardView {
     pub centre: DVec3,
     pub corners_px: Vec<[f64; 2]>,
 }
@@ -145,7 +145,7 @@ pub fn corner_offset(board: &ChessboardTarget, col: u32, row: u32) -> (f64, f64)
 }
 
 /// Exact camera model: unknowns `[roll, pitch, yaw, focal_mm, γ_1 … γ_N]`.
-pub struct JointModel {
+pub(crate) struct JointModel {
     pub intr: FocalPinhole,
     pub board: ChessboardTarget,
     pub camera_position: DVec3,
@@ -224,7 +224,10 @@ impl Model for JointModel {
 
 /// Put detected corners in canonical order (row 0 at the top of the image, column 0 at its left), whatever
 /// corner the detector started from. `None` when the count does not match the board.
-pub fn canonical_corners(board: &ChessboardTarget, corners: &[[f64; 2]]) -> Option<Vec<[f64; 2]>> {
+pub(crate) fn canonical_corners(
+    board: &ChessboardTarget,
+    corners: &[[f64; 2]],
+) -> Option<Vec<[f64; 2]>> {
     let (cols, rows) = (
         board.inner_corners[0] as usize,
         board.inner_corners[1] as usize,
@@ -245,7 +248,7 @@ pub fn canonical_corners(board: &ChessboardTarget, corners: &[[f64; 2]]) -> Opti
 }
 
 /// The board centre's pixel: the central inner corner (odd × odd grids), else the mean of the central ones.
-pub fn centre_pixel(board: &ChessboardTarget, canonical: &[[f64; 2]]) -> [f64; 2] {
+pub(crate) fn centre_pixel(board: &ChessboardTarget, canonical: &[[f64; 2]]) -> [f64; 2] {
     let (cols, rows) = (
         board.inner_corners[0] as usize,
         board.inner_corners[1] as usize,
@@ -274,7 +277,7 @@ pub fn centre_pixel(board: &ChessboardTarget, canonical: &[[f64; 2]]) -> [f64; 2
 
 /// Eq. 27: `f = d · n · pitch_v / h` for one view — `n` the pixel height of the corner grid's central column,
 /// `h` its physical height, `d` the board centre's depth along the optical axis.
-pub fn eq27_focal_mm(
+pub(crate) fn eq27_focal_mm(
     board: &ChessboardTarget,
     intr: &FocalPinhole,
     canonical: &[[f64; 2]],

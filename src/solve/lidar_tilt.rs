@@ -34,18 +34,18 @@ use crate::rig::TriangleTarget;
 use crate::stats::upper_median;
 
 /// Fig. 9(a) shows the paper working on "layer 4", our top layer (index 3).
-pub const PAPER_LAYER: u32 = 3;
+pub(crate) const PAPER_LAYER: u32 = 3;
 /// `--method paper` uses a target-1 placement only when its chord lies within this angle of the line of sight:
 /// eq. 9 takes the range difference `|p_b| − |p_a|` for the chord (the `paper` preset's shallow placements are at
 /// ≈ 15°; its steep ones, at 60°, are for exact and joint).
-pub const PAPER_MAX_CHORD_SIGHT_ANGLE_DEG: f64 = 30.0;
+pub(crate) const PAPER_MAX_CHORD_SIGHT_ANGLE_DEG: f64 = 30.0;
 /// Roll/pitch are unobservable about an axis when the marginal information's eigenvalues differ by more than
 /// this factor in standard deviation (`sqrt(λmax/λmin)`).
 pub const TILT_OBSERVABILITY_RATIO: f64 = 30.0;
 /// Rays closer than this (cosine to the plane's normal) to running along a target's plane give no row.
-pub const MIN_RAY_INCIDENCE: f64 = 0.02;
+pub(crate) const MIN_RAY_INCIDENCE: f64 = 0.02;
 /// Target-1 placements whose bearings span less than this leave the rotation about that bearing unobservable.
-pub const MIN_BEARING_SPREAD_DEG: f64 = 5.0;
+pub(crate) const MIN_BEARING_SPREAD_DEG: f64 = 5.0;
 
 /// `levelled_from_lidar = Ry(pitch)·Rx(roll)` (eq. 8, ERRATA's direction).
 pub fn levelled_from_lidar(roll: f64, pitch: f64) -> DMat3 {
@@ -129,7 +129,7 @@ impl Model for PaperTiltModel {
 
 /// One scan line of target 1 for the exact model: both chord ends and the returns in between (lidar frame).
 #[derive(Debug, Clone, PartialEq)]
-pub struct ExactChord {
+pub(crate) struct ExactChord {
     pub edge_a: DVec3,
     pub edge_b: DVec3,
     /// Weights of the two ends' along-the-base rows relative to the in-plane rows: the range σ over the end's
@@ -139,7 +139,7 @@ pub struct ExactChord {
 }
 
 /// The exact target-1 model (see the module docs). Unknowns `[roll, pitch, (x0, y0, β)_i …]`.
-pub struct ExactTiltModel {
+pub(crate) struct ExactTiltModel {
     /// Chords per placement.
     pub placements: Vec<Vec<ExactChord>>,
     pub base_m: f64,
@@ -353,7 +353,12 @@ pub struct PairSolve {
 }
 
 /// Solve eq. 15 for the two regression points of one placement (6 equations, 6 unknowns).
-pub fn solve_pair(p_a: DVec3, p_b: DVec3, dims: &TriangleTarget, t_z: f64) -> Option<PairSolve> {
+pub(crate) fn solve_pair(
+    p_a: DVec3,
+    p_b: DVec3,
+    dims: &TriangleTarget,
+    t_z: f64,
+) -> Option<PairSolve> {
     let alpha = eq9_alpha(p_a.length(), p_b.length(), dims.base_m, dims.height_m, t_z)?;
     let model = PaperTiltModel {
         points: vec![p_a, p_b],
@@ -372,13 +377,13 @@ pub fn solve_pair(p_a: DVec3, p_b: DVec3, dims: &TriangleTarget, t_z: f64) -> Op
 
 /// A chord whose ends' along-base residual, in units of each end's own σ (`Chord::edge_sigma_m`), exceeds this
 /// many robust σ (1.4826·MAD over all chords of the lidar) is an outlier.
-pub const CHORD_OUTLIER_SIGMAS: f64 = 3.5;
+pub(crate) const CHORD_OUTLIER_SIGMAS: f64 = 3.5;
 /// Floor of that robust σ (in the ends' σ): agreement better than the ends' own σ is luck.
-pub const CHORD_OUTLIER_FLOOR: f64 = 1.0;
+pub(crate) const CHORD_OUTLIER_FLOOR: f64 = 1.0;
 /// Rounds of reject-and-refit.
-pub const CHORD_OUTLIER_ROUNDS: usize = 3;
+pub(crate) const CHORD_OUTLIER_ROUNDS: usize = 3;
 /// Floor of the in-plane σ the exact tilt model weighs chord ends against (noise-free data), metres.
-pub const PLANE_SIGMA_FLOOR_M: f64 = 0.002;
+pub(crate) const PLANE_SIGMA_FLOOR_M: f64 = 0.002;
 
 struct Found {
     frame: usize,

@@ -39,7 +39,7 @@ pub struct YawPlacement {
 }
 
 /// Mean ψ over placements (the paper's average), degrees. `None` without placements.
-pub fn mean_psi_deg(rows: &[YawPlacement]) -> Option<f64> {
+pub(crate) fn mean_psi_deg(rows: &[YawPlacement]) -> Option<f64> {
     if rows.is_empty() {
         return None;
     }
@@ -47,7 +47,7 @@ pub fn mean_psi_deg(rows: &[YawPlacement]) -> Option<f64> {
 }
 
 /// Sample standard deviation of ψ, degrees (0 for a single placement).
-pub fn spread_psi_deg(rows: &[YawPlacement]) -> f64 {
+pub(crate) fn spread_psi_deg(rows: &[YawPlacement]) -> f64 {
     let Some(m) = mean_psi_deg(rows) else {
         return 0.0;
     };

@@ -9,7 +9,7 @@ use rand_chacha::ChaCha8Rng;
 
 /// A 2-D line `{p : n·p = c}` with `|n| = 1`, fitted through `count` points.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Line2 {
+pub(crate) struct Line2 {
     pub point: DVec2,
     pub direction: DVec2,
     pub rms: f64,
@@ -26,7 +26,7 @@ impl Line2 {
 }
 
 /// Total-least-squares line (principal axis) of ≥ 2 points.
-pub fn fit_line2(points: &[DVec2]) -> Option<Line2> {
+pub(crate) fn fit_line2(points: &[DVec2]) -> Option<Line2> {
     if points.len() < 2 {
         return None;
     }
@@ -60,7 +60,7 @@ const GROUPED_OVERSAMPLING: usize = 2;
 
 /// RANSAC settings.
 #[derive(Debug, Clone, Copy)]
-pub struct Ransac {
+pub(crate) struct Ransac {
     pub iterations: usize,
     pub inlier_distance: f64,
     pub min_inliers: usize,
@@ -70,7 +70,7 @@ pub struct Ransac {
 /// RANSAC line followed by a least-squares refit on the inliers (twice, re-selecting inliers). Returns the
 /// line and the inlier indices. With `groups`, hypotheses come only from pairs in different groups (e.g. two
 /// scan layers: a vertical face puts every layer on one line, the ground does not).
-pub fn ransac_line2(
+pub(crate) fn ransac_line2(
     points: &[DVec2],
     groups: Option<&[u32]>,
     cfg: &Ransac,
@@ -153,7 +153,7 @@ pub fn ransac_line2(
 }
 
 /// Intersection of two 2-D lines (`None` when nearly parallel).
-pub fn intersect(a: &Line2, b: &Line2) -> Option<DVec2> {
+pub(crate) fn intersect(a: &Line2, b: &Line2) -> Option<DVec2> {
     let denom = a.direction.perp_dot(b.direction);
     if denom.abs() < 1e-9 {
         return None;
@@ -164,13 +164,13 @@ pub fn intersect(a: &Line2, b: &Line2) -> Option<DVec2> {
 
 /// A 3-D line through `point` along unit `direction`.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Line3 {
+pub(crate) struct Line3 {
     pub point: DVec3,
     pub direction: DVec3,
 }
 
 /// Principal-axis line of ≥ 2 points.
-pub fn fit_line3(points: &[DVec3]) -> Option<Line3> {
+pub(crate) fn fit_line3(points: &[DVec3]) -> Option<Line3> {
     if points.len() < 2 {
         return None;
     }
@@ -193,7 +193,7 @@ pub fn fit_line3(points: &[DVec3]) -> Option<Line3> {
 }
 
 /// The point of `line` closest to the ray `origin + t·dir` (`dir` unit), or `None` when parallel.
-pub fn closest_on_line_to_ray(line: &Line3, origin: DVec3, dir: DVec3) -> Option<DVec3> {
+pub(crate) fn closest_on_line_to_ray(line: &Line3, origin: DVec3, dir: DVec3) -> Option<DVec3> {
     let w0 = line.point - origin;
     let a = line.direction.dot(line.direction);
     let b = line.direction.dot(dir);

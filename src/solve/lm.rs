@@ -13,7 +13,7 @@ pub trait Model {
 }
 
 /// Adapter from a [`Model`] to the crate's [`LeastSquaresProblem`].
-pub struct Problem<'a, M: Model> {
+pub(crate) struct Problem<'a, M: Model> {
     pub model: &'a M,
     pub x: DVector<f64>,
 }
@@ -78,7 +78,7 @@ impl Termination {
     const NO_ROUNDS: &'static str = "no rounds";
 
     /// The crate's reason.
-    pub fn from_crate(t: &TerminationReason) -> Self {
+    pub(crate) fn from_crate(t: &TerminationReason) -> Self {
         match t {
             TerminationReason::ResidualsZero => Self::ResidualsZero,
             TerminationReason::Orthogonal => Self::Orthogonal,
@@ -218,7 +218,7 @@ pub fn condition_number(j: &DMatrix<f64>) -> f64 {
 /// Observability of parameters `(i, j)` (same units) once every other parameter is eliminated: the marginal
 /// information matrix `A − B·C⁻¹·Bᵀ` of `JᵀJ`. Returns its eigenvalues (ascending) and eigenvectors
 /// (columns, matching), or `None` when the rest of the problem is singular.
-pub fn marginal_information(
+pub(crate) fn marginal_information(
     j: &DMatrix<f64>,
     i: usize,
     k: usize,

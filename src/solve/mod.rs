@@ -133,7 +133,7 @@ pub fn solve(input: &SolveInput, method: Method) -> Result<Calibration, SolveErr
 }
 
 /// The exact pipeline, then [`joint::refine`] with `opts`.
-pub fn solve_joint(
+pub(crate) fn solve_joint(
     input: &SolveInput,
     opts: &joint::JointOptions,
 ) -> Result<Calibration, SolveError> {

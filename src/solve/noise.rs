@@ -14,10 +14,10 @@ use crate::rig::LidarDatasheet;
 use crate::stats::upper_median;
 
 /// Fewer triples than this and a scan's noise is not estimated.
-pub const MIN_TRIPLES: usize = 30;
+pub(crate) const MIN_TRIPLES: usize = 30;
 /// Triples whose second difference exceeds this are not the same smooth surface (before the robust scale; a
 /// bound well above any lidar's noise, so it does not clip the distribution the scale is read from).
-pub const MAX_SECOND_DIFFERENCE_M: f64 = 2.0;
+pub(crate) const MAX_SECOND_DIFFERENCE_M: f64 = 2.0;
 
 /// 1σ of one return's range in `points` (the first echo of every beam), or `None` with too few triples.
 pub fn range_sigma(points: &[ScanPoint], sheet: &LidarDatasheet) -> Option<f64> {
@@ -43,7 +43,7 @@ pub fn range_sigma(points: &[ScanPoint], sheet: &LidarDatasheet) -> Option<f64> 
 }
 
 /// The datasheet's range σ: its accuracy and its resolution (uniform, step²/12) combined.
-pub fn datasheet_sigma(sheet: &LidarDatasheet) -> f64 {
+pub(crate) fn datasheet_sigma(sheet: &LidarDatasheet) -> f64 {
     let q = sheet.range_resolution_m;
     (sheet.range_accuracy_m.powi(2) + q * q / 12.0).sqrt()
 }

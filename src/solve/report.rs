@@ -128,7 +128,7 @@ pub const EXIT_NOT_CALIBRATED: u8 = 3;
 
 impl SensorCalibration {
     /// Marks the sensor not calibrated, for `reason`.
-    pub fn mark_not_calibrated(&mut self, reason: impl Into<String>) {
+    pub(crate) fn mark_not_calibrated(&mut self, reason: impl Into<String>) {
         self.calibrated = false;
         let reason = reason.into();
         if !self.not_calibrated.contains(&reason) {

@@ -18,12 +18,12 @@ use crate::dataset::pcd::PcdPoint;
 use crate::rig::LidarDatasheet;
 
 /// An echo must appear in at least this fraction of the scans to be kept.
-pub const MIN_SCAN_FRACTION: f64 = 0.5;
+pub(crate) const MIN_SCAN_FRACTION: f64 = 0.5;
 /// Returns of one beam closer in range than this fraction of `echo_separation_m` are the same echo.
-pub const SAME_ECHO_FRACTION: f64 = 0.5;
+pub(crate) const SAME_ECHO_FRACTION: f64 = 0.5;
 
 /// Number of distinct scans in `points`.
-pub fn scan_count(points: &[PcdPoint]) -> usize {
+pub(crate) fn scan_count(points: &[PcdPoint]) -> usize {
     let mut ids: Vec<u16> = points.iter().map(|p| p.scan).collect();
     ids.sort_unstable();
     ids.dedup();

@@ -14,15 +14,15 @@ use super::lm::{self, Model};
 use crate::rig::VCornerTarget;
 
 /// Returns farther than this many inlier bands from the started template are left out of the first fit.
-pub const TEMPLATE_GATE_BANDS: f64 = 2.0;
+pub(crate) const TEMPLATE_GATE_BANDS: f64 = 2.0;
 /// After each fit, returns farther than this many inlier bands from the fitted template are left out.
-pub const TEMPLATE_REFIT_GATE_BANDS: f64 = 1.0;
+pub(crate) const TEMPLATE_REFIT_GATE_BANDS: f64 = 1.0;
 /// Rounds of fit-then-reselect.
-pub const TEMPLATE_ROUNDS: usize = 3;
+pub(crate) const TEMPLATE_ROUNDS: usize = 3;
 /// The Huber threshold is at least this (noise-free data has σ = 0), metres.
-pub const TEMPLATE_MIN_HUBER_M: f64 = 0.002;
+pub(crate) const TEMPLATE_MIN_HUBER_M: f64 = 0.002;
 /// The template needs this many returns.
-pub const TEMPLATE_MIN_POINTS: usize = 8;
+pub(crate) const TEMPLATE_MIN_POINTS: usize = 8;
 
 /// The template fit of one placement.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -38,7 +38,7 @@ pub struct VTemplateFit {
 
 /// Point-to-template residuals: per return the signed distance to the nearer face's line and the overshoot
 /// beyond that face's ends (together the point-to-segment distance), each through a Huber loss.
-pub struct VTemplateModel {
+pub(crate) struct VTemplateModel {
     pub points: Vec<DVec2>,
     pub half_opening: f64,
     pub face_width: f64,
@@ -128,7 +128,7 @@ impl Model for VTemplateModel {
 
 /// Heading of the V from its two face lines and their apex: the faces run away from the apex towards their
 /// returns' centroids, and the V opens the opposite way of their bisector.
-pub fn heading_from_lines(first: &Line2, second: &Line2, apex: DVec2) -> Option<f64> {
+pub(crate) fn heading_from_lines(first: &Line2, second: &Line2, apex: DVec2) -> Option<f64> {
     let away = |l: &Line2| {
         let s = (l.point - apex).dot(l.direction);
         if s >= 0.0 {
@@ -143,7 +143,7 @@ pub fn heading_from_lines(first: &Line2, second: &Line2, apex: DVec2) -> Option<
 
 /// Fit the template to `points` (levelled frame, all layers) from `apex0` and `heading0`. `band` is the
 /// preprocessing's inlier band (a few range-noise σ), `sigma` the Huber threshold.
-pub fn fit_v_template(
+pub(crate) fn fit_v_template(
     points: &[DVec2],
     dims: &VCornerTarget,
     apex0: DVec2,

@@ -42,21 +42,21 @@ use crate::rig::TargetKind;
 use crate::stats::upper_median;
 
 /// Offsets searched: ±this, degrees.
-pub const YAW_SEARCH_RANGE_DEG: f64 = 30.0;
+pub(crate) const YAW_SEARCH_RANGE_DEG: f64 = 30.0;
 /// Search step, degrees (0.04 m at 9 m: well inside a window).
-pub const YAW_SEARCH_STEP_DEG: f64 = 0.25;
+pub(crate) const YAW_SEARCH_STEP_DEG: f64 = 0.25;
 /// A window's margin beyond half the target's extent, metres: the capture log's ±0.3–0.5 m.
-pub const WINDOW_MARGIN_M: f64 = 0.5;
+pub(crate) const WINDOW_MARGIN_M: f64 = 0.5;
 /// Returns of one layer in a window that count it as hitting the target.
-pub const MIN_POINTS_PER_LAYER: usize = 2;
+pub(crate) const MIN_POINTS_PER_LAYER: usize = 2;
 /// Targets matched (≥ 2 layers) for the search to be trusted.
-pub const MIN_MATCHED_TARGETS: usize = 2;
+pub(crate) const MIN_MATCHED_TARGETS: usize = 2;
 /// The runner-up peak is looked for this far from the best, degrees.
-pub const SECOND_PEAK_EXCLUSION_DEG: f64 = 4.0;
+pub(crate) const SECOND_PEAK_EXCLUSION_DEG: f64 = 4.0;
 /// The best score must beat the runner-up by this many layer hits.
-pub const MIN_PEAK_MARGIN: usize = 3;
+pub(crate) const MIN_PEAK_MARGIN: usize = 3;
 /// A found offset within this of the nominal is not applied, degrees.
-pub const APPLY_ABOVE_DEG: f64 = 4.0;
+pub(crate) const APPLY_ABOVE_DEG: f64 = 4.0;
 
 /// What the search found for one lidar.
 #[derive(Debug, Clone, PartialEq)]
@@ -78,7 +78,7 @@ pub struct YawSearch {
 
 impl YawSearch {
     /// Unambiguous enough to act on.
-    pub fn trusted(&self) -> bool {
+    pub(crate) fn trusted(&self) -> bool {
         self.converged
             && self.matched_targets >= MIN_MATCHED_TARGETS
             && self.score >= self.runner_up + MIN_PEAK_MARGIN
@@ -87,7 +87,7 @@ impl YawSearch {
     /// The offset to apply to the nominal yaw, if any: trusted, more than [`APPLY_ABOVE_DEG`] away, and the
     /// nominal itself finding clearly fewer targets (by [`MIN_PEAK_MARGIN`] layer hits) — where the nominal
     /// already finds them, the steps' own association is the finer one.
-    pub fn correction_deg(&self) -> Option<f64> {
+    pub(crate) fn correction_deg(&self) -> Option<f64> {
         (self.trusted()
             && self.offset_deg.abs() > APPLY_ABOVE_DEG
             && self.score >= self.score_at_nominal + MIN_PEAK_MARGIN)
@@ -97,7 +97,7 @@ impl YawSearch {
 
 /// A tight window's margin beyond half the target's extent, metres (candidates are judged with it, once
 /// refined: what is left is the target's own extent and the log's error along the line of sight).
-pub const TIGHT_MARGIN_M: f64 = 0.2;
+pub(crate) const TIGHT_MARGIN_M: f64 = 0.2;
 /// Coarse peaks refined and judged.
 const CANDIDATES: usize = 6;
 /// `nominal` turned by `delta_deg` about the lidar's z axis.

@@ -55,9 +55,9 @@ use crate::scenario::LidarModel;
 pub use tracer::{RayHit, SceneTracer, TriangleInfo};
 
 /// Upper bound on the beams of one scan (layers × beams per layer), against runaway models.
-pub const MAX_BEAMS_PER_SCAN: usize = 1 << 22;
+pub(crate) const MAX_BEAMS_PER_SCAN: usize = 1 << 22;
 /// Upper bound on the sub-rays of one beam.
-pub const MAX_SUB_RAYS_PER_BEAM: u32 = 1024;
+pub(crate) const MAX_SUB_RAYS_PER_BEAM: u32 = 1024;
 
 #[derive(Debug, Error, PartialEq)]
 pub enum LidarError {
@@ -89,7 +89,7 @@ pub struct LidarReturn {
 }
 
 /// Checks that `model` describes a scan this simulator can run.
-pub fn validate_model(model: &LidarModel) -> Result<(), LidarError> {
+pub(crate) fn validate_model(model: &LidarModel) -> Result<(), LidarError> {
     let bad = |what: String| Err(LidarError::InvalidModel(what));
     let finite_non_negative = [
         ("vertical_divergence_deg", model.vertical_divergence_deg),
@@ -188,13 +188,13 @@ pub fn rays_per_scan(model: &LidarModel) -> usize {
 pub use crate::seeds::mix64 as splitmix64;
 
 /// The seed of beam `(layer, beam)`'s generator: `splitmix64(splitmix64(seed) ^ (layer << 32 | beam))`.
-pub fn beam_seed(seed: u64, layer: u8, beam: u32) -> u64 {
+pub(crate) fn beam_seed(seed: u64, layer: u8, beam: u32) -> u64 {
     splitmix64(splitmix64(seed) ^ ((u64::from(layer) << 32) | u64::from(beam)))
 }
 
 /// The seed of beam `(layer, beam)`'s footprint generator (the sub-rays' positions in their cells), a stream
 /// apart from [`beam_seed`]'s: `splitmix64(beam_seed(seed, layer, beam) ^ FOOTPRINT_STREAM)`.
-pub fn footprint_seed(seed: u64, layer: u8, beam: u32) -> u64 {
+pub(crate) fn footprint_seed(seed: u64, layer: u8, beam: u32) -> u64 {
     /// "footprnt" in ASCII.
     const FOOTPRINT_STREAM: u64 = 0x666f_6f74_7072_6e74;
     splitmix64(beam_seed(seed, layer, beam) ^ FOOTPRINT_STREAM)

@@ -15,7 +15,7 @@ use obvhs::BvhBuildParams;
 use crate::scene::{Scene, WorldTriangle};
 
 /// Rays traced together by one bundle traversal; longer bundles are split into chunks of this size.
-pub const MAX_BUNDLE_RAYS: usize = 32;
+pub(crate) const MAX_BUNDLE_RAYS: usize = 32;
 /// Padding of every BVH box in the conservative bundle test (metres), against rounding in the interval
 /// arithmetic. It only adds candidate triangles; hits are still exact per ray.
 const BUNDLE_BOX_PAD_M: f32 = 1e-4;
@@ -76,7 +76,7 @@ impl SceneTracer {
     /// Builds the BVH from triangles already in the vehicle frame; `material(index)` gives a material's
     /// `(nir_reflectivity, double_sided)` (`None` for a dangling index: such triangles are black and
     /// double-sided, so they still occlude).
-    pub fn from_world_triangles(
+    pub(crate) fn from_world_triangles(
         world: &[WorldTriangle],
         material: impl Fn(u32) -> Option<(f32, bool)>,
     ) -> Self {

@@ -93,7 +93,7 @@ pub struct DetectedBoard {
 
 /// Detector settings.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct DetectOptions {
+pub(crate) struct DetectOptions {
     /// Search only here (faster, and immune to look-alikes elsewhere).
     pub roi: Option<RoiHint>,
     /// The image's encoding gamma (stored = linear^(1/γ)) when known; `None`: estimated from the board.
@@ -109,7 +109,7 @@ pub fn detect(
 }
 
 /// Finds the board inside the window given by `hint` (gamma estimated).
-pub fn detect_with_hint(
+pub(crate) fn detect_with_hint(
     image: &GrayImage,
     inner_corners: [u32; 2],
     hint: RoiHint,
@@ -125,7 +125,7 @@ pub fn detect_with_hint(
 }
 
 /// Finds the board with explicit options.
-pub fn detect_with(
+pub(crate) fn detect_with(
     image: &GrayImage,
     inner_corners: [u32; 2],
     options: &DetectOptions,

@@ -77,7 +77,7 @@ impl Plane {
     }
 
     /// Separable Gaussian blur (clamped borders).
-    pub fn blurred(&self, sigma: f64) -> Self {
+    pub(crate) fn blurred(&self, sigma: f64) -> Self {
         let radius = (3.0 * sigma).ceil() as isize;
         let mut kernel: Vec<f32> = (-radius..=radius)
             .map(|k| (-((k * k) as f64) / (2.0 * sigma * sigma)).exp() as f32)

@@ -37,7 +37,7 @@ impl SynthBoard {
     }
 
     /// Board-frame position of inner corner `(i, j)`.
-    pub fn corner_in_board(&self, i: u32, j: u32) -> [f64; 2] {
+    pub(crate) fn corner_in_board(&self, i: u32, j: u32) -> [f64; 2] {
         let s = self.square_m;
         [
             (i as f64 - (self.inner_corners[0] as f64 - 1.0) / 2.0) * s,
@@ -140,7 +140,7 @@ impl SynthOptions {
 }
 
 /// A rendered frame and its truth.
-pub struct SynthFrame {
+pub(crate) struct SynthFrame {
     pub image: GrayImage,
     /// Inner corners row-major (`[cols × rows]`), `[u, v]` pixels.
     pub corners_px: Vec<[f64; 2]>,
@@ -149,7 +149,7 @@ pub struct SynthFrame {
 }
 
 /// `pixel_from_board`: the homography taking board-plane `(x, y, 1)` to homogeneous pixels.
-pub fn homography(camera: &SynthCamera, pose: &SynthPose) -> DMat3 {
+pub(crate) fn homography(camera: &SynthCamera, pose: &SynthPose) -> DMat3 {
     let k = DMat3::from_cols(
         DVec3::new(camera.fx, 0.0, 0.0),
         DVec3::new(0.0, camera.fy, 0.0),
@@ -295,7 +295,7 @@ pub fn render(
 /// points (`N = 377` for n = 16). All `N` samples have distinct u and distinct v, so an axis-aligned edge is
 /// resolved to 1/N px (a plain n × n grid quantises it to 1/n), and edges at any angle are integrated with
 /// the lattice's low discrepancy.
-pub fn fibonacci_lattice(n: usize) -> Vec<(f64, f64)> {
+pub(crate) fn fibonacci_lattice(n: usize) -> Vec<(f64, f64)> {
     let (mut prev, mut count) = (1usize, 1usize);
     while count < n * n {
         (prev, count) = (count, prev + count);
@@ -311,7 +311,7 @@ pub fn fibonacci_lattice(n: usize) -> Vec<(f64, f64)> {
 }
 
 /// Separable Gaussian blur with clamped borders.
-pub fn gaussian_blur(src: &[f64], w: usize, h: usize, sigma: f64) -> Vec<f64> {
+pub(crate) fn gaussian_blur(src: &[f64], w: usize, h: usize, sigma: f64) -> Vec<f64> {
     let radius = (3.5 * sigma).ceil() as isize;
     let kernel: Vec<f64> = (-radius..=radius)
         .map(|k| (-(k * k) as f64 / (2.0 * sigma * sigma)).exp())

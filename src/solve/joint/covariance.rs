@@ -222,7 +222,11 @@ impl JointProblem {
     /// Every sensor's height, roll, pitch and yaw whose 1σ after the solve (`sigma`, internal units) is over
     /// [`RESTS_ON_PRIOR_FRACTION`] of its prior's: the data hardly moved it from the nominal. (A pose's x and y
     /// rest on the taped nominal by design: the gauge.)
-    pub fn resting_on_priors(&self, x: &DVector<f64>, sigma: &DVector<f64>) -> Vec<RestingOnPrior> {
+    pub(crate) fn resting_on_priors(
+        &self,
+        x: &DVector<f64>,
+        sigma: &DVector<f64>,
+    ) -> Vec<RestingOnPrior> {
         let poses: Vec<usize> = self
             .lidars
             .iter()

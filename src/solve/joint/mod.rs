@@ -78,44 +78,44 @@ use crate::rig::{CameraDatasheet, LidarDatasheet, SensorKind, TargetDimensions, 
 use crate::stats::upper_median;
 
 /// A chord end whose along-chord σ is this has weight 1 in its group (the group's σ is re-estimated).
-pub const EDGE_SIGMA_REF_M: f64 = 0.005;
+pub(crate) const EDGE_SIGMA_REF_M: f64 = 0.005;
 /// A quantity the rig description states with σ = 0 ("known exactly") is held by a prior this tight (in its
 /// unit: metres, radians, pixels).
-pub const EXACT_PRIOR_SIGMA: f64 = 1e-6;
+pub(crate) const EXACT_PRIOR_SIGMA: f64 = 1e-6;
 /// 1σ of a straight-ahead V apex's lateral offset from its lidar's x-parallel line (a taped placement), metres.
-pub const APEX_LINE_PRIOR_SIGMA_M: f64 = 0.005;
+pub(crate) const APEX_LINE_PRIOR_SIGMA_M: f64 = 0.005;
 /// Huber threshold in units of the group's σ.
-pub const HUBER_K: f64 = 1.345;
+pub(crate) const HUBER_K: f64 = 1.345;
 /// Robust rounds (σ re-estimation + Huber weights, then a full LM solve).
-pub const IRLS_ROUNDS: usize = 4;
+pub(crate) const IRLS_ROUNDS: usize = 4;
 /// σ floors per kind of evidence `[faces m, edges m, ground m, corners px]`: noise-free data has σ → 0.
-pub const SIGMA_FLOORS: [f64; 4] = [0.001, 0.001, 0.001, 0.005];
+pub(crate) const SIGMA_FLOORS: [f64; 4] = [0.001, 0.001, 0.001, 0.005];
 /// Starting σ of the corners before the first re-estimation, pixels.
-pub const CORNER_SIGMA_START_PX: f64 = 0.1;
+pub(crate) const CORNER_SIGMA_START_PX: f64 = 0.1;
 /// A return belongs to a face when it is within this many range σ of its plane (and at least the minimum).
-pub const FACE_BAND_SIGMAS: f64 = 3.0;
-pub const FACE_BAND_MIN_M: f64 = 0.03;
+pub(crate) const FACE_BAND_SIGMAS: f64 = 3.0;
+pub(crate) const FACE_BAND_MIN_M: f64 = 0.03;
 /// Returns this close to target 1's edges, a V's top or its faces' outer ends are left out (mixed footprints).
-pub const FACE_EDGE_MARGIN_M: f64 = 0.05;
+pub(crate) const FACE_EDGE_MARGIN_M: f64 = 0.05;
 /// At most this many ground returns per lidar (every k-th of those selected).
-pub const MAX_GROUND_POINTS: usize = 1500;
+pub(crate) const MAX_GROUND_POINTS: usize = 1500;
 /// LM on the normal equations: iterations and the relative cost change that ends them.
-pub const LM_MAX_ITERATIONS: usize = 200;
-pub const LM_RELATIVE_COST_TOLERANCE: f64 = 1e-13;
+pub(crate) const LM_MAX_ITERATIONS: usize = 200;
+pub(crate) const LM_RELATIVE_COST_TOLERANCE: f64 = 1e-13;
 /// A prior whose standardised residual exceeds this is contradicted by the data.
-pub const PRIOR_CONTRADICTED_SIGMAS: f64 = 3.0;
+pub(crate) const PRIOR_CONTRADICTED_SIGMAS: f64 = 3.0;
 /// One-sided normal quantile of the χ² test's tail (0.3 %).
-pub const PRIOR_TAIL_Z: f64 = 2.748;
+pub(crate) const PRIOR_TAIL_Z: f64 = 2.748;
 /// A prior the data contradict is set aside for the final solve: its σ is multiplied by this (the data then
 /// decide the quantity; the warning still names it).
-pub const CONTRADICTED_PRIOR_RELEASE: f64 = 30.0;
+pub(crate) const CONTRADICTED_PRIOR_RELEASE: f64 = 30.0;
 /// Warning thresholds on 1σ.
-pub const WARN_ROTATION_SIGMA_DEG: f64 = 0.05;
-pub const WARN_TRANSLATION_SIGMA_M: f64 = 0.02;
-pub const WARN_FOCAL_SIGMA_REL: f64 = 1e-3;
-pub const WARN_PRINCIPAL_POINT_SIGMA_PX: f64 = 2.0;
+pub(crate) const WARN_ROTATION_SIGMA_DEG: f64 = 0.05;
+pub(crate) const WARN_TRANSLATION_SIGMA_M: f64 = 0.02;
+pub(crate) const WARN_FOCAL_SIGMA_REL: f64 = 1e-3;
+pub(crate) const WARN_PRINCIPAL_POINT_SIGMA_PX: f64 = 2.0;
 /// Eigenvalues of the unit-diagonal information matrix below this are near-null directions.
-pub const NEAR_SINGULAR_EIGENVALUE: f64 = 1e-9;
+pub(crate) const NEAR_SINGULAR_EIGENVALUE: f64 = 1e-9;
 
 /// How the normal equations are solved.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -249,11 +249,11 @@ struct PlacementParams {
 /// calibrated. Data that determine a parameter at all shrink it far below: a 5°-rounded nominal angle
 /// (σ ≈ 1.4–2.5°) ends at 0.005–0.06°, a taped height (σ 1 cm) at 0.1–1 mm on the presets and 5 mm on the
 /// 8-frame `small`.
-pub const RESTS_ON_PRIOR_FRACTION: f64 = std::f64::consts::FRAC_1_SQRT_2;
+pub(crate) const RESTS_ON_PRIOR_FRACTION: f64 = std::f64::consts::FRAC_1_SQRT_2;
 
 /// A sensor pose parameter the data do not determine ([`JointProblem::resting_on_priors`]).
 #[derive(Debug, Clone, PartialEq)]
-pub struct RestingOnPrior {
+pub(crate) struct RestingOnPrior {
     pub sensor: String,
     pub parameter: String,
     /// 1σ after and before (the prior's) the solve, in `unit`.

@@ -88,7 +88,11 @@ impl JointProblem {
     }
 
     /// Solve from `x0` with `solver`, the weights and σ as they stand.
-    pub fn solve_with(&self, x0: DVector<f64>, solver: LinearSolver) -> (DVector<f64>, LmSummary) {
+    pub(crate) fn solve_with(
+        &self,
+        x0: DVector<f64>,
+        solver: LinearSolver,
+    ) -> (DVector<f64>, LmSummary) {
         match solver {
             LinearSolver::Sparse => self.solve_sparse(x0),
             LinearSolver::Dense => self.solve_dense(x0),

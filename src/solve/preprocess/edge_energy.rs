@@ -93,7 +93,7 @@ const FOOTPRINT_ROWS: usize = 64;
 
 impl Footprint {
     /// Width, degrees of azimuth, over which a beam passes from empty to filled as it crosses the edge.
-    pub fn transition_deg(&self) -> f64 {
+    pub(crate) fn transition_deg(&self) -> f64 {
         self.horizontal_deg + self.edge_slope.abs() * self.vertical_deg
     }
 

@@ -44,40 +44,40 @@ pub use v_corner::{find_v, VFit};
 
 /// Returns farther than this from the logged position (beyond the target's own extent) are not the target:
 /// the log is good to ±0.5 m and the nominal yaw to ±2.5° (5° rounding) — at 20 m that is 0.9 m.
-pub const SEARCH_MARGIN_M: f64 = 1.5;
+pub(crate) const SEARCH_MARGIN_M: f64 = 1.5;
 /// A found target's reference point (triangle: its chords' middle; V: its apex) must lie within
 /// `ASSOCIATION_MARGIN_M + ASSOCIATION_MARGIN_PER_M · range` of its logged position (the log's ±0.5 m, the
 /// nominal pose's few degrees): otherwise the returns are another target's, and are not fitted.
-pub const ASSOCIATION_MARGIN_M: f64 = 0.6;
-pub const ASSOCIATION_MARGIN_PER_M: f64 = 0.05;
+pub(crate) const ASSOCIATION_MARGIN_M: f64 = 0.6;
+pub(crate) const ASSOCIATION_MARGIN_PER_M: f64 = 0.05;
 /// Adjacent returns of one scan line whose ranges differ by more than this are different objects.
-pub const RANGE_JUMP_M: f64 = 0.35;
+pub(crate) const RANGE_JUMP_M: f64 = 0.35;
 /// Beams this far apart (in azimuth steps) still belong to one run: a single dropped return (a dropout, a
 /// too-weak echo) must not split a target's chord in two and shorten it.
-pub const MAX_BEAM_GAP: i64 = 2;
+pub(crate) const MAX_BEAM_GAP: i64 = 2;
 /// A scan line needs this many returns on a target to count.
-pub const MIN_POINTS_PER_LAYER: usize = 4;
+pub(crate) const MIN_POINTS_PER_LAYER: usize = 4;
 /// Target 1 needs this many scan lines across it.
-pub const MIN_CHORDS: usize = 2;
+pub(crate) const MIN_CHORDS: usize = 2;
 /// A chord may exceed the base by this factor (sub-step ends reach half a step beyond the last return).
-pub const CHORD_MAX_FACTOR: f64 = 1.15;
+pub(crate) const CHORD_MAX_FACTOR: f64 = 1.15;
 /// Inlier band of the line fits: this many range-noise σ (noise and quantisation combined), plus a floor.
-pub const INLIER_SIGMAS: f64 = 3.0;
-pub const INLIER_FLOOR_M: f64 = 0.005;
+pub(crate) const INLIER_SIGMAS: f64 = 3.0;
+pub(crate) const INLIER_FLOOR_M: f64 = 0.005;
 /// RANSAC iterations (exhaustive over pairs when fewer pairs exist).
-pub const RANSAC_ITERATIONS: usize = 400;
+pub(crate) const RANSAC_ITERATIONS: usize = 400;
 /// Beams this close to a chord's end are left out of the filled-beam intensity fit (they may be partly filled).
-pub const EDGE_CLEARANCE_BEAMS: i64 = 2;
+pub(crate) const EDGE_CLEARANCE_BEAMS: i64 = 2;
 /// Rounds of reassigning target 2's returns to the nearer face before the final fits.
-pub const REASSIGN_ROUNDS: usize = 3;
+pub(crate) const REASSIGN_ROUNDS: usize = 3;
 /// Target 2's two faces must meet at the nominal opening to within this.
-pub const V_OPENING_TOLERANCE_DEG: f64 = 20.0;
+pub(crate) const V_OPENING_TOLERANCE_DEG: f64 = 20.0;
 /// Returns below this height are ground: with the nominal tilt (first pass over target 1) and in the levelled
 /// frame (second pass over target 1, and target 2), where the targets are crossed around the lidar's own height.
 pub const GROUND_CLEARANCE_NOMINAL_M: f64 = 0.05;
-pub const GROUND_CLEARANCE_LEVELLED_M: f64 = 0.1;
+pub(crate) const GROUND_CLEARANCE_LEVELLED_M: f64 = 0.1;
 /// Inlier band of target 1's plane across all layers (the plane is not vertical in the tilted lidar frame).
-pub const PLANE_BAND_M: f64 = 0.03;
+pub(crate) const PLANE_BAND_M: f64 = 0.03;
 
 /// Why a logged target gave no observation in a scan.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -185,7 +185,7 @@ fn near(
 }
 
 /// The nominal pose with its roll/pitch replaced by a levelled-frame estimate: `Rz(nominal yaw)·L`.
-pub fn levelled_vehicle_pose(
+pub(crate) fn levelled_vehicle_pose(
     vehicle_from_lidar: &RigidTransform,
     levelled_from_lidar: &DMat3,
 ) -> RigidTransform {
