@@ -24,6 +24,7 @@ pub struct Silent;
 impl Progress for Silent {}
 
 /// Counts what it is told; for tests of the reporting itself.
+#[cfg(test)]
 #[derive(Debug, Default)]
 pub struct Counter {
     pub started: std::sync::atomic::AtomicU64,
@@ -33,6 +34,7 @@ pub struct Counter {
     pub notes: std::sync::Mutex<Vec<String>>,
 }
 
+#[cfg(test)]
 impl Progress for Counter {
     fn start(&self, _task: &str, _unit: &str, total: u64) {
         use std::sync::atomic::Ordering::Relaxed;

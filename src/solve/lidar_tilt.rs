@@ -399,13 +399,7 @@ pub(super) fn solve_tilt(
     method: Method,
     warnings: &mut Vec<Warning>,
 ) -> Result<Option<TiltReport>, SolveError> {
-    let model = sensor
-        .lidar
-        .as_ref()
-        .ok_or_else(|| SolveError::MissingModel {
-            sensor: sensor.name.clone(),
-            kind: "lidar",
-        })?;
+    let model = super::lidar_datasheet(sensor)?;
     let vehicle_from_lidar = above_ground(sensor, input.ground_height_m);
     let range_sigma = input.range_sigma_m(sensor);
     // Eq. 9's t_z: the lidar's height above the ground the targets stand on.

@@ -66,13 +66,7 @@ pub(super) fn solve_yaw(
     method: Method,
     warnings: &mut Vec<Warning>,
 ) -> Result<Option<YawReport>, SolveError> {
-    let model = sensor
-        .lidar
-        .as_ref()
-        .ok_or_else(|| SolveError::MissingModel {
-            sensor: sensor.name.clone(),
-            kind: "lidar",
-        })?;
+    let model = super::lidar_datasheet(sensor)?;
     let vehicle_from_lidar = above_ground(sensor, input.ground_height_m);
     let levelled = lidar_tilt::levelled_from_lidar(roll, pitch);
     let fit = v_fit(method);

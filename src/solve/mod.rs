@@ -67,6 +67,19 @@ pub enum Method {
     Joint,
 }
 
+/// `sensor`'s lidar datasheet, or [`SolveError::MissingModel`] naming it.
+pub(crate) fn lidar_datasheet(
+    sensor: &NominalSensor,
+) -> Result<&crate::rig::LidarDatasheet, SolveError> {
+    sensor
+        .lidar
+        .as_ref()
+        .ok_or_else(|| SolveError::MissingModel {
+            sensor: sensor.name.clone(),
+            kind: "lidar",
+        })
+}
+
 /// Why a solve could not run: bad input, never a target the data do not show (that is a [`Warning`]).
 #[derive(Debug, thiserror::Error)]
 pub enum SolveError {
