@@ -425,7 +425,8 @@ fn paper_method_runs_and_reports_its_tables() {
         assert!(t.lm.condition_number < 100.0, "{}", t.lm.condition_number);
     }
     let cam = cal.camera.as_ref().unwrap();
-    assert_eq!(cam.subsets.len(), 10, "C(5,3) subsets");
+    // Every 3 of the 9 boards (the paper's 5 and the 4 near, off-axis ones).
+    assert_eq!(cam.subsets.len(), 84, "C(9,3) subsets");
     // The literal method is biased (the range difference for the chord, chord ends at the last returns): on
     // these exact scans its lidar tilt is degrees off, its yaw and camera hundredths. Pinned to what it gives
     // (measured 2026-12-16): a change to eq. 9–16 or to the preprocessing the paper method shares moves these.
@@ -622,7 +623,8 @@ fn v_apex_found_at_every_placement_with_the_true_tilt() {
                 .all(|t| t.kind == TargetKind::VCorner)
         })
         .collect();
-    assert_eq!(frames.len(), 8);
+    // 3 frames of two straight-ahead Vs, 9 of a V carrying a board (the paper's 5, 4 near and off-axis).
+    assert_eq!(frames.len(), 12);
     let c = case(0, &frames);
     let truth = c.truth();
     for f in &c.input.frames {
@@ -855,7 +857,8 @@ fn joint_calibrates_a_tape_measured_rig_on_ideal_scans() {
             .iter()
             .find(|g| g.group == "chessboard corners")
             .unwrap();
-        assert_eq!(corners.count, 2 * 35 * 5);
+        // Two coordinates of the 35 inner corners of each of the 9 boards.
+        assert_eq!(corners.count, 2 * 35 * 9);
         assert!(cal.gauge.is_some() && cal.relative.len() == 3);
         assert!(
             !cal.warnings

@@ -41,8 +41,10 @@ pub const NEAR_PLACEMENTS: [(f64, f64); 2] = [(3.5, -30.0), (3.5, 15.0)];
 /// Target 1 steep at middle ranges and more bearings (the lidars' roll, pitch and height); not scaled.
 pub const MIDDLE_PLACEMENTS: [(f64, f64); 4] =
     [(4.5, -10.0), (4.5, 18.0), (5.0, -20.0), (5.0, 5.0)];
-/// Scans per frame of the generated rigs' lidars (8 s of a standing target at the LUX's 12.5 Hz).
-pub const SCANS_PER_FRAME: u32 = 100;
+/// Scans per frame of the generated rigs' lidars (32 s of a standing target at the LUX's 12.5 Hz): the lidars'
+/// relative roll and pitch are range-noise limited, σ ≈ 0.009° at 100 scans and 0.005° at 400
+/// (docs/placements.md).
+pub const SCANS_PER_FRAME: u32 = 400;
 /// Target 2 straight ahead, one frame each: `(range ahead of the lidar m, yaw jitter °)` of lidar_left's V
 /// and of lidar_right's V in the same frame (the `paper` preset's). Ranges are scaled.
 pub const V_AHEAD: [[(f64, f64); 2]; 3] = [
@@ -100,12 +102,39 @@ pub const BOARD_SLOTS: [BoardSlot; 5] = [
     },
 ];
 
+/// Targets 2 + 3 for the camera near and off-axis, one frame each after the target-1 frames: the image's lower
+/// corners, where a rotation and a principal-point shift differ (a rotation δ moves a point by `u·v/f·δ` in `u`
+/// and `f·(1 + v²/f²)·δ` in `v`, a shift the same everywhere), so the camera's pitch and yaw part from `cy` and
+/// `cx` (docs/placements.md).
+pub const NEAR_BOARD_SLOTS: [BoardSlot; 4] = [
+    BoardSlot {
+        range_m: 4.0,
+        column: Column::RightEdge,
+        slant_deg: 0.0,
+    },
+    BoardSlot {
+        range_m: 4.0,
+        column: Column::LeftEdge,
+        slant_deg: 0.0,
+    },
+    BoardSlot {
+        range_m: 4.0,
+        column: Column::Centre(0.0),
+        slant_deg: -8.0,
+    },
+    BoardSlot {
+        range_m: 4.5,
+        column: Column::Centre(-0.45),
+        slant_deg: 10.0,
+    },
+];
+
 /// A centre column moves sideways in steps of this fraction of the half-width …
 pub const COLUMN_STEP: f64 = 0.05;
 /// … by at most this much, until the aimed lidar sees its V (inward, a lidar yawed out sees little).
 pub const MAX_COLUMN_SHIFT: f64 = 0.6;
 /// Boards stand this far (horizontal range, metres) in front of the camera.
-pub const BOARD_RANGE_M: [f64; 2] = [4.5, 8.5];
+pub const BOARD_RANGE_M: [f64; 2] = [4.0, 8.5];
 /// The board range rule allows for the rounding of the written positions to the millimetre, metres.
 const BOARD_RANGE_TOLERANCE_M: f64 = 0.01;
 /// An edge slot puts the board's outermost corner this far inside the image (the rule asks
@@ -941,15 +970,22 @@ fn plan(spec: &RigSpec) -> Result<Planned, RigError> {
         ));
     }
     let lidars = [left, right];
-    for slot in &BOARD_SLOTS {
-        let b = board_frame(spec, &targets, ground.height_m, &lidars, slot)?;
-        frames.push((
-            FrameSpec { targets: vec![b.v] },
-            b.comment,
-            vec![String::new()],
-        ));
-    }
-    let [left, right] = lidars;
+    let board_frames = |slots: &[BoardSlot]| -> Result<Vec<_>, RigError> {
+        slots
+            .iter()
+            .map(|slot| {
+                let b = board_frame(spec, &targets, ground.height_m, &lidars, slot)?;
+                Ok((
+                    FrameSpec { targets: vec![b.v] },
+                    b.comment,
+                    vec![String::new()],
+                ))
+            })
+            .collect()
+    };
+    frames.extend(board_frames(&BOARD_SLOTS)?);
+    let near_boards = board_frames(&NEAR_BOARD_SLOTS)?;
+    let [left, right] = &lidars;
     frames.extend(triangle_group(
         &left,
         &right,
@@ -971,6 +1007,7 @@ fn plan(spec: &RigSpec) -> Result<Planned, RigError> {
         STEEP_TO_LINE_OF_SIGHT_DEG,
         "steep, middle range",
     ));
+    frames.extend(near_boards);
 
     let scenario = Scenario {
         name: spec.name.to_string(),
@@ -1545,7 +1582,7 @@ fn write_toml(spec: &RigSpec, p: &Planned) -> String {
         if let Some(m) = &sensor.lidar {
             push("[sensors.lidar]".into());
             push(format!(
-                "scans_per_frame = {}   # 8 s of a static target at the LUX's 12.5 Hz; the solver averages them",
+                "scans_per_frame = {}   # 32 s of a static target at the LUX's 12.5 Hz; the solver averages them",
                 m.scans_per_frame
             ));
             push(format!("azimuth_min_deg = {}", num(m.azimuth_min_deg)));
@@ -1658,7 +1695,8 @@ mod tests {
             assert!(violations(&s).is_empty(), "{:?}", violations(&s));
             assert!(text.starts_with("# rigcal scenario"), "{file}");
             assert!(!text.contains("[operator]"), "{file}");
-            assert_eq!(s.frames.len(), 19, "{file}");
+            // The paper preset's 19 frames and the four near, off-axis boards.
+            assert_eq!(s.frames.len(), 23, "{file}");
         }
     }
 
