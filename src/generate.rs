@@ -24,7 +24,7 @@ use crate::scene::gltf_io::{self, GltfError};
 use crate::scene::{models, Scene};
 use crate::seeds::{self, stream};
 use crate::sensors::camera::{self, CameraError, RenderedFrame, Renderer};
-use crate::sensors::lidar::{self, LidarError, LidarReturn, SceneTracer};
+use crate::sensors::lidar::{self, FrameTracer, LidarError, LidarReturn, SceneTracer};
 use crate::validate::Problems;
 
 /// Stated accuracy of the capture log's target positions, metres (the operator's tape and eye).
@@ -324,8 +324,19 @@ fn generate_into(
     hooks.progress.start("generate", "frames", n as u64);
     let mut totals: BTreeMap<String, usize> = BTreeMap::new();
     let mut capture = Vec::with_capacity(n);
+    // Two-level tracing: the static scene's BVH once per run, each frame's targets in a small one.
+    let static_tracer = SceneTracer::new(builder.background());
     for &frame in &frames {
-        let stats = write_frame(loaded, builder, renderer, out, frame, opts, hooks)?;
+        let stats = write_frame(
+            loaded,
+            builder,
+            &static_tracer,
+            renderer,
+            out,
+            frame,
+            opts,
+            hooks,
+        )?;
         for (k, v) in stats {
             *totals.entry(k).or_default() += v;
         }
@@ -484,9 +495,11 @@ fn target_label(scenario: &Scenario, t: &PlacedTarget) -> TargetLabel {
 }
 
 /// Simulates and writes one frame directory atomically; returns the returns per lidar.
+#[allow(clippy::too_many_arguments)]
 fn write_frame(
     loaded: &LoadedScenario,
     builder: &SceneBuilder,
+    static_tracer: &SceneTracer,
     renderer: Option<&dyn CameraSource>,
     out: &Path,
     frame: usize,
@@ -510,7 +523,10 @@ fn write_frame(
     let frame_seed = seeds::frame_seed(opts.seed, frame);
 
     let mut labels: Vec<TargetLabel> = placed.iter().map(|t| target_label(scenario, t)).collect();
-    let tracer = SceneTracer::new(&scene);
+    let tracer = FrameTracer::new(
+        static_tracer,
+        SceneTracer::new(&builder.targets_scene(frame)?),
+    );
     let mut stats = BTreeMap::new();
     for (sensor_index, spec) in scenario.sensors.iter().enumerate() {
         let Some(model) = effective_lidar(spec, opts.ideal) else {
@@ -619,6 +635,36 @@ mod tests {
 
     use super::*;
     use crate::progress::Counter;
+
+    /// Two-level tracing (the static scene's BVH once, each frame's targets apart) scans exactly what one BVH
+    /// of the frame's whole scene scans: every return of every frame of `small`, both lidars.
+    #[test]
+    fn two_level_scans_are_the_whole_scene_scans() {
+        let loaded = LoadedScenario::load("small").unwrap();
+        let builder = SceneBuilder::new(&loaded).unwrap();
+        let static_tracer = SceneTracer::new(builder.background());
+        let mut returns = 0;
+        for frame in 0..builder.frame_count() {
+            let mut on_targets = 0;
+            let whole = SceneTracer::new(&builder.frame(frame).unwrap());
+            let two = FrameTracer::new(
+                &static_tracer,
+                SceneTracer::new(&builder.targets_scene(frame).unwrap()),
+            );
+            assert_eq!(two.triangle_count(), whole.triangle_count());
+            for (i, (spec, model)) in loaded.scenario.lidars().enumerate() {
+                let pose = spec.vehicle_from_sensor();
+                let seed = seeds::derive(&[frame as u64, i as u64]);
+                let a = lidar::scan(&whole, model, &pose, seed).unwrap();
+                let b = lidar::scan(&two, model, &pose, seed).unwrap();
+                assert!(a == b, "frame {frame} lidar {}", spec.name);
+                on_targets += a.iter().filter(|r| r.target > 0).count();
+                returns += a.len();
+            }
+            assert!(on_targets > 0, "frame {frame}: no lidar sees a target");
+        }
+        assert!(returns > 1000, "{returns} returns");
+    }
 
     /// The library reports each frame through the `Progress` it is given (the binary draws it), once started,
     /// once finished, with the shard's frame count as the total.

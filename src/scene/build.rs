@@ -139,10 +139,28 @@ impl SceneBuilder {
         Ok(out)
     }
 
-    /// The whole scene of `frame` in the vehicle frame.
+    /// The whole scene of `frame` in the vehicle frame: [`Self::background`], then the frame's targets
+    /// ([`Self::targets_scene`]'s objects, in its order).
     pub fn frame(&self, frame: usize) -> Result<Scene, SceneError> {
-        let dims = &self.loaded.scenario.targets;
         let mut scene = self.background.clone();
+        self.push_targets(&mut scene, frame)?;
+        Ok(scene)
+    }
+
+    /// The static part of every frame: the ground and the clutter (loaded and placed once).
+    pub fn background(&self) -> &Scene {
+        &self.background
+    }
+
+    /// Only the targets of `frame` (chessboards included), in the vehicle frame.
+    pub fn targets_scene(&self, frame: usize) -> Result<Scene, SceneError> {
+        let mut scene = Scene::default();
+        self.push_targets(&mut scene, frame)?;
+        Ok(scene)
+    }
+
+    fn push_targets(&self, scene: &mut Scene, frame: usize) -> Result<(), SceneError> {
+        let dims = &self.loaded.scenario.targets;
         for t in self.targets(frame)? {
             let model = match t.kind {
                 TargetKind::Triangle => models::triangle_target(&dims.triangle),
@@ -151,7 +169,7 @@ impl SceneBuilder {
             };
             scene.append(model, t.vehicle_from_target, t.id, Some(t.kind));
         }
-        Ok(scene)
+        Ok(())
     }
 }
 

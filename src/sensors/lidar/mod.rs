@@ -12,7 +12,8 @@
 //!   footprint's, where fixed cell centres would quantise it to steps of `1/v` (at 3 × 7 that moved a
 //!   lidar's fitted pitch by 0.01–0.02° and its height by 1–2 mm). An axis with a single sub-ray keeps the
 //!   beam's axis (`--ideal` traces one central ray). Every sub-ray is traced from the lidar origin through
-//!   the frame's [`SceneTracer`] for `min_range_m ≤ t ≤ max_range_m`.
+//!   the frame's [`Tracer`] (a [`FrameTracer`] in `generate`: the static scene's BVH, built once per run,
+//!   and the frame's targets') for `min_range_m ≤ t ≤ max_range_m`.
 //! * Echoes: the sub-ray hits are sorted by range and split wherever two consecutive ranges differ by more
 //!   than `echo_separation_m`. An echo's power is `P = Σ wᵢ·ρᵢ·|cos θᵢ| / rᵢ²` (ρ the NIR reflectivity,
 //!   θ the angle between the sub-ray and the triangle normal), its range the P-weighted mean of its sub-ray
@@ -52,7 +53,7 @@ use thiserror::Error;
 use crate::geometry::{beam_direction, rot_z, RigidTransform};
 use crate::scenario::LidarModel;
 
-pub use tracer::{RayHit, SceneTracer, TriangleInfo};
+pub use tracer::{FrameTracer, RayHit, SceneTracer, Tracer, TriangleInfo};
 
 /// Upper bound on the beams of one scan (layers × beams per layer), against runaway models.
 pub(crate) const MAX_BEAMS_PER_SCAN: usize = 1 << 22;
@@ -322,10 +323,11 @@ struct Scratch {
     target_power: Vec<(u32, f64)>,
 }
 
-/// One scan of `model` mounted at `vehicle_from_lidar` over the frame traced by `tracer`.
+/// One scan of `model` mounted at `vehicle_from_lidar` over the frame traced by `tracer` (a [`SceneTracer`]
+/// of the whole scene, or a [`FrameTracer`]: the static scene and the frame's targets).
 /// `seed` should be distinct per (frame, sensor). Output is ordered by layer, then beam, then echo.
-pub fn scan(
-    tracer: &SceneTracer,
+pub fn scan<T: Tracer + ?Sized>(
+    tracer: &T,
     model: &LidarModel,
     vehicle_from_lidar: &RigidTransform,
     seed: u64,
@@ -364,8 +366,8 @@ pub fn scan(
 
 /// Traces beam `(layer, beam)` and appends its reported echoes to `out`.
 #[allow(clippy::too_many_arguments)]
-fn trace_beam(
-    tracer: &SceneTracer,
+fn trace_beam<T: Tracer + ?Sized>(
+    tracer: &T,
     model: &LidarModel,
     geo: &ScanGeometry,
     layer: usize,

@@ -1,5 +1,6 @@
-//! [`SceneTracer`]: the frame's triangles in an obvhs compressed wide BVH (CWBVH), with what the lidar needs
-//! to know about every triangle (NIR reflectivity, unit normal, target id, culling).
+//! [`SceneTracer`]: a scene's triangles in an obvhs compressed wide BVH (CWBVH), with what the lidar needs
+//! to know about every triangle (NIR reflectivity, unit normal, target id, culling); [`FrameTracer`]: two
+//! levels, the static scene's BVH (built once per run) and the frame's targets'.
 
 use std::time::Duration;
 
@@ -19,6 +20,10 @@ pub(crate) const MAX_BUNDLE_RAYS: usize = 32;
 /// Padding of every BVH box in the conservative bundle test (metres), against rounding in the interval
 /// arithmetic. It only adds candidate triangles; hits are still exact per ray.
 const BUNDLE_BOX_PAD_M: f32 = 1e-4;
+
+/// Scenes up to this many triangles get obvhs' slow, high-quality build; larger ones (a test site of
+/// 10⁵–10⁷ triangles, built once per run) its medium build, which aims at Embree's build time.
+const SLOW_BUILD_MAX_TRIANGLES: usize = 100_000;
 
 /// Twice the area below which a triangle is degenerate and left out of the BVH (m²).
 const DEGENERATE_DOUBLE_AREA_M2: f32 = 1e-12;
@@ -46,7 +51,8 @@ pub struct TriangleInfo {
     pub double_sided: bool,
 }
 
-/// The BVH of one frame's scene, built once per frame and shared by every lidar (and every thread).
+/// A BVH over a scene's triangles, shared by every lidar (and every thread): the static scene's, built once
+/// per run, and each frame's targets', joined by a [`FrameTracer`]; or a whole scene's.
 ///
 /// Single-sided triangles are back-face culled exactly as the camera's rasteriser culls them: a ray that
 /// meets a single-sided triangle from behind passes through it.
@@ -117,13 +123,15 @@ impl SceneTracer {
                 triangles,
             };
         }
-        // Scenes are small (thousands of triangles) and traced ~10⁵ times per frame: the slow, high-quality
-        // build (spatial pre-splits, more reinsertion) pays for itself in traversal.
-        let bvh = build_cwbvh_from_tris(
-            &bvh_input,
-            BvhBuildParams::slow_build(),
-            &mut Duration::default(),
-        );
+        // Small scenes (thousands of triangles) are traced ~10⁵ times per frame: the slow, high-quality build
+        // (spatial pre-splits, more reinsertion) pays for itself in traversal. A large static scene is built
+        // once per run, and the slow build's pre-splits would take longer than its scans.
+        let params = if bvh_input.len() <= SLOW_BUILD_MAX_TRIANGLES {
+            BvhBuildParams::slow_build()
+        } else {
+            BvhBuildParams::medium_build()
+        };
+        let bvh = build_cwbvh_from_tris(&bvh_input, params, &mut Duration::default());
         let bvh_to_triangle: Vec<u32> = bvh
             .primitive_indices
             .iter()
@@ -281,6 +289,107 @@ impl SceneTracer {
                     triangle: self.bvh_to_triangle[s as usize],
                 });
             }
+        }
+    }
+}
+
+/// What a scan traces through: a [`SceneTracer`], or a [`FrameTracer`] (a static scene and a frame's
+/// targets).
+pub trait Tracer: Sync {
+    /// [`SceneTracer::trace_bundle`].
+    fn trace_bundle(
+        &self,
+        origin: Vec3,
+        dirs: &[Vec3],
+        t_min: f32,
+        t_max: f32,
+        hits: &mut [Option<RayHit>],
+    );
+    /// [`SceneTracer::triangle`], `index` as [`RayHit::triangle`] gives it.
+    fn triangle(&self, index: u32) -> Option<&TriangleInfo>;
+}
+
+impl Tracer for SceneTracer {
+    fn trace_bundle(
+        &self,
+        origin: Vec3,
+        dirs: &[Vec3],
+        t_min: f32,
+        t_max: f32,
+        hits: &mut [Option<RayHit>],
+    ) {
+        SceneTracer::trace_bundle(self, origin, dirs, t_min, t_max, hits);
+    }
+
+    fn triangle(&self, index: u32) -> Option<&TriangleInfo> {
+        SceneTracer::triangle(self, index)
+    }
+}
+
+/// Two-level tracing of one frame: the static scene's BVH (ground and clutter, built once per run and
+/// shared by every frame) and a small BVH of the frame's targets (built per frame). A ray's hit is the closer
+/// of the two (the static one on an exact tie); a hit's triangle index is the static scene's, or the
+/// static triangle count plus the target's: the index into the whole frame's [`Scene::world_triangles`]
+/// when the frame's scene is the static scene followed by its targets (as `SceneBuilder::frame` builds it).
+pub struct FrameTracer<'a> {
+    static_scene: &'a SceneTracer,
+    targets: SceneTracer,
+    offset: u32,
+}
+
+impl<'a> FrameTracer<'a> {
+    /// `targets` holds the frame's own triangles.
+    pub fn new(static_scene: &'a SceneTracer, targets: SceneTracer) -> Self {
+        let offset = static_scene.triangle_count() as u32;
+        Self {
+            static_scene,
+            targets,
+            offset,
+        }
+    }
+
+    /// Triangles of both levels.
+    pub fn triangle_count(&self) -> usize {
+        self.static_scene.triangle_count() + self.targets.triangle_count()
+    }
+}
+
+impl Tracer for FrameTracer<'_> {
+    fn trace_bundle(
+        &self,
+        origin: Vec3,
+        dirs: &[Vec3],
+        t_min: f32,
+        t_max: f32,
+        hits: &mut [Option<RayHit>],
+    ) {
+        let mut near = [None; MAX_BUNDLE_RAYS];
+        for (d, h) in dirs
+            .chunks(MAX_BUNDLE_RAYS)
+            .zip(hits.chunks_mut(MAX_BUNDLE_RAYS))
+        {
+            self.static_scene
+                .trace_bundle_chunk(origin, d, t_min, t_max, h);
+            let n = d.len().min(h.len());
+            self.targets
+                .trace_bundle_chunk(origin, d, t_min, t_max, &mut near[..n]);
+            for (h, t) in h.iter_mut().zip(&near[..n]) {
+                if let Some(t) = t {
+                    if h.is_none_or(|s| t.t < s.t) {
+                        *h = Some(RayHit {
+                            t: t.t,
+                            triangle: self.offset + t.triangle,
+                        });
+                    }
+                }
+            }
+        }
+    }
+
+    fn triangle(&self, index: u32) -> Option<&TriangleInfo> {
+        match index.checked_sub(self.offset) {
+            None => self.static_scene.triangle(index),
+            Some(i) => self.targets.triangle(i),
         }
     }
 }
@@ -540,6 +649,97 @@ mod tests {
         let bundled: Vec<Option<f32>> = hits.iter().map(|h| h.map(|h| h.t)).collect();
         assert_eq!(bundled, singles);
         assert!(singles.iter().filter(|h| h.is_some()).count() > 30);
+    }
+
+    #[test]
+    fn two_levels_hit_what_one_bvh_of_the_whole_scene_hits() {
+        // A static part (a ground and random squares) and a few "targets" in front of and among them.
+        let mut state = 0x0bad_5eed_1234_5678u64;
+        let mut uniform = || {
+            state = crate::sensors::lidar::splitmix64(state);
+            (state >> 11) as f32 / (1u64 << 53) as f32
+        };
+        let mut square = |tris: &mut Vec<WorldTriangle>, id: u32, near: bool| {
+            let (x0, dx) = if near { (3.0, 10.0) } else { (5.0, 40.0) };
+            let c = Vec3::new(
+                x0 + dx * uniform(),
+                -15.0 + 30.0 * uniform(),
+                -0.5 + 2.0 * uniform(),
+            );
+            let n = Vec3::new(-1.0, uniform() - 0.5, uniform() - 0.5).normalize();
+            let u = n.any_orthonormal_vector() * (0.2 + 0.8 * uniform());
+            let v = n.cross(u);
+            let m = u32::from(uniform() < 0.5);
+            tris.push(WorldTriangle {
+                vertices: [c - u - v, c + u - v, c + u + v],
+                material: m,
+                target_id: id,
+            });
+            tris.push(WorldTriangle {
+                vertices: [c - u - v, c + u + v, c - u + v],
+                material: m,
+                target_id: id,
+            });
+        };
+        let mut static_tris = Vec::new();
+        for _ in 0..400 {
+            square(&mut static_tris, 0, false);
+        }
+        let g = Vec3::new(0.0, 0.0, -0.6);
+        static_tris.push(WorldTriangle {
+            vertices: [
+                g + Vec3::new(-60.0, -60.0, 0.0),
+                g + Vec3::new(60.0, -60.0, 0.0),
+                g + Vec3::new(60.0, 60.0, 0.0),
+            ],
+            material: 0,
+            target_id: 0,
+        });
+        let mut target_tris = Vec::new();
+        for id in 1..=6 {
+            square(&mut target_tris, id, true);
+        }
+        let material = |m: u32| Some((0.3 + 0.4 * m as f32, m == 1));
+        let whole: Vec<WorldTriangle> = static_tris.iter().chain(&target_tris).copied().collect();
+        let one = SceneTracer::from_world_triangles(&whole, material);
+        let static_tracer = SceneTracer::from_world_triangles(&static_tris, material);
+        let two = FrameTracer::new(
+            &static_tracer,
+            SceneTracer::from_world_triangles(&target_tris, material),
+        );
+        assert_eq!(two.triangle_count(), whole.len());
+        let origin = Vec3::new(0.1, -0.2, 0.3);
+        let (mut on_targets, mut on_static) = (0, 0);
+        for _ in 0..3000 {
+            let (az, el) = ((uniform() - 0.5) * 2.4, (uniform() - 0.5) * 0.3);
+            // 40 rays: longer than one bundle chunk.
+            let dirs: Vec<Vec3> = (0..40)
+                .map(|i| {
+                    let (a, e) = (az + (i % 4) as f32 * 1e-3, el + (i / 4) as f32 * 2e-3);
+                    Vec3::new(e.cos() * a.cos(), e.cos() * a.sin(), e.sin())
+                })
+                .collect();
+            let (mut h1, mut h2) = (vec![None; 40], vec![None; 40]);
+            one.trace_bundle(origin, &dirs, 0.3, 200.0, &mut h1);
+            Tracer::trace_bundle(&two, origin, &dirs, 0.3, 200.0, &mut h2);
+            for (a, b) in h1.iter().zip(&h2) {
+                assert_eq!(a.map(|h| h.t), b.map(|h| h.t));
+                let (Some(a), Some(b)) = (a, b) else { continue };
+                let ta = one.triangle(a.triangle).map(|t| t.target_id);
+                let tb = Tracer::triangle(&two, b.triangle).map(|t| t.target_id);
+                assert_eq!(ta, tb);
+                assert_eq!(one.triangle(a.triangle), Tracer::triangle(&two, b.triangle));
+                if ta > Some(0) {
+                    on_targets += 1;
+                } else {
+                    on_static += 1;
+                }
+            }
+        }
+        assert!(
+            on_targets > 1000 && on_static > 1000,
+            "{on_targets} / {on_static}"
+        );
     }
 
     #[test]
