@@ -7,6 +7,13 @@ the hit distances agree with ours, and prints rays/s and the ratio ours/Embree: 
 thread, all threads against all threads (Embree in one process per core, each with its own scene, since
 embreex's `run` is a single-threaded C loop).
 
+With --scene site:N it runs `cargo bench --bench corpus -- site N 1 nocamera` instead, which writes
+bench/out/site/ (frame 0 of `paper-site` with the test site at N triangles, both lidars' first-scan sub-rays
+and our hits, our rays/s as per-beam bundles and full scans, and our static BVH build time), and compares on
+that scene: rays/s at 1 thread and at --processes, and the BVH build time (Embree's: the mesh and
+rtcCommitScene, timed from the first ray of a fresh scene; ours: obvhs's build of the static scene, the
+triangles the frame's targets add are built apart, per frame).
+
 Needs: pip install embreex numpy   (bench-only; never a runtime dependency of rigcal)
 """
 
@@ -114,6 +121,18 @@ def embree_scene(tris):
     return scene
 
 
+def time_embree_build(tris, origins, dirs, tmax, repeats=3):
+    """Seconds to build and commit an Embree scene of `tris` (best of `repeats`); embreex commits on the
+    first `run`, so one ray is traced after the mesh is made and that is included."""
+    best = float("inf")
+    for _ in range(repeats):
+        start = time.perf_counter()
+        scene = embree_scene(tris)
+        scene.run(origins[:1], dirs[:1], dists=tmax[:1].copy())
+        best = min(best, time.perf_counter() - start)
+    return best
+
+
 def time_embree(scene, origins, dirs, tmax):
     """Closest-hit rays/s of one thread (embreex's run loops rtcIntersect1 in C)."""
     scene.run(origins, dirs, dists=tmax)  # warm-up (and commit)
@@ -158,11 +177,11 @@ def time_embree_parallel(tris, origins, dirs, tmax, processes, one_thread_rate):
     return total / elapsed
 
 
-def check_agreement(ours):
-    """Traces bench/out's rays with Embree once and compares with our hits."""
-    tris = read_glb_triangles(OUT / "scene.glb")
-    rays = np.fromfile(OUT / "rays.f32", dtype="<f4").reshape(-1, 9)
-    our_tri = np.fromfile(OUT / "hits.u32", dtype="<u4")
+def check_agreement(ours, out_dir):
+    """Traces out_dir's rays with Embree once and compares with our hits."""
+    tris = read_glb_triangles(out_dir / "scene.glb")
+    rays = np.fromfile(out_dir / "rays.f32", dtype="<f4").reshape(-1, 9)
+    our_tri = np.fromfile(out_dir / "hits.u32", dtype="<u4")
     origins = np.ascontiguousarray(rays[:, 0:3])
     dirs = np.ascontiguousarray(rays[:, 3:6])
     tmin, tmax = rays[:, 6], np.ascontiguousarray(rays[:, 7])
@@ -197,19 +216,37 @@ def main():
     ap.add_argument("--processes", type=int, default=os.cpu_count(), help="Embree processes for all-threads")
     ap.add_argument("--scenario", default="paper", help="preset name or scenario TOML path")
     ap.add_argument("--frame", type=int, default=0)
+    ap.add_argument("--scene", default=None, metavar="site:N",
+                    help="the test site at N triangles (frame 0 of paper-site) instead of --scenario/--frame")
+    ap.add_argument("--frames", type=int, default=1,
+                    help="with --scene: frames the corpus bench runs (it dumps frame 0)")
     ap.add_argument("--repeats", type=int, default=3,
                     help="interleaved rounds of (ours, Embree); the best of each is reported (shared machines)")
     args = ap.parse_args()
 
+    out = OUT
+    if args.scene is not None:
+        kind, _, n = args.scene.partition(":")
+        if kind != "site" or not n.isdigit():
+            sys.exit(f"--scene {args.scene}: expected site:N")
+        out = OUT / "site"
+        command = ["cargo", "bench", "--bench", "corpus", "--", "site", n, str(args.frames), "nocamera"]
+    else:
+        command = ["cargo", "bench", "--bench", "lidar", "--", args.scenario, str(args.frame)]
     rounds = []
     for r in range(max(1, args.repeats)):
         if not args.no_rust:
-            subprocess.run(["cargo", "bench", "--bench", "lidar", "--", args.scenario, str(args.frame)],
-                           cwd=ROOT, check=True)
-        ours_r = json.loads((OUT / "lidar_bench.json").read_text())
+            subprocess.run(command, cwd=ROOT, check=True)
+        ours_r = json.loads((out / "lidar_bench.json").read_text())
         rounds.append(ours_r)
         if r == 0:
-            tris, origins, dirs, tmax, agree = check_agreement(ours_r)
+            tris, origins, dirs, tmax, agree = check_agreement(ours_r, out)
+            build_s = time_embree_build(tris, origins, dirs, tmax)
+            print(f"  Embree BVH build (mesh + commit) of {len(tris)} triangles: {build_s:.3f} s")
+            if "static_bvh_build_s" in ours_r:
+                ours_build = ours_r["static_bvh_build_s"]
+                print(f"  ours (obvhs, the static scene, once per run): {ours_build:.3f} s "
+                      f"({ours_build / build_s:.2f}x Embree's)")
             scene = embree_scene(tris)
         e1_r = time_embree(scene, origins, dirs, tmax)
         en_r = time_embree_parallel(tris, origins, dirs, tmax, args.processes, e1_r)
@@ -223,6 +260,8 @@ def main():
     print("\nclosest-hit rays/s over the same rays and scene (Embree: rtcIntersect1 per ray):")
     print(f"  Embree      1 thread  {e1 / 1e6:8.3f} M    all ({args.processes} processes) {en / 1e6:8.3f} M")
     for label, key in [("ours, single rays ", "raw_trace"), ("ours, beam bundles", "bundle_trace")]:
+        if f"{key}_rays_per_s_1_thread" not in ours:
+            continue
         o1 = ours[f"{key}_rays_per_s_1_thread"]
         on = ours[f"{key}_rays_per_s_all_threads"]
         print(f"  {label} 1 thread  {o1 / 1e6:8.3f} M ({o1 / e1:.2f}x Embree)    "

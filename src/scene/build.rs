@@ -67,7 +67,11 @@ impl SceneBuilder {
                     origin: loaded.origin.clone(),
                     index,
                     name: name.to_string(),
-                    builtins: models::BUILTIN_CLUTTER.join(", "),
+                    builtins: format!(
+                        "{}, {}",
+                        models::BUILTIN_CLUTTER.join(", "),
+                        models::BUILTIN_SITE_NAMES
+                    ),
                 })?
             } else {
                 let path = match &loaded.base_dir {

@@ -7,6 +7,7 @@
 pub mod build;
 pub mod gltf_io;
 pub mod models;
+pub mod site;
 
 use glam::{DVec3, Vec3};
 

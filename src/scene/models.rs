@@ -359,8 +359,15 @@ fn cylinder(radius: f64, height: f64, segments: u32, material: usize) -> Primiti
     p
 }
 
-/// A builtin clutter model by name (see [`BUILTIN_CLUTTER`]).
+/// The builtin clutter names beside [`BUILTIN_CLUTTER`]: the test site, generated on demand
+/// ([`super::site`]; not a committed asset).
+pub const BUILTIN_SITE_NAMES: &str = "site, site:N (N = 100000 … 10000000 triangles)";
+
+/// A builtin clutter model by name (see [`BUILTIN_CLUTTER`] and [`BUILTIN_SITE_NAMES`]).
 pub fn builtin_clutter(name: &str) -> Option<Scene> {
+    if let Some(n) = super::site::builtin_site_triangles(name) {
+        return super::site::site(n).ok();
+    }
     match name {
         // A 24 m × 4 m building wall, 0.3 m thick, its front face at x = 0 facing +x.
         "wall" => Some(single_object(
