@@ -14,10 +14,14 @@ struct Pass {
     light_from_optical: mat4x4<f32>,
     // Unit vector towards the sun (optical frame), w = sun irradiance.
     sun: vec4<f32>,
-    // x = sky irradiance, y = sky background value, z unused, w = near plane (m).
+    // x = sky irradiance E_sky (= π × the sky's radiance), y = sky background value, z unused, w = near plane (m).
     sky: vec4<f32>,
     // x = shadow-map texel size in light clip units, y = normal offset (m), z = constant depth bias.
     shadow: vec4<f32>,
+    // xyz = unit vector up (the vehicle's +z) in the optical frame.
+    up: vec4<f32>,
+    // xyz = π × the radiance of the lower hemisphere (the ground's bounce ρ_g · E_g), linear RGB.
+    below: vec4<f32>,
 };
 
 struct Material {
@@ -29,6 +33,10 @@ struct Material {
 @group(0) @binding(0) var<uniform> pass_u: Pass;
 @group(0) @binding(1) var shadow_map: texture_depth_2d;
 @group(0) @binding(2) var shadow_sampler: sampler_comparison;
+// The split-sum environment BRDF (src/sensors/camera/render/env_brdf.rs): ENV_BRDF_SIZE² nodes, row-major by
+// roughness then n·v, each (A, B, 0, 0).
+@group(0) @binding(3) var<uniform> env_brdf_table: array<vec4<f32>, 1024>;
+const ENV_BRDF_SIZE: u32 = 32u;
 @group(1) @binding(0) var<uniform> material: Material;
 @group(1) @binding(1) var base_tex: texture_2d<f32>;
 @group(1) @binding(2) var base_sampler: sampler;
@@ -98,8 +106,28 @@ fn ggx_specular(n: vec3<f32>, v: vec3<f32>, l: vec3<f32>, f0: vec3<f32>, roughne
     return d * g * f / max(4.0 * n_l * n_v, 1e-4);
 }
 
+// The split-sum environment BRDF: the directional albedo F0·A + B of `ggx_specular`'s lobe at this roughness
+// and view angle, bilinear in the table integrated on the CPU.
+fn env_brdf(f0: vec3<f32>, roughness: f32, n_v: f32) -> vec3<f32> {
+    let last = f32(ENV_BRDF_SIZE - 1u);
+    let x = clamp(n_v, 0.0, 1.0) * last;
+    let y = clamp(roughness, 0.0, 1.0) * last;
+    let x0 = min(u32(x), ENV_BRDF_SIZE - 2u);
+    let y0 = min(u32(y), ENV_BRDF_SIZE - 2u);
+    let fx = x - f32(x0);
+    let fy = y - f32(y0);
+    let i = y0 * ENV_BRDF_SIZE + x0;
+    let row0 = mix(env_brdf_table[i].xy, env_brdf_table[i + 1u].xy, fx);
+    let row1 = mix(env_brdf_table[i + ENV_BRDF_SIZE].xy, env_brdf_table[i + ENV_BRDF_SIZE + 1u].xy, fx);
+    let ab = mix(row0, row1, fy);
+    return f0 * ab.x + vec3<f32>(ab.y);
+}
+
 // Linear irradiance at the sensor for a surface point, in the units of the scenario's `Lighting`
-// (π × radiance: a white Lambertian surface facing the sun reads sun + sky irradiance).
+// (π × radiance: a white Lambertian surface facing the sun reads sun + sky irradiance). Light transport
+// (docs/camera.md): the sun (shadow-mapped, GGX + Lambert), the uniform sky above the horizon and the ground's
+// bounce below it, split by the normal's tilt, and their specular reflection through the split-sum
+// environment BRDF.
 fn shade(inp: VertexOut, lod: f32) -> f32 {
     var base = material.base_color.rgb;
     // Sampled in uniform control flow (untextured materials bind a 1×1 white texture): lavapipe (Mesa 22.3)
@@ -120,7 +148,18 @@ fn shade(inp: VertexOut, lod: f32) -> f32 {
     let n_l = max(dot(n, l), 0.0);
     let diffuse = base * (1.0 - metallic);
     let f0 = mix(vec3<f32>(0.04), base, metallic);
-    var radiance_pi = diffuse * pass_u.sky.x + f0 * pass_u.sky.x * (1.0 - roughness) * 0.5;
+    let up = pass_u.up.xyz;
+    let sky = vec3<f32>(pass_u.sky.x);
+    let below = pass_u.below.xyz;
+    let tilt = clamp(dot(n, up), -1.0, 1.0);
+    let ambient = sky * (0.5 + 0.5 * tilt) + below * (0.5 - 0.5 * tilt);
+    // The sky's share of the specular lobe: the mirror direction's side of the horizon for a smooth surface,
+    // the diffuse split for a rough one.
+    let mirror = reflect(-v, n);
+    let sky_share = mix(smoothstep(-0.1, 0.1, dot(mirror, up)), 0.5 + 0.5 * tilt, roughness);
+    let n_v = max(dot(n, v), 1e-4);
+    let env = sky * sky_share + below * (1.0 - sky_share);
+    var radiance_pi = diffuse * ambient + env_brdf(f0, roughness, n_v) * env;
     if (n_l > 0.0) {
         let vis = sun_visibility(inp.pos, n);
         let spec = ggx_specular(n, v, l, f0, roughness) * PI;

@@ -21,7 +21,7 @@
 use glam::{DVec3, Vec3};
 use rayon::prelude::*;
 
-use super::render::{RasterCamera, SceneGeometry, NEAR_PLANE_M};
+use super::render::{Ambient, RasterCamera, SceneGeometry, NEAR_PLANE_M};
 use crate::pinhole::Intrinsics;
 use crate::scenario::Lighting;
 use crate::scene::Scene;
@@ -445,8 +445,9 @@ pub(crate) fn tile_triangles(
 }
 
 /// What the resolve needs per triangle: its surface id, and the shade of a sample whose surface no
-/// neighbouring pixel centre sees (a feature thinner than a pixel): Lambertian sun + sky on the untextured
-/// base colour, no shadow, with the normal of the triangle's first vertex turned towards the camera.
+/// neighbouring pixel centre sees (a feature thinner than a pixel): Lambertian sun + ambient (sky and ground
+/// bounce, [`Ambient`]) on the untextured base colour, no shadow, with the normal of the triangle's first
+/// vertex turned towards the camera.
 pub(crate) struct FallbackShade {
     /// Per triangle: its surface id (1 + its draw's index, as the centre pass writes it).
     pub surface: Vec<u32>,
@@ -456,7 +457,7 @@ pub(crate) struct FallbackShade {
     diffuse: Vec<[f32; 3]>,
     sun: [f32; 3],
     sun_irradiance: f32,
-    sky_irradiance: f32,
+    ambient: Ambient,
 }
 
 /// Rec. 709 / sRGB luminance weights of linear RGB (as `LUMA` in scene.wgsl).
@@ -465,7 +466,13 @@ const LUMA: [f32; 3] = [0.2126, 0.7152, 0.0722];
 impl FallbackShade {
     /// The fallback shades of `geometry`'s triangles under `lighting`, `sun` the unit sun direction in the
     /// optical frame.
-    pub fn new(scene: &Scene, geometry: &SceneGeometry, lighting: &Lighting, sun: DVec3) -> Self {
+    pub fn new(
+        scene: &Scene,
+        geometry: &SceneGeometry,
+        lighting: &Lighting,
+        sun: DVec3,
+        ambient: &Ambient,
+    ) -> Self {
         let triangles = geometry.indices.len() / 3;
         let mut diffuse = vec![[0.5f32; 3]; triangles];
         let mut surface = vec![0u32; triangles];
@@ -501,7 +508,7 @@ impl FallbackShade {
             diffuse,
             sun: sun.as_vec3().to_array(),
             sun_irradiance: lighting.sun_irradiance as f32,
-            sky_irradiance: lighting.sky_irradiance as f32,
+            ambient: *ambient,
         }
     }
 
@@ -513,10 +520,10 @@ impl FallbackShade {
         if n.dot(v) < 0.0 {
             n = -n;
         }
-        let e =
-            self.sky_irradiance + self.sun_irradiance * n.dot(Vec3::from_array(self.sun)).max(0.0);
+        let sun = self.sun_irradiance * n.dot(Vec3::from_array(self.sun)).max(0.0);
+        let ambient = self.ambient.diffuse_irradiance(n);
         let d = self.diffuse[tri];
-        (d[0] * LUMA[0] + d[1] * LUMA[1] + d[2] * LUMA[2]) * e
+        (0..3).map(|c| d[c] * LUMA[c] * (sun + ambient[c])).sum()
     }
 }
 

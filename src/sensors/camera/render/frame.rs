@@ -14,7 +14,7 @@ use super::shadow::{
     caster_indices, geometry_depth_range, shadow_projection, SHADOW_DEPTH_BIAS_M, SHADOW_MAP_SIZE,
     SHADOW_NORMAL_OFFSET_TEXELS,
 };
-use super::{RasterCamera, Renderer, SceneGeometry, NEAR_PLANE_M};
+use super::{Ambient, RasterCamera, Renderer, SceneGeometry, NEAR_PLANE_M};
 use crate::geometry::RigidTransform;
 use crate::scenario::Lighting;
 use crate::scene::{Material, Scene};
@@ -22,9 +22,6 @@ use crate::sensors::camera::coverage::{
     self, coverage_tile_px, CentreImage, FallbackShade, SampleLattice,
 };
 use crate::sensors::camera::{CameraError, RenderedFrame};
-
-/// Value of the sky behind everything, as a multiple of the sky irradiance (a bright overcast-blue sky).
-pub(crate) const SKY_BACKGROUND_GAIN: f64 = 1.6;
 
 /// The material of draws whose material index is out of range, and of the passes that shade nothing.
 fn default_material() -> Material {
@@ -56,7 +53,7 @@ fn pass_uniform(
     sun: DVec3,
     light_from_optical: &Mat4,
     texel_m: f64,
-    sky_background: f32,
+    ambient: &Ambient,
 ) -> PassUniform {
     PassUniform {
         proj: projection_coefficients(&cam.intrinsics, [cam.width, cam.height], [0.0, 0.0]),
@@ -68,8 +65,8 @@ fn pass_uniform(
             lighting.sun_irradiance as f32,
         ],
         sky: [
-            lighting.sky_irradiance as f32,
-            sky_background,
+            ambient.sky as f32,
+            ambient.sky as f32,
             0.0,
             NEAR_PLANE_M as f32,
         ],
@@ -77,6 +74,18 @@ fn pass_uniform(
             1.0 / SHADOW_MAP_SIZE as f32,
             (SHADOW_NORMAL_OFFSET_TEXELS * texel_m) as f32,
             (SHADOW_DEPTH_BIAS_M / geometry_depth_range(light_from_optical)) as f32,
+            0.0,
+        ],
+        up: [
+            ambient.up.x as f32,
+            ambient.up.y as f32,
+            ambient.up.z as f32,
+            0.0,
+        ],
+        below: [
+            ambient.below[0] as f32,
+            ambient.below[1] as f32,
+            ambient.below[2] as f32,
             0.0,
         ],
     }
@@ -192,15 +201,10 @@ impl Renderer {
         let sun = sun_in_optical(lighting, optical_from_vehicle);
         let (light_from_optical, texel_m) =
             shadow_projection(&geometry.vertices, &geometry.casts_shadow, sun);
-        let sky_background = (lighting.sky_irradiance * SKY_BACKGROUND_GAIN) as f32;
-        let uniform = pass_uniform(
-            &cam,
-            lighting,
-            sun,
-            &light_from_optical,
-            texel_m,
-            sky_background,
-        );
+        let ambient = Ambient::new(scene, geometry, lighting, optical_from_vehicle);
+        // The sky behind everything: its radiance, π L_sky = E_sky (docs/camera.md, "Light transport").
+        let sky_background = ambient.sky as f32;
+        let uniform = pass_uniform(&cam, lighting, sun, &light_from_optical, texel_m, &ambient);
         let bindings = self.frame_bindings(scene, &uniform);
         let buffers = self.scene_buffers(geometry);
         let targets = self.centre_targets(&cam);
@@ -226,6 +230,7 @@ impl Renderer {
             geometry,
             lighting,
             sun,
+            &ambient,
             &cam,
             samples,
             Phase1 {
@@ -284,6 +289,10 @@ impl Renderer {
                 wgpu::BindGroupEntry {
                     binding: 2,
                     resource: wgpu::BindingResource::Sampler(&self.pipelines.shadow_sampler),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 3,
+                    resource: self.pipelines.env_brdf.as_entire_binding(),
                 },
             ],
         });
@@ -515,6 +524,7 @@ impl Renderer {
         geometry: &SceneGeometry,
         lighting: &Lighting,
         sun: DVec3,
+        ambient: &Ambient,
         cam: &RasterCamera,
         samples: u32,
         phase1: Phase1<'_>,
@@ -540,7 +550,7 @@ impl Renderer {
             let lattice = SampleLattice::new(samples);
             let tile = coverage_tile_px(&lattice);
             let tiles = coverage::edge_tiles(w, h, &edge, tile as usize);
-            let fallback = FallbackShade::new(scene, geometry, lighting, sun);
+            let fallback = FallbackShade::new(scene, geometry, lighting, sun, ambient);
             self.resolve_edges(
                 &EdgeResolve {
                     geometry,

@@ -20,7 +20,9 @@
 //! feature edges), [`shadow`] (the sun's view), [`texture`] (targets, sRGB textures and mips), [`raster`]
 //! (the target as a pinhole camera), [`readback`] (GPU → CPU copies).
 
+mod ambient;
 mod coverage_pass;
+mod env_brdf;
 mod frame;
 mod geometry;
 mod pipelines;
@@ -36,6 +38,7 @@ use crate::geometry::RigidTransform;
 use crate::scenario::{CameraModel, Lighting};
 use crate::scene::Scene;
 
+pub(crate) use ambient::Ambient;
 pub(crate) use geometry::SceneGeometry;
 pub use pipelines::FILL_WGSL;
 pub(crate) use raster::RasterCamera;

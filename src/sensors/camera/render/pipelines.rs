@@ -63,6 +63,8 @@ pub(super) struct PassUniform {
     pub sun: [f32; 4],
     pub sky: [f32; 4],
     pub shadow: [f32; 4],
+    pub up: [f32; 4],
+    pub below: [f32; 4],
 }
 
 /// One material of the scene shader.
@@ -141,6 +143,14 @@ impl Layouts {
                 ),
                 texture_entry(1, wgpu::TextureSampleType::Depth),
                 sampler_entry(2, wgpu::SamplerBindingType::Comparison),
+                wgpu::BindGroupLayoutEntry {
+                    binding: 3,
+                    ..uniform_entry(
+                        wgpu::ShaderStages::FRAGMENT,
+                        false,
+                        size_of(std::mem::size_of_val(super::env_brdf::table())),
+                    )
+                },
             ],
         });
         let material = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
@@ -188,6 +198,8 @@ pub(super) struct Pipelines {
     pub base_sampler: wgpu::Sampler,
     pub shadow_sampler: wgpu::Sampler,
     pub white_texture: wgpu::TextureView,
+    /// The split-sum environment BRDF table ([`super::env_brdf`]), `scene.wgsl`'s `env_brdf_table`.
+    pub env_brdf: wgpu::Buffer,
 }
 
 fn shader(device: &wgpu::Device, label: &str, source: &str) -> wgpu::ShaderModule {
@@ -264,6 +276,14 @@ impl Pipelines {
             ..Default::default()
         });
         let white_texture = white_texture(device, queue);
+        let env_brdf = wgpu::util::DeviceExt::create_buffer_init(
+            device,
+            &wgpu::util::BufferInitDescriptor {
+                label: Some("environment BRDF"),
+                contents: bytemuck::cast_slice(super::env_brdf::table()),
+                usage: wgpu::BufferUsages::UNIFORM,
+            },
+        );
         Self {
             layouts,
             prepass,
@@ -274,6 +294,7 @@ impl Pipelines {
             base_sampler,
             shadow_sampler,
             white_texture,
+            env_brdf,
         }
     }
 }
