@@ -1033,22 +1033,22 @@ fn plan(spec: &RigSpec) -> Result<Planned, RigError> {
     let near_boards = board_frames(&NEAR_BOARD_SLOTS)?;
     let [left, right] = &lidars;
     frames.extend(triangle_group(
-        &left,
-        &right,
+        left,
+        right,
         &scaled(&STEEP_PLACEMENTS),
         STEEP_TO_LINE_OF_SIGHT_DEG,
         "steep (60° to the line of sight)",
     ));
     frames.extend(triangle_group(
-        &left,
-        &right,
+        left,
+        right,
         &NEAR_PLACEMENTS,
         STEEP_TO_LINE_OF_SIGHT_DEG,
         "near and steep",
     ));
     frames.extend(triangle_group(
-        &left,
-        &right,
+        left,
+        right,
         &MIDDLE_PLACEMENTS,
         STEEP_TO_LINE_OF_SIGHT_DEG,
         "steep, middle range",
