@@ -21,7 +21,14 @@ use crate::scenario::{ChessboardTarget, Ground, TriangleTarget, VCornerTarget};
 /// Names accepted as `builtin:NAME` clutter models.
 pub const BUILTIN_CLUTTER: &[&str] = &["wall", "pole", "boxcar"];
 
-fn material(name: &str, rgb: [f32; 3], nir: f64, metallic: f32, roughness: f32) -> Material {
+/// An untextured, double-sided material with its NIR reflectivity (the builtin models' and the test site's).
+pub(super) fn material(
+    name: &str,
+    rgb: [f32; 3],
+    nir: f64,
+    metallic: f32,
+    roughness: f32,
+) -> Material {
     Material {
         name: name.to_string(),
         base_color: [rgb[0], rgb[1], rgb[2], 1.0],

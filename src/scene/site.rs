@@ -79,14 +79,8 @@ const STEEL: usize = 11;
 fn materials() -> Vec<Material> {
     MATERIALS
         .iter()
-        .map(|&(name, rgb, nir, metallic, roughness)| Material {
-            name: name.to_string(),
-            base_color: [rgb[0], rgb[1], rgb[2], 1.0],
-            metallic,
-            roughness,
-            base_color_texture: None,
-            nir_reflectivity: nir as f32,
-            double_sided: true,
+        .map(|&(name, rgb, nir, metallic, roughness)| {
+            super::models::material(name, rgb, nir, metallic, roughness)
         })
         .collect()
 }
