@@ -38,7 +38,8 @@ def row(d):
         "corners": (r.get("reprojection") or {}).get("rms_px", float("nan")),
         "abs_z": max((abs(z) for s in sensors for z in s.get("normalised", [])), default=float("nan")),
     }
-    status_file = os.path.join(d, "verify.status")
+    # bench/accuracy.sh writes verify's exit status beside the dataset, not into it.
+    status_file = os.path.normpath(d) + ".verify-exit"
     out["verify"] = open(status_file).read().strip() if os.path.exists(status_file) else "?"
     return out
 

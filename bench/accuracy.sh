@@ -33,7 +33,7 @@ for rig in $RIGS; do
     "$BIN" solve "$d" > "$d.solve.log" 2>&1 || echo "$rig-$seed: solve exited $?" >&2
     status=0
     "$BIN" verify "$d" > "$d.verify.log" 2>&1 || status=$?
-    echo "$status" > "$d/verify.status"
+    echo "$status" > "$d.verify-exit"
     if [ "$KEEP" = 0 ]; then find "$d/frames" -name '*.pcd' -delete; fi
   done
 done

@@ -15,6 +15,8 @@
 //!
 //! Without a ground (a scene with nothing below its casters) the sky fills both hemispheres.
 
+use std::collections::BTreeMap;
+
 use glam::{DVec3, Vec3};
 
 use super::texture::srgb_to_linear;
@@ -89,10 +91,12 @@ struct GroundMaterial {
 /// The area-weighted mean material of the triangles that cast no shadow (the ground: what rises no more than
 /// 1 cm above the scene's lowest vertex); `None` if there are none.
 fn ground_material(scene: &Scene, geometry: &SceneGeometry) -> Option<GroundMaterial> {
-    let texture_means: Vec<[f64; 3]> = scene
-        .textures
-        .iter()
-        .map(|t| {
+    // The mean of a texture only the ground's triangles sample, computed once per call and only for those: a
+    // model's large textures stay out of every frame's ambient.
+    let mut texture_means: BTreeMap<usize, [f64; 3]> = BTreeMap::new();
+    let mut texture_mean = |i: usize| -> Option<[f64; 3]> {
+        let t = scene.textures.get(i)?;
+        Some(*texture_means.entry(i).or_insert_with(|| {
             let mut sum = [0.0f64; 3];
             for px in t.rgba8.chunks_exact(4) {
                 for c in 0..3 {
@@ -101,8 +105,8 @@ fn ground_material(scene: &Scene, geometry: &SceneGeometry) -> Option<GroundMate
             }
             let n = (t.rgba8.len() / 4).max(1) as f64;
             sum.map(|s| s / n)
-        })
-        .collect();
+        }))
+    };
     let mut total = [0.0f64; 3];
     let mut f0 = [0.0f64; 3];
     let mut roughness = 0.0;
@@ -111,18 +115,21 @@ fn ground_material(scene: &Scene, geometry: &SceneGeometry) -> Option<GroundMate
         let Some(m) = scene.materials.get(draw.material) else {
             continue;
         };
+        let tris = &geometry.indices[draw.first as usize..(draw.first + draw.count) as usize];
+        let mut ground = tris
+            .chunks_exact(3)
+            .filter(|t| !geometry.casts_shadow[t[0] as usize])
+            .peekable();
+        if ground.peek().is_none() {
+            continue;
+        }
         let tex = m
             .base_color_texture
-            .and_then(|i| texture_means.get(i))
-            .copied()
+            .and_then(&mut texture_mean)
             .unwrap_or([1.0; 3]);
         let metallic = m.metallic.clamp(0.0, 1.0) as f64;
         let k = 1.0 - metallic;
-        let tris = &geometry.indices[draw.first as usize..(draw.first + draw.count) as usize];
-        for t in tris.chunks_exact(3) {
-            if geometry.casts_shadow[t[0] as usize] {
-                continue;
-            }
+        for t in ground {
             let p = |i: u32| Vec3::from_array(geometry.vertices[i as usize].position).as_dvec3();
             let area = 0.5 * (p(t[1]) - p(t[0])).cross(p(t[2]) - p(t[0])).length();
             for c in 0..3 {
