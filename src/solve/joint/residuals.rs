@@ -96,12 +96,16 @@ impl JointProblem {
         }
     }
 
+    /// The camera's intrinsics at `x`: `fx, fy, cx, cy` and the distortion, estimated or (every term of σ 0,
+    /// a lens calibrated beforehand) held at the rig description's.
     pub(super) fn intrinsics(&self, x: &DVector<f64>) -> Option<Intrinsics> {
         let c = self.camera.as_ref()?;
         let o = c.offset + 6;
         let mut k = [x[o], x[o + 1], x[o + 2], x[o + 3], 0.0, 0.0, 0.0, 0.0, 0.0];
         if c.distortion {
             k[4..9].copy_from_slice(&[x[o + 4], x[o + 5], x[o + 6], x[o + 7], x[o + 8]]);
+        } else {
+            k[4..9].copy_from_slice(&c.model.distortion);
         }
         Some(Intrinsics::from_array(k))
     }

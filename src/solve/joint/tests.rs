@@ -228,3 +228,17 @@ fn projection_without_distortion_is_the_pinhole() {
     let want = intr.project_optical(o).unwrap();
     assert!((uv[0] - want[0]).abs() < 1e-9 && (uv[1] - want[1]).abs() < 1e-9);
 }
+
+#[test]
+fn a_distortion_stated_with_sigma_0_is_held_not_dropped() {
+    // A lens calibrated beforehand: its distortion stated exactly, so not estimated, but still projected with.
+    let mut pr = problem();
+    let dist = [-0.2, 0.05, 0.001, -0.002, 0.01];
+    if let Some(c) = pr.camera.as_mut() {
+        c.distortion = false;
+        c.model.distortion = dist;
+        c.model.distortion_sigma = [0.0; 5];
+    }
+    let k = pr.intrinsics(&pr.x0.clone()).unwrap();
+    assert_eq!(k.to_array()[4..], dist);
+}

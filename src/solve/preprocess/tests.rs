@@ -158,3 +158,119 @@ fn chord_ends_from_echo_energy_are_sub_step_for_wide_and_narrow_footprints() {
     let e = edge_error(&fp, 3.1, EdgeSide::High);
     assert!((e - 0.025).abs() < 1e-6, "{e}");
 }
+
+/// One noise-free scan of a triangle standing at `range_m` on bearing `bearing_deg`, its base `sight_deg` off
+/// the line of sight, from a level lidar 0.5 m above the ground. Each beam's filled fraction is sampled on a
+/// fine grid over its footprint (not the solver's footprint sheet) and its intensity is the Lambertian
+/// `ρ·|cos θ|·filled`. Returns the scan and the triangle (base midpoint, base direction) in the lidar frame.
+fn triangle_scan(
+    sheet: &LidarDatasheet,
+    dims: &TriangleTarget,
+    range_m: f64,
+    bearing_deg: f64,
+    sight_deg: f64,
+) -> (LidarScan, DVec3, DVec3) {
+    let height = 0.5;
+    let b = bearing_deg.to_radians();
+    let mid = DVec3::new(range_m * b.cos(), range_m * b.sin(), -height);
+    let a = b + sight_deg.to_radians();
+    let along = DVec3::new(a.cos(), a.sin(), 0.0);
+    let normal = along.cross(DVec3::Z);
+    let rho = 0.85;
+    // Where the ray `dir` from the lidar meets the triangle: its range, or `None`.
+    let hit = |dir: DVec3| {
+        let t = normal.dot(mid) / normal.dot(dir);
+        let q = dir * t - mid;
+        let x = q.dot(along);
+        (t > 0.0 && q.z >= 0.0 && x.abs() <= 0.5 * dims.base_m * (1.0 - q.z / dims.height_m))
+            .then_some(t)
+    };
+    let (nh, nv) = (16, 64);
+    let mut points = Vec::new();
+    for (layer, &el) in sheet.layers_elevation_deg.iter().enumerate() {
+        for k in 0..sheet.beams_per_layer() as i64 {
+            let az = sheet.beam_azimuth_deg(k);
+            let (mut filled, mut range) = (0usize, 0.0);
+            for i in 0..nh {
+                for j in 0..nv {
+                    let da = ((i as f64 + 0.5) / nh as f64 - 0.5) * sheet.horizontal_divergence_deg;
+                    let de = ((j as f64 + 0.5) / nv as f64 - 0.5) * sheet.vertical_divergence_deg;
+                    let dir = beam_direction((az + da).to_radians(), (el + de).to_radians());
+                    if let Some(t) = hit(dir) {
+                        filled += 1;
+                        range += t;
+                    }
+                }
+            }
+            if filled == 0 {
+                continue;
+            }
+            let dir = beam_direction(az.to_radians(), el.to_radians());
+            let range_m = range / filled as f64;
+            points.push(ScanPoint {
+                xyz: (dir * range_m).to_array(),
+                intensity: rho * normal.dot(dir).abs() * filled as f64 / (nh * nv) as f64,
+                layer: layer as u32,
+                echo: 0,
+                azimuth_deg: az,
+                elevation_deg: el,
+                range_m,
+            });
+        }
+    }
+    let scan = LidarScan {
+        points,
+        range_sigma_m: Some(0.002),
+    };
+    (scan, mid, along)
+}
+
+#[test]
+fn chord_ends_of_a_near_oblique_triangle_are_unbiased() {
+    // Near and oblique, a filled beam's intensity ρ·cos θ curves along the chord. Extrapolating a line in
+    // azimuth to the ends read the edge beams as less filled than they were and put both ends inwards:
+    // −0.19 mm on average here, −0.18 mm on the generated rigs' steep placements, and their lidars came out
+    // 0.5–1.2 mm high (4σ).
+    let sheet = crate::rig::tests::lidar();
+    let dims = crate::rig::tests::targets().triangle;
+    let vehicle_from_lidar = RigidTransform::from_rpy(DVec3::new(0.0, 0.0, 0.5), 0.0, 0.0, 0.0);
+    let mut errors = Vec::new();
+    for (range_m, bearing_deg, sight_deg) in
+        [(3.5, -30.0, 60.0), (3.5, 15.0, -60.0), (4.5, 5.0, 60.0)]
+    {
+        let (scan, mid, along) = triangle_scan(&sheet, &dims, range_m, bearing_deg, sight_deg);
+        let approx = vehicle_from_lidar.transform_point(mid);
+        let obs = find_triangle(
+            &scan,
+            &sheet,
+            &vehicle_from_lidar,
+            [approx.x, approx.y],
+            &dims,
+            GROUND_CLEARANCE_NOMINAL_M,
+            1,
+        )
+        .unwrap_or_else(|e| panic!("{range_m} m, {bearing_deg}°: {e:?}"));
+        assert_eq!(obs.chords.len(), 4);
+        for ch in &obs.chords {
+            for e in [ch.edge_a, ch.edge_b] {
+                let q = DVec3::from_array(e) - mid;
+                // Outwards positive, along the base, at the chord end's height.
+                let x = q.dot(along).abs() - 0.5 * dims.base_m * (1.0 - q.z / dims.height_m);
+                errors.push(x);
+            }
+        }
+    }
+    let mean = errors.iter().sum::<f64>() / errors.len() as f64;
+    let worst = errors.iter().fold(0.0f64, |m, e| m.max(e.abs()));
+    assert!(
+        mean.abs() < 3e-5,
+        "mean outward error of the chord ends {:.3} mm",
+        mean * 1e3
+    );
+    // One end of a chord may sit 0.3 mm off where no beam is partly filled there (the gap between two beams).
+    assert!(
+        worst < 5e-4,
+        "worst chord end {:.3} mm off its edge",
+        worst * 1e3
+    );
+}

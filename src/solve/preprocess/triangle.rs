@@ -224,8 +224,19 @@ fn run_chord(
         beams,
     } = run;
     let (elevation, first_beam, last_beam, beams) = (*elevation, *first_beam, *last_beam, *beams);
-    // A filled beam's intensity, ρ·cos θ, drifts along an oblique chord: fit it as a line in azimuth
-    // over the beams clear of both ends, and measure each beam's filled fraction against that.
+    // A filled beam's intensity is ρ·cos θ (θ between the beam and the target's normal), which curves along
+    // an oblique chord: a line in azimuth through the beams clear of the ends, extrapolated to them, reads
+    // every edge beam as less filled than it is (at 3.5 m and 60° to the line of sight the ends moved
+    // inwards by ≈ 0.002°, the lidars' heights up by ≈ 1 mm). So divide out cos θ, with the normal horizontal
+    // and across the chord's line (the lidar's tilt scales it by a constant), fit the rest (ρ, and any trend a
+    // real target has) as a line in azimuth, and measure each beam's filled fraction against that.
+    let normal = line.direction.cross(DVec3::Z).normalize_or_zero();
+    let incidence = |az_deg: f64| {
+        normal
+            .dot(beam_direction(az_deg.to_radians(), elevation))
+            .abs()
+            .max(MIN_SIN_SIGHT)
+    };
     let clear = EDGE_CLEARANCE_BEAMS;
     let filled: Vec<(f64, f64)> = inl
         .iter()
@@ -233,13 +244,13 @@ fn run_chord(
             let b = beam_index(sheet, p.azimuth_deg);
             p.intensity > 0.0 && b >= first_beam + clear && b <= last_beam - clear
         })
-        .map(|p| (p.azimuth_deg, p.intensity))
+        .map(|p| (p.azimuth_deg, p.intensity / incidence(p.azimuth_deg)))
         .collect();
     let reference = filled_intensity(&filled);
     let coverage: BTreeMap<i64, f64> = seg
         .iter()
         .filter_map(|p| {
-            let full = reference?.at(p.azimuth_deg);
+            let full = reference?.at(p.azimuth_deg) * incidence(p.azimuth_deg);
             (full > 0.0).then(|| {
                 (
                     beam_index(sheet, p.azimuth_deg),
