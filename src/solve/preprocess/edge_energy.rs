@@ -33,7 +33,8 @@ pub const EDGE_MODEL_SIGMA_DEG: f64 = 0.005;
 /// Lines of sight more oblique than this to the chord are clamped (the along-chord σ grows as 1/sin).
 pub(super) const MIN_SIN_SIGHT: f64 = 0.05;
 
-/// A filled beam's intensity along a chord, `a + b·azimuth`.
+/// A filled beam's intensity along a chord with its incidence `cos θ` divided out (the reflectivity and any trend
+/// a real target has), `a + b·azimuth`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(super) struct FilledIntensity {
     a: f64,
@@ -46,8 +47,8 @@ impl FilledIntensity {
     }
 }
 
-/// Least-squares line through `(azimuth, intensity)` of filled beams; a constant (the median) from fewer than
-/// three; `None` from none.
+/// Least-squares line through `(azimuth, intensity / cos θ)` of filled beams; a constant (the median) from
+/// fewer than three; `None` from none.
 pub(super) fn filled_intensity(filled: &[(f64, f64)]) -> Option<FilledIntensity> {
     if filled.is_empty() {
         return None;
