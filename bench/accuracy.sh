@@ -2,28 +2,34 @@
 # The accuracy table of the README: generate → solve → verify every rig on seeds, the default operator model.
 #
 #   bash bench/accuracy.sh [--seeds "0 1 2"] [--rigs "paper bumper roof wide"] [--out DIR] [--keep-scans]
+#                          [--bin PATH]
 #
 # Release build. Each dataset is DIR/RIG-SEED (default DIR bench/out/accuracy); its scans are removed once it is
 # verified unless --keep-scans (a 400-scan dataset is ≈ 0.4 GB). Prints the table of bench/accuracy.py. Takes
-# ≈ 2–3 min per dataset on 2 free cores.
+# ≈ 2–3 min per dataset on 2 free cores. `--bin PATH` runs that rigcal binary instead of building this tree's
+# (a fixed binary for a long run while the tree changes, or two builds compared on the same seeds).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 SEEDS="0 1 2 3 4 5 6 7 8 9"
 RIGS="paper bumper roof wide"
 OUT=bench/out/accuracy
 KEEP=0
+BIN=
 while [ $# -gt 0 ]; do
   case "$1" in
     --seeds) SEEDS="$2"; shift 2 ;;
     --rigs) RIGS="$2"; shift 2 ;;
     --out) OUT="$2"; shift 2 ;;
     --keep-scans) KEEP=1; shift ;;
+    --bin) BIN="$2"; shift 2 ;;
     *) echo "unknown argument $1" >&2; exit 2 ;;
   esac
 done
 export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-/tmp}"
-cargo build --release --locked --bin rigcal
-BIN=target/release/rigcal
+if [ -z "$BIN" ]; then
+  cargo build --release --locked --bin rigcal
+  BIN=target/release/rigcal
+fi
 mkdir -p "$OUT"
 for rig in $RIGS; do
   for seed in $SEEDS; do

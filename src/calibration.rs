@@ -2,7 +2,7 @@
 //! the rig of the dataset it claims to calibrate before either command uses a number of it.
 //!
 //! Only `sensors[].{name, translation_m, rotation_deg}` are required (`kind`, `fx_px`, `fy_px`, `focal_mm`,
-//! `principal_point_px`, `distortion`, `uncertainty`, `calibrated`, `not_calibrated` optional), plus the
+//! `principal_point_px`, `distortion`, `uncertainty`, `calibrated`, `not_calibrated`, `from_nominal` optional), plus the
 //! optional `relative`, `gauge` and `warnings` of rigcal's joint method — so a calibration made by any tool in
 //! that shape can be verified and exported. Every problem is gathered ([`crate::validate`]):
 //! - `sensors` non-empty; every name in the character set, none twice, each a sensor of the dataset's rig;
@@ -63,6 +63,11 @@ pub struct CalibratedSensor {
     pub calibrated: bool,
     #[serde(default)]
     pub not_calibrated: Vec<String>,
+    /// The fields the method took from the nominal instead of estimating them
+    /// (`crate::solve::SensorCalibration::from_nominal`, each one of [`crate::solve::FROM_NOMINAL_FIELDS`]):
+    /// verify labels the errors they carry, export refuses them unless allowed.
+    #[serde(default)]
+    pub from_nominal: Vec<String>,
 }
 
 impl CalibratedSensor {
@@ -130,6 +135,17 @@ impl CalibrationFile {
                 }
                 if let Some(d) = &u.distortion {
                     sigmas(&mut v, &format!("{uf}.distortion"), d);
+                }
+            }
+            for (k, field) in s.from_nominal.iter().enumerate() {
+                if !crate::solve::FROM_NOMINAL_FIELDS.contains(&field.as_str()) {
+                    v.fail(
+                        format!("{f}.from_nominal[{k}]"),
+                        format!(
+                            "{field:?} is not a field the nominal can stand in for (one of {})",
+                            crate::solve::FROM_NOMINAL_FIELDS.join(", ")
+                        ),
+                    );
                 }
             }
             // A name outside the character set is already named; matching it against the rig says no more.
@@ -311,6 +327,7 @@ mod tests {
         let mut cam = sensor("camera");
         cam.fx_px = Some(0.0);
         cam.principal_point_px = Some([f64::NAN, 9999.0]);
+        cam.from_nominal = vec!["principal_point_px".into(), "rotation_deg".into()];
         let c = file(vec![
             lidar_as_camera,
             huge,
@@ -330,9 +347,14 @@ mod tests {
             "sensors[5].fx_px",
             "sensors[5].principal_point_px[0]",
             "sensors[5].principal_point_px[1]",
+            "sensors[5].from_nominal[1]",
         ] {
             assert!(f.iter().any(|g| g == want), "{want} not in {f:?}");
         }
+        assert!(
+            !f.contains(&"sensors[5].from_nominal[0]".to_string()),
+            "{f:?}"
+        );
         assert!(fields(&file(Vec::new())).contains(&"sensors".to_string()));
     }
 }

@@ -241,6 +241,16 @@ fn noisy_small_lidars_roll_pitch_yaw_stay_within_0_15_0_1_and_0_05_deg() {
         let r = report(&dir);
         let uncalibrated: Vec<&String> = r["not_calibrated"].as_object().unwrap().keys().collect();
         assert_eq!(uncalibrated, ["camera"]);
+        // The calibrated lidars' translations are exact's taped nominal, and verify says so.
+        let stood_in: Vec<&String> = r["from_nominal"].as_object().unwrap().keys().collect();
+        assert_eq!(stood_in, ["lidar_left", "lidar_right"]);
+        assert_eq!(r["from_nominal"]["lidar_left"][0], "translation_m");
+        let md = std::fs::read_to_string(dir.join("verify/report.md")).unwrap();
+        assert!(
+            md.contains("## The nominal stands in")
+                && md.contains("| lidar_left | translation_m |"),
+            "{md}"
+        );
         for lidar in ["lidar_left", "lidar_right"] {
             let e: Vec<f64> = sensor(&r, lidar)["rotation_error_deg"]
                 .as_array()

@@ -399,6 +399,31 @@ fn exact_keeps_the_operators_errors_and_joint_removes_them() {
     );
     assert!(e > 0.5, "exact reprojects the true corners to {e} px");
     assert!(j < 0.1 && j < e / 10.0, "joint {j} px vs exact {e} px");
+    // And exact says so: every sensor's translation, and the camera's principal point (stated σ 5 px), are
+    // marked as the nominal standing in, each with its warning; joint, which estimates them, marks nothing.
+    for s in &exact.sensors {
+        let mut want = vec!["translation_m"];
+        if s.name == "camera" {
+            want.push("principal_point_px");
+        }
+        assert!(s.calibrated, "{}", s.name);
+        assert_eq!(s.from_nominal, want, "{}", s.name);
+        for field in want {
+            assert!(
+                exact.warnings.iter().any(|w| matches!(w,
+                    solve::Warning::NominalStandsIn { sensor, quantity, reason }
+                        if sensor == &s.name && quantity == field && reason.contains("--method joint"))),
+                "no nominal_stands_in warning for {}'s {field}",
+                s.name
+            );
+        }
+    }
+    assert_eq!(exact.with_nominal_fields().count(), exact.sensors.len());
+    assert_eq!(joint.with_nominal_fields().count(), 0);
+    assert!(!joint
+        .warnings
+        .iter()
+        .any(|w| matches!(w, solve::Warning::NominalStandsIn { .. })));
 }
 
 #[test]

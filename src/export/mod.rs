@@ -57,6 +57,16 @@ pub enum ExportError {
         /// Each sensor the calibration marks not calibrated, with its reasons.
         sensors: Vec<(String, Vec<String>)>,
     },
+    #[error(
+        "{path}: {}: the nominal stands in for what the calibration's method did not estimate; refusing to \
+         export it as a result (pass --allow-uncalibrated to export it anyway, marked as such)",
+        .sensors.iter().map(|(n, f)| format!("{n}'s {}", f.join(", "))).collect::<Vec<_>>().join("; ")
+    )]
+    NominalStandsIn {
+        path: PathBuf,
+        /// Each sensor with a field taken from the nominal, and those fields.
+        sensors: Vec<(String, Vec<String>)>,
+    },
     #[error("{path}: {source}")]
     Io {
         path: PathBuf,
@@ -107,6 +117,9 @@ pub struct ExportSensor {
     /// `false`: the calibration marks the sensor not calibrated (exported only with `--allow-uncalibrated`;
     /// every file then says so beside it).
     pub calibrated: bool,
+    /// The fields the calibration's method took from the nominal (`from_nominal`: exported only with
+    /// `--allow-uncalibrated`, and every file then says so beside them).
+    pub from_nominal: Vec<String>,
 }
 
 impl ExportSensor {
@@ -144,7 +157,8 @@ impl ExportRig {
     /// Every sensor of `nominal`, posed and (cameras) with the intrinsics of `calibration`; what the calibration
     /// does not carry is the camera model's. `path` names the calibration in errors; the calibration is checked
     /// against `nominal` first ([`CalibrationFile::validate`]). A sensor the calibration marks not calibrated is
-    /// refused ([`ExportError::NotCalibrated`]) unless `allow_uncalibrated`.
+    /// refused ([`ExportError::NotCalibrated`]) unless `allow_uncalibrated`, and so is a field the nominal stands
+    /// in for ([`ExportError::NominalStandsIn`]: `paper`'s and `exact`'s translations).
     pub fn new(
         calibration: &CalibrationFile,
         nominal: &RigDescription,
@@ -169,6 +183,18 @@ impl ExportRig {
             return Err(ExportError::NotCalibrated {
                 path: path.to_path_buf(),
                 sensors: uncalibrated,
+            });
+        }
+        let from_nominal: Vec<(String, Vec<String>)> = calibration
+            .sensors
+            .iter()
+            .filter(|s| s.calibrated && !s.from_nominal.is_empty())
+            .map(|s| (s.name.clone(), s.from_nominal.clone()))
+            .collect();
+        if !from_nominal.is_empty() && !allow_uncalibrated {
+            return Err(ExportError::NominalStandsIn {
+                path: path.to_path_buf(),
+                sensors: from_nominal,
             });
         }
         for (i, s) in calibration.sensors.iter().enumerate() {
@@ -247,6 +273,11 @@ impl ExportRig {
                 vehicle_from_sensor: s.vehicle_from_sensor(),
                 intrinsics,
                 calibrated: s.calibrated,
+                from_nominal: if s.calibrated {
+                    s.from_nominal.clone()
+                } else {
+                    Vec::new()
+                },
             });
         }
         Ok(Self { sensors })
@@ -269,9 +300,16 @@ impl ExportRig {
         self.sensors.iter().filter(|s| !s.calibrated)
     }
 
-    /// One comment line per sensor not calibrated, after `prefix` (`"# "`, `"<!-- "`…`" -->"`).
+    /// The calibrated sensors exported with a field the nominal stands in for (`--allow-uncalibrated`).
+    pub fn with_nominal_fields(&self) -> impl Iterator<Item = &ExportSensor> {
+        self.sensors.iter().filter(|s| !s.from_nominal.is_empty())
+    }
+
+    /// One comment line per sensor not calibrated and per sensor with nominal fields, after `prefix`
+    /// (`"# "`, `"<!-- "`…`" -->"`).
     fn uncalibrated_comments(&self, prefix: &str, suffix: &str) -> String {
-        self.uncalibrated()
+        let mut out: String = self
+            .uncalibrated()
             .map(|s| {
                 format!(
                     "{prefix}NOT CALIBRATED: {} — its pose is what the solve was left with (the nominal), not a \
@@ -279,7 +317,11 @@ impl ExportRig {
                     s.name
                 )
             })
-            .collect()
+            .collect();
+        for s in self.with_nominal_fields() {
+            out.push_str(&format!("{prefix}{}{suffix}\n", nominal_fields_line(s)));
+        }
+        out
     }
 
     /// The frame tree, parents before children: each sensor's link under `base_link`, each camera's optical
@@ -501,7 +543,17 @@ fn opencv_matrix(s: &mut String, name: &str, rows: usize, cols: usize, data: &[f
     );
 }
 
-/// A YAML comment line when `camera` is exported although not calibrated.
+/// The mark of a sensor exported with fields the nominal stands in for.
+fn nominal_fields_line(s: &ExportSensor) -> String {
+    format!(
+        "NOMINAL, NOT ESTIMATED: {} {} — the operator's nominal, which the calibration's method does not \
+         estimate, not a result",
+        s.name,
+        s.from_nominal.join(", ")
+    )
+}
+
+/// A YAML comment line when `camera` is exported although not calibrated, or with nominal fields.
 fn not_calibrated_comment(s: &mut String, camera: &ExportSensor) {
     if !camera.calibrated {
         let _ = writeln!(
@@ -510,6 +562,9 @@ fn not_calibrated_comment(s: &mut String, camera: &ExportSensor) {
              not a result.",
             camera.name
         );
+    }
+    if !camera.from_nominal.is_empty() {
+        let _ = writeln!(s, "# {}", nominal_fields_line(camera));
     }
 }
 

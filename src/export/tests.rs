@@ -448,6 +448,49 @@ fn a_sensor_not_calibrated_is_refused_unless_allowed_and_then_marked_in_every_fi
     assert!(!tf_static_yaml(&rig_of(&calibration(true))).contains("NOT CALIBRATED"));
 }
 
+#[test]
+fn a_translation_the_nominal_stands_in_for_is_refused_unless_allowed_and_then_marked_in_every_file()
+{
+    let mut c = calibration(true);
+    c.sensors[0].from_nominal = vec!["translation_m".into()];
+    let e = ExportRig::new(&c, &nominal(), Path::new("cal.json"), false)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("cal.json")
+            && e.contains("lidar_left's translation_m")
+            && e.contains("--allow-uncalibrated"),
+        "{e}"
+    );
+    let rig = ExportRig::new(&c, &nominal(), Path::new("cal.json"), true).unwrap();
+    let names: Vec<&str> = rig.with_nominal_fields().map(|s| s.name.as_str()).collect();
+    assert_eq!(names, ["lidar_left"]);
+    assert_eq!(rig.uncalibrated().count(), 0);
+    let dir = tempfile::tempdir().unwrap();
+    let mut marked = 0;
+    for p in rig.write_all(dir.path()).unwrap() {
+        let text = std::fs::read_to_string(&p).unwrap();
+        // Camera files carry only the camera's marks; the frame tree carries every sensor's.
+        if text.contains("NOMINAL, NOT ESTIMATED: lidar_left translation_m") {
+            marked += 1;
+        }
+        assert!(
+            !text.contains("NOMINAL, NOT ESTIMATED: camera"),
+            "{}",
+            p.display()
+        );
+    }
+    assert!(marked >= 2, "tf_static and the URDF mark it: {marked}");
+    let tf = tf_static_yaml(&rig);
+    assert_eq!(
+        YamlLoader::load_from_str(&tf).unwrap()[0]["transforms"]
+            .as_vec()
+            .unwrap()
+            .len(),
+        4
+    );
+}
+
 fn rig_of(c: &CalibrationFile) -> ExportRig {
     ExportRig::new(c, &nominal(), Path::new("calibration.json"), false).unwrap()
 }

@@ -44,7 +44,8 @@ pub use recorded::{
 pub use report::{
     calibrated_by_default, gauge_of, Calibration, CameraPlacement, CameraReport, Gauge,
     JointReport, PaperPlacement, RelativePose, ResidualGroup, SensorCalibration, SensorUncertainty,
-    TargetsOnly, TiltPlacement, TiltReport, Warning, YawReport, EXIT_NOT_CALIBRATED,
+    TargetsOnly, TiltPlacement, TiltReport, Warning, YawReport, EXIT_NOMINAL_STANDS_IN,
+    EXIT_NOT_CALIBRATED, FROM_NOMINAL_FIELDS,
 };
 
 use crate::geometry::RigidTransform;
@@ -65,6 +66,17 @@ pub enum Method {
     /// The exact pipeline, then one robust least-squares problem over every sensor's 6-DoF pose, the camera
     /// intrinsics and every placement ([`joint`]), with 1σ of every parameter.
     Joint,
+}
+
+impl Method {
+    /// The method's name on the command line and in files (`paper`, `exact`, `joint`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Paper => "paper",
+            Method::Exact => "exact",
+            Method::Joint => "joint",
+        }
+    }
 }
 
 /// `sensor`'s lidar datasheet, or [`SolveError::MissingModel`] naming it.
@@ -141,7 +153,68 @@ fn v3(a: [f64; 3]) -> DVec3 {
 pub fn solve(input: &SolveInput, method: Method) -> Result<Calibration, SolveError> {
     match method {
         Method::Joint => solve_joint(input, &joint::JointOptions::default()),
-        m => solve_steps(input, m),
+        m => {
+            let mut cal = solve_steps(input, m)?;
+            mark_nominal_fields(input, &mut cal);
+            Ok(cal)
+        }
+    }
+}
+
+/// Marks what `paper` and `exact` take from the nominal instead of estimating it, wherever the operator
+/// stated it with a σ (a value stated exactly, σ 0, is known and stands for itself): every sensor's
+/// translation, and the camera's principal point and distortion. Each gets a [`Warning::NominalStandsIn`].
+fn mark_nominal_fields(input: &SolveInput, cal: &mut Calibration) {
+    if cal.method == Method::Joint {
+        return;
+    }
+    let method = cal.method.name();
+    for s in cal.sensors.iter_mut().filter(|s| s.calibrated) {
+        let Some(nominal) = input.sensors.iter().find(|n| n.name == s.name) else {
+            continue;
+        };
+        let mut fields: Vec<(&str, String)> = Vec::new();
+        let t = nominal.translation_sigma_m;
+        if t.iter().any(|v| *v > 0.0) {
+            fields.push((
+                "translation_m",
+                format!(
+                    "`--method {method}` estimates no translation: calibration.json carries the nominal                      (1σ {:.0}, {:.0}, {:.0} mm as stated); measure it better, or use `--method joint`",
+                    t[0] * 1000.0,
+                    t[1] * 1000.0,
+                    t[2] * 1000.0
+                ),
+            ));
+        }
+        if let Some(c) = &nominal.camera {
+            let pp = c.principal_point_sigma_px;
+            if pp.iter().any(|v| *v > 0.0) {
+                fields.push((
+                    "principal_point_px",
+                    format!(
+                        "`--method {method}` holds the principal point at the nominal ({:.1}, {:.1}) px, 1σ                          {:.1}, {:.1} px as stated; `--method joint` estimates it",
+                        c.principal_point_px[0], c.principal_point_px[1], pp[0], pp[1]
+                    ),
+                ));
+            }
+            if c.estimates_distortion() {
+                fields.push((
+                    "distortion",
+                    format!(
+                        "`--method {method}` holds the distortion at the nominal {:?}, stated with a σ;                          `--method joint` estimates it",
+                        c.distortion
+                    ),
+                ));
+            }
+        }
+        for (field, reason) in fields {
+            s.from_nominal.push(field.to_string());
+            cal.warnings.push(Warning::NominalStandsIn {
+                sensor: s.name.clone(),
+                quantity: field.to_string(),
+                reason,
+            });
+        }
     }
 }
 
@@ -271,6 +344,7 @@ fn solve_steps(input: &SolveInput, method: Method) -> Result<Calibration, SolveE
             uncertainty: None,
             calibrated: not_calibrated.is_empty(),
             not_calibrated: not_calibrated.clone(),
+            from_nominal: Vec::new(),
         });
         // Only a calibrated lidar places the boards for the camera.
         if not_calibrated.is_empty() {
@@ -331,6 +405,7 @@ fn solve_steps(input: &SolveInput, method: Method) -> Result<Calibration, SolveE
             uncertainty: None,
             calibrated: not_calibrated.is_empty(),
             not_calibrated,
+            from_nominal: Vec::new(),
         });
         if camera.is_none() {
             camera = report;

@@ -74,6 +74,14 @@ pub enum Warning {
         points: usize,
         frames: usize,
     },
+    /// The method does not estimate `quantity` (a field of the sensor's entry): the nominal stands in for it,
+    /// and the sensor's [`SensorCalibration::from_nominal`] names it. `paper` and `exact` estimate no
+    /// translation and hold the camera's principal point and distortion.
+    NominalStandsIn {
+        sensor: String,
+        quantity: String,
+        reason: String,
+    },
     /// The step did not run; the sensor keeps its nominal value for what it would have solved.
     StepSkipped {
         sensor: String,
@@ -115,7 +123,17 @@ pub struct SensorCalibration {
     /// Why the sensor is not calibrated, one reason per failed step (empty when it is).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub not_calibrated: Vec<String>,
+    /// The fields of this entry the method did not estimate and took from the nominal rig
+    /// ([`FROM_NOMINAL_FIELDS`]; a [`Warning::NominalStandsIn`] says why): `paper` and `exact` write the
+    /// operator's taped translation as `translation_m`. Those values are the operator's, **not a result**:
+    /// `solve` exits with [`EXIT_NOMINAL_STANDS_IN`], `export` refuses them unless told otherwise and `verify`
+    /// labels the errors they carry. Empty (absent) when the method estimated every field.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub from_nominal: Vec<String>,
 }
+
+/// The fields [`SensorCalibration::from_nominal`] may name.
+pub const FROM_NOMINAL_FIELDS: &[&str] = &["translation_m", "principal_point_px", "distortion"];
 
 /// `SensorCalibration::calibrated` of a file without it (hand-written: taken as calibrated).
 pub fn calibrated_by_default() -> bool {
@@ -125,6 +143,11 @@ pub fn calibrated_by_default() -> bool {
 /// `rigcal solve`'s exit code when it wrote `calibration.json` but some sensor in it is not calibrated
 /// ([`SensorCalibration::calibrated`]); bad input is 2, as for every command.
 pub const EXIT_NOT_CALIBRATED: u8 = 3;
+
+/// `rigcal solve`'s exit code when every sensor is calibrated in what the method estimates, but some field of
+/// `calibration.json` is the nominal standing in for what it does not ([`SensorCalibration::from_nominal`]:
+/// `paper` and `exact` write the taped translations). [`EXIT_NOT_CALIBRATED`] wins when both hold.
+pub const EXIT_NOMINAL_STANDS_IN: u8 = 4;
 
 impl SensorCalibration {
     /// Marks the sensor not calibrated, for `reason`.
@@ -346,5 +369,12 @@ impl Calibration {
     /// The sensors the data did not determine ([`SensorCalibration::calibrated`]).
     pub fn uncalibrated(&self) -> impl Iterator<Item = &SensorCalibration> {
         self.sensors.iter().filter(|s| !s.calibrated)
+    }
+
+    /// The calibrated sensors with a field the nominal stands in for ([`SensorCalibration::from_nominal`]).
+    pub fn with_nominal_fields(&self) -> impl Iterator<Item = &SensorCalibration> {
+        self.sensors
+            .iter()
+            .filter(|s| s.calibrated && !s.from_nominal.is_empty())
     }
 }

@@ -7,6 +7,9 @@
 //! * **pass** — verified within every tolerance;
 //! * **miss** — calibrated and outside a tolerance, but by less than [`BREAK_FACTOR`]× (an accuracy miss, not
 //!   a break);
+//! * **flagged** — broken as below, but the solve had said that the nominal stands in for a field it does not
+//!   estimate (`from_nominal`, `rigcal solve` exits 4: `paper`'s and `exact`'s taped translations), so the
+//!   break is that nominal's and its user was told what it rests on: loud;
 //! * **silent** — every sensor reported calibrated (exit 0) while a metric is beyond [`BREAK_FACTOR`]× its
 //!   tolerance, a metric the same method met within that on the same seed at the sweep's first grid value.
 //!   Metrics a method is already beyond at the first value (the paper's method keeps the taped
@@ -28,8 +31,12 @@ pub enum Outcome {
     Pass,
     Miss,
     Refused,
+    Flagged,
     Silent,
 }
+
+/// The warning a row counts when the solve took a field from the nominal ([`crate::solve::Warning::NominalStandsIn`]).
+pub const NOMINAL_STANDS_IN: &str = "nominal_stands_in";
 
 /// The metrics that can break (the absolute error against the stated σ is the gauge's and the σ's honesty,
 /// judged elsewhere).
@@ -59,7 +66,9 @@ pub fn classify(row: &Row, base: Option<&Row>, t: &Tolerances) -> Outcome {
         return Outcome::Miss;
     }
     let broke = judged().any(|m| broken(row, m, t) && !base.is_some_and(|b| broken(b, m, t)));
-    if broke {
+    if broke && row.warnings.contains_key(NOMINAL_STANDS_IN) {
+        Outcome::Flagged
+    } else if broke {
         Outcome::Silent
     } else if row.passed {
         Outcome::Pass
@@ -159,6 +168,13 @@ mod tests {
         assert_eq!(classify(&far, Some(&base), &t), Outcome::Silent);
         // Broken at the first value already: the sweep did not break it.
         assert_eq!(classify(&far, Some(&far), &t), Outcome::Miss);
+        // The same break where the solve said the nominal stands in for a translation: told, not silent.
+        let mut told = far.clone();
+        told.warnings.insert(NOMINAL_STANDS_IN.into(), 3);
+        assert_eq!(classify(&told, Some(&base), &t), Outcome::Flagged);
+        let mut told_base = base.clone();
+        told_base.warnings.insert(NOMINAL_STANDS_IN.into(), 3);
+        assert_eq!(classify(&told_base, Some(&base), &t), Outcome::Pass);
         // Marked not calibrated: loud, however far off.
         let mut refused = far.clone();
         refused.warnings.insert("not_calibrated".into(), 1);

@@ -238,7 +238,9 @@ fn loudness_headline(
         format!(
             "**Every break is loud**: no row anywhere on the grid has every sensor reported calibrated while a \
              metric is beyond {}× its tolerance (a metric the method met on that seed at the sweep's first \
-             value); where the solve could not calibrate, it said so (`\"calibrated\": false`, exit 3).\n\n",
+             value); where the solve could not calibrate, it said so (`\"calibrated\": false`, exit 3), and where \
+             a break follows a field it does not estimate, it had said the nominal stands in (`from_nominal`, \
+             exit 4).\n\n",
             outcome::BREAK_FACTOR
         )
     } else {
@@ -264,12 +266,18 @@ fn loudness_line(
     }
     let mut line = format!(
         "- **{}** outcomes ({total} rows): {} pass, {} miss a tolerance by < {}×, {} refused loudly (not \
-         calibrated), {} silent",
+         calibrated), {}{} silent",
         results::method_name(method),
         tally.count(Outcome::Pass),
         tally.count(Outcome::Miss),
         outcome::BREAK_FACTOR,
         tally.count(Outcome::Refused),
+        match tally.count(Outcome::Flagged) {
+            0 => String::new(),
+            n => format!(
+                "{n} broken where the solve said the nominal stands in (flagged, exit 4), "
+            ),
+        },
         tally.count(Outcome::Silent),
     );
     if !tally.silent_at.is_empty() {

@@ -279,6 +279,11 @@ pub struct VerifyReport {
     /// pose is not a result), and each is a violation.
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub not_calibrated: BTreeMap<String, Vec<String>>,
+    /// Calibrated sensors with fields the method took from the nominal (`from_nominal`: `paper`'s and
+    /// `exact`'s translations). They are measured like any other; a violation they carry says it is the
+    /// nominal's error, not the method's.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub from_nominal: BTreeMap<String, Vec<String>>,
     pub violations: Vec<String>,
     /// The raster pictures (PNG): every lidar-on-camera overlay, then every lidar's before/after top view.
     pub pictures: Vec<PathBuf>,
@@ -485,8 +490,38 @@ fn new_report(
             })
             .collect(),
         not_calibrated,
+        from_nominal: calibration
+            .sensors
+            .iter()
+            .filter(|s| s.calibrated && !s.from_nominal.is_empty())
+            .map(|s| (s.name.clone(), s.from_nominal.clone()))
+            .collect(),
         pictures: Vec::new(),
         vector_pictures: Vec::new(),
+    }
+}
+
+impl VerifyReport {
+    /// `" (… the nominal …)"` when `sensor`'s `field` is the nominal standing in for an estimate, else `""`:
+    /// appended to a violation that value carries.
+    fn nominal_note(&self, sensors: &[&str], field: &str) -> String {
+        let named: Vec<&str> = sensors
+            .iter()
+            .copied()
+            .filter(|n| {
+                self.from_nominal
+                    .get(*n)
+                    .is_some_and(|f| f.iter().any(|f| f == field))
+            })
+            .collect();
+        if named.is_empty() {
+            String::new()
+        } else {
+            format!(
+                " ({} {field}: the nominal, which the method does not estimate)",
+                named.join(" and ")
+            )
+        }
     }
 }
 
@@ -519,8 +554,9 @@ fn sensor_errors(
             _ => None,
         };
         if dt.z.abs() > tolerances.height_m {
+            let note = report.nominal_note(&[&t.name], "translation_m");
             report.violations.push(format!(
-                "{}: height error {:+.4} m exceeds {} m",
+                "{}: height error {:+.4} m exceeds {} m{note}",
                 t.name, dt.z, tolerances.height_m
             ));
         }
@@ -584,8 +620,9 @@ fn pair_and_gauge_errors(
             ));
         }
         if p.translation_error_norm_m > tolerances.relative_translation_m {
+            let note = report.nominal_note(&[&p.parent, &p.child], "translation_m");
             report.violations.push(format!(
-                "{} ↔ {}: relative translation error {:.4} m exceeds {} m",
+                "{} ↔ {}: relative translation error {:.4} m exceeds {} m{note}",
                 p.parent, p.child, p.translation_error_norm_m, tolerances.relative_translation_m
             ));
         }
@@ -1101,9 +1138,21 @@ mod pictures {
     }
 }
 
-/// The report as Markdown.
-/// The sensors the calibration marks not calibrated, with its reasons.
+/// The sensors the calibration marks not calibrated, with its reasons, and the fields the nominal stands in
+/// for.
 fn not_calibrated_markdown(s: &mut String, r: &VerifyReport) {
+    if !r.from_nominal.is_empty() {
+        s.push_str(
+            "## The nominal stands in
+The calibration's method did not estimate these fields and carries the \
+             operator's nominal for them: the errors below that they enter are the nominal's, not the method's \
+             (`--method joint` estimates them).\n\n| sensor | fields |\n|---|---|\n",
+        );
+        for (name, fields) in &r.from_nominal {
+            s.push_str(&format!("| {name} | {} |\n", fields.join(", ")));
+        }
+        s.push('\n');
+    }
     if r.not_calibrated.is_empty() {
         return;
     }

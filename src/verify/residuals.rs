@@ -331,6 +331,7 @@ mod tests {
             }),
             calibrated: true,
             not_calibrated: Vec::new(),
+            from_nominal: Vec::new(),
         });
         std::fs::write(&path, dataset::to_json_bytes(&with_sigma)).unwrap();
         let u = uncertainties(&path);

@@ -16,8 +16,9 @@ pub struct Args {
     /// Output directory [default: DATASET/export].
     #[arg(long)]
     out: Option<PathBuf>,
-    /// Export a calibration in which a sensor is not calibrated (`"calibrated": false`): its pose is then
-    /// the nominal, and every file says so beside it.
+    /// Export a calibration in which a sensor is not calibrated (`"calibrated": false`), or in which the
+    /// nominal stands in for a field the method did not estimate (`from_nominal`: `paper`'s and `exact`'s
+    /// translations): those values are then the nominal, and every file says so beside them.
     #[arg(long)]
     allow_uncalibrated: bool,
 }
@@ -47,6 +48,14 @@ pub fn run(a: Args) -> Result<ExitCode> {
             "warning: {} is NOT calibrated; exported at the pose the solve was left with (the nominal), \
              marked so in every file",
             s.name
+        );
+    }
+    for s in rig.with_nominal_fields() {
+        println!(
+            "warning: {}'s {} exported as the nominal (the calibration's method does not estimate it), marked \
+             so in every file",
+            s.name,
+            s.from_nominal.join(", ")
         );
     }
     created.keep();

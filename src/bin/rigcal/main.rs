@@ -1,7 +1,9 @@
 //! The `rigcal` command line, one module per command. Library errors carry the file and field; this binary
 //! adds context, draws the progress bars and decides exit codes: 0 success, 1 `verify` outside tolerance (or
 //! a sensor not calibrated), 2 bad input or failure, 3 `solve` wrote a calibration in which a sensor is not
-//! calibrated ([`rigcal::solve::EXIT_NOT_CALIBRATED`]). `verify` on a dataset without ground truth (a real
+//! calibrated ([`rigcal::solve::EXIT_NOT_CALIBRATED`]), 4 `solve` calibrated every sensor in what its method
+//! estimates but the nominal stands in for the rest ([`rigcal::solve::EXIT_NOMINAL_STANDS_IN`]: `paper`'s and
+//! `exact`'s translations). `verify` on a dataset without ground truth (a real
 //! recording) reports residuals only and exits 0 unless a sensor is not calibrated (docs/real-rig.md).
 
 mod assets;

@@ -40,16 +40,26 @@ impl From<MethodArg> for solve::Method {
 
 pub fn run(a: Args) -> Result<ExitCode> {
     let out = a.out.unwrap_or_else(|| a.dataset.join("calibration.json"));
-    Ok(if solve_into(&a.dataset, &out, a.method.into())? {
-        ExitCode::SUCCESS
-    } else {
-        ExitCode::from(solve::EXIT_NOT_CALIBRATED)
+    Ok(match solve_into(&a.dataset, &out, a.method.into())? {
+        Solved::Calibrated => ExitCode::SUCCESS,
+        Solved::NominalStandsIn => ExitCode::from(solve::EXIT_NOMINAL_STANDS_IN),
+        Solved::NotCalibrated => ExitCode::from(solve::EXIT_NOT_CALIBRATED),
     })
 }
 
-/// Solves `dataset` into `out` and prints a summary; `Ok(false)` when a sensor of the written calibration
-/// is not calibrated.
-pub fn solve_into(dataset: &Path, out: &Path, method: solve::Method) -> Result<bool> {
+/// What the written calibration holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Solved {
+    /// Every sensor calibrated, every field estimated.
+    Calibrated,
+    /// Every sensor calibrated in what the method estimates; some field is the nominal.
+    NominalStandsIn,
+    /// Some sensor not calibrated.
+    NotCalibrated,
+}
+
+/// Solves `dataset` into `out` and prints a summary: what the written calibration holds.
+pub fn solve_into(dataset: &Path, out: &Path, method: solve::Method) -> Result<Solved> {
     outputs::check_file_output(out, &outputs::dataset_inputs(dataset))?;
     let spinner = indicatif::ProgressBar::new_spinner();
     spinner.set_message(format!("solving {}", dataset.display()));
@@ -96,6 +106,26 @@ pub fn solve_into(dataset: &Path, out: &Path, method: solve::Method) -> Result<b
             "calibration.json marks it `\"calibrated\": false`; its pose there is not a result (exit code {})",
             solve::EXIT_NOT_CALIBRATED
         );
+        return Ok(Solved::NotCalibrated);
     }
-    Ok(all)
+    let mut nominal = false;
+    for s in cal.with_nominal_fields() {
+        nominal = true;
+        eprintln!(
+            "note: {}'s {} is the nominal, not estimated by `--method {}` (`from_nominal` in calibration.json)",
+            s.name,
+            s.from_nominal.join(", "),
+            method.name()
+        );
+    }
+    Ok(if nominal {
+        eprintln!(
+            "every sensor is calibrated in what the method estimates; the nominal stands in for the rest (exit \
+             code {}; `--method joint` estimates it)",
+            solve::EXIT_NOMINAL_STANDS_IN
+        );
+        Solved::NominalStandsIn
+    } else {
+        Solved::Calibrated
+    })
 }

@@ -410,6 +410,7 @@ fn rig_tree(
                 vehicle_from_sensor: pose,
                 intrinsics: nominal_intrinsics(nominal, &n.name),
                 calibrated: true,
+                from_nominal: Vec::new(),
             }
         })
         .collect();
