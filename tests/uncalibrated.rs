@@ -164,6 +164,41 @@ fn the_solve_never_exits_0_with_a_sensor_at_its_nominal() {
     for name in ["lidar_left", "lidar_right", "camera"] {
         assert!(calibrated(&base, name).0, "{name}: {}", text(&o));
     }
+    // `exact` calibrates the same sensors but estimates no translation: it says the nominal stands in (exit 4),
+    // and export will not pass the taped translations off as a result unless told.
+    let exact = tmp.path().join("exact.json");
+    let x = exact.to_str().unwrap();
+    let o = rigcal(&["solve", b, "--method", "exact", "--out", x]);
+    assert_eq!(
+        o.status.code(),
+        Some(i32::from(rigcal::solve::EXIT_NOMINAL_STANDS_IN)),
+        "{}",
+        text(&o)
+    );
+    assert!(
+        text(&o).contains("lidar_left's translation_m is the nominal"),
+        "{}",
+        text(&o)
+    );
+    for s in json(&exact)["sensors"].as_array().unwrap() {
+        assert_eq!(s["calibrated"], true, "{s}");
+        assert_eq!(s["from_nominal"][0], "translation_m", "{s}");
+    }
+    let out = tmp.path().join("export-exact");
+    let o = rigcal(&[
+        "export",
+        b,
+        "--calibration",
+        x,
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(
+        text(&o).contains("--allow-uncalibrated") && !out.exists(),
+        "{}",
+        text(&o)
+    );
 
     let yaw_of = |dir: &Path, name: &str| {
         json(&dir.join("calibration.json"))["sensors"]
