@@ -69,7 +69,7 @@ pub enum Method {
 }
 
 impl Method {
-    /// The method's name on the command line and in files (`paper`, `exact`, `joint`).
+    /// The method's name on the command line and in files (`paper`, `exact`, `joint`: its serde name).
     pub fn name(self) -> &'static str {
         match self {
             Method::Paper => "paper",
@@ -422,4 +422,16 @@ fn solve_steps(input: &SolveInput, method: Method) -> Result<Calibration, SolveE
         gauge: None,
         warnings,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Method;
+
+    #[test]
+    fn a_methods_name_is_its_serde_name() {
+        for m in [Method::Paper, Method::Exact, Method::Joint] {
+            assert_eq!(serde_json::to_value(m).unwrap(), m.name());
+        }
+    }
 }

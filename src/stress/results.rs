@@ -37,10 +37,7 @@ impl Status {
 
 /// The method's name as in `calibration.json` (`paper`, `exact`, …).
 pub fn method_name(m: Method) -> String {
-    serde_json::to_value(m)
-        .ok()
-        .and_then(|v| v.as_str().map(str::to_string))
-        .unwrap_or_else(|| format!("{m:?}").to_lowercase())
+    m.name().to_string()
 }
 
 /// One result row.

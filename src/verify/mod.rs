@@ -502,8 +502,8 @@ fn new_report(
 }
 
 impl VerifyReport {
-    /// `" (… the nominal …)"` when `sensor`'s `field` is the nominal standing in for an estimate, else `""`:
-    /// appended to a violation that value carries.
+    /// `" (… the nominal …)"` naming those of `sensors` whose `field` is the nominal standing in for an
+    /// estimate, else `""`: appended to a violation that value carries.
     fn nominal_note(&self, sensors: &[&str], field: &str) -> String {
         let named: Vec<&str> = sensors
             .iter()
@@ -1143,8 +1143,7 @@ mod pictures {
 fn not_calibrated_markdown(s: &mut String, r: &VerifyReport) {
     if !r.from_nominal.is_empty() {
         s.push_str(
-            "## The nominal stands in
-The calibration's method did not estimate these fields and carries the \
+            "## The nominal stands in\nThe calibration's method did not estimate these fields and carries the \
              operator's nominal for them: the errors below that they enter are the nominal's, not the method's \
              (`--method joint` estimates them).\n\n| sensor | fields |\n|---|---|\n",
         );
