@@ -364,7 +364,16 @@ fn exact_with_a_perfect_operator_recovers_the_rotations_on_ideal_scans() {
     let c = case_with(&paper(), &OperatorModel::perfect(), 0, &all_frames());
     let cal = solve::solve(&c.input, Method::Exact).unwrap();
     report(&c, &cal);
-    assert!(cal.warnings.is_empty(), "{:?}", cal.warnings);
+    // Nothing to warn of but what exact does not estimate: the translations and principal point the operator
+    // stated with a σ (here the truth, σ 1 mm and 0.5 px), which it carries as the nominal.
+    assert!(
+        cal.warnings
+            .iter()
+            .all(|w| matches!(w, solve::Warning::NominalStandsIn { .. })),
+        "{:?}",
+        cal.warnings
+    );
+    assert_eq!(cal.warnings.len(), 4, "{:?}", cal.warnings);
     for name in ["lidar_left", "lidar_right"] {
         let e = errors(c.truth(), &cal, name);
         assert!(
@@ -412,7 +421,8 @@ fn exact_keeps_the_operators_errors_and_joint_removes_them() {
             assert!(
                 exact.warnings.iter().any(|w| matches!(w,
                     solve::Warning::NominalStandsIn { sensor, quantity, reason }
-                        if sensor == &s.name && quantity == field && reason.contains("--method joint"))),
+                        if sensor == &s.name && quantity == field && reason.contains("--method joint")
+                            && !reason.contains("  "))),
                 "no nominal_stands_in warning for {}'s {field}",
                 s.name
             );

@@ -179,7 +179,8 @@ fn mark_nominal_fields(input: &SolveInput, cal: &mut Calibration) {
             fields.push((
                 "translation_m",
                 format!(
-                    "`--method {method}` estimates no translation: calibration.json carries the nominal                      (1σ {:.0}, {:.0}, {:.0} mm as stated); measure it better, or use `--method joint`",
+                    "`--method {method}` estimates no translation: calibration.json carries the nominal \
+                     (1σ {:.0}, {:.0}, {:.0} mm as stated); measure it better, or use `--method joint`",
                     t[0] * 1000.0,
                     t[1] * 1000.0,
                     t[2] * 1000.0
@@ -192,7 +193,8 @@ fn mark_nominal_fields(input: &SolveInput, cal: &mut Calibration) {
                 fields.push((
                     "principal_point_px",
                     format!(
-                        "`--method {method}` holds the principal point at the nominal ({:.1}, {:.1}) px, 1σ                          {:.1}, {:.1} px as stated; `--method joint` estimates it",
+                        "`--method {method}` holds the principal point at the nominal ({:.1}, {:.1}) px, 1σ \
+                         {:.1}, {:.1} px as stated; `--method joint` estimates it",
                         c.principal_point_px[0], c.principal_point_px[1], pp[0], pp[1]
                     ),
                 ));
@@ -201,7 +203,8 @@ fn mark_nominal_fields(input: &SolveInput, cal: &mut Calibration) {
                 fields.push((
                     "distortion",
                     format!(
-                        "`--method {method}` holds the distortion at the nominal {:?}, stated with a σ;                          `--method joint` estimates it",
+                        "`--method {method}` holds the distortion at the nominal {:?}, stated with a σ; \
+                         `--method joint` estimates it",
                         c.distortion
                     ),
                 ));
