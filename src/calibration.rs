@@ -100,6 +100,24 @@ fn sigmas(v: &mut Collector, field: &str, values: &[f64]) {
 }
 
 impl CalibrationFile {
+    /// Each sensor the file marks not calibrated, with its reasons (`calibrated: false`).
+    pub fn not_calibrated(&self) -> Vec<(String, Vec<String>)> {
+        self.sensors
+            .iter()
+            .filter(|s| !s.calibrated)
+            .map(|s| (s.name.clone(), s.not_calibrated.clone()))
+            .collect()
+    }
+
+    /// Each calibrated sensor with fields the nominal stands in for, and those fields (`from_nominal`).
+    pub fn from_nominal(&self) -> Vec<(String, Vec<String>)> {
+        self.sensors
+            .iter()
+            .filter(|s| s.calibrated && !s.from_nominal.is_empty())
+            .map(|s| (s.name.clone(), s.from_nominal.clone()))
+            .collect()
+    }
+
     /// Every problem of the calibration against `rig`, the dataset's nominal rig (empty when it is valid).
     pub fn problems(&self, rig: &RigDescription) -> Vec<Problem> {
         let mut v = Collector::new();

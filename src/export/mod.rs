@@ -173,24 +173,14 @@ impl ExportRig {
         // Every problem of the file first (`crate::calibration`): no duplicated or unknown sensor, no kind or
         // intrinsic against the rig's, every value finite and bounded (no tf from a rotation of 1e308).
         calibration.validate(path, nominal)?;
-        let uncalibrated: Vec<(String, Vec<String>)> = calibration
-            .sensors
-            .iter()
-            .filter(|s| !s.calibrated)
-            .map(|s| (s.name.clone(), s.not_calibrated.clone()))
-            .collect();
+        let uncalibrated = calibration.not_calibrated();
         if !uncalibrated.is_empty() && !allow_uncalibrated {
             return Err(ExportError::NotCalibrated {
                 path: path.to_path_buf(),
                 sensors: uncalibrated,
             });
         }
-        let from_nominal: Vec<(String, Vec<String>)> = calibration
-            .sensors
-            .iter()
-            .filter(|s| s.calibrated && !s.from_nominal.is_empty())
-            .map(|s| (s.name.clone(), s.from_nominal.clone()))
-            .collect();
+        let from_nominal = calibration.from_nominal();
         if !from_nominal.is_empty() && !allow_uncalibrated {
             return Err(ExportError::NominalStandsIn {
                 path: path.to_path_buf(),

@@ -366,12 +366,8 @@ pub fn verify(
     // Checked against the dataset's rig: no duplicated or unknown sensor, kinds as the rig's, values bounded.
     let calibration = crate::calibration::read(calibration_path, &manifest.nominal)?;
     // A sensor the solve could not determine is reported as such, and measured nowhere below.
-    let not_calibrated: BTreeMap<String, Vec<String>> = calibration
-        .sensors
-        .iter()
-        .filter(|s| !s.calibrated)
-        .map(|s| (s.name.clone(), s.not_calibrated.clone()))
-        .collect();
+    let not_calibrated: BTreeMap<String, Vec<String>> =
+        calibration.not_calibrated().into_iter().collect();
     let calibration = CalibrationFile {
         sensors: calibration
             .sensors
@@ -490,12 +486,7 @@ fn new_report(
             })
             .collect(),
         not_calibrated,
-        from_nominal: calibration
-            .sensors
-            .iter()
-            .filter(|s| s.calibrated && !s.from_nominal.is_empty())
-            .map(|s| (s.name.clone(), s.from_nominal.clone()))
-            .collect(),
+        from_nominal: calibration.from_nominal().into_iter().collect(),
         pictures: Vec::new(),
         vector_pictures: Vec::new(),
     }
