@@ -161,13 +161,11 @@ pub fn solve(input: &SolveInput, method: Method) -> Result<Calibration, SolveErr
     }
 }
 
-/// Marks what `paper` and `exact` take from the nominal instead of estimating it, wherever the operator
-/// stated it with a σ (a value stated exactly, σ 0, is known and stands for itself): every sensor's
-/// translation, and the camera's principal point and distortion. Each gets a [`Warning::NominalStandsIn`].
+/// Marks what `paper` and `exact` ([`solve`] calls it for them only) take from the nominal instead of
+/// estimating it, wherever the operator stated it with a σ (a value stated exactly, σ 0, is known and stands
+/// for itself): every sensor's translation, and the camera's principal point and distortion. Each gets a
+/// [`Warning::NominalStandsIn`].
 fn mark_nominal_fields(input: &SolveInput, cal: &mut Calibration) {
-    if cal.method == Method::Joint {
-        return;
-    }
     let method = cal.method.name();
     for s in cal.sensors.iter_mut().filter(|s| s.calibrated) {
         let Some(nominal) = input.sensors.iter().find(|n| n.name == s.name) else {
