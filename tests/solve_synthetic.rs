@@ -17,7 +17,7 @@ use rigcal::solve::{
     self, noise, Calibration, FrameInput, LidarScan, LoggedTarget, Method, ScanPoint, SolveInput,
     Warning,
 };
-use rigcal::verify::errors::{pair_errors, remove_gauge, PairErrors};
+use rigcal::verify::errors::{gauge_errors, pair_errors, remove_gauge, PairErrors};
 
 type Tri = [DVec3; 3];
 
@@ -950,6 +950,82 @@ fn a_nominal_translation_off_by_5_cm_is_named_and_the_rig_still_calibrates() {
         );
     }
     assert!(worst_height(c.truth(), &cal) < 0.003);
+}
+
+/// A drawing wrong everywhere (every sensor's nominal x, y, z 6 cm off, stated with the tape's 1 cm): the
+/// relative results hold, and the gauge — which rests on those same nominals — is not claimed to the tape's
+/// σ/√n. The y errors share one sign, so the data cannot see them; the x and z errors show the tape is bad,
+/// and the stated σ are widened by what they show (`priors_widened`).
+#[test]
+fn a_drawing_off_everywhere_widens_the_gauge_to_what_the_data_show() {
+    let mut sc = paper();
+    let signs = [
+        ("lidar_left", [1.0, 1.0, -1.0]),
+        ("lidar_right", [1.0, 1.0, 1.0]),
+        ("camera", [-1.0, 1.0, 1.0]),
+    ];
+    for (name, sign) in signs {
+        let s = sc.sensors.iter_mut().find(|s| s.name == name).unwrap();
+        let t = s.translation_m;
+        s.nominal = Some(rigcal::scenario::NominalSpec {
+            translation_m: Some([0, 1, 2].map(|k| t[k] + 0.06 * sign[k])),
+            ..Default::default()
+        });
+    }
+    let c = case_with(&sc, &OperatorModel::default(), 0, &all_frames());
+    let cal = solve::solve(&c.input, Method::Joint).unwrap();
+    report(&c, &cal);
+    assert!(cal.uncalibrated().next().is_none(), "{:?}", cal.warnings);
+    for p in pairs(c.truth(), &cal) {
+        assert!(
+            p.rotation_error_total_deg < 0.02 && p.translation_error_norm_m < 0.003,
+            "{p:?}"
+        );
+    }
+    assert!(worst_height(c.truth(), &cal) < 0.003);
+    let factor = cal
+        .warnings
+        .iter()
+        .find_map(|w| match w {
+            Warning::PriorsWidened { group, factor, .. } if group.contains("translations") => {
+                Some(*factor)
+            }
+            _ => None,
+        })
+        .unwrap_or_else(|| panic!("no priors_widened: {:?}", cal.warnings));
+    assert!(factor > 2.0, "factor {factor}");
+    // What rests on nothing but the widened (or set-aside) nominals is the gauge, stated as such: no
+    // sensor is called unobservable for it.
+    assert!(
+        !cal.warnings
+            .iter()
+            .any(|w| matches!(w, Warning::Unobservable { .. })),
+        "{:?}",
+        cal.warnings
+    );
+    let posed = posed(c.truth(), &cal);
+    let est: Vec<RigidTransform> = posed.iter().map(|p| p.1).collect();
+    let truth: Vec<RigidTransform> = posed.iter().map(|p| p.2).collect();
+    let g = gauge_errors(&est, &truth, cal.gauge.clone()).unwrap();
+    let z = g.normalised().unwrap();
+    println!(
+        "gauge error {:?} m, {z:?} of its σ (factor {factor:.2})",
+        g.position_error_m
+    );
+    // The y error (+6 cm on every sensor) is the gauge's own: 10σ of the tape's σ/√3 unwidened.
+    assert!(g.position_error_m[1] > 0.05, "{g:?}");
+    assert!(z.iter().all(|v| v.abs() < 3.0), "gauge {z:?}: {g:?}");
+    // Nor does any sensor's absolute position claim better.
+    for (name, e, t) in &posed {
+        let u = cal.sensor(name).unwrap().uncertainty.clone().unwrap();
+        let d = e.translation - t.translation;
+        for k in 0..2 {
+            assert!(
+                (d[k] / u.translation_m[k]).abs() < 3.0,
+                "{name} axis {k}: {d:?} vs {u:?}"
+            );
+        }
+    }
 }
 
 #[test]

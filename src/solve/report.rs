@@ -67,6 +67,14 @@ pub enum Warning {
         unit: String,
         detail: String,
     },
+    /// The data contradict a prior group (a [`Warning::NominalContradicted`] names what): the group's stated σ
+    /// were widened by `factor`, the RMS of its standardised residuals, for the 1σ of what rests on them — the
+    /// gauge above all, which no data can check. The estimate is unchanged.
+    PriorsWidened {
+        group: String,
+        factor: f64,
+        detail: String,
+    },
     /// A lidar's scan files held points without a return (NaN or infinite coordinates: PCL's mark for
     /// "no return"), left out of the solve.
     NoReturnPoints {

@@ -139,8 +139,32 @@ pub(super) fn covariance_at(
 /// residual) or a prior group's χ² (`entry` None).
 pub(super) struct Contradiction {
     pub(super) entry: Option<usize>,
+    /// The prior group it belongs to (or is).
+    pub(super) group: usize,
     pub(super) normalised: f64,
     pub(super) warning: Warning,
+}
+
+/// What [`JointProblem::contradicted_priors`] found: the contradictions, and every tested prior group's Σz²
+/// over its tested priors (the contradicted ones included), by group index.
+pub(super) struct PriorTest {
+    pub(super) contradictions: Vec<Contradiction>,
+    pub(super) groups: BTreeMap<usize, (f64, usize)>,
+}
+
+impl PriorTest {
+    /// Whether group `g` holds a contradiction: a prior of it named alone, or its χ².
+    pub(super) fn contradicts_group(&self, g: usize) -> bool {
+        self.contradictions.iter().any(|c| c.group == g)
+    }
+
+    /// The factor the data put on group `g`'s stated σ, `√(Σz²/k)` over all of its tested priors (a Birge
+    /// ratio), when the group is contradicted and the factor is over 1; else `None`.
+    pub(super) fn widening(&self, g: usize) -> Option<(f64, usize)> {
+        let &(chi2, k) = self.groups.get(&g)?;
+        let factor = (chi2 / k.max(1) as f64).sqrt();
+        (k > 0 && factor > 1.0 && self.contradicts_group(g)).then_some((factor, k))
+    }
 }
 
 /// The upper 0.3 % point of the χ² distribution with `k` degrees of freedom (Wilson–Hilferty).
@@ -152,15 +176,14 @@ pub fn chi2_upper(k: usize) -> f64 {
 
 impl JointProblem {
     /// The priors the data contradict ([`Warning::NominalContradicted`]): a prior whose standardised residual
-    /// `(x̂ − nominal)/√(σ² − C_ii)` exceeds [`PRIOR_CONTRADICTED_SIGMAS`] (tested only where the data carry at
-    /// least half of the information: `C_ii < σ²/2`), and a prior group whose Σz² fails the χ² test at 0.3 %.
-    pub(super) fn contradicted_priors(
-        &self,
-        x: &DVector<f64>,
-        cov: &DMatrix<f64>,
-    ) -> Vec<Contradiction> {
+    /// `z = (x̂ − nominal)/√(σ² − C_ii)` exceeds [`PRIOR_CONTRADICTED_SIGMAS`] (tested only where the data carry
+    /// at least half of the information: `C_ii < σ²/2`), and a prior group whose Σz² over the rest fails the χ²
+    /// test at 0.3 %.
+    pub(super) fn contradicted_priors(&self, x: &DVector<f64>, cov: &DMatrix<f64>) -> PriorTest {
         let mut out = Vec::new();
-        let mut groups: BTreeMap<usize, (f64, usize)> = BTreeMap::new();
+        // Σz² and count per group: of the priors not named alone (the χ² test), and of all tested.
+        let mut rest: BTreeMap<usize, (f64, usize)> = BTreeMap::new();
+        let mut all: BTreeMap<usize, (f64, usize)> = BTreeMap::new();
         for (entry, e) in self.entries.iter().enumerate() {
             let Obs::Prior {
                 index,
@@ -174,25 +197,29 @@ impl JointProblem {
                 continue;
             }
             let c = cov[(index, index)];
-            let rest = sigma * sigma - c;
-            if c.is_nan() || c >= 0.5 * sigma * sigma || rest <= 0.0 {
+            let left = sigma * sigma - c;
+            if c.is_nan() || c >= 0.5 * sigma * sigma || left <= 0.0 {
                 continue;
             }
-            let z = (x[index] - value) / rest.sqrt();
+            let z = (x[index] - value) / left.sqrt();
+            let a = all.entry(e.group).or_insert((0.0, 0));
+            a.0 += z * z;
+            a.1 += 1;
             if z.abs() > PRIOR_CONTRADICTED_SIGMAS {
                 // Named on its own (and left out of its group's χ², which tests the rest).
                 out.push(Contradiction {
                     entry: Some(entry),
+                    group: e.group,
                     normalised: z,
                     warning: self.prior_warning(x, index, value, sigma, z),
                 });
             } else {
-                let g = groups.entry(e.group).or_insert((0.0, 0));
+                let g = rest.entry(e.group).or_insert((0.0, 0));
                 g.0 += z * z;
                 g.1 += 1;
             }
         }
-        for (g, (chi2, k)) in groups {
+        for (g, (chi2, k)) in rest {
             let limit = chi2_upper(k);
             if chi2 > limit {
                 let name = self.groups[g].name.clone();
@@ -211,12 +238,16 @@ impl JointProblem {
                 };
                 out.push(Contradiction {
                     entry: None,
+                    group: g,
                     normalised: (chi2 / k as f64).sqrt(),
                     warning,
                 });
             }
         }
-        out
+        PriorTest {
+            contradictions: out,
+            groups: all,
+        }
     }
 
     /// Every sensor's height, roll, pitch and yaw whose 1σ after the solve (`sigma`, internal units) is over

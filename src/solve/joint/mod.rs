@@ -53,7 +53,10 @@
 //! Uncertainty: `C = s²·(JᵀWJ)⁻¹` with `s² = max(1, SSR/(m − n))` (the groups' σ are already re-estimated
 //! from their residuals; the factor only inflates, so noise-free data cannot shrink what the priors alone fix
 //! below the operator's σ); its diagonal gives every parameter's 1σ, and the relative poses' and the gauge's
-//! follow by propagation. A parameter whose 1σ is above its threshold (a pose's x, y and yaw excepted: the
+//! follow by propagation. A prior group the data contradict (one tape, one drawing: its nominals are worse than
+//! the operator said) has the σ of its remaining priors widened by its Birge ratio `√(Σz²/k)` over every prior
+//! of it the data test, before the covariance ([`Warning::PriorsWidened`]); the estimate stays. The gauge rests
+//! on those nominals alone, so its 1σ then follows the tape's evidenced error, not its stated one. A parameter whose 1σ is above its threshold (a pose's x, y and yaw excepted: the
 //! gauge; the relative poses are checked instead), or a near-null direction of the normalised information
 //! matrix, gives [`Warning::Unobservable`].
 

@@ -164,8 +164,8 @@ pub fn refine_problem(problem: &mut JointProblem, solver: LinearSolver) -> Joint
     // A prior the data contradict (a slipped tape) would still pull its quantity by σ_data²/σ_prior² of the
     // offset: name it, set it aside, and solve again so that the data decide it.
     let (mut h, mut covariance) = covariance_at(problem, &x);
-    let first = problem.contradicted_priors(&x, &covariance);
-    let released: Vec<usize> = first.iter().filter_map(|c| c.entry).collect();
+    let test = problem.contradicted_priors(&x, &covariance);
+    let released: Vec<usize> = test.contradictions.iter().filter_map(|c| c.entry).collect();
     if !released.is_empty() {
         for &e in &released {
             if let Obs::Prior { sigma, .. } = &mut problem.entries[e].obs {
@@ -178,10 +178,17 @@ pub fn refine_problem(problem: &mut JointProblem, solver: LinearSolver) -> Joint
         summary = s;
         (h, covariance) = covariance_at(problem, &x);
     }
+    // A contradicted group's nominal values are evidently worse than the operator said (one tape, one
+    // drawing): what rests on the rest of them (the gauge) gets their evidenced scale, not the stated one.
+    let mut warnings = Vec::new();
+    let widened = widen_contradicted_groups(problem, &test, &released);
+    if !widened.is_empty() {
+        (h, covariance) = covariance_at(problem, &x);
+        warnings.extend(widened);
+    }
     let n = problem.n;
     let sd_of = |i: usize| covariance[(i, i)].max(0.0).sqrt();
     let sigma = DVector::from_iterator(n, (0..n).map(sd_of));
-    let mut warnings = Vec::new();
     let bearings = problem.triangle_bearings(&x);
     let mut warned = std::collections::BTreeSet::new();
     for i in 0..n {
@@ -220,6 +227,11 @@ pub fn refine_problem(problem: &mut JointProblem, solver: LinearSolver) -> Joint
         let i = (0..n)
             .max_by(|&a, &b| v[a].abs().total_cmp(&v[b].abs()))
             .unwrap_or(0);
+        // A direction led by a pose's x, y or yaw is the gauge's (every such prior set aside or widened): the
+        // gauge states its own 1σ, and a sensor the data do not tie to the others is caught by its relative pose.
+        if problem.is_pose_gauge_direction(i) {
+            continue;
+        }
         if warned.insert(i) {
             let info = problem.param_info(i, &x);
             let sd = sd_of(i) * info.to_unit;
@@ -233,7 +245,7 @@ pub fn refine_problem(problem: &mut JointProblem, solver: LinearSolver) -> Joint
         }
     }
     // The contradictions found before the release, with the final estimate (now the data's).
-    warnings.extend(first.into_iter().map(|c| match c.entry {
+    warnings.extend(test.contradictions.into_iter().map(|c| match c.entry {
         Some(e) => problem.released_prior_warning(e, &x, c.normalised),
         None => c.warning,
     }));
@@ -246,4 +258,42 @@ pub fn refine_problem(problem: &mut JointProblem, solver: LinearSolver) -> Joint
         residual_groups,
         warnings,
     }
+}
+
+/// Widen the σ of every prior group `test` found contradicted by its Birge ratio
+/// ([`super::covariance::PriorTest::widening`]), the priors `released` already set aside excepted; one
+/// [`Warning::PriorsWidened`] per group. The estimate is left as it is: the priors' relative weights within a
+/// group do not change, and the data, not the priors, decide everything but the gauge.
+fn widen_contradicted_groups(
+    problem: &mut JointProblem,
+    test: &super::covariance::PriorTest,
+    released: &[usize],
+) -> Vec<Warning> {
+    let mut out = Vec::new();
+    for g in 0..problem.groups.len() {
+        let Some((factor, k)) = test.widening(g) else {
+            continue;
+        };
+        for (i, e) in problem.entries.iter_mut().enumerate() {
+            if e.group != g || released.contains(&i) {
+                continue;
+            }
+            if let Obs::Prior { sigma, .. } = &mut e.obs {
+                if *sigma > EXACT_PRIOR_SIGMA {
+                    *sigma *= factor;
+                }
+            }
+        }
+        let name = problem.groups[g].name.clone();
+        out.push(Warning::PriorsWidened {
+            group: name.clone(),
+            factor,
+            detail: format!(
+                "the data contradict the {name}: their standardised residuals are {factor:.1}× the stated σ in RMS \
+                 over {k} priors, so the stated σ are widened by {factor:.1} for the uncertainty of what rests on \
+                 them (the gauge: the rig's mean x, y and heading) — re-measure the rig and correct the nominal"
+            ),
+        });
+    }
+    out
 }
