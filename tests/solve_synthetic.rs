@@ -1028,6 +1028,45 @@ fn a_drawing_off_everywhere_widens_the_gauge_to_what_the_data_show() {
     }
 }
 
+/// `bumper`, seed 1, a drawing whose x, y, z are 5 cm off for every sensor (the basin sweep's first step):
+/// the exact steps fit the camera's rotation and focal length at the wrong camera position (≈ 6 px RMS), and a
+/// refinement from there settled with the lidars' yaws 0.27° off, the focal length 3 % and the camera 12 cm —
+/// every sensor "calibrated". The steps now run again from where the refinement put the sensors.
+#[test]
+fn a_drawing_5_cm_off_on_bumper_calibrates_from_a_second_start() {
+    let sc = LoadedScenario::load("bumper").unwrap().scenario;
+    let op = OperatorModel {
+        drawing_error: rigcal::scenario::DrawingError {
+            translation_m: 0.05,
+            ..Default::default()
+        },
+        ..OperatorModel::default()
+    };
+    let frames: Vec<usize> = (0..sc.frames.len()).collect();
+    let c = case_with(&sc, &op, 1, &frames);
+    let cal = solve::solve(&c.input, Method::Joint).unwrap();
+    report(&c, &cal);
+    assert!(cal.uncalibrated().next().is_none(), "{:?}", cal.warnings);
+    for p in pairs(c.truth(), &cal) {
+        assert!(
+            p.rotation_error_total_deg < 0.02 && p.translation_error_norm_m < 0.003,
+            "{p:?}"
+        );
+    }
+    assert!(worst_height(c.truth(), &cal) < 0.003);
+    let cam = c
+        .truth()
+        .sensors
+        .iter()
+        .find(|s| s.kind == SensorKind::Camera)
+        .unwrap();
+    let fx = cal.sensor(&cam.name).unwrap().fx_px.unwrap();
+    let true_fx = cam.camera.as_ref().unwrap().fx_px();
+    assert!((fx / true_fx - 1.0).abs() < 5e-4, "fx {fx} vs {true_fx}");
+    // The step tables are the exact method's from the operator's nominal, not from the second start.
+    assert!(!cal.lidar_yaw.is_empty() && cal.camera.is_some());
+}
+
 #[test]
 fn joint_is_never_worse_than_paper_on_noisy_scans() {
     for seed in 0..3 {

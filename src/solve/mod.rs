@@ -219,15 +219,65 @@ fn mark_nominal_fields(input: &SolveInput, cal: &mut Calibration) {
     }
 }
 
-/// The exact pipeline, then [`joint::refine`] with `opts`.
+/// The exact pipeline, then [`joint::refine`] with `opts`. When the refinement finds a taped translation
+/// contradicted, the exact steps had started from it (the camera's rotation and focal length are fitted at
+/// the nominal camera position, a 5 cm error there is ≈ 0.5° and several per cent at the boards' range), and
+/// the refinement from that start can settle in a wrong minimum. The steps then run again from where the data
+/// put every calibrated sensor ([`restart_from`]), and the refinement again from their result — with the
+/// operator's nominal as its priors, as before; the first pass's step tables and warnings are kept (they are
+/// the exact method's, from the operator's nominal).
 pub(crate) fn solve_joint(
     input: &SolveInput,
     opts: &joint::JointOptions,
 ) -> Result<Calibration, SolveError> {
     let mut cal = solve_steps(input, Method::Exact)?;
+    let steps_warnings = cal.warnings.len();
     joint::refine(input, &mut cal, opts);
     cal.method = Method::Joint;
-    Ok(cal)
+    let Some(restart) = restart_from(input, &cal) else {
+        return Ok(cal);
+    };
+    let mut again = solve_steps(&restart, Method::Exact)?;
+    let restart_warnings = again.warnings.len();
+    joint::refine(input, &mut again, opts);
+    let calibrated = |c: &Calibration| c.sensors.iter().filter(|s| s.calibrated).count();
+    if calibrated(&again) < calibrated(&cal) {
+        return Ok(cal);
+    }
+    let mut warnings = cal.warnings[..steps_warnings].to_vec();
+    warnings.extend(again.warnings.drain(restart_warnings..));
+    Ok(Calibration {
+        method: Method::Joint,
+        lidar_tilt: std::mem::take(&mut cal.lidar_tilt),
+        lidar_yaw: std::mem::take(&mut cal.lidar_yaw),
+        camera: cal.camera.take(),
+        warnings,
+        ..again
+    })
+}
+
+/// `input` with every sensor the joint `cal` calibrated moved to its estimate (translation and rotation), when
+/// `cal` says a nominal translation is contradicted (a sensor's axis, or the group's χ²); else `None`.
+fn restart_from(input: &SolveInput, cal: &Calibration) -> Option<SolveInput> {
+    let contradicted = cal.warnings.iter().any(|w| {
+        matches!(w, Warning::NominalContradicted { quantity, .. }
+            if ["x", "y", "z"].contains(&quantity.as_str()) || quantity.contains("translations"))
+    });
+    if !contradicted {
+        return None;
+    }
+    let mut restart = input.clone();
+    for n in &mut restart.sensors {
+        if let Some(s) = cal
+            .sensors
+            .iter()
+            .find(|s| s.name == n.name && s.calibrated)
+        {
+            n.translation_m = s.translation_m;
+            n.rotation_deg = s.rotation_deg;
+        }
+    }
+    Some(restart)
 }
 
 /// `nominal` with its yaw turned to where [`yaw_search`] found the targets, when it found them unambiguously
