@@ -102,8 +102,11 @@ pub(crate) const FACE_BAND_MIN_M: f64 = 0.03;
 pub(crate) const FACE_EDGE_MARGIN_M: f64 = 0.05;
 /// At most this many ground returns per lidar (every k-th of those selected).
 pub(crate) const MAX_GROUND_POINTS: usize = 1500;
-/// LM on the normal equations: iterations and the relative cost change that ends them.
-pub(crate) const LM_MAX_ITERATIONS: usize = 200;
+/// LM on the normal equations: iterations and the relative cost change that ends them. A start far from the
+/// solution (every nominal 25°, 5° and 10 cm off: `wide` seed 3 of `bench/basin_corners.sh`) crawls along a
+/// narrow valley (condition number ≈ 10⁶) and reached the old limit of 200 short of the minimum, which it
+/// finds within 2000; a solve that converges sooner stops sooner.
+pub(crate) const LM_MAX_ITERATIONS: usize = 2000;
 pub(crate) const LM_RELATIVE_COST_TOLERANCE: f64 = 1e-13;
 /// A prior whose standardised residual exceeds this is contradicted by the data.
 pub(crate) const PRIOR_CONTRADICTED_SIGMAS: f64 = 3.0;
