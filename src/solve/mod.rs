@@ -223,7 +223,7 @@ fn mark_nominal_fields(input: &SolveInput, cal: &mut Calibration) {
 /// contradicted, the exact steps had started from it (the camera's rotation and focal length are fitted at
 /// the nominal camera position, a 5 cm error there is ≈ 0.5° and several per cent at the boards' range), and
 /// the refinement from that start can settle in a wrong minimum. The steps then run again from where the data
-/// put every calibrated sensor ([`restart_from`]), and the refinement again from their result — with the
+/// put every sensor ([`restart_from`]), and the refinement again from their result — with the
 /// operator's nominal as its priors, as before; the first pass's step tables and warnings are kept (they are
 /// the exact method's, from the operator's nominal).
 pub(crate) fn solve_joint(
@@ -256,7 +256,7 @@ pub(crate) fn solve_joint(
     })
 }
 
-/// `input` with every sensor the joint `cal` calibrated moved to its estimate (translation and rotation), when
+/// `input` with every sensor the joint `cal` estimated moved to its estimate (translation and rotation), when
 /// `cal` says a nominal translation is contradicted (a sensor's axis, or the group's χ²); else `None`.
 fn restart_from(input: &SolveInput, cal: &Calibration) -> Option<SolveInput> {
     let contradicted = cal.warnings.iter().any(|w| {
@@ -268,10 +268,12 @@ fn restart_from(input: &SolveInput, cal: &Calibration) -> Option<SolveInput> {
     }
     let mut restart = input.clone();
     for n in &mut restart.sensors {
+        // Every sensor the refinement estimated (it states their 1σ), the ones it then judged not calibrated
+        // too: a wrong minimum is what the second start is for.
         if let Some(s) = cal
             .sensors
             .iter()
-            .find(|s| s.name == n.name && s.calibrated)
+            .find(|s| s.name == n.name && s.uncertainty.is_some())
         {
             n.translation_m = s.translation_m;
             n.rotation_deg = s.rotation_deg;

@@ -470,6 +470,28 @@ pub(super) fn relative_poses(
     out
 }
 
+/// The axes of a relative pose whose 1σ is above [`WARN_TRANSLATION_SIGMA_M`] or [`WARN_ROTATION_SIGMA_DEG`],
+/// each as `"relative AXIS 1σ VALUE UNIT"`.
+pub(super) fn relative_weak_axes(r: &crate::solve::RelativePose) -> Vec<String> {
+    const AXES: [&str; 6] = ["x", "y", "z", "roll", "pitch", "yaw"];
+    let mut out = Vec::new();
+    for (k, axis) in AXES.iter().enumerate() {
+        let (sigma, threshold, unit) = if k < 3 {
+            (
+                r.translation_sigma_m[k] * 1000.0,
+                WARN_TRANSLATION_SIGMA_M * 1000.0,
+                "mm",
+            )
+        } else {
+            (r.rotation_sigma_deg[k - 3], WARN_ROTATION_SIGMA_DEG, "°")
+        };
+        if sigma > threshold || sigma.is_nan() {
+            out.push(format!("relative {axis} 1σ {sigma:.3} {unit}"));
+        }
+    }
+    out
+}
+
 /// A relative pose whose 1σ is above [`WARN_TRANSLATION_SIGMA_M`] or [`WARN_ROTATION_SIGMA_DEG`] on an axis:
 /// the data do not tie the two sensors together (no target both see well enough).
 pub(super) fn relative_unobservable(relative: &[crate::solve::RelativePose]) -> Vec<Warning> {

@@ -58,7 +58,8 @@
 //! of it the data test, before the covariance ([`Warning::PriorsWidened`]); the estimate stays. The gauge rests
 //! on those nominals alone, so its 1σ then follows the tape's evidenced error, not its stated one. A parameter whose 1σ is above its threshold (a pose's x, y and yaw excepted: the
 //! gauge; the relative poses are checked instead), or a near-null direction of the normalised information
-//! matrix, gives [`Warning::Unobservable`].
+//! matrix, gives [`Warning::Unobservable`]; a relative pose above those thresholds also marks both of its
+//! sensors not calibrated (the data do not tie them together).
 
 use std::collections::BTreeMap;
 
@@ -295,7 +296,7 @@ mod tests;
 pub use build::build;
 use build::v_face_normals;
 pub use covariance::chi2_upper;
-use covariance::{covariance_at, gauge, relative_poses, relative_unobservable};
+use covariance::{covariance_at, gauge, relative_poses, relative_unobservable, relative_weak_axes};
 pub use solver::{refine_problem, JointOutcome};
 
 impl JointProblem {
@@ -375,6 +376,23 @@ pub fn refine(input: &SolveInput, cal: &mut Calibration, opts: &JointOptions) {
         .chain(problem.camera.iter().map(|c| (c.name.clone(), c.offset)))
         .collect();
     cal.relative = relative_poses(&posed, x, &out.covariance);
+    // A pair the data do not tie together: neither sensor's pose relative to the other is a result (a wrong
+    // minimum after a far start sits in such a valley: `bumper`, every nominal 10 cm off, 5.7° relative).
+    for r in &cal.relative {
+        let weak = relative_weak_axes(r);
+        if weak.is_empty() {
+            continue;
+        }
+        for (me, other) in [(&r.parent, &r.child), (&r.child, &r.parent)] {
+            if let Some(s) = cal.sensors.iter_mut().find(|s| &s.name == me) {
+                s.mark_not_calibrated(format!(
+                    "joint refinement: its pose relative to {other} rests on the priors ({}): the data do not \
+                     tie the two together",
+                    weak.join(", ")
+                ));
+            }
+        }
+    }
     warnings.extend(relative_unobservable(&cal.relative));
     cal.gauge = gauge(&posed, x, &out.covariance, opts);
     if !out.summary.converged {
