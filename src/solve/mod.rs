@@ -256,14 +256,18 @@ pub(crate) fn solve_joint(
     })
 }
 
+/// Whether `warnings` name a taped translation the data contradict: a sensor's x, y or z, or the group's χ².
+pub(crate) fn translation_contradicted(warnings: &[Warning]) -> bool {
+    warnings.iter().any(|w| {
+        matches!(w, Warning::NominalContradicted { quantity, .. }
+            if ["x", "y", "z"].contains(&quantity.as_str()) || quantity.contains("translations"))
+    })
+}
+
 /// `input` with every sensor the joint `cal` estimated moved to its estimate (translation and rotation), when
 /// `cal` says a nominal translation is contradicted (a sensor's axis, or the group's χ²); else `None`.
 fn restart_from(input: &SolveInput, cal: &Calibration) -> Option<SolveInput> {
-    let contradicted = cal.warnings.iter().any(|w| {
-        matches!(w, Warning::NominalContradicted { quantity, .. }
-            if ["x", "y", "z"].contains(&quantity.as_str()) || quantity.contains("translations"))
-    });
-    if !contradicted {
+    if !translation_contradicted(&cal.warnings) {
         return None;
     }
     let mut restart = input.clone();
