@@ -952,6 +952,18 @@ fn a_nominal_translation_off_by_5_cm_is_named_and_the_rig_still_calibrates() {
     assert!(worst_height(c.truth(), &cal) < 0.003);
 }
 
+/// Every sensor calibrated, every pair within `verify`'s relative tolerances (0.02°, 3 mm), heights ≤ 3 mm.
+fn assert_calibrated_within_tolerance(c: &Case, cal: &Calibration) {
+    assert!(cal.uncalibrated().next().is_none(), "{:?}", cal.warnings);
+    for p in pairs(c.truth(), cal) {
+        assert!(
+            p.rotation_error_total_deg < 0.02 && p.translation_error_norm_m < 0.003,
+            "{p:?}"
+        );
+    }
+    assert!(worst_height(c.truth(), cal) < 0.003);
+}
+
 /// A drawing wrong everywhere (every sensor's nominal x, y, z 6 cm off, stated with the tape's 1 cm): the
 /// relative results hold, and the gauge — which rests on those same nominals — is not claimed to the tape's
 /// σ/√n. The y errors share one sign, so the data cannot see them; the x and z errors show the tape is bad,
@@ -975,14 +987,7 @@ fn a_drawing_off_everywhere_widens_the_gauge_to_what_the_data_show() {
     let c = case_with(&sc, &OperatorModel::default(), 0, &all_frames());
     let cal = solve::solve(&c.input, Method::Joint).unwrap();
     report(&c, &cal);
-    assert!(cal.uncalibrated().next().is_none(), "{:?}", cal.warnings);
-    for p in pairs(c.truth(), &cal) {
-        assert!(
-            p.rotation_error_total_deg < 0.02 && p.translation_error_norm_m < 0.003,
-            "{p:?}"
-        );
-    }
-    assert!(worst_height(c.truth(), &cal) < 0.003);
+    assert_calibrated_within_tolerance(&c, &cal);
     let factor = cal
         .warnings
         .iter()
@@ -1046,14 +1051,7 @@ fn a_drawing_5_cm_off_on_bumper_calibrates_from_a_second_start() {
     let c = case_with(&sc, &op, 1, &frames);
     let cal = solve::solve(&c.input, Method::Joint).unwrap();
     report(&c, &cal);
-    assert!(cal.uncalibrated().next().is_none(), "{:?}", cal.warnings);
-    for p in pairs(c.truth(), &cal) {
-        assert!(
-            p.rotation_error_total_deg < 0.02 && p.translation_error_norm_m < 0.003,
-            "{p:?}"
-        );
-    }
-    assert!(worst_height(c.truth(), &cal) < 0.003);
+    assert_calibrated_within_tolerance(&c, &cal);
     let cam = c
         .truth()
         .sensors
