@@ -470,53 +470,42 @@ pub(super) fn relative_poses(
     out
 }
 
-/// The axes of a relative pose whose 1σ is above [`WARN_TRANSLATION_SIGMA_M`] or [`WARN_ROTATION_SIGMA_DEG`],
-/// each as `"relative AXIS 1σ VALUE UNIT"`.
-pub(super) fn relative_weak_axes(r: &crate::solve::RelativePose) -> Vec<String> {
+/// The axes of a relative pose whose 1σ is above [`WARN_TRANSLATION_SIGMA_M`] or [`WARN_ROTATION_SIGMA_DEG`]:
+/// `(axis, 1σ, unit)` in the pose's units (metres, degrees). The data do not tie the two sensors together there
+/// (no target both see well enough).
+pub(super) fn relative_weak_axes(
+    r: &crate::solve::RelativePose,
+) -> Vec<(&'static str, f64, &'static str)> {
     const AXES: [&str; 6] = ["x", "y", "z", "roll", "pitch", "yaw"];
-    let mut out = Vec::new();
-    for (k, axis) in AXES.iter().enumerate() {
-        let (sigma, threshold, unit) = if k < 3 {
-            (
-                r.translation_sigma_m[k] * 1000.0,
-                WARN_TRANSLATION_SIGMA_M * 1000.0,
-                "mm",
-            )
-        } else {
-            (r.rotation_sigma_deg[k - 3], WARN_ROTATION_SIGMA_DEG, "°")
-        };
-        if sigma > threshold || sigma.is_nan() {
-            out.push(format!("relative {axis} 1σ {sigma:.3} {unit}"));
-        }
-    }
-    out
-}
-
-/// A relative pose whose 1σ is above [`WARN_TRANSLATION_SIGMA_M`] or [`WARN_ROTATION_SIGMA_DEG`] on an axis:
-/// the data do not tie the two sensors together (no target both see well enough).
-pub(super) fn relative_unobservable(relative: &[crate::solve::RelativePose]) -> Vec<Warning> {
-    const AXES: [&str; 6] = ["x", "y", "z", "roll", "pitch", "yaw"];
-    let mut out = Vec::new();
-    for r in relative {
-        for (k, axis) in AXES.iter().enumerate() {
+    AXES.iter()
+        .enumerate()
+        .filter_map(|(k, &axis)| {
             let (sigma, threshold, unit) = if k < 3 {
                 (r.translation_sigma_m[k], WARN_TRANSLATION_SIGMA_M, "m")
             } else {
                 (r.rotation_sigma_deg[k - 3], WARN_ROTATION_SIGMA_DEG, "°")
             };
-            if sigma > threshold || sigma.is_nan() {
-                out.push(Warning::Unobservable {
-                    sensor: format!("{} → {}", r.parent, r.child),
-                    parameter: format!("relative {axis}"),
-                    sigma,
-                    unit: unit.into(),
-                    hint: format!(
-                        "{} of {} relative to {} rests on the priors: add placements both see (a V or a triangle in \
-                         both fields of view; a board above a V for a camera)",
-                        axis, r.child, r.parent
-                    ),
-                });
-            }
+            (sigma > threshold || sigma.is_nan()).then_some((axis, sigma, unit))
+        })
+        .collect()
+}
+
+/// An [`Warning::Unobservable`] for every weak axis ([`relative_weak_axes`]) of every relative pose.
+pub(super) fn relative_unobservable(relative: &[crate::solve::RelativePose]) -> Vec<Warning> {
+    let mut out = Vec::new();
+    for r in relative {
+        for (axis, sigma, unit) in relative_weak_axes(r) {
+            out.push(Warning::Unobservable {
+                sensor: format!("{} → {}", r.parent, r.child),
+                parameter: format!("relative {axis}"),
+                sigma,
+                unit: unit.into(),
+                hint: format!(
+                    "{} of {} relative to {} rests on the priors: add placements both see (a V or a triangle in \
+                     both fields of view; a board above a V for a camera)",
+                    axis, r.child, r.parent
+                ),
+            });
         }
     }
     out

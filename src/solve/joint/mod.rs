@@ -56,9 +56,10 @@
 //! follow by propagation. A prior group the data contradict (one tape, one drawing: its nominals are worse than
 //! the operator said) has the σ of its remaining priors widened by its Birge ratio `√(Σz²/k)` over every prior
 //! of it the data test, before the covariance ([`Warning::PriorsWidened`]); the estimate stays. The gauge rests
-//! on those nominals alone, so its 1σ then follows the tape's evidenced error, not its stated one. A parameter whose 1σ is above its threshold (a pose's x, y and yaw excepted: the
-//! gauge; the relative poses are checked instead), or a near-null direction of the normalised information
-//! matrix, gives [`Warning::Unobservable`]; where the data also contradict a taped translation, a relative pose
+//! on those nominals alone, so its 1σ then follows the tape's evidenced error, not its stated one. A parameter
+//! whose 1σ is above its threshold (a pose's x, y and yaw excepted: the gauge; the relative poses are checked
+//! instead), or a near-null direction of the normalised information matrix not led by the gauge's, gives
+//! [`Warning::Unobservable`]; where the data also contradict a taped translation, a relative pose
 //! above those thresholds marks both of its sensors not calibrated (it rests on a drawing known to be wrong).
 
 use std::collections::BTreeMap;
@@ -377,11 +378,15 @@ pub fn refine(input: &SolveInput, cal: &mut Calibration, opts: &JointOptions) {
         .collect();
     cal.relative = relative_poses(&posed, x, &out.covariance);
     // A pair the data do not tie together rests on the priors; once the data contradict a taped translation
-    // (a far start, and a drawing known to be wrong), neither sensor's pose relative to the other is a result (a wrong minimum after a far start sits in such a valley: `bumper`, every
-    // nominal 10 cm off, 5.7° relative). Without a contradiction it is a warning (`unobservable`).
+    // (a far start, and a drawing known to be wrong), neither sensor's pose relative to the other is a result
+    // (a wrong minimum after a far start sits in such a valley: `bumper`, every nominal 10 cm off, 5.7°
+    // relative). Without a contradiction it is a warning (`unobservable`).
     let contradicted = super::translation_contradicted(&out.warnings);
     for r in cal.relative.iter().filter(|_| contradicted) {
-        let weak = relative_weak_axes(r);
+        let weak: Vec<String> = relative_weak_axes(r)
+            .into_iter()
+            .map(|(axis, sigma, unit)| format!("relative {axis} 1σ {sigma:.4} {unit}"))
+            .collect();
         if weak.is_empty() {
             continue;
         }

@@ -291,7 +291,8 @@ fn widen_contradicted_groups(
             detail: format!(
                 "the data contradict the {name}: their standardised residuals are {factor:.1}× the stated σ in RMS \
                  over {k} priors, so the stated σ are widened by {factor:.1} for the uncertainty of what rests on \
-                 them (the gauge: the rig's mean x, y and heading) — re-measure the rig and correct the nominal"
+                 them alone (the gauge, where they carry it: the rig's mean x, y and heading) — re-measure the rig \
+                 and correct the nominal"
             ),
         });
     }
