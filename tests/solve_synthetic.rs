@@ -1065,6 +1065,27 @@ fn a_drawing_5_cm_off_on_bumper_calibrates_from_a_second_start() {
     assert!(!cal.lidar_yaw.is_empty() && cal.camera.is_some());
 }
 
+/// Every nominal x, y and z 10 cm off on `bumper` (seed 1): the exact steps place the two lidars' boards 23 cm
+/// apart sideways and fit the camera's focal length 11 % long at the taped position; from there both passes of
+/// the refinement settled in the zoom-against-distance valley (relative 5.7°) and every sensor was refused. The
+/// second start's camera registered to the boards (`solve::joint::register`) starts it in the right basin.
+#[test]
+fn a_drawing_10_cm_off_on_bumper_calibrates_from_the_boards() {
+    let sc = LoadedScenario::load("bumper").unwrap().scenario;
+    let op = OperatorModel {
+        drawing_error: rigcal::scenario::DrawingError {
+            translation_m: 0.10,
+            ..Default::default()
+        },
+        ..OperatorModel::default()
+    };
+    let frames: Vec<usize> = (0..sc.frames.len()).collect();
+    let c = case_with(&sc, &op, 1, &frames);
+    let cal = solve::solve(&c.input, Method::Joint).unwrap();
+    report(&c, &cal);
+    assert_calibrated_within_tolerance(&c, &cal);
+}
+
 #[test]
 fn joint_is_never_worse_than_paper_on_noisy_scans() {
     for seed in 0..3 {

@@ -307,10 +307,10 @@ pub struct CameraSubsetRow {
 }
 
 /// A V apex found by one lidar, in the vehicle frame via the calibrated lidar.
-struct Apex {
+pub(super) struct Apex {
     frame: usize,
     target_id: u32,
-    lidar: String,
+    pub(super) lidar: String,
     vehicle_xy: [f64; 2],
 }
 
@@ -462,7 +462,7 @@ pub(super) fn solve_camera(
 
 /// Every board placement with both detected corners (canonical order) and a lidar apex under it: the board
 /// centre in the vehicle frame from the lidar that finds the V (the one the log names first).
-fn board_views(
+pub(super) fn board_views(
     input: &SolveInput,
     lidars: &[(NominalSensor, [f64; 3])],
     method: Method,

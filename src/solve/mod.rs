@@ -42,10 +42,10 @@ pub use recorded::{
     solve_dataset, solve_dataset_with, BoardDetectionError, BoardDetector, SubPixelDetector,
 };
 pub use report::{
-    calibrated_by_default, gauge_of, Calibration, CameraPlacement, CameraReport, Gauge,
-    JointReport, PaperPlacement, RelativePose, ResidualGroup, SensorCalibration, SensorUncertainty,
-    TargetsOnly, TiltPlacement, TiltReport, Warning, YawReport, EXIT_NOMINAL_STANDS_IN,
-    EXIT_NOT_CALIBRATED, FROM_NOMINAL_FIELDS,
+    calibrated_by_default, gauge_of, Calibration, CameraPlacement, CameraReport, CameraStart,
+    Gauge, JointReport, PaperPlacement, RelativePose, ResidualGroup, SensorCalibration,
+    SensorUncertainty, TargetsOnly, TiltPlacement, TiltReport, Warning, YawReport,
+    EXIT_NOMINAL_STANDS_IN, EXIT_NOT_CALIBRATED, FROM_NOMINAL_FIELDS,
 };
 
 use crate::geometry::RigidTransform;
@@ -223,9 +223,11 @@ fn mark_nominal_fields(input: &SolveInput, cal: &mut Calibration) {
 /// contradicted, the exact steps had started from it (the camera's rotation and focal length are fitted at
 /// the nominal camera position, a 5 cm error there is ≈ 0.5° and several per cent at the boards' range), and
 /// the refinement from that start can settle in a wrong minimum. The steps then run again from where the data
-/// put every sensor ([`restart_from`]), and the refinement again from their result — with the
-/// operator's nominal as its priors, as before; the first pass's step tables and warnings are kept (they are
-/// the exact method's, from the operator's nominal).
+/// put every sensor ([`restart_from`]), the camera is registered to the boards the lidars place
+/// ([`joint::register`]: its pose and focal length from the boards' images, each lidar's horizontal position from
+/// the camera's), and the refinement runs again from there — with the operator's nominal as its priors, as
+/// before; the first pass's step tables and warnings are kept (they are the exact method's, from the operator's
+/// nominal).
 pub(crate) fn solve_joint(
     input: &SolveInput,
     opts: &joint::JointOptions,
@@ -239,7 +241,11 @@ pub(crate) fn solve_joint(
     };
     let mut again = solve_steps(&restart, Method::Exact)?;
     let restart_warnings = again.warnings.len();
+    let start = joint::register::apply(&restart, &mut again);
     joint::refine(input, &mut again, opts);
+    if let Some(j) = &mut again.joint {
+        j.camera_start = start;
+    }
     let calibrated = |c: &Calibration| c.sensors.iter().filter(|s| s.calibrated).count();
     if calibrated(&again) < calibrated(&cal) {
         return Ok(cal);

@@ -355,6 +355,28 @@ pub struct JointReport {
     pub lm: Option<LmSummary>,
     /// Residuals after the refinement, one row per kind of evidence (e.g. "chessboard corners", px).
     pub residuals: Vec<ResidualGroup>,
+    /// Where the refinement started the camera: registered to the lidar-placed boards; absent where too few
+    /// boards registered or the fit was not trusted (the exact steps' camera then).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub camera_start: Option<CameraStart>,
+}
+
+/// The joint refinement's camera start (`solve::joint::register`): the camera's pose and focal scale that put
+/// each board's centre, seen in the image, on the centre its lidar places, and the lidars' horizontal shifts that
+/// make the boards of different lidars agree; the rig's mean position held at the taped one.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CameraStart {
+    /// The boards registered.
+    pub boards: usize,
+    /// RMS distance of the registered board centres from the lidar-placed ones, metres.
+    pub rms_m: f64,
+    /// The focal length over the lens marking.
+    pub focal_scale: f64,
+    /// `vehicle_from_camera`: translation, metres, and `[roll, pitch, yaw]`, degrees.
+    pub translation_m: [f64; 3],
+    pub rotation_deg: [f64; 3],
+    /// Per lidar that placed a board, the horizontal shift `[dx, dy]` of its starting translation, metres.
+    pub lidar_shift_m: std::collections::BTreeMap<String, [f64; 2]>,
 }
 
 /// RMS of one kind of residual.

@@ -296,6 +296,7 @@ mod tests {
                     max_abs: 0.4,
                     unit: UNIT_PX.into(),
                 }],
+                camera_start: None,
             }),
             warnings: Vec::new(),
         };

@@ -1,4 +1,5 @@
-//! `--method joint`: one nonlinear least-squares problem over the whole rig, started from the exact pipeline.
+//! `--method joint`: one nonlinear least-squares problem over the whole rig, started from the exact pipeline
+//! (after a contradicted tape, again with the camera registered to the lidar-placed boards: [`register`]).
 //!
 //! Unknowns: every lidar's and the camera's 6-DoF `vehicle_from_sensor` (`[tx, ty, tz, roll, pitch, yaw]`), the
 //! camera intrinsics `fx, fy, cx, cy` (+ Brown–Conrady `k1 k2 p1 p2 k3` when switched on), and each target
@@ -289,6 +290,7 @@ pub struct JointProblem {
 
 mod build;
 mod covariance;
+pub(crate) mod register;
 mod residuals;
 mod solver;
 #[cfg(test)]
@@ -435,5 +437,6 @@ pub fn refine(input: &SolveInput, cal: &mut Calibration, opts: &JointOptions) {
     cal.joint = Some(JointReport {
         lm: Some(out.summary),
         residuals: out.residual_groups,
+        camera_start: None,
     });
 }
