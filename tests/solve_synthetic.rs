@@ -1033,16 +1033,13 @@ fn a_drawing_off_everywhere_widens_the_gauge_to_what_the_data_show() {
     }
 }
 
-/// `bumper`, seed 1, a drawing whose x, y, z are 5 cm off for every sensor (the basin sweep's first step):
-/// the exact steps fit the camera's rotation and focal length at the wrong camera position (≈ 6 px RMS), and a
-/// refinement from there settled with the lidars' yaws 0.27° off, the focal length 3 % and the camera 12 cm —
-/// every sensor "calibrated". The steps now run again from where the refinement put the sensors.
-#[test]
-fn a_drawing_5_cm_off_on_bumper_calibrates_from_a_second_start() {
+/// `bumper`, seed 1, every sensor's nominal x, y and z `translation_m` off (a wrong drawing), solved by `joint`:
+/// every sensor calibrated, every pair and height within `verify`'s tolerances, fx within 0.05 %.
+fn bumper_with_a_drawing_off(translation_m: f64) -> Calibration {
     let sc = LoadedScenario::load("bumper").unwrap().scenario;
     let op = OperatorModel {
         drawing_error: rigcal::scenario::DrawingError {
-            translation_m: 0.05,
+            translation_m,
             ..Default::default()
         },
         ..OperatorModel::default()
@@ -1061,29 +1058,30 @@ fn a_drawing_5_cm_off_on_bumper_calibrates_from_a_second_start() {
     let fx = cal.sensor(&cam.name).unwrap().fx_px.unwrap();
     let true_fx = cam.camera.as_ref().unwrap().fx_px();
     assert!((fx / true_fx - 1.0).abs() < 5e-4, "fx {fx} vs {true_fx}");
+    cal
+}
+
+/// 5 cm off (the basin sweep's first step): the exact steps fit the camera's rotation and focal length at the
+/// wrong camera position (≈ 6 px RMS), and a refinement from there settled with the lidars' yaws 0.27° off, the
+/// focal length 3 % and the camera 12 cm — every sensor "calibrated". The steps now run again from where the
+/// refinement put the sensors.
+#[test]
+fn a_drawing_5_cm_off_on_bumper_calibrates_from_a_second_start() {
+    let cal = bumper_with_a_drawing_off(0.05);
     // The step tables are the exact method's from the operator's nominal, not from the second start.
     assert!(!cal.lidar_yaw.is_empty() && cal.camera.is_some());
 }
 
-/// Every nominal x, y and z 10 cm off on `bumper` (seed 1): the exact steps place the two lidars' boards 23 cm
-/// apart sideways and fit the camera's focal length 11 % long at the taped position; from there both passes of
-/// the refinement settled in the zoom-against-distance valley (relative 5.7°) and every sensor was refused. The
-/// second start's camera registered to the boards (`solve::joint::register`) starts it in the right basin.
+/// 10 cm off: the exact steps place the two lidars' boards 23 cm apart sideways and fit the camera's focal length
+/// 11 % long at the taped position; from there both passes of the refinement settled in the
+/// zoom-against-distance valley (relative 5.7°) and every sensor was refused. The second start's camera
+/// registered to the boards (`solve::joint::register`) starts it in the right basin, and the calibration says so.
 #[test]
 fn a_drawing_10_cm_off_on_bumper_calibrates_from_the_boards() {
-    let sc = LoadedScenario::load("bumper").unwrap().scenario;
-    let op = OperatorModel {
-        drawing_error: rigcal::scenario::DrawingError {
-            translation_m: 0.10,
-            ..Default::default()
-        },
-        ..OperatorModel::default()
-    };
-    let frames: Vec<usize> = (0..sc.frames.len()).collect();
-    let c = case_with(&sc, &op, 1, &frames);
-    let cal = solve::solve(&c.input, Method::Joint).unwrap();
-    report(&c, &cal);
-    assert_calibrated_within_tolerance(&c, &cal);
+    let cal = bumper_with_a_drawing_off(0.10);
+    let start = cal.joint.as_ref().and_then(|j| j.camera_start.as_ref());
+    let start = start.expect("the second start registered the camera");
+    assert!(start.boards >= 3 && start.rms_m < 0.05, "{start:?}");
 }
 
 #[test]
