@@ -1081,7 +1081,7 @@ fn a_drawing_10_cm_off_on_bumper_calibrates_from_the_boards() {
     let cal = bumper_with_a_drawing_off(0.10);
     let start = cal.joint.as_ref().and_then(|j| j.camera_start.as_ref());
     let start = start.expect("the second start registered the camera");
-    assert!(start.boards >= 3 && start.rms_m < 0.05, "{start:?}");
+    assert!(start.boards >= 3 && start.rms_m < 0.02, "{start:?}");
 }
 
 #[test]

@@ -25,9 +25,10 @@
 //!
 //! Only after a contradicted tape ([`crate::solve`]'s second start), not on every solve: the image is taken as a
 //! pinhole at the lens marking, so an uncalibrated distortion biases the depths (`wide`, k1 = −0.2 stated as 0:
-//! 3.7 cm RMS, pitch 1.2° off), and the refinement associates the lidar returns with the targets from its start.
-//! Used on every solve, it moved `wide` seeds 2–3 at the default operator from 0.015–0.017° relative to
-//! 0.026–0.031°; from a nominal within the tape's σ the exact steps are the better start.
+//! 3.7 cm RMS, pitch 1.2° off, which [`MAX_RMS_M`] refuses), and the refinement associates the lidar returns
+//! with the targets from its start. Used on every solve, it moved `wide` seeds 2–3 at the default operator from
+//! 0.015–0.017° relative to 0.026–0.031°; from a nominal within the tape's σ the exact steps are the better
+//! start.
 
 use glam::{DMat3, DVec3};
 use nalgebra::{DMatrix, DVector, Matrix3};
@@ -41,8 +42,11 @@ use crate::rig::{ChessboardTarget, SensorKind};
 
 /// Fewest registered boards for a start (three non-collinear points fix a rigid pose).
 pub(crate) const MIN_BOARDS: usize = 3;
-/// The registration's RMS misfit above which its start is not used (a wrong board or apex), metres.
-pub(crate) const MAX_RMS_M: f64 = 0.05;
+/// The registration's RMS misfit above which its start is not used, metres. The fits of the presets: 1 mm
+/// (`paper`, `bumper`), 5 mm (`roof`), 37–39 mm on `wide`, whose k1 −0.2 the pinhole here leaves out: there the
+/// second start from the refinement's own estimates is the better one (relative 0.016–0.017° on seeds 0–4 with
+/// every nominal 10 cm off, against 0.014–0.021° from the registration).
+pub(crate) const MAX_RMS_M: f64 = 0.02;
 /// The focal scale the registration may find (the lens marking is within a few per cent).
 pub(crate) const FOCAL_SCALE_RANGE: (f64, f64) = (0.8, 1.25);
 /// σ of the gauge row (the shifts sum to zero), metres: a hard constraint in effect.
