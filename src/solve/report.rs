@@ -355,8 +355,9 @@ pub struct JointReport {
     pub lm: Option<LmSummary>,
     /// Residuals after the refinement, one row per kind of evidence (e.g. "chessboard corners", px).
     pub residuals: Vec<ResidualGroup>,
-    /// Where the refinement started the camera: registered to the lidar-placed boards; absent where too few
-    /// boards registered or the fit was not trusted (the exact steps' camera then).
+    /// Where the second start (after a contradicted taped translation) put the camera: registered to the
+    /// lidar-placed boards. Absent on a single pass, and where too few boards registered or the fit was not
+    /// trusted (the exact steps' camera then).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub camera_start: Option<CameraStart>,
 }
