@@ -14,6 +14,9 @@
 //! board centres the lidars place (above each V's apex at the known height) in one small least-squares problem:
 //! * the camera's `vehicle_from_camera` (6 DoF) and a focal scale `k` (the lens marking may be off: a depth is
 //!   proportional to the focal length, the lateral offsets are not);
+//! * the lens's radial term `k1`, the datasheet's value its prior at the datasheet's σ (an uncalibrated barrel
+//!   shrinks the boards towards the image edge and pulls them inwards, so boards at different radii disagree
+//!   without it: on `wide`, k1 −0.2 stated as 0, the fit was 3.7–4.2 cm RMS with the pinhole alone);
 //! * a horizontal shift `δ_L` of every lidar that places a board: a board's position moves with its lidar's
 //!   translation, and the tape's error is what this start is about (a lidar's height does not move its boards;
 //!   the chords of target 1 decide it in the refinement);
@@ -23,12 +26,10 @@
 //! when at least [`MIN_BOARDS`] boards register with an RMS under [`MAX_RMS_M`] and `k` within
 //! [`FOCAL_SCALE_RANGE`]; otherwise the refinement starts from the exact steps as before.
 //!
-//! Only after a contradicted tape ([`crate::solve`]'s second start), not on every solve: the image is taken as a
-//! pinhole at the lens marking, so an uncalibrated distortion biases the depths (`wide`, k1 = −0.2 stated as 0:
-//! 3.7 cm RMS, pitch 1.2° off, which [`MAX_RMS_M`] refuses), and the refinement associates the lidar returns
-//! with the targets from its start. Used on every solve, it moved `wide` seeds 2–3 at the default operator from
-//! 0.015–0.017° relative to 0.026–0.031°; from a nominal within the tape's σ the exact steps are the better
-//! start.
+//! Only after a contradicted tape ([`crate::solve`]'s second start), not on every solve: the refinement
+//! associates the lidar returns with the targets from its start, and from a nominal within the tape's σ the exact
+//! steps are the better one. Used on every solve (then a pinhole without `k1`), it moved `wide` seeds 2–3 at the
+//! default operator from 0.015–0.017° relative to 0.026–0.031°.
 
 use glam::{DMat3, DVec3};
 use nalgebra::{DMatrix, DVector, Matrix3};
@@ -42,25 +43,50 @@ use crate::rig::{ChessboardTarget, SensorKind};
 
 /// Fewest registered boards for a start (three non-collinear points fix a rigid pose).
 pub(crate) const MIN_BOARDS: usize = 3;
-/// The registration's RMS misfit above which its start is not used, metres. The fits of the presets: 1 mm
-/// (`paper`, `bumper`), 5 mm (`roof`), 37–39 mm on `wide`, whose k1 −0.2 the pinhole here leaves out: there the
-/// second start from the refinement's own estimates is the better one (relative 0.016–0.017° on seeds 0–4 with
-/// every nominal 10 cm off, against 0.014–0.021° from the registration).
+/// The registration's RMS misfit above which its start is not used, metres. The fits of the presets with every
+/// nominal 10 cm off (seeds 0–4): 1 mm (`paper`, `bumper`), 5 mm (`roof`), 1–6 mm on `wide` with `k1` estimated
+/// (37–42 mm without, and a start that far off settled 0.039° relative on `wide` seed 1).
 pub(crate) const MAX_RMS_M: f64 = 0.02;
 /// The focal scale the registration may find (the lens marking is within a few per cent).
 pub(crate) const FOCAL_SCALE_RANGE: (f64, f64) = (0.8, 1.25);
 /// σ of the gauge row (the shifts sum to zero), metres: a hard constraint in effect.
 const GAUGE_SIGMA_M: f64 = 1e-4;
+/// The board residuals' scale for the k1 prior (metres per σ of the datasheet's k1).
+const BOARD_SIGMA_M: f64 = 0.01;
 /// σ of the weak prior that keeps a shift finite, metres.
 const SHIFT_PRIOR_SIGMA_M: f64 = 1.0;
 
 /// One board: its centre in the optical frame at the nominal focal length (`[a, b, d]`: the depth scales with
 /// the focal length, `a` and `b` do not), its lidar-placed centre in the vehicle frame and that lidar's index.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 struct Board {
     optical: DVec3,
+    /// The centre pixel and each centre column's end corners, normalised at the nominal intrinsics
+    /// (`(u − cx)/fx`, `(v − cy)/fy`), and the column's physical height: [`Board::at`] undistorts them.
+    centre_n: [f64; 2],
+    columns_n: Vec<([f64; 2], [f64; 2])>,
+    height_m: f64,
     vehicle: DVec3,
     lidar: usize,
+}
+
+impl Board {
+    /// The centre in the optical frame at focal scale `k` and radial term `k1` (first-order inverse of
+    /// `x_d = x·(1 + k1·r²)`, `r` the true normalised radius).
+    fn at(&self, k: f64, k1: f64) -> DVec3 {
+        let undistort = |p: [f64; 2]| {
+            let r2 = (p[0] * p[0] + p[1] * p[1]) / (k * k);
+            let f = 1.0 / (1.0 + k1 * r2);
+            [p[0] * f, p[1] * f]
+        };
+        let mut z0 = 0.0;
+        for &(top, bottom) in &self.columns_n {
+            let (t, b) = (undistort(top), undistort(bottom));
+            z0 += self.height_m / (b[0] - t[0]).hypot(b[1] - t[1]) / self.columns_n.len() as f64;
+        }
+        let c = undistort(self.centre_n);
+        DVec3::new(c[0] * z0, c[1] * z0, k * z0)
+    }
 }
 
 /// A board's centre in the optical frame from its canonical corners: the depth from the pixel height of the
@@ -103,6 +129,38 @@ fn optical_centre(
     ))
 }
 
+/// The centre pixel, the centre column(s)' end corners (normalised at the nominal intrinsics) and the columns'
+/// physical height, metres.
+#[allow(clippy::type_complexity)]
+fn normalised(
+    board: &ChessboardTarget,
+    intr: &Intrinsics,
+    corners: &[[f64; 2]],
+) -> Option<([f64; 2], Vec<([f64; 2], [f64; 2])>, f64)> {
+    let (cols, rows) = (
+        board.inner_corners[0] as usize,
+        board.inner_corners[1] as usize,
+    );
+    if cols < 2 || rows < 2 || corners.len() != cols * rows {
+        return None;
+    }
+    let n = |p: [f64; 2]| [(p[0] - intr.cx) / intr.fx, (p[1] - intr.cy) / intr.fy];
+    let columns: Vec<usize> = if cols % 2 == 1 {
+        vec![cols / 2]
+    } else {
+        vec![cols / 2 - 1, cols / 2]
+    };
+    let ends = columns
+        .iter()
+        .map(|&c| (n(corners[c]), n(corners[(rows - 1) * cols + c])))
+        .collect();
+    Some((
+        n(centre_pixel(board, corners)),
+        ends,
+        (rows - 1) as f64 * board.square_m,
+    ))
+}
+
 /// `vehicle_from_optical` minimising `Σ‖R·o + t − c‖²` (Kabsch).
 fn kabsch(pairs: &[(DVec3, DVec3)]) -> Option<(DMat3, DVec3)> {
     let n = pairs.len() as f64;
@@ -138,11 +196,16 @@ struct RegistrationModel {
     boards: Vec<Board>,
     lidars: usize,
     nominal_camera_xy: [f64; 2],
+    /// The datasheet's k1 and its σ (0: held).
+    k1_prior: (f64, f64),
 }
+
+/// Index of the first lidar shift in the parameter vector.
+const SHIFTS: usize = 8;
 
 impl RegistrationModel {
     fn params(&self) -> usize {
-        7 + 2 * self.lidars
+        SHIFTS + 2 * self.lidars
     }
 }
 
@@ -150,11 +213,11 @@ impl Model for RegistrationModel {
     fn residuals(&self, x: &DVector<f64>) -> DVector<f64> {
         let vehicle_from_optical = rotation_from_rpy(x[0], x[1], x[2]) * BODY_FROM_OPTICAL;
         let t = DVec3::new(x[3], x[4], x[5]);
-        let k = x[6];
-        let mut r = DVector::zeros(3 * self.boards.len() + 2 + 2 * self.lidars);
+        let (k, k1) = (x[6], x[7]);
+        let mut r = DVector::zeros(3 * self.boards.len() + 3 + 2 * self.lidars);
         for (i, b) in self.boards.iter().enumerate() {
-            let o = DVec3::new(b.optical.x, b.optical.y, b.optical.z * k);
-            let shift = DVec3::new(x[7 + 2 * b.lidar], x[8 + 2 * b.lidar], 0.0);
+            let o = b.at(k, k1);
+            let shift = DVec3::new(x[SHIFTS + 2 * b.lidar], x[SHIFTS + 1 + 2 * b.lidar], 0.0);
             let e = vehicle_from_optical * o + t - (b.vehicle + shift);
             r[3 * i] = e.x;
             r[3 * i + 1] = e.y;
@@ -163,11 +226,13 @@ impl Model for RegistrationModel {
         let g = 3 * self.boards.len();
         for a in 0..2 {
             let moved: f64 = x[3 + a] - self.nominal_camera_xy[a]
-                + (0..self.lidars).map(|l| x[7 + 2 * l + a]).sum::<f64>();
+                + (0..self.lidars).map(|l| x[SHIFTS + 2 * l + a]).sum::<f64>();
             r[g + a] = moved / GAUGE_SIGMA_M;
         }
+        let (k1_nominal, k1_sigma) = self.k1_prior;
+        r[g + 2] = (k1 - k1_nominal) / k1_sigma.max(1e-6) * BOARD_SIGMA_M;
         for l in 0..2 * self.lidars {
-            r[g + 2 + l] = x[7 + l] / SHIFT_PRIOR_SIGMA_M;
+            r[g + 3 + l] = x[SHIFTS + l] / SHIFT_PRIOR_SIGMA_M;
         }
         r
     }
@@ -216,8 +281,12 @@ pub(crate) fn register(input: &SolveInput, cal: &Calibration) -> Option<CameraSt
         .iter()
         .zip(&views)
         .filter_map(|(a, v)| {
+            let (centre_n, columns_n, height_m) = normalised(board, &intr, &v.corners_px)?;
             Some(Board {
                 optical: optical_centre(board, &intr, &v.corners_px)?,
+                centre_n,
+                columns_n,
+                height_m,
                 vehicle: v.centre,
                 lidar: names.iter().position(|n| *n == a.lidar)?,
             })
@@ -234,8 +303,9 @@ pub(crate) fn register(input: &SolveInput, cal: &Calibration) -> Option<CameraSt
         boards,
         lidars: lidars.len(),
         nominal_camera_xy: [cam_cal.translation_m[0], cam_cal.translation_m[1]],
+        k1_prior: (model.distortion[0], model.distortion_sigma[0]),
     };
-    let mut x0 = vec![roll, pitch, yaw, t.x, t.y, t.z, 1.0];
+    let mut x0 = vec![roll, pitch, yaw, t.x, t.y, t.z, 1.0, model.distortion[0]];
     x0.extend(std::iter::repeat_n(0.0, 2 * m.lidars));
     let out = lm::solve(&m, DVector::from_vec(x0));
     let x = &out.x;
@@ -257,7 +327,12 @@ pub(crate) fn register(input: &SolveInput, cal: &Calibration) -> Option<CameraSt
         rotation_deg: [x[0], x[1], x[2]].map(f64::to_degrees),
         lidar_shift_m: (0..m.lidars)
             .filter(|&l| placed(l))
-            .map(|l| (names[l].to_string(), [x[7 + 2 * l], x[8 + 2 * l]]))
+            .map(|l| {
+                (
+                    names[l].to_string(),
+                    [x[SHIFTS + 2 * l], x[SHIFTS + 1 + 2 * l]],
+                )
+            })
             .collect(),
     })
 }
