@@ -56,11 +56,10 @@ const BOARD_SIGMA_M: f64 = 0.01;
 /// σ of the weak prior that keeps a shift finite, metres.
 const SHIFT_PRIOR_SIGMA_M: f64 = 1.0;
 
-/// One board: its centre in the optical frame at the nominal focal length (`[a, b, d]`: the depth scales with
-/// the focal length, `a` and `b` do not), its lidar-placed centre in the vehicle frame and that lidar's index.
+/// One board: what its image says of its centre ([`Board::at`]), its lidar-placed centre in the vehicle frame
+/// and that lidar's index.
 #[derive(Debug, Clone, PartialEq)]
 struct Board {
-    optical: DVec3,
     /// The centre pixel and each centre column's end corners, normalised at the nominal intrinsics
     /// (`(u − cx)/fx`, `(v − cy)/fy`), and the column's physical height: [`Board::at`] undistorts them.
     centre_n: [f64; 2],
@@ -72,7 +71,9 @@ struct Board {
 
 impl Board {
     /// The centre in the optical frame at focal scale `k` and radial term `k1` (first-order inverse of
-    /// `x_d = x·(1 + k1·r²)`, `r` the true normalised radius).
+    /// `x_d = x·(1 + k1·r²)`, `r` the true normalised radius): the depth `k·L/Δ` from the columns' normalised
+    /// height `Δ` (eq. 27 solved for the distance), the lateral offsets from the centre pixel, which do not
+    /// scale with `k`.
     fn at(&self, k: f64, k1: f64) -> DVec3 {
         let undistort = |p: [f64; 2]| {
             let r2 = (p[0] * p[0] + p[1] * p[1]) / (k * k);
@@ -89,48 +90,9 @@ impl Board {
     }
 }
 
-/// A board's centre in the optical frame from its canonical corners: the depth from the pixel height of the
-/// centre column(s), the lateral offsets from the centre pixel, at the nominal intrinsics.
-fn optical_centre(
-    board: &ChessboardTarget,
-    intr: &Intrinsics,
-    corners: &[[f64; 2]],
-) -> Option<DVec3> {
-    let (cols, rows) = (
-        board.inner_corners[0] as usize,
-        board.inner_corners[1] as usize,
-    );
-    if cols < 2 || rows < 2 || corners.len() != cols * rows {
-        return None;
-    }
-    let columns: Vec<usize> = if cols % 2 == 1 {
-        vec![cols / 2]
-    } else {
-        vec![cols / 2 - 1, cols / 2]
-    };
-    let height = (rows - 1) as f64 * board.square_m;
-    let mut depth = 0.0;
-    for &c in &columns {
-        let (top, bottom) = (corners[c], corners[(rows - 1) * cols + c]);
-        // The span in units of fy-pixels (a rolled camera tilts the column).
-        let du = (bottom[0] - top[0]) * intr.fy / intr.fx;
-        let dv = bottom[1] - top[1];
-        let span = du.hypot(dv);
-        if span < 1.0 {
-            return None;
-        }
-        depth += intr.fy * height / span / columns.len() as f64;
-    }
-    let [u, v] = centre_pixel(board, corners);
-    Some(DVec3::new(
-        (u - intr.cx) / intr.fx * depth,
-        (v - intr.cy) / intr.fy * depth,
-        depth,
-    ))
-}
-
-/// The centre pixel, the centre column(s)' end corners (normalised at the nominal intrinsics) and the columns'
-/// physical height, metres.
+/// From a board's canonical corners: the centre pixel, the centre column(s)' end corners (normalised at the
+/// nominal intrinsics) and the columns' physical height, metres; `None` for a malformed grid or a column under a
+/// pixel high.
 #[allow(clippy::type_complexity)]
 fn normalised(
     board: &ChessboardTarget,
@@ -150,10 +112,17 @@ fn normalised(
     } else {
         vec![cols / 2 - 1, cols / 2]
     };
-    let ends = columns
+    let ends: Vec<([f64; 2], [f64; 2])> = columns
         .iter()
         .map(|&c| (n(corners[c]), n(corners[(rows - 1) * cols + c])))
         .collect();
+    // A column under a pixel high tells no depth.
+    if ends
+        .iter()
+        .any(|(t, b)| (b[0] - t[0]).hypot(b[1] - t[1]) * intr.fy < 1.0)
+    {
+        return None;
+    }
     Some((
         n(centre_pixel(board, corners)),
         ends,
@@ -191,7 +160,7 @@ fn kabsch(pairs: &[(DVec3, DVec3)]) -> Option<(DMat3, DVec3)> {
     Some((rot, mc - rot * mo))
 }
 
-/// The least-squares problem: `x = [roll, pitch, yaw, tx, ty, tz, k, δ_1x, δ_1y, …]`.
+/// The least-squares problem: `x = [roll, pitch, yaw, tx, ty, tz, k, k1, δ_1x, δ_1y, …]`.
 struct RegistrationModel {
     boards: Vec<Board>,
     lidars: usize,
@@ -238,7 +207,7 @@ impl Model for RegistrationModel {
     }
 
     fn jacobian(&self, x: &DVector<f64>) -> DMatrix<f64> {
-        // Central differences: 7 + 2·lidars parameters, a few dozen rows.
+        // Central differences: 8 + 2·lidars parameters, a few dozen rows.
         let r0 = self.residuals(x);
         let mut j = DMatrix::zeros(r0.len(), self.params());
         for p in 0..self.params() {
@@ -283,7 +252,6 @@ pub(crate) fn register(input: &SolveInput, cal: &Calibration) -> Option<CameraSt
         .filter_map(|(a, v)| {
             let (centre_n, columns_n, height_m) = normalised(board, &intr, &v.corners_px)?;
             Some(Board {
-                optical: optical_centre(board, &intr, &v.corners_px)?,
                 centre_n,
                 columns_n,
                 height_m,
@@ -295,7 +263,8 @@ pub(crate) fn register(input: &SolveInput, cal: &Calibration) -> Option<CameraSt
     if boards.len() < MIN_BOARDS {
         return None;
     }
-    let pairs: Vec<(DVec3, DVec3)> = boards.iter().map(|b| (b.optical, b.vehicle)).collect();
+    // The Kabsch start takes the image as a pinhole at the lens marking.
+    let pairs: Vec<(DVec3, DVec3)> = boards.iter().map(|b| (b.at(1.0, 0.0), b.vehicle)).collect();
     let (vehicle_from_optical, t) = kabsch(&pairs)?;
     let (roll, pitch, yaw) =
         rpy_from_rotation(&(vehicle_from_optical * BODY_FROM_OPTICAL.transpose()));
@@ -406,7 +375,15 @@ mod tests {
                 }
             }
             let want = optical_from_vehicle * centre;
-            let got = optical_centre(&board, &intr, &corners).unwrap();
+            let (centre_n, columns_n, height_m) = normalised(&board, &intr, &corners).unwrap();
+            let got = Board {
+                centre_n,
+                columns_n,
+                height_m,
+                vehicle: DVec3::ZERO,
+                lidar: 0,
+            }
+            .at(1.0, 0.0);
             assert!((got - want).length() < 5e-3 * want.z, "{got} vs {want}");
         }
     }
