@@ -114,25 +114,64 @@ impl JointProblem {
     }
 }
 
-/// `(JᵀWJ, s²·(JᵀWJ)⁻¹)` at `x`, `s² = max(1, SSR/dof)`. The groups' σ are re-estimated from their residuals
-/// (floored), so `(JᵀWJ)⁻¹` is the covariance; the variance factor only ever inflates it (residuals above the
-/// model's σ), never shrinks it: on noise-free data s² ≪ 1 would shrink the σ of what the priors alone fix (the
-/// gauge) below the operator's σ.
+/// The covariance at `x`, two ways: `(JᵀWJ, model, reported)`.
+///
+/// * `model = s²·(JᵀWJ)⁻¹`, `s² = max(1, SSR/dof)`. The groups' σ are re-estimated from their residuals
+///   (floored), so `(JᵀWJ)⁻¹` is the covariance if every row's error is independent; the variance factor only
+///   ever inflates it (residuals above the model's σ), never shrinks it: on noise-free data s² ≪ 1 would shrink
+///   the σ of what the priors alone fix (the gauge) below the operator's σ. The prior test
+///   ([`JointProblem::contradicted_priors`]) uses this one: its `σ² − C` is the variance of a prior's residual
+///   under that model.
+/// * `reported`: never below `model`, and the cluster-robust (sandwich) estimate `H⁻¹ M H⁻¹` where that is
+///   larger ([`JointProblem::cluster_scores`]; `M` scaled by `G/(G−1)`). Errors shared by the returns of one
+///   lidar on one placement (its footprint on the target's edges) or the corners of one board view do not
+///   average out as independent rows would; the clusters' scores show them. Both bounds at once: with
+///   `H = L Lᵀ` and `T = L⁻¹ M L⁻ᵀ = V Λ Vᵀ`, `reported = L⁻ᵀ V max(Λ, s²) Vᵀ L⁻¹` — every direction's variance
+///   is the larger of the two estimates' (in that basis), so every derived quantity's 1σ (the relative poses,
+///   the gauge) is at least the model's.
 pub(super) fn covariance_at(
     problem: &JointProblem,
     x: &DVector<f64>,
-) -> (DMatrix<f64>, DMatrix<f64>) {
+) -> (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>) {
     let (h, _, cost) = problem.normal_equations(x);
     let dof = problem.rows.saturating_sub(problem.n).max(1);
     let s2 = (2.0 * cost / dof as f64).max(1.0);
     let n = problem.n;
-    let inv = h
-        .clone()
-        .cholesky()
-        .map(|c| c.inverse())
-        .or_else(|| h.clone().pseudo_inverse(1e-300).ok())
-        .unwrap_or_else(|| DMatrix::from_element(n, n, f64::INFINITY));
-    (h, inv * s2)
+    let Some(chol) = h.clone().cholesky() else {
+        let inv = h
+            .clone()
+            .pseudo_inverse(1e-300)
+            .unwrap_or_else(|_| DMatrix::from_element(n, n, f64::INFINITY));
+        let model = inv * s2;
+        return (h, model.clone(), model);
+    };
+    let model = chol.inverse() * s2;
+    let (meat, prior, clusters) = problem.cluster_scores(x);
+    let small_sample = clusters as f64 / (clusters.max(2) - 1) as f64;
+    match robust_covariance(&chol, &(meat * small_sample + prior), s2) {
+        Some(reported) => (h, model, reported),
+        None => (h, model.clone(), model),
+    }
+}
+
+/// `L⁻ᵀ V max(Λ, s²) Vᵀ L⁻¹` for `H = L Lᵀ` (`chol`) and `L⁻¹ M L⁻ᵀ = V Λ Vᵀ`: the sandwich `H⁻¹ M H⁻¹`, with
+/// every eigen-direction's variance raised to at least the model's `s²·H⁻¹`. None when not finite.
+pub(super) fn robust_covariance(
+    chol: &nalgebra::Cholesky<f64, nalgebra::Dyn>,
+    meat: &DMatrix<f64>,
+    s2: f64,
+) -> Option<DMatrix<f64>> {
+    let l = chol.l();
+    let a = l.solve_lower_triangular(meat)?;
+    let t = l.solve_lower_triangular(&a.transpose())?;
+    let eig = ((&t + t.transpose()) * 0.5).symmetric_eigen();
+    let lambda = eig.eigenvalues.map(|v| v.max(s2));
+    let core = &eig.eigenvectors * DMatrix::from_diagonal(&lambda) * eig.eigenvectors.transpose();
+    // L⁻ᵀ core L⁻¹ = L⁻ᵀ (L⁻ᵀ core)ᵀ, core symmetric.
+    let b = l.tr_solve_lower_triangular(&core)?;
+    let c = l.tr_solve_lower_triangular(&b.transpose())?;
+    let c = (&c + c.transpose()) * 0.5;
+    c.iter().all(|v| v.is_finite()).then_some(c)
 }
 
 /// One contradiction [`JointProblem::contradicted_priors`] found: a single prior (`entry`, its standardised

@@ -51,10 +51,13 @@
 //! alternative feeds the full Jacobian to the `levenberg-marquardt` crate ([`LinearSolver::Dense`]).
 //! `cargo bench --bench joint -- DATASET` times both on the same problem.
 //!
-//! Uncertainty: `C = s²·(JᵀWJ)⁻¹` with `s² = max(1, SSR/(m − n))` (the groups' σ are already re-estimated
-//! from their residuals; the factor only inflates, so noise-free data cannot shrink what the priors alone fix
-//! below the operator's σ); its diagonal gives every parameter's 1σ, and the relative poses' and the gauge's
-//! follow by propagation. A prior group the data contradict (one tape, one drawing: its nominals are worse than
+//! Uncertainty: the model's `s²·(JᵀWJ)⁻¹` with `s² = max(1, SSR/(m − n))` (the groups' σ are already
+//! re-estimated from their residuals; the factor only inflates, so noise-free data cannot shrink what the priors
+//! alone fix below the operator's σ), raised in every direction where the cluster-robust (sandwich) estimate
+//! `H⁻¹ M H⁻¹` is larger — `M` sums each cluster's score outer product: what one lidar saw of one placement, the
+//! corners of one board view (`covariance::covariance_at`). Errors such a cluster shares (a footprint on a
+//! target's edge, a board's blur) do not average out as independent rows would. Its diagonal gives every
+//! parameter's 1σ, and the relative poses' and the gauge's follow by propagation. A prior group the data contradict (one tape, one drawing: its nominals are worse than
 //! the operator said) has the σ of its remaining priors widened by its Birge ratio `√(Σz²/k)` over every prior
 //! of it the data test, before the covariance ([`Warning::PriorsWidened`]); the estimate stays. The gauge rests
 //! on those nominals alone, so its 1σ then follows the tape's evidenced error, not its stated one. A parameter

@@ -339,6 +339,66 @@ impl JointProblem {
         c
     }
 
+    /// The cluster-robust "meat" of the covariance at `x`: `(M, P, G)` with `M = Σ_c g_c g_cᵀ` over the
+    /// clusters of evidence (`g_c` the sum of its scaled rows' scores `J_iᵀ r_i`), `P = Σ J_pᵀ J_p` over the
+    /// prior rows (their expected information: a prior's σ is stated, not measured) and `G` the number of
+    /// clusters. A cluster is everything one lidar saw of one placement (faces, V points, chord ends: they share
+    /// its footprint and geometry), or every corner of one board view; a ground return is a cluster of its own.
+    pub(super) fn cluster_scores(&self, x: &DVector<f64>) -> (DMatrix<f64>, DMatrix<f64>, usize) {
+        const CAMERA: usize = usize::MAX;
+        let n = self.n;
+        let mut meat = DMatrix::zeros(n, n);
+        let mut prior = DMatrix::zeros(n, n);
+        let mut scores: BTreeMap<(usize, usize), DVector<f64>> = BTreeMap::new();
+        let mut singles = 0;
+        let mut row = 0;
+        for e in &self.entries {
+            let sigma = self.groups[e.group].sigma;
+            let key = match e.obs {
+                Obs::Face {
+                    lidar, placement, ..
+                }
+                | Obs::VPoint {
+                    lidar, placement, ..
+                }
+                | Obs::Edge {
+                    lidar, placement, ..
+                } => Some((placement, lidar)),
+                Obs::Corner { placement, .. } => Some((placement, CAMERA)),
+                Obs::Ground { .. } | Obs::Prior { .. } | Obs::ApexLine { .. } => None,
+            };
+            let is_prior = matches!(e.obs, Obs::Prior { .. } | Obs::ApexLine { .. });
+            self.eval(x, &e.obs, &mut |v, grad| {
+                let s = self.weights[row].sqrt() / sigma;
+                row += 1;
+                let r = v * s;
+                if is_prior {
+                    for &(i, di) in grad {
+                        for &(k, dk) in grad {
+                            prior[(i, k)] += di * dk * s * s;
+                        }
+                    }
+                } else if let Some(key) = key {
+                    let g = scores.entry(key).or_insert_with(|| DVector::zeros(n));
+                    for &(i, di) in grad {
+                        g[i] += di * s * r;
+                    }
+                } else {
+                    singles += 1;
+                    for &(i, di) in grad {
+                        for &(k, dk) in grad {
+                            meat[(i, k)] += di * dk * s * s * r * r;
+                        }
+                    }
+                }
+            });
+        }
+        for g in scores.values() {
+            meat.ger(1.0, g, g, 1.0);
+        }
+        (meat, prior, scores.len() + singles)
+    }
+
     /// `JᵀJ`, `Jᵀr` and `½‖r‖²` of the scaled rows, accumulated sparsely.
     pub(super) fn normal_equations(&self, x: &DVector<f64>) -> (DMatrix<f64>, DVector<f64>, f64) {
         let n = self.n;

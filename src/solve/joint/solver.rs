@@ -163,8 +163,8 @@ pub fn refine_problem(problem: &mut JointProblem, solver: LinearSolver) -> Joint
         summary.unwrap_or_else(|| problem.summary(&x, Termination::NoRounds, false, 0));
     // A prior the data contradict (a slipped tape) would still pull its quantity by σ_data²/σ_prior² of the
     // offset: name it, set it aside, and solve again so that the data decide it.
-    let (mut h, mut covariance) = covariance_at(problem, &x);
-    let test = problem.contradicted_priors(&x, &covariance);
+    let (mut h, model, mut covariance) = covariance_at(problem, &x);
+    let test = problem.contradicted_priors(&x, &model);
     let released: Vec<usize> = test.contradictions.iter().filter_map(|c| c.entry).collect();
     if !released.is_empty() {
         for &e in &released {
@@ -176,14 +176,14 @@ pub fn refine_problem(problem: &mut JointProblem, solver: LinearSolver) -> Joint
         let (xn, s) = problem.solve_with(x, solver);
         x = xn;
         summary = s;
-        (h, covariance) = covariance_at(problem, &x);
+        (h, _, covariance) = covariance_at(problem, &x);
     }
     // A contradicted group's nominal values are evidently worse than the operator said (one tape, one
     // drawing): what rests on the rest of them (the gauge) gets their evidenced scale, not the stated one.
     let mut warnings = Vec::new();
     let widened = widen_contradicted_groups(problem, &test, &released);
     if !widened.is_empty() {
-        (h, covariance) = covariance_at(problem, &x);
+        (h, _, covariance) = covariance_at(problem, &x);
         warnings.extend(widened);
     }
     let n = problem.n;

@@ -1,3 +1,4 @@
+use super::covariance::robust_covariance;
 use super::*;
 use crate::solve::lm::Problem;
 use levenberg_marquardt::differentiate_numerically;
@@ -241,4 +242,93 @@ fn a_distortion_stated_with_sigma_0_is_held_not_dropped() {
     }
     let k = pr.intrinsics(&pr.x0.clone()).unwrap();
     assert_eq!(k.to_array()[4..], dist);
+}
+
+#[test]
+fn cluster_scores_sum_each_clusters_rows_before_the_outer_product() {
+    let pr = problem();
+    let x = pr.x0.clone();
+    let (j, r) = (pr.jacobian(&x), pr.residuals(&x));
+    // The toy problem's entries, in order, and the cluster each belongs to: (placement, lidar) for lidar
+    // evidence, (placement, camera) for corners, each ground return alone, priors apart.
+    #[derive(Clone, Copy, PartialEq)]
+    enum C {
+        Of(usize),
+        Alone,
+        Prior,
+    }
+    let of_entry = [
+        C::Of(0), // face, triangle, lidar 0
+        C::Of(1), // face, V, lidar 0
+        C::Of(1), // V point
+        C::Of(1), // V point
+        C::Of(0), // chord end on the triangle
+        C::Alone, // ground
+        C::Of(2), // corner (two rows)
+        C::Prior, // cx prior
+        C::Prior, // apex line
+    ];
+    assert_eq!(of_entry.len(), pr.entries.len());
+    let n = pr.n;
+    let (mut meat, mut prior) = (DMatrix::zeros(n, n), DMatrix::zeros(n, n));
+    let mut sums = vec![DVector::zeros(n); 3];
+    let mut row = 0;
+    for (e, c) in pr.entries.iter().zip(of_entry) {
+        for _ in 0..JointProblem::entry_rows(e) {
+            let jr = j.row(row).transpose();
+            match c {
+                C::Of(k) => sums[k] += &jr * r[row],
+                C::Alone => meat += &jr * jr.transpose() * (r[row] * r[row]),
+                C::Prior => prior += &jr * jr.transpose(),
+            }
+            row += 1;
+        }
+    }
+    for g in &sums {
+        meat += g * g.transpose();
+    }
+    let (m, p, clusters) = pr.cluster_scores(&x);
+    assert_eq!(clusters, 4);
+    let scale = meat.amax().max(prior.amax());
+    assert!((&m - &meat).amax() < 1e-9 * scale, "{m} against {meat}");
+    assert!((&p - &prior).amax() < 1e-9 * scale);
+}
+
+#[test]
+fn the_reported_covariance_is_the_sandwich_and_never_below_the_model() {
+    // A well-conditioned information matrix H and a direction v the clusters' scores show more of.
+    #[rustfmt::skip]
+    let h = DMatrix::from_row_slice(4, 4, &[
+        4.0, 1.0, 0.5, 0.0,
+        1.0, 3.0, 0.2, 0.1,
+        0.5, 0.2, 2.0, 0.3,
+        0.0, 0.1, 0.3, 1.5,
+    ]);
+    let chol = h.clone().cholesky().expect("H is positive definite");
+    let inv = chol.inverse();
+    let close = |a: &DMatrix<f64>, b: &DMatrix<f64>| (a - b).amax() < 1e-10 * b.amax();
+    // Independent errors of the model's size: M = H gives the model, s²·H⁻¹.
+    assert!(close(&robust_covariance(&chol, &h, 1.0).unwrap(), &inv));
+    assert!(close(
+        &robust_covariance(&chol, &h, 2.5).unwrap(),
+        &(&inv * 2.5)
+    ));
+    // Errors shared along v: M = H + 8 (Hv)(Hv)ᵀ gives H⁻¹ + 8 v vᵀ, the sandwich itself.
+    let v = DVector::from_vec(vec![0.3, -0.2, 0.5, 0.1]);
+    let hv = &h * &v;
+    let meat = &h + &hv * hv.transpose() * 8.0;
+    let want = &inv + &v * v.transpose() * 8.0;
+    let got = robust_covariance(&chol, &meat, 1.0).unwrap();
+    assert!(close(&got, &want), "{got} against {want}");
+    assert!(got[(2, 2)] > 1.5 * inv[(2, 2)]);
+    // Residuals smaller than the model's σ (noise-free data, σ floors) do not shrink it.
+    assert!(close(
+        &robust_covariance(&chol, &(&h * 0.25), 1.0).unwrap(),
+        &inv
+    ));
+    // Mixed: more along v, less elsewhere — never below the model in any direction.
+    let meat = &h * 0.25 + &hv * hv.transpose() * 8.0;
+    let diff = robust_covariance(&chol, &meat, 1.0).unwrap() - &inv;
+    assert!(diff.clone().symmetric_eigen().eigenvalues.min() > -1e-12);
+    assert!(diff[(2, 2)] > 0.5 * inv[(2, 2)]);
 }
