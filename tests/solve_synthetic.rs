@@ -393,6 +393,38 @@ fn exact_with_a_perfect_operator_recovers_the_rotations_on_ideal_scans() {
     assert_eq!(back, cal);
 }
 
+/// A tape stated exact (σ 0: the operator gives the true translations and says they are known) holds them:
+/// the sensors calibrate from the rest. (It once marked every sensor not calibrated, its held height "resting
+/// on its prior", in `rigcal stress --preset operator` at σ 0.)
+#[test]
+fn a_tape_stated_exact_holds_the_translations_and_calibrates() {
+    let op = OperatorModel {
+        translation_sigma_m: 0.0,
+        ..OperatorModel::default()
+    };
+    let c = case_with(&paper(), &op, 0, &all_frames());
+    let truth = c.truth();
+    let cal = solve::solve(&c.input, Method::Joint).unwrap();
+    report(&c, &cal);
+    let uncalibrated: Vec<_> = cal.uncalibrated().collect();
+    assert!(uncalibrated.is_empty(), "{uncalibrated:?}");
+    for t in &truth.sensors {
+        let got = cal.sensor(&t.name).unwrap();
+        for k in 0..3 {
+            assert!(
+                (got.translation_m[k] - t.translation_m[k]).abs() < 1e-5,
+                "{} held translation {:?} against {:?}",
+                t.name,
+                got.translation_m,
+                t.translation_m
+            );
+        }
+    }
+    for p in pairs(truth, &cal) {
+        assert!(p.rotation_error_total_deg < 0.02, "{p:?}");
+    }
+}
+
 /// What `exact` cannot do: it keeps the nominal translations and principal point. With a tape-measured rig
 /// its camera is as far off as the tape and the sensor centring, and joint is not.
 #[test]

@@ -291,7 +291,8 @@ impl JointProblem {
 
     /// Every sensor's height, roll, pitch and yaw whose 1σ after the solve (`sigma`, internal units) is over
     /// [`RESTS_ON_PRIOR_FRACTION`] of its prior's: the data hardly moved it from the nominal. (A pose's x and y
-    /// rest on the taped nominal by design: the gauge.)
+    /// rest on the taped nominal by design: the gauge.) A quantity the rig description states with σ 0 is held
+    /// ([`EXACT_PRIOR_SIGMA`]): it is the operator's, stated as known, not a nominal the data failed to move.
     pub(crate) fn resting_on_priors(
         &self,
         x: &DVector<f64>,
@@ -313,8 +314,9 @@ impl JointProblem {
             else {
                 continue;
             };
-            // z, roll, pitch, yaw of a sensor pose.
-            if !poses.iter().any(|&o| (o + 2..o + 6).contains(&index)) {
+            // z, roll, pitch, yaw of a sensor pose, not held.
+            if prior <= EXACT_PRIOR_SIGMA || !poses.iter().any(|&o| (o + 2..o + 6).contains(&index))
+            {
                 continue;
             }
             let post = sigma[index];

@@ -159,6 +159,22 @@ fn a_sensor_pose_the_data_do_not_shrink_rests_on_its_prior() {
     sigma[2] = 0.009;
     let r = pr.resting_on_priors(&x, &sigma);
     assert!(r.iter().any(|r| r.parameter == "z"), "{r:?}");
+    // A height stated with σ 0 is held: its 1σ stays at the hold's, and that is the operator's statement,
+    // not a nominal the data failed to move.
+    let mut held = pr.clone();
+    for e in &mut held.entries {
+        if let Obs::Prior {
+            index: 2, sigma, ..
+        } = &mut e.obs
+        {
+            *sigma = EXACT_PRIOR_SIGMA;
+        }
+    }
+    let mut s_held = sigma.clone();
+    s_held[2] = EXACT_PRIOR_SIGMA;
+    let r = held.resting_on_priors(&x, &s_held);
+    assert!(!r.iter().any(|r| r.parameter == "z"), "{r:?}");
+    assert!(r.iter().any(|r| r.parameter == "pitch"), "{r:?}");
     // NaN (a singular information matrix) rests on the prior.
     sigma[3] = f64::NAN;
     let r = pr.resting_on_priors(&x, &sigma);
