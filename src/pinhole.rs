@@ -222,14 +222,33 @@ impl Intrinsics {
     }
 
     /// Projects a point given in the camera *optical* frame; `None` behind (or within
-    /// [`MIN_PROJECTION_DEPTH_M`] of) the optical centre.
+    /// [`MIN_PROJECTION_DEPTH_M`] of) the optical centre, or beyond the lens's field ([`Self::within_field`]).
     pub fn project_optical(&self, p: DVec3) -> Option<[f64; 2]> {
         // Written so that NaN depths do not project either.
         if p.z.partial_cmp(&MIN_PROJECTION_DEPTH_M) != Some(std::cmp::Ordering::Greater) {
             return None;
         }
-        let (x, y) = self.distort(p.x / p.z, p.y / p.z);
+        let (x, y) = (p.x / p.z, p.y / p.z);
+        if !self.within_field(x * x + y * y) {
+            return None;
+        }
+        let (x, y) = self.distort(x, y);
         Some(self.pixel_from_normalised(x, y))
+    }
+
+    /// Whether the radial distortion still grows with the radius out to the undistorted radius² `r2`:
+    /// `d/dr [r·(1 + k1 r² + k2 r⁴ + k3 r⁶)] = 1 + 3k1 r² + 5k2 r⁴ + 7k3 r⁶ > 0` on `[0, r]`. Beyond the first
+    /// radius where it stops (k1 −0.4: 0.91, 42° off the axis) the polynomial folds back, and a point far off
+    /// the axis would land inside the image, where no lens images it. Checked at 16 radii² up to `r2`.
+    pub fn within_field(&self, r2: f64) -> bool {
+        let [k1, k2, _, _, k3] = self.distortion;
+        if k1 >= 0.0 && k2 >= 0.0 && k3 >= 0.0 {
+            return true;
+        }
+        (1..=16).all(|i| {
+            let s = r2 * f64::from(i) / 16.0;
+            1.0 + s * (3.0 * k1 + s * (5.0 * k2 + s * 7.0 * k3)) > 0.0
+        })
     }
 
     /// Projects a point given in the camera *body* frame (x fwd, y left, z up).
@@ -362,6 +381,27 @@ mod tests {
             assert!((d_point[a] - j.d_point[a]).abs().max_element() < 1e-12);
             assert!((d_f[a] - j.d_intrinsics[a][a]).abs() < 1e-15);
         }
+    }
+
+    #[test]
+    fn a_point_beyond_the_fold_of_the_distortion_does_not_project() {
+        // k1 −0.4 folds at r = 1/√1.2 ≈ 0.913: a point at r = 1.25 (51° off the axis) would map back to
+        // r_d = 0.47, inside a 6 mm PAL image, where no lens images it.
+        let k = Intrinsics {
+            distortion: [-0.4, 0.0, 0.0, 0.0, 0.0],
+            ..intr()
+        };
+        assert!(k.project_optical(DVec3::new(1.25, 0.0, 1.0)).is_none());
+        assert!(k.project_optical(DVec3::new(0.9, 0.0, 1.0)).is_some());
+        assert!(k.project_optical(DVec3::new(0.3, 0.2, 1.0)).is_some());
+        assert!(k.within_field(0.8) && !k.within_field(0.84));
+        // Without distortion, or with a growing one, everything in front projects.
+        assert!(intr().project_optical(DVec3::new(5.0, 0.0, 1.0)).is_some());
+        let barrel = Intrinsics {
+            distortion: [-0.2, 0.05, 0.0, 0.0, 0.0],
+            ..intr()
+        };
+        assert!(barrel.within_field(100.0));
     }
 
     #[test]

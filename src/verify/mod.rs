@@ -758,8 +758,9 @@ fn camera_errors(
             };
             for p in points.iter().filter(|p| p.target != 0) {
                 let q = DVec3::new(p.x, p.y, p.z);
-                // Only where the true camera sees the return: outside the image a distortion polynomial is
-                // extrapolated, not calibrated.
+                // Only where the true camera sees the return: outside the image (or beyond the true lens's
+                // field, where its polynomial folds back into the image) a distortion is extrapolated, not
+                // calibrated.
                 if let (Some(a), Some(b)) = (
                     k_true.project_vehicle(&pose_true, l_true.transform_point(q)),
                     k_est.project_vehicle(&pose_est, l_est.transform_point(q)),
