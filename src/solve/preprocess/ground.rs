@@ -35,9 +35,23 @@ pub fn effective_vertical_divergence(sheet: &LidarDatasheet) -> f64 {
     sheet.vertical_divergence_deg.to_radians()
 }
 
+/// How much longer the centre ray's range is than the echo's, for a beam of vertical divergence `divergence`
+/// meeting flat ground at `depression` (radians): `(1 + ε²)/(1 + ε²/3)`, `ε = divergence/(2·depression)`.
+///
+/// The footprint's sub-rays spread uniformly over the divergence; one at depression `a` meets the ground at
+/// `h/sin a` with echo power `∝ cos(incidence)/R² ∝ a³` (small angles), so the echo's power-weighted range is
+/// `h·∫a²/∫a³`, short of the centre ray's `h/d`: 0.17 % at 10 divergences steep, which lifts the returns of a
+/// lidar 0.5 m up by 0.8 mm and tilts it against the ground by more than the ground's σ.
+pub fn ground_footprint_range_factor(divergence: f64, depression: f64) -> f64 {
+    let e = 0.5 * divergence / depression;
+    let e2 = e * e;
+    (1.0 + e2) / (1.0 + e2 / 3.0)
+}
+
 /// Ground returns of `scans` (lidar frame): within `tol` of `z* = −t_z` in the levelled frame, within
 /// [`GROUND_MAX_RANGE_M`] and steep enough for the beam ([`GROUND_MIN_DEPRESSION_PER_DIVERGENCE`]). Only the
-/// first echo of a beam counts.
+/// first echo of a beam counts. Each is moved out along its ray to the centre ray's range
+/// ([`ground_footprint_range_factor`]).
 pub fn select_ground(
     scans: &[&LidarScan],
     sheet: &LidarDatasheet,
@@ -48,15 +62,17 @@ pub fn select_ground(
     let slope = tol.angle_deg.to_radians().tan();
     let min_depression =
         GROUND_MIN_DEPRESSION_PER_DIVERGENCE * effective_vertical_divergence(sheet);
+    let divergence = effective_vertical_divergence(sheet);
     scans
         .iter()
         .flat_map(|s| s.points.iter())
         .filter(|p| p.echo == 0 && p.range_m <= GROUND_MAX_RANGE_M)
         .map(to_vec)
-        .filter(|p| {
-            let q = *levelled_from_lidar * *p;
+        .filter_map(|p| {
+            let q = *levelled_from_lidar * p;
             let depression = (-q.z / p.length().max(1e-9)).clamp(-1.0, 1.0).asin();
-            (q.z + t_z).abs() <= tol.abs_m + p.length() * slope && depression >= min_depression
+            ((q.z + t_z).abs() <= tol.abs_m + p.length() * slope && depression >= min_depression)
+                .then(|| p * ground_footprint_range_factor(divergence, depression))
         })
         .collect()
 }

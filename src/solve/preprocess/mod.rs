@@ -34,9 +34,9 @@ pub use edge_energy::{
 };
 use edge_energy::{filled_intensity, snap_fraction, MIN_SIN_SIGHT};
 pub use ground::{
-    effective_vertical_divergence, select_ground, GroundTolerance, GROUND_MAX_RANGE_M,
-    GROUND_MIN_DEPRESSION_PER_DIVERGENCE, GROUND_SELECT_TIGHT, GROUND_SELECT_WIDE,
-    MIN_GROUND_POINTS,
+    effective_vertical_divergence, ground_footprint_range_factor, select_ground, GroundTolerance,
+    GROUND_MAX_RANGE_M, GROUND_MIN_DEPRESSION_PER_DIVERGENCE, GROUND_SELECT_TIGHT,
+    GROUND_SELECT_WIDE, MIN_GROUND_POINTS,
 };
 use segment::{beam_index, check_association, chord_is_cut, nearest_segment, segments};
 pub use triangle::find_triangle;

@@ -274,3 +274,35 @@ fn chord_ends_of_a_near_oblique_triangle_are_unbiased() {
         worst * 1e3
     );
 }
+
+/// The footprint correction against the echo it undoes, summed ray by ray with exact trigonometry: a uniform
+/// fan of sub-rays over the divergence, each meeting flat ground `h` below at `h/sin a` with power
+/// `sin a / R²`, the echo their power-weighted range.
+#[test]
+fn ground_footprint_factor_restores_the_centre_rays_range() {
+    let h = 0.5;
+    for (div_deg, dep_deg) in [(0.2, 2.0), (0.2, 4.0), (0.1, 1.5), (0.8, 8.0)] {
+        let (div, dep) = (f64::to_radians(div_deg), f64::to_radians(dep_deg));
+        let n = 20_000;
+        let (mut wr, mut w) = (0.0, 0.0);
+        for i in 0..n {
+            let a = dep + ((f64::from(i) + 0.5) / f64::from(n) - 0.5) * div;
+            let r = h / a.sin();
+            let power = a.sin() / (r * r);
+            wr += power * r;
+            w += power;
+        }
+        let echo = wr / w;
+        let centre = h / dep.sin();
+        let factor = ground_footprint_range_factor(div, dep);
+        // Small angles: to 3 % of the 0.17 % bias at 8°, to 0.1 % of it at 2°.
+        assert!(
+            (echo * factor / centre - 1.0).abs() < 5e-5,
+            "δ {div_deg}° at {dep_deg}°: echo {echo}, ×{factor} against {centre}"
+        );
+        // And the bias it removes is not negligible at the 10-divergence limit.
+        if dep_deg / div_deg == 10.0 {
+            assert!((centre - echo) / centre > 1e-3, "{}", centre - echo);
+        }
+    }
+}
