@@ -345,54 +345,63 @@ impl JointProblem {
     /// clusters. A cluster is everything one lidar saw of one placement (faces, V points, chord ends: they share
     /// its footprint and geometry), or every corner of one board view; a ground return is a cluster of its own.
     pub(super) fn cluster_scores(&self, x: &DVector<f64>) -> (DMatrix<f64>, DMatrix<f64>, usize) {
-        const CAMERA: usize = usize::MAX;
+        /// What a row's error is shared with.
+        #[derive(Clone, Copy)]
+        enum Cluster {
+            /// (placement, lidar index or `usize::MAX` for the camera's corners).
+            Of(usize, usize),
+            Alone,
+            Prior,
+        }
+        let clusters: Vec<Cluster> = self
+            .entries
+            .iter()
+            .flat_map(|e| {
+                let c = match e.obs {
+                    Obs::Face {
+                        lidar, placement, ..
+                    }
+                    | Obs::VPoint {
+                        lidar, placement, ..
+                    }
+                    | Obs::Edge {
+                        lidar, placement, ..
+                    } => Cluster::Of(placement, lidar),
+                    Obs::Corner { placement, .. } => Cluster::Of(placement, usize::MAX),
+                    Obs::Ground { .. } => Cluster::Alone,
+                    Obs::Prior { .. } | Obs::ApexLine { .. } => Cluster::Prior,
+                };
+                std::iter::repeat_n(c, Self::entry_rows(e))
+            })
+            .collect();
         let n = self.n;
         let mut meat = DMatrix::zeros(n, n);
         let mut prior = DMatrix::zeros(n, n);
         let mut scores: BTreeMap<(usize, usize), DVector<f64>> = BTreeMap::new();
         let mut singles = 0;
-        let mut row = 0;
-        for e in &self.entries {
-            let sigma = self.groups[e.group].sigma;
-            let key = match e.obs {
-                Obs::Face {
-                    lidar, placement, ..
+        // Every term is a scaled row's: `J_i = s·∂v`, `r_i = s·v`.
+        let outer = |m: &mut DMatrix<f64>, grad: &[(usize, f64)], w: f64| {
+            for &(i, di) in grad {
+                for &(k, dk) in grad {
+                    m[(i, k)] += di * dk * w;
                 }
-                | Obs::VPoint {
-                    lidar, placement, ..
+            }
+        };
+        self.visit(x, |row, _, v, s, grad| match clusters[row] {
+            Cluster::Prior => outer(&mut prior, grad, s * s),
+            Cluster::Alone => {
+                singles += 1;
+                outer(&mut meat, grad, (s * s * v).powi(2));
+            }
+            Cluster::Of(placement, sensor) => {
+                let g = scores
+                    .entry((placement, sensor))
+                    .or_insert_with(|| DVector::zeros(n));
+                for &(i, di) in grad {
+                    g[i] += di * s * s * v;
                 }
-                | Obs::Edge {
-                    lidar, placement, ..
-                } => Some((placement, lidar)),
-                Obs::Corner { placement, .. } => Some((placement, CAMERA)),
-                Obs::Ground { .. } | Obs::Prior { .. } | Obs::ApexLine { .. } => None,
-            };
-            let is_prior = matches!(e.obs, Obs::Prior { .. } | Obs::ApexLine { .. });
-            self.eval(x, &e.obs, &mut |v, grad| {
-                let s = self.weights[row].sqrt() / sigma;
-                row += 1;
-                let r = v * s;
-                if is_prior {
-                    for &(i, di) in grad {
-                        for &(k, dk) in grad {
-                            prior[(i, k)] += di * dk * s * s;
-                        }
-                    }
-                } else if let Some(key) = key {
-                    let g = scores.entry(key).or_insert_with(|| DVector::zeros(n));
-                    for &(i, di) in grad {
-                        g[i] += di * s * r;
-                    }
-                } else {
-                    singles += 1;
-                    for &(i, di) in grad {
-                        for &(k, dk) in grad {
-                            meat[(i, k)] += di * dk * s * s * r * r;
-                        }
-                    }
-                }
-            });
-        }
+            }
+        });
         for g in scores.values() {
             meat.ger(1.0, g, g, 1.0);
         }

@@ -60,9 +60,8 @@ pub fn select_ground(
     tol: GroundTolerance,
 ) -> Vec<DVec3> {
     let slope = tol.angle_deg.to_radians().tan();
-    let min_depression =
-        GROUND_MIN_DEPRESSION_PER_DIVERGENCE * effective_vertical_divergence(sheet);
     let divergence = effective_vertical_divergence(sheet);
+    let min_depression = GROUND_MIN_DEPRESSION_PER_DIVERGENCE * divergence;
     scans
         .iter()
         .flat_map(|s| s.points.iter())
