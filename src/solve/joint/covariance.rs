@@ -123,7 +123,7 @@ impl JointProblem {
 ///   ([`JointProblem::contradicted_priors`]) uses this one: its `σ² − C` is the variance of a prior's residual
 ///   under that model.
 /// * `reported`: never below `model`, and the cluster-robust (sandwich) estimate `H⁻¹ M H⁻¹` where that is
-///   larger ([`JointProblem::cluster_scores`]; `M` scaled by `G/(G−1)`). Errors shared by the returns of one
+///   larger ([`JointProblem::cluster_scores`], `M` from [`cr2_meat`]). Errors shared by the returns of one
 ///   lidar on one placement (its footprint on the target's edges) or the corners of one board view do not
 ///   average out as independent rows would; the clusters' scores show them. Both bounds at once: with
 ///   `H = L Lᵀ` and `T = L⁻¹ M L⁻ᵀ = V Λ Vᵀ`, `reported = L⁻ᵀ V max(Λ, s²) Vᵀ L⁻¹` — every direction's variance
@@ -146,12 +146,73 @@ pub(super) fn covariance_at(
         return (h, model.clone(), model);
     };
     let model = chol.inverse() * s2;
-    let (meat, prior, clusters) = problem.cluster_scores(x);
-    let small_sample = clusters as f64 / (clusters.max(2) - 1) as f64;
-    match robust_covariance(&chol, &(meat * small_sample + prior), s2) {
+    let reported = cr2_meat(&chol, &problem.cluster_scores(x))
+        .and_then(|meat| robust_covariance(&chol, &meat, s2));
+    match reported {
         Some(reported) => (h, model, reported),
         None => (h, model.clone(), model),
     }
+}
+
+/// The evidence at a solution, cluster by cluster ([`JointProblem::cluster_scores`]), scaled rows throughout
+/// (`J_i`, `r_i`).
+pub(super) struct ClusterScores {
+    /// Per cluster of rows that share their error: its score `g_c = Σ J_iᵀ r_i` and information
+    /// `H_c = Σ J_iᵀ J_i`.
+    pub(super) clusters: Vec<(DVector<f64>, DMatrix<f64>)>,
+    /// Rows whose error is their own: `J_i` (sparse) and `r_i`.
+    pub(super) singles: Vec<(Vec<(usize, f64)>, f64)>,
+    /// `P = Σ J_pᵀ J_p` over the prior rows: their stated information.
+    pub(super) prior: DMatrix<f64>,
+}
+
+/// Leverage above this is a direction one cluster alone determines: its residual there is zero by
+/// construction, so it carries no evidence of the cluster's error (the model's floor covers it).
+const FULL_LEVERAGE: f64 = 1.0 - 1e-9;
+
+/// The cluster-robust "meat" `M = P + Σ_c g̃_c g̃_cᵀ` with each cluster's score corrected for its leverage
+/// (Bell & McCaffrey's CR2; Pustejovsky & Tipton 2018).
+///
+/// A cluster's residuals are smaller than its errors by the part of them the fit absorbs: with `r = (I − P)e`,
+/// `E[r_c r_cᵀ] = (I − H_cc) Σ_c (I − H_cc)` for independent errors, `H_cc = J_c H⁻¹ J_cᵀ` its block of the hat
+/// matrix. The plain sandwich (`g_c = J_cᵀ r_c`) therefore underestimates most where few clusters carry a
+/// parameter (lidar ↔ lidar: only the placements both lidars see). CR2 uses
+/// `g̃_c = J_cᵀ (I − H_cc)^{-1/2} r_c`, unbiased when the errors are independent of the model's size. It needs no
+/// row-space matrix: in the basis `H = L Lᵀ`, `L⁻¹ H_c L⁻ᵀ = U diag(a) Uᵀ` holds `H_cc`'s non-zero eigenvalues `a`,
+/// and `g̃_c = L U diag((1 − a)^{-1/2}) Uᵀ L⁻¹ g_c`. A lone row's is `g_i / √(1 − J_i H⁻¹ J_iᵀ)`.
+pub(super) fn cr2_meat(
+    chol: &nalgebra::Cholesky<f64, nalgebra::Dyn>,
+    scores: &ClusterScores,
+) -> Option<DMatrix<f64>> {
+    let l = chol.l();
+    let n = l.nrows();
+    let mut meat = scores.prior.clone();
+    for (g, h) in &scores.clusters {
+        let a = l.solve_lower_triangular(h)?;
+        let a = l.solve_lower_triangular(&a.transpose())?;
+        let eig = ((&a + a.transpose()) * 0.5).symmetric_eigen();
+        let mut c = eig.eigenvectors.tr_mul(&l.solve_lower_triangular(g)?);
+        for (ck, &ak) in c.iter_mut().zip(eig.eigenvalues.iter()) {
+            *ck = if ak < FULL_LEVERAGE {
+                *ck / (1.0 - ak.max(0.0)).sqrt()
+            } else {
+                0.0
+            };
+        }
+        let adjusted = &l * (&eig.eigenvectors * c);
+        meat.ger(1.0, &adjusted, &adjusted, 1.0);
+    }
+    for (grad, r) in &scores.singles {
+        let mut j = DVector::zeros(n);
+        for &(i, d) in grad {
+            j[i] += d;
+        }
+        let leverage = l.solve_lower_triangular(&j)?.norm_squared();
+        if leverage < FULL_LEVERAGE {
+            meat.ger(r * r / (1.0 - leverage), &j, &j, 1.0);
+        }
+    }
+    meat.iter().all(|v| v.is_finite()).then_some(meat)
 }
 
 /// `L⁻ᵀ V max(Λ, s²) Vᵀ L⁻¹` for `H = L Lᵀ` (`chol`) and `L⁻¹ M L⁻ᵀ = V Λ Vᵀ`: the sandwich `H⁻¹ M H⁻¹`, with

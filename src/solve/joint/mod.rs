@@ -302,7 +302,9 @@ mod tests;
 pub use build::build;
 use build::v_face_normals;
 pub use covariance::chi2_upper;
-use covariance::{covariance_at, gauge, relative_poses, relative_unobservable, relative_weak_axes};
+use covariance::{
+    covariance_at, gauge, relative_poses, relative_unobservable, relative_weak_axes, ClusterScores,
+};
 pub use solver::{refine_problem, JointOutcome};
 
 impl JointProblem {

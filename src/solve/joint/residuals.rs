@@ -339,12 +339,11 @@ impl JointProblem {
         c
     }
 
-    /// The cluster-robust "meat" of the covariance at `x`: `(M, P, G)` with `M = Σ_c g_c g_cᵀ` over the
-    /// clusters of evidence (`g_c` the sum of its scaled rows' scores `J_iᵀ r_i`), `P = Σ J_pᵀ J_p` over the
-    /// prior rows (their expected information: a prior's σ is stated, not measured) and `G` the number of
-    /// clusters. A cluster is everything one lidar saw of one placement (faces, V points, chord ends: they share
-    /// its footprint and geometry), or every corner of one board view; a ground return is a cluster of its own.
-    pub(super) fn cluster_scores(&self, x: &DVector<f64>) -> (DMatrix<f64>, DMatrix<f64>, usize) {
+    /// The clusters of evidence at `x`, for the cluster-robust covariance ([`ClusterScores`]). A cluster is
+    /// everything one lidar saw of one placement (faces, V points, chord ends: they share its footprint and
+    /// geometry), or every corner of one board view; a ground return is a cluster of its own; the prior rows
+    /// enter with their expected information (a prior's σ is stated, not measured).
+    pub(super) fn cluster_scores(&self, x: &DVector<f64>) -> ClusterScores {
         /// What a row's error is shared with.
         #[derive(Clone, Copy)]
         enum Cluster {
@@ -375,10 +374,12 @@ impl JointProblem {
             })
             .collect();
         let n = self.n;
-        let mut meat = DMatrix::zeros(n, n);
-        let mut prior = DMatrix::zeros(n, n);
-        let mut scores: BTreeMap<(usize, usize), DVector<f64>> = BTreeMap::new();
-        let mut singles = 0;
+        let mut out = ClusterScores {
+            clusters: Vec::new(),
+            singles: Vec::new(),
+            prior: DMatrix::zeros(n, n),
+        };
+        let mut index: BTreeMap<(usize, usize), usize> = BTreeMap::new();
         // Every term is a scaled row's: `J_i = s·∂v`, `r_i = s·v`.
         let outer = |m: &mut DMatrix<f64>, grad: &[(usize, f64)], w: f64| {
             for &(i, di) in grad {
@@ -388,24 +389,23 @@ impl JointProblem {
             }
         };
         self.visit(x, |row, _, v, s, grad| match clusters[row] {
-            Cluster::Prior => outer(&mut prior, grad, s * s),
-            Cluster::Alone => {
-                singles += 1;
-                outer(&mut meat, grad, (s * s * v).powi(2));
-            }
+            Cluster::Prior => outer(&mut out.prior, grad, s * s),
+            Cluster::Alone => out
+                .singles
+                .push((grad.iter().map(|&(i, d)| (i, d * s)).collect(), v * s)),
             Cluster::Of(placement, sensor) => {
-                let g = scores
-                    .entry((placement, sensor))
-                    .or_insert_with(|| DVector::zeros(n));
+                let k = *index.entry((placement, sensor)).or_insert_with(|| {
+                    out.clusters.push((DVector::zeros(n), DMatrix::zeros(n, n)));
+                    out.clusters.len() - 1
+                });
+                let (g, h) = &mut out.clusters[k];
                 for &(i, di) in grad {
                     g[i] += di * s * s * v;
                 }
+                outer(h, grad, s * s);
             }
         });
-        for g in scores.values() {
-            meat.ger(1.0, g, g, 1.0);
-        }
-        (meat, prior, scores.len() + singles)
+        out
     }
 
     /// `JᵀJ`, `Jᵀr` and `½‖r‖²` of the scaled rows, accumulated sparsely.

@@ -1,4 +1,4 @@
-use super::covariance::robust_covariance;
+use super::covariance::{cr2_meat, robust_covariance};
 use super::*;
 use crate::solve::lm::Problem;
 use levenberg_marquardt::differentiate_numerically;
@@ -286,28 +286,158 @@ fn cluster_scores_sum_each_clusters_rows_before_the_outer_product() {
     ];
     assert_eq!(of_entry.len(), pr.entries.len());
     let n = pr.n;
-    let (mut meat, mut prior) = (DMatrix::zeros(n, n), DMatrix::zeros(n, n));
-    let mut sums = vec![DVector::zeros(n); 3];
+    let mut prior = DMatrix::zeros(n, n);
+    let mut sums = vec![(DVector::zeros(n), DMatrix::zeros(n, n)); 3];
+    let mut singles = Vec::new();
     let mut row = 0;
     for (e, c) in pr.entries.iter().zip(of_entry) {
         for _ in 0..JointProblem::entry_rows(e) {
             let jr = j.row(row).transpose();
             match c {
-                C::Of(k) => sums[k] += &jr * r[row],
-                C::Alone => meat += &jr * jr.transpose() * (r[row] * r[row]),
+                C::Of(k) => {
+                    sums[k].0 += &jr * r[row];
+                    sums[k].1 += &jr * jr.transpose();
+                }
+                C::Alone => singles.push((jr.clone(), r[row])),
                 C::Prior => prior += &jr * jr.transpose(),
             }
             row += 1;
         }
     }
-    for g in &sums {
-        meat += g * g.transpose();
+    let got = pr.cluster_scores(&x);
+    assert_eq!((got.clusters.len(), got.singles.len()), (3, 1));
+    let scale = j.amax() * j.amax().max(r.amax());
+    let close = |a: &DMatrix<f64>, b: &DMatrix<f64>| (a - b).amax() < 1e-9 * scale;
+    for ((g, h), (want_g, want_h)) in got.clusters.iter().zip(&sums) {
+        assert!((g - want_g).amax() < 1e-9 * scale, "{g} against {want_g}");
+        assert!(close(h, want_h));
     }
-    let (m, p, clusters) = pr.cluster_scores(&x);
-    assert_eq!(clusters, 4);
-    let scale = meat.amax().max(prior.amax());
-    assert!((&m - &meat).amax() < 1e-9 * scale, "{m} against {meat}");
-    assert!((&p - &prior).amax() < 1e-9 * scale);
+    let (grad, r1) = &got.singles[0];
+    let mut j1 = DVector::zeros(n);
+    for &(i, d) in grad {
+        j1[i] += d;
+    }
+    assert!(
+        (&j1 - &singles[0].0).amax() < 1e-9 * scale && (r1 - singles[0].1).abs() < 1e-9 * scale
+    );
+    assert!(close(&got.prior, &prior));
+}
+
+/// A linear least-squares toy: `m` rows in clusters of `size`, `p` unknowns, a fixed seed.
+fn linear_toy(m: usize, p: usize, size: usize) -> (DMatrix<f64>, Vec<std::ops::Range<usize>>) {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    let mut j = DMatrix::from_fn(m, p, |_, _| rng.gen_range(-1.0..1.0));
+    // Parameter 0 is carried by the first two clusters only (as lidar ↔ lidar is by the placements both see).
+    for i in 2 * size..m {
+        j[(i, 0)] = 0.0;
+    }
+    let clusters = (0..m / size).map(|c| c * size..(c + 1) * size).collect();
+    (j, clusters)
+}
+
+/// The row-space definition: `g̃_c = J_cᵀ (I − J_c H⁻¹ J_cᵀ)^{-1/2} r_c`.
+fn cr2_by_definition(
+    j: &DMatrix<f64>,
+    r: &DVector<f64>,
+    clusters: &[std::ops::Range<usize>],
+) -> DMatrix<f64> {
+    let p = j.ncols();
+    let hinv = (j.transpose() * j).try_inverse().expect("full rank");
+    let mut meat = DMatrix::zeros(p, p);
+    for c in clusters {
+        let jc = j.rows(c.start, c.len()).clone_owned();
+        let hat = &jc * &hinv * jc.transpose();
+        let eig = (DMatrix::identity(c.len(), c.len()) - hat).symmetric_eigen();
+        let root = &eig.eigenvectors
+            * DMatrix::from_diagonal(&eig.eigenvalues.map(|v| 1.0 / v.sqrt()))
+            * eig.eigenvectors.transpose();
+        let g = jc.transpose() * root * r.rows(c.start, c.len());
+        meat += &g * g.transpose();
+    }
+    meat
+}
+
+fn scores_of(
+    j: &DMatrix<f64>,
+    r: &DVector<f64>,
+    clusters: &[std::ops::Range<usize>],
+) -> ClusterScores {
+    let p = j.ncols();
+    ClusterScores {
+        clusters: clusters
+            .iter()
+            .map(|c| {
+                let jc = j.rows(c.start, c.len());
+                (
+                    jc.transpose() * r.rows(c.start, c.len()),
+                    jc.transpose() * jc,
+                )
+            })
+            .collect(),
+        singles: Vec::new(),
+        prior: DMatrix::zeros(p, p),
+    }
+}
+
+#[test]
+fn cr2_meat_is_the_leverage_corrected_sum_of_the_clusters_scores() {
+    use rand::{Rng, SeedableRng};
+    let (j, clusters) = linear_toy(48, 5, 6);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    let r = DVector::from_fn(48, |_, _| rng.gen_range(-1.0..1.0));
+    let chol = (j.transpose() * &j).cholesky().expect("full rank");
+    let got = cr2_meat(&chol, &scores_of(&j, &r, &clusters)).expect("finite");
+    let want = cr2_by_definition(&j, &r, &clusters);
+    assert!(
+        (&got - &want).amax() < 1e-10 * want.amax(),
+        "{got} against {want}"
+    );
+    // A lone row's correction: `g_i / √(1 − h_ii)`.
+    let mut lone = scores_of(&j, &r, &clusters[1..]);
+    lone.singles = (0..6)
+        .map(|i| ((0..5).map(|k| (k, j[(i, k)])).collect(), r[i]))
+        .collect();
+    let single_rows: Vec<_> = (0..6).map(|i| i..i + 1).collect();
+    let want = cr2_by_definition(&j, &r, &[single_rows, clusters[1..].to_vec()].concat());
+    let got = cr2_meat(&chol, &lone).expect("finite");
+    assert!(
+        (&got - &want).amax() < 1e-10 * want.amax(),
+        "{got} against {want}"
+    );
+}
+
+#[test]
+fn cr2_meat_is_unbiased_where_the_plain_sandwich_is_low() {
+    // Independent unit errors, the fit's residuals `r = (I − J H⁻¹ Jᵀ) e`: E[M] = H, so the variance of the
+    // parameter two clusters alone carry comes out right on average; the uncorrected sum Σ (J_cᵀ r_c)(…)ᵀ is
+    // short by the leverage those two clusters have on it.
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, StandardNormal};
+    let (j, clusters) = linear_toy(48, 5, 6);
+    let h = j.transpose() * &j;
+    let chol = h.clone().cholesky().expect("full rank");
+    let hinv = chol.inverse();
+    let annihilator = DMatrix::identity(48, 48) - &j * &hinv * j.transpose();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+    let draws = 20000;
+    let (mut cr2, mut plain) = (0.0, 0.0);
+    for _ in 0..draws {
+        let e = DVector::from_fn(48, |_, _| StandardNormal.sample(&mut rng));
+        let r = &annihilator * e;
+        let scores = scores_of(&j, &r, &clusters);
+        let var = |m: &DMatrix<f64>| (&hinv * m * &hinv)[(0, 0)];
+        cr2 += var(&cr2_meat(&chol, &scores).expect("finite"));
+        let mut m = DMatrix::zeros(5, 5);
+        for (g, _) in &scores.clusters {
+            m += g * g.transpose();
+        }
+        plain += var(&m);
+    }
+    let truth = hinv[(0, 0)];
+    let (cr2, plain) = (cr2 / draws as f64 / truth, plain / draws as f64 / truth);
+    assert!((cr2 - 1.0).abs() < 0.05, "CR2 variance ratio {cr2}");
+    assert!(plain < 0.85, "plain sandwich ratio {plain}");
 }
 
 #[test]
