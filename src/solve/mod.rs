@@ -22,6 +22,7 @@ pub mod camera;
 pub mod chessboard;
 pub mod input;
 pub mod joint;
+pub use joint::{PrecisionGoal, PRECISION_GOAL};
 pub mod lidar_tilt;
 pub mod lidar_yaw;
 pub mod lines;

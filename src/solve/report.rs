@@ -55,6 +55,18 @@ pub enum Warning {
         unit: String,
         hint: String,
     },
+    /// The joint refinement's 1σ of a gauge-free quantity — a sensor pair's relative rotation or translation
+    /// axis, a sensor's height — is above the accuracy rigcal is verified to ([`crate::solve::PRECISION_GOAL`]:
+    /// 0.02°, 3 mm) though below the `unobservable` thresholds: the data determine it, but not to that
+    /// accuracy. The calibration is still a result; this says it is a coarse one.
+    Imprecise {
+        sensor: String,
+        parameter: String,
+        sigma: f64,
+        goal: f64,
+        unit: String,
+        hint: String,
+    },
     /// A nominal value (a prior of the joint refinement) the data contradict: its standardised residual is
     /// over 3σ, or its group fails a χ² test (then `sensor` is empty and `quantity` names the group).
     NominalContradicted {

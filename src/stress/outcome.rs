@@ -9,7 +9,8 @@
 //!   a break);
 //! * **flagged** — broken as below, but the solve had said that the nominal stands in for a field it does not
 //!   estimate (`from_nominal`, `rigcal solve` exits 4: `paper`'s and `exact`'s taped translations), so the
-//!   break is that nominal's and its user was told what it rests on: loud;
+//!   break is that nominal's and its user was told what it rests on, or that a gauge-free 1σ is above the
+//!   accuracy rigcal is verified to (`imprecise`), so its user was told the result is a coarse one: loud;
 //! * **silent** — every sensor reported calibrated (exit 0) while a metric is beyond [`BREAK_FACTOR`]× its
 //!   tolerance, a metric the same method met within that on the same seed at the sweep's first grid value.
 //!   Metrics a method is already beyond at the first value (the paper's method keeps the taped
@@ -37,6 +38,8 @@ pub enum Outcome {
 
 /// The warning a row counts when the solve took a field from the nominal ([`crate::solve::Warning::NominalStandsIn`]).
 pub const NOMINAL_STANDS_IN: &str = "nominal_stands_in";
+/// The warning a row counts when a gauge-free 1σ is above the precision goal ([`crate::solve::Warning::Imprecise`]).
+pub const IMPRECISE: &str = "imprecise";
 
 /// The metrics that can break (the absolute error against the stated σ is the gauge's and the σ's honesty,
 /// judged elsewhere).
@@ -66,7 +69,9 @@ pub fn classify(row: &Row, base: Option<&Row>, t: &Tolerances) -> Outcome {
         return Outcome::Miss;
     }
     let broke = judged().any(|m| broken(row, m, t) && !base.is_some_and(|b| broken(b, m, t)));
-    if broke && row.warnings.contains_key(NOMINAL_STANDS_IN) {
+    if broke
+        && (row.warnings.contains_key(NOMINAL_STANDS_IN) || row.warnings.contains_key(IMPRECISE))
+    {
         Outcome::Flagged
     } else if broke {
         Outcome::Silent
@@ -172,6 +177,10 @@ mod tests {
         let mut told = far.clone();
         told.warnings.insert(NOMINAL_STANDS_IN.into(), 3);
         assert_eq!(classify(&told, Some(&base), &t), Outcome::Flagged);
+        // A 1σ the solve said is above the precision goal: told, not silent.
+        let mut coarse = far.clone();
+        coarse.warnings.insert(IMPRECISE.into(), 2);
+        assert_eq!(classify(&coarse, Some(&base), &t), Outcome::Flagged);
         let mut told_base = base.clone();
         told_base.warnings.insert(NOMINAL_STANDS_IN.into(), 3);
         assert_eq!(classify(&told_base, Some(&base), &t), Outcome::Pass);

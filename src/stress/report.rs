@@ -275,7 +275,8 @@ fn loudness_line(
         match tally.count(Outcome::Flagged) {
             0 => String::new(),
             n => format!(
-                "{n} broken where the solve said the nominal stands in (flagged, exit 4), "
+                "{n} broken where the solve said the nominal stands in (exit 4) or the result is imprecise \
+                 (flagged), "
             ),
         },
         tally.count(Outcome::Silent),

@@ -613,6 +613,77 @@ pub(super) fn relative_unobservable(relative: &[crate::solve::RelativePose]) -> 
     out
 }
 
+/// A [`Warning::Imprecise`] for every gauge-free 1σ above `goal` but not above the `unobservable` thresholds:
+/// each axis of every relative pose, and every sensor's height.
+pub(super) fn imprecise(
+    relative: &[crate::solve::RelativePose],
+    sensors: &[crate::solve::SensorCalibration],
+    goal: PrecisionGoal,
+) -> Vec<Warning> {
+    const AXES: [&str; 6] = ["x", "y", "z", "roll", "pitch", "yaw"];
+    let mut out = Vec::new();
+    let mut push =
+        |sensor: String, parameter: String, sigma: f64, goal: f64, unit: &str, hint: String| {
+            out.push(Warning::Imprecise {
+                sensor,
+                parameter,
+                sigma,
+                goal,
+                unit: unit.into(),
+                hint,
+            })
+        };
+    for r in relative {
+        for (k, axis) in AXES.iter().enumerate() {
+            let (sigma, goal, weak, unit) = if k < 3 {
+                let s = r.translation_sigma_m[k];
+                (s, goal.translation_m, WARN_TRANSLATION_SIGMA_M, "m")
+            } else {
+                let s = r.rotation_sigma_deg[k - 3];
+                (s, goal.rotation_deg, WARN_ROTATION_SIGMA_DEG, "°")
+            };
+            if sigma > goal && sigma <= weak {
+                let shown = match unit {
+                    "°" => format!("{sigma:.4}°"),
+                    _ => format!("{sigma:.4} {unit}"),
+                };
+                push(
+                    format!("{} → {}", r.parent, r.child),
+                    format!("relative {axis}"),
+                    sigma,
+                    goal,
+                    unit,
+                    format!(
+                        "{} relative to {} is known to 1σ {shown} only: more placements both see, more \
+                         scans per frame or a finer range resolution narrow it",
+                        r.child, r.parent
+                    ),
+                );
+            }
+        }
+    }
+    for s in sensors {
+        let Some(sigma) = s.uncertainty.as_ref().map(|u| u.translation_m[2]) else {
+            continue;
+        };
+        if sigma > goal.translation_m && sigma <= WARN_TRANSLATION_SIGMA_M {
+            push(
+                s.name.clone(),
+                "height".into(),
+                sigma,
+                goal.translation_m,
+                "m",
+                format!(
+                    "the height of {} is known to 1σ {sigma:.4} m only: near and far target-1 placements \
+                     (chords at 3.5 m and at 5–9 m) part it from the pitch",
+                    s.name
+                ),
+            );
+        }
+    }
+    out
+}
+
 /// The gauge ([`crate::solve::Gauge`]): mean position and mean yaw of the posed sensors, with their 1σ.
 pub(super) fn gauge(
     posed: &[(String, usize)],

@@ -126,6 +126,22 @@ pub(crate) const WARN_ROTATION_SIGMA_DEG: f64 = 0.05;
 pub(crate) const WARN_TRANSLATION_SIGMA_M: f64 = 0.02;
 pub(crate) const WARN_FOCAL_SIGMA_REL: f64 = 1e-3;
 pub(crate) const WARN_PRINCIPAL_POINT_SIGMA_PX: f64 = 2.0;
+/// The accuracy rigcal is verified to (`rigcal verify`'s default tolerances): a gauge-free 1σ above it, though
+/// under the thresholds above, is [`Warning::Imprecise`].
+pub const PRECISION_GOAL: PrecisionGoal = PrecisionGoal {
+    rotation_deg: 0.02,
+    translation_m: 0.003,
+};
+
+/// What [`Warning::Imprecise`] measures a gauge-free 1σ against.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PrecisionGoal {
+    /// A relative rotation axis, degrees.
+    pub rotation_deg: f64,
+    /// A relative translation axis or a sensor's height, metres.
+    pub translation_m: f64,
+}
+
 /// Eigenvalues of the unit-diagonal information matrix below this are near-null directions.
 pub(crate) const NEAR_SINGULAR_EIGENVALUE: f64 = 1e-9;
 
@@ -303,7 +319,8 @@ pub use build::build;
 use build::v_face_normals;
 pub use covariance::chi2_upper;
 use covariance::{
-    covariance_at, gauge, relative_poses, relative_unobservable, relative_weak_axes, ClusterScores,
+    covariance_at, gauge, imprecise, relative_poses, relative_unobservable, relative_weak_axes,
+    ClusterScores,
 };
 pub use solver::{refine_problem, JointOutcome};
 
@@ -408,6 +425,7 @@ pub fn refine(input: &SolveInput, cal: &mut Calibration, opts: &JointOptions) {
         }
     }
     warnings.extend(relative_unobservable(&cal.relative));
+    warnings.extend(imprecise(&cal.relative, &cal.sensors, PRECISION_GOAL));
     cal.gauge = gauge(&posed, x, &out.covariance, opts);
     if !out.summary.converged {
         warnings.push(Warning::NotConverged {

@@ -1,4 +1,4 @@
-use super::covariance::{cr2_meat, robust_covariance};
+use super::covariance::{cr2_meat, imprecise, robust_covariance};
 use super::*;
 use crate::solve::lm::Problem;
 use levenberg_marquardt::differentiate_numerically;
@@ -477,4 +477,73 @@ fn the_reported_covariance_is_the_sandwich_and_never_below_the_model() {
     let diff = robust_covariance(&chol, &meat, 1.0).unwrap() - &inv;
     assert!(diff.clone().symmetric_eigen().eigenvalues.min() > -1e-12);
     assert!(diff[(2, 2)] > 0.5 * inv[(2, 2)]);
+}
+
+#[test]
+fn a_gauge_free_sigma_above_the_precision_goal_is_imprecise_and_above_the_threshold_unobservable() {
+    use crate::solve::{RelativePose, SensorCalibration, SensorUncertainty};
+    let relative = vec![RelativePose {
+        parent: "lidar_left".into(),
+        child: "camera".into(),
+        translation_m: [0.0; 3],
+        rotation_deg: [0.0; 3],
+        // x within the goal, y above it, z above the unobservable threshold (that warning's, not this one's).
+        translation_sigma_m: [0.002, 0.004, 0.03],
+        // roll within, pitch above the goal, yaw exactly at it (not above).
+        rotation_sigma_deg: [0.01, 0.035, PRECISION_GOAL.rotation_deg],
+    }];
+    let sensor = |name: &str, height_sigma: f64| SensorCalibration {
+        name: name.into(),
+        kind: crate::rig::SensorKind::Lidar,
+        translation_m: [0.0; 3],
+        rotation_deg: [0.0; 3],
+        focal_mm: None,
+        fx_px: None,
+        fy_px: None,
+        principal_point_px: None,
+        distortion: None,
+        uncertainty: Some(SensorUncertainty {
+            translation_m: [0.01, 0.01, height_sigma],
+            ..Default::default()
+        }),
+        calibrated: true,
+        not_calibrated: Vec::new(),
+        from_nominal: Vec::new(),
+    };
+    let sensors = vec![sensor("lidar_left", 0.0031), sensor("lidar_right", 0.0005)];
+    let named: Vec<(String, String, f64)> = imprecise(&relative, &sensors, PRECISION_GOAL)
+        .into_iter()
+        .map(|w| match w {
+            Warning::Imprecise {
+                sensor,
+                parameter,
+                sigma,
+                goal,
+                ..
+            } => {
+                assert!(sigma > goal);
+                (sensor, parameter, sigma)
+            }
+            other => panic!("not an imprecise warning: {other:?}"),
+        })
+        .collect();
+    assert_eq!(
+        named,
+        vec![
+            (
+                "lidar_left → camera".to_string(),
+                "relative y".to_string(),
+                0.004
+            ),
+            (
+                "lidar_left → camera".to_string(),
+                "relative pitch".to_string(),
+                0.035
+            ),
+            ("lidar_left".to_string(), "height".to_string(), 0.0031),
+        ]
+    );
+    // The same relative pose passes through `relative_unobservable` for z alone.
+    let weak = relative_unobservable(&relative);
+    assert_eq!(weak.len(), 1);
 }
