@@ -98,7 +98,7 @@ pub const PRESETS: &[Preset] = &[
         sweeps: &[
             "range_noise_m=0:0.1:6",
             "range_quantization_m=0:0.2:5",
-            "scans_per_frame=1:10:4",
+            "scans_per_frame=25:400:5:log",
         ],
     },
     Preset {
@@ -125,7 +125,7 @@ pub const PRESETS: &[Preset] = &[
         description: "chessboard slant, number of placements, V apex off the lidar's axis line",
         sweeps: &[
             "board_slant_deg=0:60:4",
-            "placements=1:5:5",
+            "placements=1:11:6",
             "v_apex_offset_m=0:0.05:6",
         ],
     },
