@@ -572,23 +572,39 @@ pub(super) fn relative_poses(
     out
 }
 
+/// Every axis of a relative pose: `(axis, 1σ, unit, unobservable threshold, precision goal)` in the pose's units
+/// (metres, degrees).
+fn relative_axes(
+    r: &crate::solve::RelativePose,
+    goal: PrecisionGoal,
+) -> impl Iterator<Item = (&'static str, f64, &'static str, f64, f64)> + '_ {
+    const AXES: [&str; 6] = ["x", "y", "z", "roll", "pitch", "yaw"];
+    AXES.iter().enumerate().map(move |(k, &axis)| {
+        if k < 3 {
+            let sigma = r.translation_sigma_m[k];
+            (
+                axis,
+                sigma,
+                "m",
+                WARN_TRANSLATION_SIGMA_M,
+                goal.translation_m,
+            )
+        } else {
+            let sigma = r.rotation_sigma_deg[k - 3];
+            (axis, sigma, "°", WARN_ROTATION_SIGMA_DEG, goal.rotation_deg)
+        }
+    })
+}
+
 /// The axes of a relative pose whose 1σ is above [`WARN_TRANSLATION_SIGMA_M`] or [`WARN_ROTATION_SIGMA_DEG`]:
 /// `(axis, 1σ, unit)` in the pose's units (metres, degrees). The data do not tie the two sensors together there
 /// (no target both see well enough).
 pub(super) fn relative_weak_axes(
     r: &crate::solve::RelativePose,
 ) -> Vec<(&'static str, f64, &'static str)> {
-    const AXES: [&str; 6] = ["x", "y", "z", "roll", "pitch", "yaw"];
-    AXES.iter()
-        .enumerate()
-        .filter_map(|(k, &axis)| {
-            let (sigma, threshold, unit) = if k < 3 {
-                (r.translation_sigma_m[k], WARN_TRANSLATION_SIGMA_M, "m")
-            } else {
-                (r.rotation_sigma_deg[k - 3], WARN_ROTATION_SIGMA_DEG, "°")
-            };
-            (sigma > threshold || sigma.is_nan()).then_some((axis, sigma, unit))
-        })
+    relative_axes(r, PRECISION_GOAL)
+        .filter(|&(_, sigma, _, weak, _)| sigma > weak || sigma.is_nan())
+        .map(|(axis, sigma, unit, _, _)| (axis, sigma, unit))
         .collect()
 }
 
@@ -620,45 +636,26 @@ pub(super) fn imprecise(
     sensors: &[crate::solve::SensorCalibration],
     goal: PrecisionGoal,
 ) -> Vec<Warning> {
-    const AXES: [&str; 6] = ["x", "y", "z", "roll", "pitch", "yaw"];
     let mut out = Vec::new();
-    let mut push =
-        |sensor: String, parameter: String, sigma: f64, goal: f64, unit: &str, hint: String| {
-            out.push(Warning::Imprecise {
-                sensor,
-                parameter,
-                sigma,
-                goal,
-                unit: unit.into(),
-                hint,
-            })
-        };
     for r in relative {
-        for (k, axis) in AXES.iter().enumerate() {
-            let (sigma, goal, weak, unit) = if k < 3 {
-                let s = r.translation_sigma_m[k];
-                (s, goal.translation_m, WARN_TRANSLATION_SIGMA_M, "m")
-            } else {
-                let s = r.rotation_sigma_deg[k - 3];
-                (s, goal.rotation_deg, WARN_ROTATION_SIGMA_DEG, "°")
-            };
+        for (axis, sigma, unit, weak, goal) in relative_axes(r, goal) {
             if sigma > goal && sigma <= weak {
                 let shown = match unit {
                     "°" => format!("{sigma:.4}°"),
                     _ => format!("{sigma:.4} {unit}"),
                 };
-                push(
-                    format!("{} → {}", r.parent, r.child),
-                    format!("relative {axis}"),
+                out.push(Warning::Imprecise {
+                    sensor: format!("{} → {}", r.parent, r.child),
+                    parameter: format!("relative {axis}"),
                     sigma,
                     goal,
-                    unit,
-                    format!(
+                    unit: unit.into(),
+                    hint: format!(
                         "{} relative to {} is known to 1σ {shown} only: more placements both see, more \
                          scans per frame or a finer range resolution narrow it",
                         r.child, r.parent
                     ),
-                );
+                });
             }
         }
     }
@@ -667,18 +664,18 @@ pub(super) fn imprecise(
             continue;
         };
         if sigma > goal.translation_m && sigma <= WARN_TRANSLATION_SIGMA_M {
-            push(
-                s.name.clone(),
-                "height".into(),
+            out.push(Warning::Imprecise {
+                sensor: s.name.clone(),
+                parameter: "height".into(),
                 sigma,
-                goal.translation_m,
-                "m",
-                format!(
+                goal: goal.translation_m,
+                unit: "m".into(),
+                hint: format!(
                     "the height of {} is known to 1σ {sigma:.4} m only: near and far target-1 placements \
                      (chords at 3.5 m and at 5–9 m) part it from the pitch",
                     s.name
                 ),
-            );
+            });
         }
     }
     out
