@@ -638,14 +638,14 @@ mod tests {
             assert!(!s.scenario.frames.is_empty());
         }
         // The generated rigs are presets, and each passes the placement rules as loaded.
-        for (file, _) in rigs::generated() {
+        for (file, spec) in rigs::specs() {
             let name = file.trim_end_matches(".toml");
             assert!(
                 PRESETS.iter().any(|(n, _)| *n == name),
                 "{name} is no preset"
             );
             let s = LoadedScenario::load(name).unwrap_or_else(|e| panic!("{name}: {e}"));
-            rigs::check(&s.scenario).unwrap_or_else(|e| panic!("{e}"));
+            rigs::check(&s.scenario, spec.board_range_m()).unwrap_or_else(|e| panic!("{e}"));
         }
     }
 

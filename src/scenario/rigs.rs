@@ -252,8 +252,20 @@ pub struct RigSpec {
     pub lidar_right: LidarMount,
     pub camera: CameraMount,
     /// Factor on the ranges of the shallow and steep target-1 placements and of the straight-ahead V (the
-    /// near placements stay at 3.5 m, the boards at [`BOARD_RANGE_M`]).
+    /// near placements stay at 3.5 m, the boards at [`BOARD_RANGE_M`] times `board_range_scale`).
     pub range_scale: f64,
+    /// Factor on the boards' ranges ([`BOARD_SLOTS`], [`NEAR_BOARD_SLOTS`] and the `board_range` rule): a
+    /// short lens brings the boards in, so that each spans about as many pixels as the `paper` lens's do at
+    /// [`BOARD_RANGE_M`] (the corners' spread within a board is what separates distance from focal length
+    /// and the decentering from the camera's yaw).
+    pub board_range_scale: f64,
+}
+
+impl RigSpec {
+    /// The horizontal range from the camera that this rig's boards stand within, metres.
+    pub fn board_range_m(&self) -> [f64; 2] {
+        BOARD_RANGE_M.map(|r| r * self.board_range_scale)
+    }
 }
 
 /// The LUX-like lidar of the generated rigs: [`SCANS_PER_FRAME`] scans per frame, the left-hand scan field
@@ -313,6 +325,7 @@ pub fn bumper() -> RigSpec {
             model: pal_ccd(5.91, [0.0; 5]),
         },
         range_scale: 1.0,
+        board_range_scale: 1.0,
     }
 }
 
@@ -347,11 +360,13 @@ pub fn roof() -> RigSpec {
             model: pal_ccd(4.42, [0.0; 5]),
         },
         range_scale: 0.8,
+        board_range_scale: 1.0,
     }
 }
 
 /// A wide lens with real barrel distortion ("3.5 mm", really 3.62 mm, k1 −0.2, k2 0.05) in the grille, boards
-/// out to the image edges; lidar placements at 1.3× the ranges.
+/// out to the image edges and brought in to 0.7× the ranges (at 0.6×, as large as `paper`'s in the image, the
+/// right-edge board's V leaves lidar_right's scan field); lidar placements at 1.3× the ranges.
 pub fn wide() -> RigSpec {
     RigSpec {
         name: "wide",
@@ -360,7 +375,8 @@ pub fn wide() -> RigSpec {
             "Differs from `paper`: a wide lens with barrel distortion (the operator states it as 0 with σ, the joint",
             "solve estimates it) in the grille at 1.02 m, where the boards' rows fall above and below the image",
             "centre, boards out to the image edges; lidars at x 3.80 m, y ±0.76 m, z 0.55 m, roll +0.4°/−1.3°, pitch",
-            "0.7°/0.3° down, yaw +37.6°/−41.2°; the lidar placements at 1.3× paper's ranges (V out to 18.2 m).",
+            "0.7°/0.3° down, yaw +37.6°/−41.2°; the lidar placements at 1.3× paper's ranges (V out to 18.2 m), the",
+            "boards at 0.7× theirs (2.8–5.95 m), where the short lens sees them 0.85× as large as paper's at 4–8.5 m.",
         ],
         lidar_left: LidarMount {
             comment: "Left-hand lidar on the front corner; the left-hand scan field.",
@@ -381,11 +397,12 @@ pub fn wide() -> RigSpec {
             model: pal_ccd(3.62, [-0.2, 0.05, 0.0, 0.0, 0.0]),
         },
         range_scale: 1.3,
+        board_range_scale: 0.7,
     }
 }
 
 /// Every generated rig: `(file name under assets/scenarios/, spec)`.
-fn specs() -> Vec<(&'static str, RigSpec)> {
+pub(crate) fn specs() -> Vec<(&'static str, RigSpec)> {
     vec![
         ("bumper.toml", bumper()),
         ("roof.toml", roof()),
@@ -475,9 +492,10 @@ fn toml_text(spec: &RigSpec) -> Result<String, RigError> {
     Ok(text)
 }
 
-/// Checks every placement rule on `scenario` (any scenario whose targets name their sensor in `aimed_at`).
-pub fn check(scenario: &Scenario) -> Result<(), RigError> {
-    let violations = violations(scenario);
+/// Checks every placement rule on `scenario` (any scenario whose targets name their sensor in `aimed_at`),
+/// its boards `board_range_m` (horizontal, metres) from the camera.
+pub fn check(scenario: &Scenario, board_range_m: [f64; 2]) -> Result<(), RigError> {
+    let violations = violations(scenario, board_range_m);
     if violations.is_empty() {
         Ok(())
     } else {
@@ -761,6 +779,7 @@ fn board_frame(
     slot: &BoardSlot,
 ) -> Result<BoardFrame, RigError> {
     let cam = &spec.camera;
+    let range_m = slot.range_m * spec.board_range_scale;
     let vehicle_from_camera = pose(cam.translation_m, cam.rotation_deg);
     let intrinsics = Intrinsics::from_model(&cam.model);
     let cam_xy = DVec2::new(cam.translation_m[0], cam.translation_m[1]);
@@ -771,7 +790,7 @@ fn board_frame(
     );
     // The board at bearing β (from the camera's heading), facing the camera turned by the slant.
     let place = |beta: f64| -> ([f64; 2], f64) {
-        let p = cam_xy + unit(cam_yaw + beta) * slot.range_m;
+        let p = cam_xy + unit(cam_yaw + beta) * range_m;
         let yaw = heading_deg(p, cam_xy) + slot.slant_deg;
         ([p.x, p.y], yaw)
     };
@@ -873,7 +892,7 @@ fn board_frame(
         }
         let comment = format!(
             "targets 2 + 3 for the camera: {} m ahead, {where_}, board slanted {}° from facing it; V seen by {}",
-            slot.range_m,
+            round_range(range_m),
             signed(slot.slant_deg),
             aimed.name
         );
@@ -883,10 +902,15 @@ fn board_frame(
         rig: spec.name.to_string(),
         message: format!(
             "no column puts a board {} m from the camera with its V inside a lidar's scan field ({})",
-            slot.range_m,
+            round_range(range_m),
             tried.join("; ")
         ),
     })
+}
+
+/// A board range as the comments write it: to the centimetre.
+fn round_range(r: f64) -> f64 {
+    (r * 100.0).round() / 100.0
 }
 
 /// The bearings a footprint spans in a lidar's frame, degrees.
@@ -1066,7 +1090,7 @@ fn plan(spec: &RigSpec) -> Result<Planned, RigError> {
         clutter: paper_clutter(),
         frames: frames.iter().map(|f| f.0.clone()).collect(),
     };
-    check(&scenario)?;
+    check(&scenario, spec.board_range_m())?;
     Ok(Planned {
         scenario,
         comments: frames.into_iter().map(|(_, c, t)| (c, t)).collect(),
@@ -1216,7 +1240,7 @@ pub(super) fn beam_height(
 
 /// Every broken placement rule of `s`, frame by frame.
 // Long: one block per placement rule of docs/scenario.md, in the doc's order, sharing the frame's geometry.
-pub fn violations(s: &Scenario) -> Vec<Violation> {
+pub fn violations(s: &Scenario, board_range_m: [f64; 2]) -> Vec<Violation> {
     let dims = &s.targets;
     let ground = s.ground.height_m;
     let clutter: Vec<(String, Vec<Segment>)> =
@@ -1366,7 +1390,7 @@ pub fn violations(s: &Scenario) -> Vec<Violation> {
             }
             // The board for every camera.
             if let Some(board) = &t.chessboard {
-                check_board(s, t, board, &mut v);
+                check_board(s, t, board, board_range_m, &mut v);
             }
         }
         // Occlusion: nothing within the clearance of a target's line of sight.
@@ -1407,7 +1431,7 @@ pub fn violations(s: &Scenario) -> Vec<Violation> {
             }
         }
     }
-    check_coverage(s, &mut out);
+    check_coverage(s, board_range_m, &mut out);
     out
 }
 
@@ -1416,6 +1440,7 @@ fn check_board(
     s: &Scenario,
     t: &TargetPlacement,
     board: &ChessboardMount,
+    board_range_m: [f64; 2],
     v: &mut impl FnMut(Option<u32>, &'static str, String),
 ) {
     let c = &s.targets.chessboard;
@@ -1426,14 +1451,14 @@ fn check_board(
         let range = DVec2::from_array(t.position_m)
             .distance(DVec2::new(cam.translation_m[0], cam.translation_m[1]));
         let allowed =
-            BOARD_RANGE_M[0] - BOARD_RANGE_TOLERANCE_M..=BOARD_RANGE_M[1] + BOARD_RANGE_TOLERANCE_M;
+            board_range_m[0] - BOARD_RANGE_TOLERANCE_M..=board_range_m[1] + BOARD_RANGE_TOLERANCE_M;
         if !allowed.contains(&range) {
             v(
                 Some(board.id),
                 "board_range",
                 format!(
                     "stands {range:.2} m from {}, outside {} … {} m",
-                    cam.name, BOARD_RANGE_M[0], BOARD_RANGE_M[1]
+                    cam.name, board_range_m[0], board_range_m[1]
                 ),
             );
         }
@@ -1467,7 +1492,7 @@ fn check_board(
 
 /// A distorted lens sees boards towards its image edges: a board centre beyond [`DISTORTED_EDGE_REACH`] of the
 /// half-width on each side, and inner corners above and below the image centre where a board can reach there.
-fn check_coverage(s: &Scenario, out: &mut Vec<Violation>) {
+fn check_coverage(s: &Scenario, board_range_m: [f64; 2], out: &mut Vec<Violation>) {
     let c = &s.targets.chessboard;
     let ground = s.ground.height_m;
     let boards: Vec<([f64; 2], f64, usize)> =
@@ -1541,8 +1566,8 @@ fn check_coverage(s: &Scenario, out: &mut Vec<Violation>) {
             .flat_map(|(p, yaw, _)| inner(*p, *yaw))
             .map(|uv| uv[1])
             .collect();
-        let can_above = ahead(BOARD_RANGE_M[1]).iter().any(|uv| uv[1] < cy);
-        let can_below = ahead(BOARD_RANGE_M[0]).iter().any(|uv| uv[1] > cy);
+        let can_above = ahead(board_range_m[1]).iter().any(|uv| uv[1] < cy);
+        let can_below = ahead(board_range_m[0]).iter().any(|uv| uv[1] > cy);
         if can_above && !rows.iter().any(|v| *v < cy) {
             fail(format!(
                 "{} has distortion and a board can reach above the image centre, but no board's inner corner does",
@@ -1745,7 +1770,12 @@ mod tests {
             let text = toml_text(&spec).unwrap_or_else(|e| panic!("{file}: {e}"));
             let s = Scenario::from_toml_str(&text, file).unwrap_or_else(|e| panic!("{e}"));
             assert_eq!(s, scenario(&spec).unwrap_or_else(|e| panic!("{e}")));
-            assert!(violations(&s).is_empty(), "{:?}", violations(&s));
+            let range = spec.board_range_m();
+            assert!(
+                violations(&s, range).is_empty(),
+                "{:?}",
+                violations(&s, range)
+            );
             assert!(text.starts_with("# rigcal scenario"), "{file}");
             assert!(!text.contains("[operator]"), "{file}");
             // The paper preset's 19 frames and the four near, off-axis boards.
@@ -1810,7 +1840,7 @@ mod tests {
         let mut paper = crate::scenario::LoadedScenario::load("paper")
             .unwrap_or_else(|e| panic!("{e}"))
             .scenario;
-        let paper_violations = violations(&paper);
+        let paper_violations = violations(&paper, BOARD_RANGE_M);
         assert_eq!(site.clutter.len(), 1);
         assert_eq!(site.clutter[0].model, "builtin:site");
         assert_eq!(site.name, "paper-site");
@@ -1821,11 +1851,16 @@ mod tests {
         // The site's footprints (every car slot, kerb, lamp post, the façade, the fence) keep 0.5 m from
         // every target and line of sight: it breaks no rule the paper preset keeps.
         let rules = |v: &[Violation]| v.iter().map(|x| (x.frame, x.rule)).collect::<Vec<_>>();
-        assert_eq!(rules(&violations(&site)), rules(&paper_violations));
+        assert_eq!(
+            rules(&violations(&site, BOARD_RANGE_M)),
+            rules(&paper_violations)
+        );
         // And the occlusion check sees the site: a target moved onto a car slot is named.
         let mut moved = site.clone();
         moved.frames[0].targets[0].position_m = [24.5, 0.0];
-        assert!(violations(&moved).iter().any(|v| v.rule == "clutter"));
+        assert!(violations(&moved, BOARD_RANGE_M)
+            .iter()
+            .any(|v| v.rule == "clutter"));
         // The committed preset is what the generator writes.
         let committed = crate::scenario::PRESETS
             .iter()
@@ -1835,6 +1870,41 @@ mod tests {
             committed == Some(text.as_str()),
             "assets/scenarios/{file} is stale: run `cargo run --release -- assets --out assets`"
         );
+    }
+
+    #[test]
+    fn a_short_lens_brings_the_boards_in() {
+        let spec = wide();
+        let [near, far] = spec.board_range_m();
+        assert!((near - 2.8).abs() < 1e-9 && (far - 5.95).abs() < 1e-9);
+        let s = scenario(&spec).unwrap_or_else(|e| panic!("{e}"));
+        let cam = s.sensor(CAMERA).unwrap_or_else(|| panic!("no camera"));
+        let cam_xy = DVec2::new(cam.translation_m[0], cam.translation_m[1]);
+        let ranges: Vec<f64> = s
+            .frames
+            .iter()
+            .flat_map(|f| &f.targets)
+            .filter(|t| t.chessboard.is_some())
+            .map(|t| DVec2::from_array(t.position_m).distance(cam_xy))
+            .collect();
+        assert_eq!(ranges.len(), BOARD_SLOTS.len() + NEAR_BOARD_SLOTS.len());
+        assert!(
+            ranges
+                .iter()
+                .all(|r| (near - 0.01..=far + 0.01).contains(r)),
+            "{ranges:?}"
+        );
+        // Every slot's range, scaled: the nearest at 0.7 × 4.0 m, the farthest at 0.7 × 8.5 m.
+        let lo = ranges.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = ranges.iter().copied().fold(0.0, f64::max);
+        assert!(
+            (lo - near).abs() < 0.01 && (hi - far).abs() < 0.01,
+            "{lo} … {hi}"
+        );
+        // Judged by paper's range instead, the same boards break the board_range rule.
+        assert!(violations(&s, BOARD_RANGE_M)
+            .iter()
+            .any(|v| v.rule == "board_range"));
     }
 
     #[test]
@@ -1848,14 +1918,20 @@ mod tests {
             .position(|f| f.targets.iter().any(|t| t.chessboard.is_some()))
             .unwrap_or_else(|| panic!("no board"));
         s.frames[board].targets[0].position_m[1] += 3.0;
-        let err = check(&s).err().map(|e| e.to_string()).unwrap_or_default();
+        let err = check(&s, BOARD_RANGE_M)
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default();
         assert!(err.contains("frame 0 target 1: scan_field"), "{err}");
         assert!(err.contains("image_margin"), "{err}");
         // Two triangles side by side.
         let mut s = scenario(&bumper()).unwrap_or_else(|e| panic!("{e}"));
         s.frames[0].targets[1].position_m = s.frames[0].targets[0].position_m;
         s.frames[0].targets[1].position_m[0] += 1.0;
-        let err = check(&s).err().map(|e| e.to_string()).unwrap_or_default();
+        let err = check(&s, BOARD_RANGE_M)
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default();
         assert!(err.contains("separation"), "{err}");
         // A lidar pitched down so far its layers hit the ground before the triangles.
         let mut spec = bumper();
