@@ -6,7 +6,8 @@
 Per dataset one line; per rig the range over its seeds and how many seeds meet each tolerance. The columns are
 the worst pair's relative rotation and translation, the worst sensor height error, the worst lidar-to-camera
 overlay, the ground-truth corner reprojection with the gauge removed, the worst absolute error over its stated
-1σ, and verify's verdict (its exit code, 0 = every tolerance met).
+1σ (x, y, roll, pitch, yaw: verify judges a height by its tolerance alone), and verify's verdict (its exit code,
+0 = every tolerance met).
 """
 import json
 import os
@@ -36,7 +37,11 @@ def row(d):
         "height": 1e3 * max((abs(s["translation_error_xyz_m"][2]) for s in sensors), default=float("nan")),
         "overlay": max((v["rms_px"] for v in l2c.values()), default=float("nan")),
         "corners": (r.get("reprojection") or {}).get("rms_px", float("nan")),
-        "abs_z": max((abs(z) for s in sensors for z in s.get("normalised", [])), default=float("nan")),
+        # normalised is [x, y, z, roll, pitch, yaw]; verify's SIGMA_JUDGED_AXES leave z (the height) out.
+        "abs_z": max(
+            (abs(z) for s in sensors for k, z in enumerate(s.get("normalised", [])) if k != 2),
+            default=float("nan"),
+        ),
     }
     # bench/accuracy.sh writes verify's exit status beside the dataset, not into it.
     status_file = os.path.normpath(d) + ".verify-exit"

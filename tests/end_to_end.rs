@@ -108,6 +108,21 @@ fn ideal_small_dataset_calibrates_a_tape_measured_rig() {
     assert!(std::fs::read_to_string(dir.join("verify/report.md"))
         .unwrap()
         .contains("| camera |"));
+    // Without the scans the overlay cannot be measured: that is a failed tolerance, not a pass.
+    for (_, frame) in rigcal::dataset::list_frames(&dir).unwrap() {
+        std::fs::remove_file(frame.join("lidar_left.pcd")).unwrap();
+    }
+    let o = rigcal(&["verify", d]);
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(1), "{stdout}");
+    assert!(
+        stdout.contains("lidar_left returns in camera: the overlay was not measured"),
+        "{stdout}"
+    );
+    assert!(
+        !stdout.contains("lidar_right returns in camera: the overlay"),
+        "{stdout}"
+    );
 }
 
 #[test]

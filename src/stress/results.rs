@@ -299,8 +299,8 @@ impl Row {
             for (axis, e) in ["x", "y", "height"].iter().zip(s.translation_error_xyz_m) {
                 put(format!("{}_{axis}_err_m", s.name), e);
             }
-            if let Some(z) = &s.normalised {
-                put(format!("{}_abs_sigma_max", s.name), worst_abs(z));
+            if let Some(worst) = s.worst_judged_sigma() {
+                put(format!("{}_abs_sigma_max", s.name), worst);
             }
             if let Some(f) = s.focal_error_pct {
                 put(format!("{}_focal_err_pct", s.name), f);

@@ -106,6 +106,34 @@ pub struct SensorErrors {
     pub focal_error_pct: Option<f64>,
 }
 
+/// The components of [`SensorErrors::normalised`] judged against the stated 1σ: `x, y, roll, pitch, yaw`. The
+/// height (`z`) has a tolerance of its own ([`Tolerances::height_m`]) and is judged by it alone: its 1σ is
+/// often a few hundredths of a millimetre (the boards' known height fixes the camera's), and a second,
+/// 3σ-wide test of it would fail a 0.1 mm height on an honest σ, one height in 370 by chance. Its
+/// σ's honesty is a statistic over many seeds (`cargo bench --bench joint -- calibration`), not a verdict on one.
+pub const SIGMA_JUDGED_AXES: [usize; 5] = [0, 1, 3, 4, 5];
+/// Names of the six [`SensorErrors::normalised`] components.
+pub const NORMALISED_AXES: [&str; 6] = ["x", "y", "z", "roll", "pitch", "yaw"];
+
+impl SensorErrors {
+    /// The worst `|error / stated 1σ|` over [`SIGMA_JUDGED_AXES`] (infinite where one is NaN); None where the
+    /// calibration states no σ.
+    pub fn worst_judged_sigma(&self) -> Option<f64> {
+        self.normalised.map(|z| {
+            SIGMA_JUDGED_AXES
+                .iter()
+                .map(|&k| {
+                    if z[k].is_nan() {
+                        f64::INFINITY
+                    } else {
+                        z[k].abs()
+                    }
+                })
+                .fold(0.0, f64::max)
+        })
+    }
+}
+
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
 pub struct PixelStats {
     pub count: usize,
@@ -568,16 +596,10 @@ fn sensor_errors(
             }
             z
         });
-        if let Some(z) = normalised {
-            const AXES: [&str; 6] = ["x", "y", "z", "roll", "pitch", "yaw"];
-            for (k, v) in z.iter().enumerate() {
-                if v.is_nan() || v.abs() > tolerances.absolute_sigmas {
-                    report.violations.push(format!(
-                        "{}: absolute {} error is {v:+.2}σ of its stated uncertainty, beyond {}σ",
-                        t.name, AXES[k], tolerances.absolute_sigmas
-                    ));
-                }
-            }
+        if let Some(z) = &normalised {
+            report
+                .violations
+                .extend(sigma_violations(&t.name, z, tolerances.absolute_sigmas));
         }
         report.sensors.push(SensorErrors {
             name: t.name.clone(),
@@ -593,6 +615,21 @@ fn sensor_errors(
         });
     }
     posed
+}
+
+/// The violations of one sensor's absolute errors `z` (over its stated 1σ, [`SensorErrors::normalised`]):
+/// every one of [`SIGMA_JUDGED_AXES`] beyond `sigmas`, or NaN.
+fn sigma_violations(name: &str, z: &[f64; 6], sigmas: f64) -> Vec<String> {
+    SIGMA_JUDGED_AXES
+        .iter()
+        .filter(|&&k| z[k].is_nan() || z[k].abs() > sigmas)
+        .map(|&k| {
+            format!(
+                "{name}: absolute {} error is {:+.2}σ of its stated uncertainty, beyond {sigmas}σ",
+                NORMALISED_AXES[k], z[k]
+            )
+        })
+        .collect()
 }
 
 /// Relative errors of every pair and the gauge's; each sensor's estimated pose with the gauge removed.
@@ -782,6 +819,13 @@ fn camera_errors(
             report
                 .lidar_to_camera
                 .insert(lidar_truth.name.clone(), stats);
+        } else {
+            // A tolerance that could not be measured is not met: a verdict of PASS says every one was.
+            report.violations.push(format!(
+                "{} returns in {}: the overlay was not measured — no target return of {} falls in the true \
+                 image (its scans are missing, or see no target the camera sees)",
+                lidar_truth.name, cam_truth.name, lidar_truth.name
+            ));
         }
     }
     let with_board: Vec<&FrameData> = frames
@@ -1229,12 +1273,15 @@ pub fn summary_markdown(r: &VerifyReport) -> String {
             ));
         }
     }
-    s.push_str("\n| sensor | height err (mm) | focal err (%) |\n|---|---|---|\n");
+    s.push_str("\n| sensor | height err (mm) | height err/σ (not judged) | focal err (%) |\n|---|---|---|---|\n");
     for e in &r.sensors {
         s.push_str(&format!(
-            "| {} | {:+.2} | {} |\n",
+            "| {} | {:+.2} | {} | {} |\n",
             e.name,
             e.translation_error_xyz_m[2] * 1000.0,
+            e.normalised
+                .map(|z| format!("{:+.2}", z[2]))
+                .unwrap_or_else(|| "—".into()),
             e.focal_error_pct
                 .map(|f| format!("{f:+.3}"))
                 .unwrap_or_else(|| "—".into())
@@ -1267,10 +1314,10 @@ pub fn summary_markdown(r: &VerifyReport) -> String {
         ));
     }
     s.push_str(&format!(
-        "\n## Absolute errors (the gauge included)\nNo target fixes the rig's x, y and heading (the gauge): they are as good as the tape and the straight-ahead V lines, and are judged against the calibration's stated 1σ (within {}σ).\n\n",
+        "\n## Absolute errors (the gauge included)\nNo target fixes the rig's x, y and heading (the gauge): they are as good as the tape and the straight-ahead V lines, and are judged against the calibration's stated 1σ (within {}σ), as is each sensor's x, y, roll, pitch and yaw; its height is judged by the height tolerance above.\n\n",
         t.absolute_sigmas
     ));
-    s.push_str("| sensor | roll err (°) | pitch err (°) | yaw err (°) | total (°) | x, y, z err (mm) | max \\|err/σ\\| |\n|---|---|---|---|---|---|---|\n");
+    s.push_str("| sensor | roll err (°) | pitch err (°) | yaw err (°) | total (°) | x, y, z err (mm) | max \\|err/σ\\| (all but z) |\n|---|---|---|---|---|---|---|\n");
     for e in &r.sensors {
         let d = e.translation_error_xyz_m.map(|v| v * 1000.0);
         s.push_str(&format!(
@@ -1283,7 +1330,9 @@ pub fn summary_markdown(r: &VerifyReport) -> String {
             d[0],
             d[1],
             d[2],
-            max_abs(e.normalised.as_ref())
+            e.worst_judged_sigma()
+                .map(|m| format!("{m:.2}"))
+                .unwrap_or_else(|| "—".into())
         ));
     }
     if let Some(g) = &r.gauge {
@@ -1392,5 +1441,42 @@ fn warnings_markdown(s: &mut String, r: &VerifyReport) {
         for w in &r.calibration_warnings {
             s.push_str(&format!("- {w}\n"));
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_height_is_judged_by_its_tolerance_and_the_other_axes_by_their_sigma() {
+        // A height 5σ off (of a 0.02 mm σ: 0.1 mm) is no violation of the σ test; the height tolerance judges it.
+        assert!(sigma_violations("camera", &[0.5, -1.0, 5.0, 0.2, 2.9, -2.9], 3.0).is_empty());
+        // Every other axis beyond 3σ is named, and a NaN is a violation.
+        let v = sigma_violations("camera", &[3.1, 0.0, 9.0, -3.5, 0.0, f64::NAN], 3.0);
+        assert_eq!(v.len(), 3, "{v:?}");
+        assert!(
+            v[0].starts_with("camera: absolute x error is +3.10σ"),
+            "{v:?}"
+        );
+        assert!(v[1].contains("absolute roll error is -3.50σ"), "{v:?}");
+        assert!(v[2].contains("absolute yaw error is NaNσ"), "{v:?}");
+        // The report's worst judged σ leaves the height out too.
+        let e = SensorErrors {
+            name: "camera".into(),
+            kind: SensorKind::Camera,
+            rotation_error_deg: [0.0; 3],
+            rotation_error_total_deg: 0.0,
+            translation_error_m: 0.0,
+            translation_error_xyz_m: [0.0; 3],
+            normalised: Some([0.5, -1.0, 5.0, 0.2, 2.9, -2.0]),
+            focal_error_pct: None,
+        };
+        assert_eq!(e.worst_judged_sigma(), Some(2.9));
+        let nan = SensorErrors {
+            normalised: Some([0.5, f64::NAN, 0.0, 0.0, 0.0, 0.0]),
+            ..e
+        };
+        assert_eq!(nan.worst_judged_sigma(), Some(f64::INFINITY));
     }
 }
