@@ -108,6 +108,47 @@ fn ideal_small_dataset_calibrates_a_tape_measured_rig() {
     assert!(std::fs::read_to_string(dir.join("verify/report.md"))
         .unwrap()
         .contains("| camera |"));
+    // A calibration that states no intrinsics is measured with the nominal lens (its marking, the principal
+    // point at the sensor centre), never the true one: the true poses alone miss the corners by pixels.
+    let poses: Vec<serde_json::Value> = manifest["ground_truth"]["sensors"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| {
+            serde_json::json!({
+                "name": t["name"], "kind": t["kind"],
+                "translation_m": t["translation_m"], "rotation_deg": t["rotation_deg"],
+            })
+        })
+        .collect();
+    let poses_only = dir.join("poses_only.json");
+    std::fs::write(
+        &poses_only,
+        serde_json::json!({ "sensors": poses }).to_string(),
+    )
+    .unwrap();
+    let out = dir.join("verify-poses-only");
+    let o = rigcal(&[
+        "verify",
+        d,
+        "--calibration",
+        poses_only.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(
+        o.status.code(),
+        Some(1),
+        "{}",
+        String::from_utf8_lossy(&o.stdout)
+    );
+    let r: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
+    let corners = r["reprojection"]["rms_px"].as_f64().unwrap();
+    assert!(
+        corners > 1.0,
+        "corners {corners} px: the true lens was used"
+    );
     // Without the scans the overlay cannot be measured: that is a failed tolerance, not a pass.
     for (_, frame) in rigcal::dataset::list_frames(&dir).unwrap() {
         std::fs::remove_file(frame.join("lidar_left.pcd")).unwrap();
