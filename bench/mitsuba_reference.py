@@ -4,7 +4,8 @@
     python3 bench/mitsuba_reference.py DATASET [--frames 6-10] [--spp 64 | --full] [--variant llvm_ad_rgb]
 
 DATASET is a `rigcal generate` output (`--ideal` recommended: no CCD noise, 256 samples per pixel). For each
-frame the script loads `frames/NNNNNN/scene.glb`, the scenario's lighting and the camera's true pose and
+frame the script loads the frame's whole scene (`scene_static.glb` + `frames/NNNNNN/targets.glb`, joined by
+bench/frame_scene.py; a `frames/NNNNNN/scene.glb` of a dataset older than 2026-12-25), the scenario's lighting and the camera's true pose and
 intrinsics from `manifest.json`, renders the frame with a path tracer built on Mitsuba 3 (its scene, BVH, ray
 queries and samplers, vectorised by Dr.Jit) and compares rigcal's linear `camera.exr` with it. What the
 reference computes, term by term, is in bench/MITSUBA.md; in short: rigcal's glTF metallic-roughness BSDF
@@ -134,6 +135,20 @@ class PinholeCamera:
 
 # ---------------------------------------------------------------------------------------------------------
 # glTF (as rigcal writes it: one scene, node matrices, indexed triangles, embedded PNG textures)
+
+
+def whole_scene(dataset, frame, scratch):
+    """Path of a GLB holding `frame`'s whole scene: the static scene and the frame's targets joined
+    (bench/frame_scene.py), or an older dataset's per-frame `scene.glb`."""
+    old = Path(dataset) / "frames" / f"{frame:06d}" / "scene.glb"
+    if old.is_file():
+        return old
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import frame_scene
+
+    path = Path(scratch) / f"scene_{frame:06d}.glb"
+    path.write_bytes(frame_scene.frame_scene(dataset, frame))
+    return path
 
 
 def load_glb(path):
@@ -632,7 +647,7 @@ def main():
     for fi in frame_list(args.frames):
         fdir = args.dataset / "frames" / f"{fi:06d}"
         labels = json.loads((fdir / "labels.json").read_text())
-        prims, materials, textures = load_glb(fdir / "scene.glb")
+        prims, materials, textures = load_glb(whole_scene(args.dataset, fi, args.out))
         reference = Reference(mi, dr, prims, materials, textures, lighting, args.max_depth)
         wp, wr = corner_check(cam, reference, labels, args.camera)
         worst_proj, worst_ray = max(worst_proj, wp), max(worst_ray, wr)

@@ -71,6 +71,8 @@ pub enum GenerateError {
     },
     #[error("frame {frame}: {source}")]
     Glb { frame: usize, source: GltfError },
+    #[error("the static scene: {source}")]
+    StaticGlb { source: GltfError },
 }
 
 #[derive(Debug, Clone, Default)]
@@ -128,7 +130,7 @@ pub struct GenerateHooks<'a> {
     pub camera: Option<&'a dyn CameraSource>,
     /// Write `camera.exr` (the linear irradiance) beside each frame.
     pub write_exr: bool,
-    /// Write `scene.glb` beside each frame.
+    /// Write the scene as glTF: `scene_static.glb` once, `targets.glb` beside each frame.
     pub write_scene: bool,
     /// Told of every frame written.
     pub progress: &'a dyn Progress,
@@ -324,6 +326,13 @@ fn generate_into(
     hooks.progress.start("generate", "frames", n as u64);
     let mut totals: BTreeMap<String, usize> = BTreeMap::new();
     let mut capture = Vec::with_capacity(n);
+    // The static scene is stored once (every shard writes the same bytes; `dataset merge` checks so).
+    if hooks.write_scene {
+        let glb = gltf_io::write_glb(builder.background())
+            .map_err(|source| GenerateError::StaticGlb { source })?;
+        let path = out.join(dataset::STATIC_SCENE_FILE);
+        std::fs::write(&path, glb).map_err(|source| GenerateError::Io { path, source })?;
+    }
     // Two-level tracing: the static scene's BVH once per run, each frame's targets in a small one.
     let static_tracer = SceneTracer::new(builder.background());
     for &frame in &frames {
@@ -608,9 +617,9 @@ fn write_frame(
     }
 
     if hooks.write_scene {
-        let glb =
-            gltf_io::write_glb(&scene).map_err(|source| GenerateError::Glb { frame, source })?;
-        let glb_path = tmp.join(dataset::SCENE_FILE);
+        let glb = gltf_io::write_glb(&builder.targets_scene(frame)?)
+            .map_err(|source| GenerateError::Glb { frame, source })?;
+        let glb_path = tmp.join(dataset::TARGETS_SCENE_FILE);
         std::fs::write(&glb_path, glb).map_err(|e| io(&glb_path, e))?;
     }
     let frame_labels = FrameLabels {

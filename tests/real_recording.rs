@@ -269,7 +269,14 @@ fn committed_real_recording_example_has_no_truth_and_calibrates() {
     for f in files_under(&example) {
         let name = f.file_name().unwrap().to_str().unwrap();
         assert!(
-            !["labels.json", "camera.exr", "scene.glb", "calibration.json"].contains(&name),
+            ![
+                "labels.json",
+                "camera.exr",
+                "targets.glb",
+                "scene_static.glb",
+                "calibration.json"
+            ]
+            .contains(&name),
             "{} is committed",
             f.display()
         );

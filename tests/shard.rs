@@ -183,6 +183,21 @@ fn shard_sets_that_do_not_belong_together_are_refused() {
     assert_refused(t, &[&s0, &s1, &s2, &h1], &["not the same split"]);
     assert_refused(t, &[&s0, &s1, &s2_left], &["--sensors differs"]);
 
+    // Shards that wrote different static scenes, or where one wrote none, are not one dataset.
+    let static_scene = s1.join(rigcal::dataset::STATIC_SCENE_FILE);
+    let original = std::fs::read(&static_scene).unwrap();
+    let mut changed = original.clone();
+    *changed.last_mut().unwrap() ^= 1;
+    std::fs::write(&static_scene, &changed).unwrap();
+    assert_refused(t, &[&s0, &s1, &s2], &["s1/scene_static.glb", "differ"]);
+    std::fs::remove_file(&static_scene).unwrap();
+    assert_refused(
+        t,
+        &[&s0, &s1, &s2],
+        &["s1/scene_static.glb", "only one exists"],
+    );
+    std::fs::write(&static_scene, &original).unwrap();
+
     // An interrupted shard (no shard.json yet) and a shard that lost a frame.
     let cut = t.join("s2-cut");
     std::fs::rename(&s2, &cut).unwrap();

@@ -248,7 +248,12 @@ fn a_basin_sweep_relabels_one_recording_exactly_and_says_whether_its_breaks_are_
     let kept = out.join("datasets/nominal_yaw_error_deg=20-seed0");
     let kept_files: std::collections::BTreeMap<String, Vec<u8>> = tree_bytes(&kept)
         .into_iter()
-        .filter(|(k, _)| k == "manifest.json" || k == "capture_log.json" || k.starts_with("frames"))
+        .filter(|(k, _)| {
+            k == "manifest.json"
+                || k == "capture_log.json"
+                || k == "scene_static.glb"
+                || k.starts_with("frames")
+        })
         .collect();
     let direct_files = tree_bytes(&direct);
     assert_eq!(

@@ -155,7 +155,7 @@ fn the_solve_never_exits_0_with_a_sensor_at_its_nominal() {
     for f in frames(&base) {
         // Not read by the solve; smaller copies.
         let _ = std::fs::remove_file(f.join("camera.exr"));
-        let _ = std::fs::remove_file(f.join("scene.glb"));
+        let _ = std::fs::remove_file(f.join("targets.glb"));
     }
 
     // The untouched dataset calibrates: exit 0, every sensor calibrated (what the cases below are told apart from).

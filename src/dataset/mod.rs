@@ -6,7 +6,8 @@
 //! DIR/frames/NNNNNN/<lidar>.pcd   one per lidar, PCD v0.7 (lidar frame)
 //! DIR/frames/NNNNNN/camera.png    8-bit image as the camera delivers it (plus camera.exr: linear, depth, ids)
 //! DIR/frames/NNNNNN/labels.json   ground truth of the frame
-//! DIR/frames/NNNNNN/scene.glb     the frame's whole scene, vehicle frame under a y-up root node
+//! DIR/scene_static.glb           the static scene of every frame (ground, clutter), vehicle frame under a y-up root
+//! DIR/frames/NNNNNN/targets.glb   the frame's targets, the same frames; with scene_static.glb its whole scene
 //! ```
 //!
 //! A frame directory is written under a temporary name and renamed into place when complete; the manifest is
@@ -39,7 +40,11 @@ pub const FORMAT_VERSION: u32 = 2;
 pub const MANIFEST_FILE: &str = "manifest.json";
 pub const CAPTURE_LOG_FILE: &str = "capture_log.json";
 pub const LABELS_FILE: &str = "labels.json";
-pub const SCENE_FILE: &str = "scene.glb";
+/// The static scene (ground and clutter), once per dataset: what every frame's scene holds besides its targets.
+pub const STATIC_SCENE_FILE: &str = "scene_static.glb";
+/// A frame's targets (chessboards included): [`STATIC_SCENE_FILE`] plus this is the frame's whole scene
+/// (`bench/frame_scene.py` writes the two as one GLB).
+pub const TARGETS_SCENE_FILE: &str = "targets.glb";
 pub const FRAMES_DIR: &str = "frames";
 
 #[derive(Debug, Error)]

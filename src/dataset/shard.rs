@@ -5,6 +5,7 @@
 //! ```text
 //! SHARD/shard.json          written last: which shard, its frames, the merged dataset's manifest
 //! SHARD/capture_log.json    the capture log of this shard's frames only
+//! SHARD/scene_static.glb    the static scene, the same bytes in every shard (merge checks, and keeps one)
 //! SHARD/frames/NNNNNN/      exactly as in the unsharded dataset (global frame ids)
 //! ```
 //!
@@ -25,6 +26,7 @@ use thiserror::Error;
 use super::{
     frame_dir_name, list_frames, read_capture_log, read_json, to_json_bytes, write_atomic,
     CaptureLog, DatasetError, Manifest, CAPTURE_LOG_FILE, FRAMES_DIR, LABELS_FILE, MANIFEST_FILE,
+    STATIC_SCENE_FILE,
 };
 use crate::validate::Collector;
 
@@ -535,6 +537,24 @@ pub fn merge(shards: &[PathBuf], out: &Path) -> Result<MergeSummary, ShardError>
             owner.len()
         )));
     }
+    // The static scene, stored once: every shard wrote the same bytes, or none wrote one.
+    let static_of = |s: &ReadShard| s.dir.join(STATIC_SCENE_FILE);
+    let first_static = static_of(first);
+    for s in &read[1..] {
+        let other = static_of(s);
+        let same = match (first_static.is_file(), other.is_file()) {
+            (false, false) => true,
+            (true, true) => same_bytes(&first_static, &other)?,
+            _ => false,
+        };
+        if !same {
+            return Err(ShardError::Set(format!(
+                "{} and {} differ (or only one exists): shards of one dataset write the same static scene",
+                first_static.display(),
+                other.display()
+            )));
+        }
+    }
 
     // All checked: write into a hidden sibling and rename it into place (crate::outputs).
     let staged = outputs::StagedDir::begin(out, false, &[]).map_err(|e| out_err(e.to_string()))?;
@@ -545,6 +565,39 @@ pub fn merge(shards: &[PathBuf], out: &Path) -> Result<MergeSummary, ShardError>
         shards: count,
         frames: frame_count,
     })
+}
+
+/// Whether two files hold the same bytes, read in chunks (a static scene can be tens of MB).
+fn same_bytes(a: &Path, b: &Path) -> Result<bool, ShardError> {
+    use std::io::Read;
+    let open = |p: &Path| {
+        std::fs::File::open(p)
+            .map(std::io::BufReader::new)
+            .map_err(|e| shard_err(p, e.to_string()))
+    };
+    let (mut fa, mut fb) = (open(a)?, open(b)?);
+    let (mut ba, mut bb) = (vec![0u8; 1 << 16], vec![0u8; 1 << 16]);
+    loop {
+        let na = read_full(&mut fa, &mut ba).map_err(|e| shard_err(a, e.to_string()))?;
+        let nb = read_full(&mut fb, &mut bb).map_err(|e| shard_err(b, e.to_string()))?;
+        if na != nb || ba[..na] != bb[..nb] {
+            return Ok(false);
+        }
+        if na == 0 {
+            return Ok(true);
+        }
+    }
+    /// Fills `buf` as far as the file allows; the count read (less than `buf.len()` only at its end).
+    fn read_full(r: &mut impl Read, buf: &mut [u8]) -> std::io::Result<usize> {
+        let mut n = 0;
+        while n < buf.len() {
+            match r.read(&mut buf[n..])? {
+                0 => break,
+                k => n += k,
+            }
+        }
+        Ok(n)
+    }
 }
 
 fn file_names(dir: &Path) -> Result<BTreeSet<String>, ShardError> {
@@ -595,6 +648,11 @@ fn write_merged(
         log_frames.extend(s.log.frames.iter().cloned());
     }
     log_frames.sort_by_key(|f| f.frame);
+    let static_scene = first.dir.join(STATIC_SCENE_FILE);
+    if static_scene.is_file() {
+        let to = tmp.join(STATIC_SCENE_FILE);
+        std::fs::copy(&static_scene, &to).map_err(|e| io(&to, e))?;
+    }
     let log = CaptureLog {
         position_tolerance_m: first.log.position_tolerance_m,
         frames: log_frames,

@@ -3,8 +3,9 @@
 //!
 //! Kept: the nominal rig (poses, sensor models, target dimensions, ground height), the capture log, each
 //! lidar's scans (rewritten without the simulator's `target` field) and each camera's PNG images. Dropped:
-//! the ground truth, the scenario, the seed, `labels.json`, `camera.exr`, `scene.glb` and anything else in a
-//! frame directory. The result is written under a temporary name and renamed into place when complete.
+//! the ground truth, the scenario, the seed, `scene_static.glb`, `labels.json`, `camera.exr`, `targets.glb` and
+//! anything else in a frame directory. The result is written under a temporary name and renamed into place when
+//! complete.
 
 use std::path::{Path, PathBuf};
 

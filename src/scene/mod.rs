@@ -1,8 +1,9 @@
 //! The scene: every surface of one frame in the vehicle frame, built from glTF models.
 //!
 //! Both sensors consume the same [`Scene`]: the lidar traces [`Scene::world_triangles`] through a BVH, the
-//! camera rasterises its objects. A scene is written beside every frame as `scene.glb`
-//! ([`gltf_io::write_glb`]) so that any other tool can re-trace it; [`gltf_io::read_glb`] reads it back.
+//! camera rasterises its objects. A dataset stores it as glTF ([`gltf_io::write_glb`]) so that any other tool
+//! can re-trace it: the static part once (`scene_static.glb`), each frame's targets beside the frame
+//! (`targets.glb`; docs/dataset.md); [`gltf_io::read_glb`] reads either back.
 
 pub mod build;
 pub mod gltf_io;

@@ -527,8 +527,9 @@ impl Recorded {
     }
 }
 
-/// `dst` as a copy of the dataset `src` whose manifest is `manifest`: frames and capture log hard-linked
-/// (copied where the file system cannot link), the manifest written last as `generate` does.
+/// `dst` as a copy of the dataset `src` whose manifest is `manifest`: frames and the static scene hard-linked
+/// (copied where the file system cannot link), the capture log copied, the manifest written last as `generate`
+/// does.
 fn relabel_dataset(
     src: &Path,
     dst: &Path,
@@ -557,6 +558,13 @@ fn relabel_dataset(
         dst.join(dataset::CAPTURE_LOG_FILE),
     )
     .map_err(|e| out_err(dst, e))?;
+    let static_scene = src.join(dataset::STATIC_SCENE_FILE);
+    if static_scene.is_file() {
+        let to = dst.join(dataset::STATIC_SCENE_FILE);
+        if std::fs::hard_link(&static_scene, &to).is_err() {
+            std::fs::copy(&static_scene, &to).map_err(|e| out_err(dst, e))?;
+        }
+    }
     dataset::write_atomic(
         &dst.join(dataset::MANIFEST_FILE),
         &dataset::to_json_bytes(manifest),
