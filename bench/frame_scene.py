@@ -78,11 +78,9 @@ def merge_glb(a_bytes, b_bytes):
     out = json.loads(json.dumps(a))
 
     def extend(key, items, fix):
-        base = len(out.get(key, []))
         fixed = [fix(json.loads(json.dumps(item))) for item in items]
         if fixed:
             out.setdefault(key, []).extend(fixed)
-        return base
 
     views = len(out.get("bufferViews", []))
     accessors = len(out.get("accessors", []))
@@ -98,12 +96,8 @@ def merge_glb(a_bytes, b_bytes):
         v["byteOffset"] = v.get("byteOffset", 0) + offset
         return v
 
-    def fix_accessor(x):
-        if "bufferView" in x:
-            x["bufferView"] += views
-        return x
-
-    def fix_image(x):
+    def fix_view_ref(x):
+        # An accessor or an image: both point into the buffer through a buffer view.
         if "bufferView" in x:
             x["bufferView"] += views
         return x
@@ -140,8 +134,8 @@ def merge_glb(a_bytes, b_bytes):
         return x
 
     extend("bufferViews", b.get("bufferViews", []), fix_view)
-    extend("accessors", b.get("accessors", []), fix_accessor)
-    extend("images", b.get("images", []), fix_image)
+    extend("accessors", b.get("accessors", []), fix_view_ref)
+    extend("images", b.get("images", []), fix_view_ref)
     extend("samplers", b.get("samplers", []), lambda x: x)
     extend("textures", b.get("textures", []), fix_texture)
     extend("materials", b.get("materials", []), fix_material)

@@ -532,10 +532,8 @@ fn write_frame(
     let frame_seed = seeds::frame_seed(opts.seed, frame);
 
     let mut labels: Vec<TargetLabel> = placed.iter().map(|t| target_label(scenario, t)).collect();
-    let tracer = FrameTracer::new(
-        static_tracer,
-        SceneTracer::new(&builder.targets_scene(frame)?),
-    );
+    let targets_scene = builder.targets_scene(frame)?;
+    let tracer = FrameTracer::new(static_tracer, SceneTracer::new(&targets_scene));
     let mut stats = BTreeMap::new();
     for (sensor_index, spec) in scenario.sensors.iter().enumerate() {
         let Some(model) = effective_lidar(spec, opts.ideal) else {
@@ -617,7 +615,7 @@ fn write_frame(
     }
 
     if hooks.write_scene {
-        let glb = gltf_io::write_glb(&builder.targets_scene(frame)?)
+        let glb = gltf_io::write_glb(&targets_scene)
             .map_err(|source| GenerateError::Glb { frame, source })?;
         let glb_path = tmp.join(dataset::TARGETS_SCENE_FILE);
         std::fs::write(&glb_path, glb).map_err(|e| io(&glb_path, e))?;

@@ -535,6 +535,12 @@ fn relabel_dataset(
     dst: &Path,
     manifest: &dataset::Manifest,
 ) -> Result<(), StressError> {
+    fn link_or_copy(from: &Path, to: &Path) -> std::io::Result<()> {
+        if std::fs::hard_link(from, to).is_err() {
+            std::fs::copy(from, to)?;
+        }
+        Ok(())
+    }
     fn link_tree(src: &Path, dst: &Path) -> std::io::Result<()> {
         std::fs::create_dir_all(dst)?;
         for entry in std::fs::read_dir(src)? {
@@ -542,8 +548,8 @@ fn relabel_dataset(
             let to = dst.join(entry.file_name());
             if entry.file_type()?.is_dir() {
                 link_tree(&entry.path(), &to)?;
-            } else if std::fs::hard_link(entry.path(), &to).is_err() {
-                std::fs::copy(entry.path(), &to)?;
+            } else {
+                link_or_copy(&entry.path(), &to)?;
             }
         }
         Ok(())
@@ -560,10 +566,8 @@ fn relabel_dataset(
     .map_err(|e| out_err(dst, e))?;
     let static_scene = src.join(dataset::STATIC_SCENE_FILE);
     if static_scene.is_file() {
-        let to = dst.join(dataset::STATIC_SCENE_FILE);
-        if std::fs::hard_link(&static_scene, &to).is_err() {
-            std::fs::copy(&static_scene, &to).map_err(|e| out_err(dst, e))?;
-        }
+        link_or_copy(&static_scene, &dst.join(dataset::STATIC_SCENE_FILE))
+            .map_err(|e| out_err(dst, e))?;
     }
     dataset::write_atomic(
         &dst.join(dataset::MANIFEST_FILE),

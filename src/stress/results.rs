@@ -279,11 +279,6 @@ impl Row {
         let mut put = |key: String, v: f64| {
             errors.insert(key, storable(v));
         };
-        let worst_abs = |z: &[f64]| {
-            z.iter()
-                .map(|v| if v.is_nan() { f64::INFINITY } else { v.abs() })
-                .fold(0.0, f64::max)
-        };
         for s in &report.sensors {
             for (axis, e) in ["roll", "pitch", "yaw"].iter().zip(s.rotation_error_deg) {
                 put(format!("{}_{axis}_err_deg", s.name), e);
@@ -322,7 +317,7 @@ impl Row {
             put("gauge_y_err_m".into(), g.position_error_m[1]);
             put("gauge_heading_err_deg".into(), g.heading_error_deg);
             if let Some(z) = g.normalised() {
-                put("gauge_abs_sigma_max".into(), worst_abs(&z));
+                put("gauge_abs_sigma_max".into(), crate::verify::worst_abs(z));
             }
         }
         if let Some(p) = &report.reprojection {

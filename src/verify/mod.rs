@@ -119,19 +119,17 @@ impl SensorErrors {
     /// The worst `|error / stated 1σ|` over [`SIGMA_JUDGED_AXES`] (infinite where one is NaN); None where the
     /// calibration states no σ.
     pub fn worst_judged_sigma(&self) -> Option<f64> {
-        self.normalised.map(|z| {
-            SIGMA_JUDGED_AXES
-                .iter()
-                .map(|&k| {
-                    if z[k].is_nan() {
-                        f64::INFINITY
-                    } else {
-                        z[k].abs()
-                    }
-                })
-                .fold(0.0, f64::max)
-        })
+        self.normalised
+            .map(|z| worst_abs(SIGMA_JUDGED_AXES.iter().map(|&k| z[k])))
     }
+}
+
+/// The largest `|z|` of `values`, infinite where one is NaN (an error over a stated σ of 0); 0 for none.
+pub fn worst_abs(values: impl IntoIterator<Item = f64>) -> f64 {
+    values
+        .into_iter()
+        .map(|v| if v.is_nan() { f64::INFINITY } else { v.abs() })
+        .fold(0.0, f64::max)
 }
 
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
