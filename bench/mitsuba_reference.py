@@ -68,7 +68,7 @@ def parse_args():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("dataset", type=Path)
     ap.add_argument("--frames", default="6-10", help="frame range A-B (inclusive) or a comma list")
-    ap.add_argument("--spp", type=int, default=64, help="samples per pixel (a square number; default 64)")
+    ap.add_argument("--spp", type=int, default=64, help="samples per pixel (default 64; stratified in passes of the largest square dividing it)")
     ap.add_argument("--full", action="store_true", help="512 samples per pixel (the issue's reference run)")
     ap.add_argument("--max-depth", type=int, default=5, help="path segments after the camera ray (default 5)")
     ap.add_argument("--variant", default="llvm_ad_rgb", help="llvm_ad_rgb (needs libLLVM ≥ 16) or scalar_rgb")
@@ -336,9 +336,8 @@ class Reference:
         mi, dr = self.mi, self.dr
         w, h = cam.width, cam.height
         npx = w * h
-        side = int(round(math.sqrt(spp)))
-        if side * side != spp:
-            raise SystemExit("--spp must be a square number")
+        # Stratified in passes of side × side cells: side the largest whose square divides spp (512 = 2 × 16²).
+        side = max(k for k in range(1, int(math.isqrt(spp)) + 1) if spp % (k * k) == 0)
         iy, ix = np.divmod(np.arange(npx), w)
         acc = np.zeros(npx)
         acc2 = np.zeros(npx)
@@ -349,7 +348,7 @@ class Reference:
         l_sky = self.sky_e / math.pi
         t0 = time.time()
         for s in range(spp):
-            sx, sy = s % side, s // side
+            sx, sy = s % side, (s // side) % side
             sampler = mi.PCG32(size=npx, initstate=mi.UInt64(np.arange(npx, dtype=np.uint64)),
                                initseq=mi.UInt64(np.full(npx, s + 1, dtype=np.uint64)))
             jx = sampler.next_float32().numpy()

@@ -123,12 +123,32 @@ fn env_brdf(f0: vec3<f32>, roughness: f32, n_v: f32) -> vec3<f32> {
     return f0 * ab.x + vec3<f32>(ab.y);
 }
 
+// The shade of a pixel centre, and what the CPU needs to add the near field's occluders to it
+// (src/sensors/camera/render/near_field.rs): ΔY = −sun·(1 − V) − sky_cov·covered.x − below_cov·covered.y
+// + diffuse·bounce + occluder_mean·(spec_up·covered.x + spec_down·covered.y).
+struct Shade {
+    // Luminance of the open field (sun past the shadow map's casters, sky and ground unoccluded).
+    y: f32,
+    // Luminance of the sun term (past the shadow map's casters).
+    sun: f32,
+    // ∂Y/∂(cosine-weighted share of the upper / lower hemisphere), diffuse and specular.
+    sky_cov: f32,
+    below_cov: f32,
+    // Luminance-weighted diffuse albedo.
+    diffuse: f32,
+    // The specular ambient's weight on what covers the upper / lower hemisphere, per unit share.
+    spec_up: f32,
+    spec_down: f32,
+    // Shading normal, turned towards the camera.
+    normal: vec3<f32>,
+};
+
 // Linear irradiance at the sensor for a surface point, in the units of the scenario's `Lighting`
 // (π × radiance: a white Lambertian surface facing the sun reads sun + sky irradiance). Light transport
 // (docs/camera.md): the sun (shadow-mapped, GGX + Lambert), the uniform sky above the horizon and the ground's
 // bounce below it, split by the normal's tilt, and their specular reflection through the split-sum
 // environment BRDF.
-fn shade(inp: VertexOut, lod: f32) -> f32 {
+fn shade(inp: VertexOut, lod: f32) -> Shade {
     var base = material.base_color.rgb;
     // Sampled in uniform control flow (untextured materials bind a 1×1 white texture): lavapipe (Mesa 22.3)
     // leaks ≈ 4 MB of host memory per frame for a textureSampleLevel inside a divergent branch
@@ -159,13 +179,45 @@ fn shade(inp: VertexOut, lod: f32) -> f32 {
     let sky_share = mix(smoothstep(-0.1, 0.1, dot(mirror, up)), 0.5 + 0.5 * tilt, roughness);
     let n_v = max(dot(n, v), 1e-4);
     let env = sky * sky_share + below * (1.0 - sky_share);
-    var radiance_pi = diffuse * ambient + env_brdf(f0, roughness, n_v) * env;
+    let spec_albedo = env_brdf(f0, roughness, n_v);
+    var radiance_pi = diffuse * ambient + spec_albedo * env;
+    var sun_term = vec3<f32>(0.0);
     if (n_l > 0.0) {
         let vis = sun_visibility(inp.pos, n);
         let spec = ggx_specular(n, v, l, f0, roughness) * PI;
-        radiance_pi = radiance_pi + (diffuse + spec) * (pass_u.sun.w * n_l * vis);
+        sun_term = (diffuse + spec) * (pass_u.sun.w * n_l * vis);
     }
-    return dot(radiance_pi, LUMA);
+    var out: Shade;
+    out.y = dot(radiance_pi + sun_term, LUMA);
+    out.sun = dot(sun_term, LUMA);
+    // Per unit share of each hemisphere: the sky's share of the specular lobe spread over the upper share.
+    let open_up = 0.5 + 0.5 * tilt;
+    let open_down = 0.5 - 0.5 * tilt;
+    var spec_up = 0.0;
+    var spec_down = 0.0;
+    if (open_up > 1e-4) {
+        spec_up = sky_share / open_up;
+    }
+    if (open_down > 1e-4) {
+        spec_down = (1.0 - sky_share) / open_down;
+    }
+    out.sky_cov = dot(diffuse + spec_albedo * spec_up, LUMA) * pass_u.sky.x;
+    out.below_cov = dot((diffuse + spec_albedo * spec_down) * below, LUMA);
+    out.diffuse = dot(diffuse, LUMA);
+    let spec_luma = dot(spec_albedo, LUMA);
+    out.spec_up = spec_luma * spec_up;
+    out.spec_down = spec_luma * spec_down;
+    out.normal = n;
+    return out;
+}
+
+// Octahedral encoding of a unit vector.
+fn octahedral(n: vec3<f32>) -> vec2<f32> {
+    let m = n / (abs(n.x) + abs(n.y) + abs(n.z));
+    if (m.z >= 0.0) {
+        return m.xy;
+    }
+    return (vec2<f32>(1.0) - abs(m.yx)) * select(vec2<f32>(-1.0), vec2<f32>(1.0), m.xy >= vec2<f32>(0.0));
 }
 
 // Mip level of the base-colour texture for a pixel footprint (must be called in uniform control flow).
@@ -181,13 +233,19 @@ struct CentreOut {
     @location(0) shade_surface: vec4<f32>,
     @location(1) depth: vec4<f32>,
     @location(2) target_id: vec4<u32>,
+    // (sun, sky_cov, below_cov, diffuse) and (spec_up, spec_down, octahedral normal): see `Shade`.
+    @location(3) near_a: vec4<f32>,
+    @location(4) near_b: vec4<f32>,
 };
 
 @fragment
 fn fs_centre(inp: VertexOut) -> CentreOut {
     let lod = texture_lod(inp.uv);
     var out: CentreOut;
-    out.shade_surface = vec4<f32>(shade(inp, lod), f32(inp.surface), 0.0, 0.0);
+    let s = shade(inp, lod);
+    out.shade_surface = vec4<f32>(s.y, f32(inp.surface), 0.0, 0.0);
+    out.near_a = vec4<f32>(s.sun, s.sky_cov, s.below_cov, s.diffuse);
+    out.near_b = vec4<f32>(s.spec_up, s.spec_down, octahedral(s.normal));
     out.depth = vec4<f32>(inp.pos.z, 0.0, 0.0, 0.0);
     out.target_id = vec4<u32>(inp.target_id, 0u, 0u, 0u);
     return out;

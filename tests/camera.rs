@@ -222,13 +222,11 @@ fn edge_mask_matches_sampling_every_pixel_even_for_sub_pixel_features() {
 
 /// The box under the board shadows the ground on the side away from the sun, and the ground's texture
 /// modulates the ground.
-#[test]
-fn sun_casts_shadows_and_textures_show() {
-    let Some(r) = renderer() else { return };
-    let model = small_camera(160, 120, 4);
+/// A grey ground and a 1 m box on it 4 m ahead (x ∈ [3.9, 4.1], y ∈ [−0.1, 0.1]), and a camera 1.5 m up
+/// looking down at it.
+fn box_on_the_ground() -> (Scene, RigidTransform) {
     let mut scene = Scene::default();
     testscene::add_ground(&mut scene, 0.0, 40.0, 0.5, None, 1.0);
-    // A tall box 4 m ahead; the sun is low behind-left, so the shadow falls ahead-right of the box.
     testscene::add_box(
         &mut scene,
         DVec3::new(4.0, 0.0, 0.5),
@@ -236,13 +234,22 @@ fn sun_casts_shadows_and_textures_show() {
         0.5,
         2,
     );
+    let cam = RigidTransform::from_rpy(DVec3::new(0.0, 0.0, 1.5), 0.0, 0.35, 0.0);
+    (scene, cam)
+}
+
+#[test]
+fn sun_casts_shadows_and_textures_show() {
+    let Some(r) = renderer() else { return };
+    let model = small_camera(160, 120, 4);
+    // The sun is low behind-left, so the box's shadow falls ahead-right of it.
+    let (scene, cam) = box_on_the_ground();
     let lighting = Lighting {
         sun_azimuth_deg: 135.0,
         sun_elevation_deg: 30.0,
         sun_irradiance: 1.0,
         sky_irradiance: 0.2,
     };
-    let cam = RigidTransform::from_rpy(DVec3::new(0.0, 0.0, 1.5), 0.0, 0.35, 0.0);
     let frame = r.render(&scene, &model, &lighting, &cam).unwrap();
     // The ground point 1 m beyond the box, shifted right, along the shadow direction (away from the sun).
     let shadow_dir = -DVec3::new(135f64.to_radians().cos(), 135f64.to_radians().sin(), 0.0);
@@ -264,6 +271,74 @@ fn sun_casts_shadows_and_textures_show() {
         .iter()
         .fold((f32::MAX, f32::MIN), |(a, b), &v| (a.min(v), b.max(v)));
     assert!(hi > 1.5 * lo, "texture contrast {lo}..{hi}");
+}
+
+#[test]
+fn a_shadow_edge_lies_where_the_geometry_puts_it_to_a_tenth_of_a_pixel() {
+    let Some(r) = renderer() else { return };
+    let model = CameraModel::default();
+    let (w, h) = (model.width_px as usize, model.height_px as usize);
+    // The sun from the left (+y) at 45°: the box's shadow is the band x ∈ [3.9, 4.1] on the ground from
+    // y = −0.1 to −1.1, bounded by the lines x = 3.9 and x = 4.1. No sky, so what is not sun is the little
+    // the box sends back.
+    let (scene, cam) = box_on_the_ground();
+    let lighting = Lighting {
+        sun_azimuth_deg: 90.0,
+        sun_elevation_deg: 45.0,
+        sun_irradiance: 1.0,
+        sky_irradiance: 0.0,
+    };
+    let frame = r.render(&scene, &model, &lighting, &cam).unwrap();
+    let at = |u: usize, v: usize| frame.irradiance[v * w + u] as f64;
+    let mut worst: f64 = 0.0;
+    for y in [-0.35, -0.6, -0.85] {
+        // The edge lines cross the column through their projection at this y; a column crosses the far
+        // edge (x = 4.1, lit above it in the image) and then the near one (x = 3.9, lit below).
+        let uv = |x: f64| camera::project(&model, &cam, DVec3::new(x, y, 0.0)).unwrap();
+        let u = uv(4.0)[0].round() as usize;
+        let row_at = |x: f64| {
+            // The image line through two points of the ground line x, met with the column u.
+            let (a, b) = (
+                uv(x),
+                camera::project(&model, &cam, DVec3::new(x, y + 0.05, 0.0)).unwrap(),
+            );
+            a[1] + (b[1] - a[1]) * (u as f64 - a[0]) / (b[0] - a[0])
+        };
+        let (far, near) = (row_at(4.1), row_at(3.9));
+        assert!(near - far > 14.0 && u < w, "band of {} px", near - far);
+        let middle = ((far + near) / 2.0).round() as usize;
+        let dark = at(u, middle);
+        // Lit fraction summed from 7 rows outside the edge to the middle of the band: the edge's row.
+        let lit_above = ((far - 7.0).round() as usize..(far - 4.0).round() as usize)
+            .map(|v| at(u, v))
+            .sum::<f64>()
+            / 3.0;
+        let start = (far - 4.0).round() as usize;
+        let sum: f64 = (start..middle)
+            .map(|v| ((at(u, v) - dark) / (lit_above - dark)).clamp(-0.5, 1.5))
+            .sum();
+        let far_edge = start as f64 - 0.5 + sum;
+        let lit_below = ((near + 5.0).round() as usize..(near + 8.0).round() as usize)
+            .map(|v| at(u, v))
+            .sum::<f64>()
+            / 3.0;
+        let end = (near + 4.0).round() as usize;
+        let sum: f64 = (middle + 1..=end)
+            .map(|v| ((at(u, v) - dark) / (lit_below - dark)).clamp(-0.5, 1.5))
+            .sum();
+        let near_edge = end as f64 + 0.5 - sum;
+        assert!(
+            end < h && lit_above > 5.0 * dark,
+            "lit {lit_above} vs shadow {dark}"
+        );
+        worst = worst
+            .max((far_edge - far).abs())
+            .max((near_edge - near).abs());
+        eprintln!(
+            "y {y}: far edge {far_edge:.3} vs {far:.3} px, near edge {near_edge:.3} vs {near:.3} px"
+        );
+    }
+    assert!(worst <= 0.1, "worst shadow-edge error {worst:.3} px");
 }
 
 #[test]

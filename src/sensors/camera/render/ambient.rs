@@ -19,7 +19,7 @@ use std::collections::BTreeMap;
 
 use glam::{DVec3, Vec3};
 
-use super::texture::srgb_to_linear;
+use super::texture::mean_linear_rgb;
 use super::SceneGeometry;
 use crate::geometry::RigidTransform;
 use crate::scenario::Lighting;
@@ -96,16 +96,7 @@ fn ground_material(scene: &Scene, geometry: &SceneGeometry) -> Option<GroundMate
     let mut texture_means: BTreeMap<usize, [f64; 3]> = BTreeMap::new();
     let mut texture_mean = |i: usize| -> Option<[f64; 3]> {
         let t = scene.textures.get(i)?;
-        Some(*texture_means.entry(i).or_insert_with(|| {
-            let mut sum = [0.0f64; 3];
-            for px in t.rgba8.chunks_exact(4) {
-                for c in 0..3 {
-                    sum[c] += srgb_to_linear(px[c]) as f64;
-                }
-            }
-            let n = (t.rgba8.len() / 4).max(1) as f64;
-            sum.map(|s| s / n)
-        }))
+        Some(*texture_means.entry(i).or_insert_with(|| mean_linear_rgb(t)))
     };
     let mut total = [0.0f64; 3];
     let mut f0 = [0.0f64; 3];

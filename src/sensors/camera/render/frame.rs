@@ -6,13 +6,16 @@ use glam::{DVec3, Mat4};
 use wgpu::util::DeviceExt;
 
 use super::coverage_pass::EdgeResolve;
+use super::near_field;
+use super::occluders::Occluders;
 use super::pipelines::{
-    MaterialUniform, PassUniform, ACCUM_FORMAT, CENTRE_FORMAT, DEPTH_FORMAT, ID_FORMAT, LINE_FORMAT,
+    MaterialUniform, PassUniform, ACCUM_FORMAT, CENTRE_FORMAT, DEPTH_FORMAT, ID_FORMAT,
+    LINE_FORMAT, NEAR_FORMAT,
 };
 use super::raster::projection_coefficients;
 use super::shadow::{
-    caster_indices, geometry_depth_range, shadow_projection, SHADOW_DEPTH_BIAS_M, SHADOW_MAP_SIZE,
-    SHADOW_NORMAL_OFFSET_TEXELS,
+    caster_indices, geometry_depth_range, map_casters, shadow_projection, SHADOW_DEPTH_BIAS_M,
+    SHADOW_MAP_SIZE, SHADOW_NORMAL_OFFSET_TEXELS,
 };
 use super::{Ambient, RasterCamera, Renderer, SceneGeometry, NEAR_PLANE_M};
 use crate::geometry::RigidTransform;
@@ -127,6 +130,8 @@ struct CentreTargets {
     /// Depth along the optical axis, metres (0 = sky).
     depth_m: wgpu::Texture,
     target_id: wgpu::Texture,
+    /// The near-field coefficients (`scene.wgsl`'s `near_a`, `near_b`).
+    near: [wgpu::Texture; 2],
     lines: wgpu::Texture,
     depth: wgpu::Texture,
 }
@@ -199,14 +204,15 @@ impl Renderer {
         samples: u32,
     ) -> Result<RenderedFrame, CameraError> {
         let sun = sun_in_optical(lighting, optical_from_vehicle);
-        let (light_from_optical, texel_m) =
-            shadow_projection(&geometry.vertices, &geometry.casts_shadow, sun);
         let ambient = Ambient::new(scene, geometry, lighting, optical_from_vehicle);
+        let occluders = Occluders::build(scene, geometry, &ambient, sun, lighting.sun_irradiance);
+        let casters = map_casters(geometry, &occluders.analytic);
+        let (light_from_optical, texel_m) = shadow_projection(&geometry.vertices, &casters, sun);
         // The sky behind everything: its radiance, π L_sky = E_sky (docs/camera.md, "Light transport").
         let sky_background = ambient.sky as f32;
         let uniform = pass_uniform(&cam, lighting, sun, &light_from_optical, texel_m, &ambient);
-        let bindings = self.frame_bindings(scene, &uniform);
-        let buffers = self.scene_buffers(geometry);
+        let bindings = self.frame_bindings(scene, &uniform, casters.iter().any(|&c| c));
+        let buffers = self.scene_buffers(geometry, &casters);
         let targets = self.centre_targets(&cam);
 
         let mut encoder = self.device.create_command_encoder(&Default::default());
@@ -218,12 +224,35 @@ impl Renderer {
             self.readback(&mut encoder, &targets.target_id, cam.width, cam.height, 4),
             self.readback(&mut encoder, &targets.lines, cam.width, cam.height, 1),
         ];
+        // The near-field coefficients are read only where there are occluders to apply.
+        let near_readbacks = (!occluders.objects.is_empty()).then(|| {
+            targets
+                .near
+                .each_ref()
+                .map(|t| self.readback(&mut encoder, t, cam.width, cam.height, 16))
+        });
         self.queue.submit([encoder.finish()]);
         let [centre, depth_m, target_id, lines] = &readbacks;
-        let centre = self.map_plane(centre, cam.width, cam.height)?;
+        let mut centre = self.map_plane(centre, cam.width, cam.height)?;
         let depth_m = self.map_plane(depth_m, cam.width, cam.height)?;
         let target_id = self.map_plane(target_id, cam.width, cam.height)?;
         let lines = self.map_plane(lines, cam.width, cam.height)?;
+        if let Some([a, b]) = &near_readbacks {
+            let a = self.map_plane(a, cam.width, cam.height)?;
+            let b = self.map_plane(b, cam.width, cam.height)?;
+            near_field::apply(
+                &occluders,
+                &ambient,
+                sun,
+                &cam,
+                near_field::Planes {
+                    depth_m: bytemuck::cast_slice(&depth_m),
+                    a: bytemuck::cast_slice(&a),
+                    b: bytemuck::cast_slice(&b),
+                },
+                bytemuck::cast_slice_mut(&mut centre),
+            );
+        }
 
         let irradiance = self.resolve_irradiance(
             scene,
@@ -253,7 +282,7 @@ impl Renderer {
 
     /// The frame's bind groups: pass uniform and a fresh shadow map, the sun's view, and the materials with
     /// their textures uploaded.
-    fn frame_bindings(&self, scene: &Scene, uniform: &PassUniform) -> FrameBindings {
+    fn frame_bindings(&self, scene: &Scene, uniform: &PassUniform, map: bool) -> FrameBindings {
         let device = &self.device;
         let layouts = &self.pipelines.layouts;
         let pass_buffer = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
@@ -266,10 +295,12 @@ impl Renderer {
             contents: bytemuck::cast_slice(&uniform.light_from_optical),
             usage: wgpu::BufferUsages::UNIFORM,
         });
+        // Without casters left to the map, a 1 × 1 map cleared to the far plane: every lookup is lit.
+        let map_size = if map { SHADOW_MAP_SIZE } else { 1 };
         let shadow_tex = self.target(
             "shadow map",
-            SHADOW_MAP_SIZE,
-            SHADOW_MAP_SIZE,
+            map_size,
+            map_size,
             DEPTH_FORMAT,
             wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::TEXTURE_BINDING,
         );
@@ -365,8 +396,9 @@ impl Renderer {
             .collect()
     }
 
-    /// Uploads the scene's vertices, triangles, feature-edge lines and shadow-caster triangles.
-    fn scene_buffers(&self, geometry: &SceneGeometry) -> SceneBuffers {
+    /// Uploads the scene's vertices, triangles, feature-edge lines and the shadow map's caster triangles
+    /// (`casters`, per vertex).
+    fn scene_buffers(&self, geometry: &SceneGeometry, casters: &[bool]) -> SceneBuffers {
         let buffer = |label: &str, contents: &[u8], usage| {
             self.device
                 .create_buffer_init(&wgpu::util::BufferInitDescriptor {
@@ -377,7 +409,7 @@ impl Renderer {
         };
         let index = wgpu::BufferUsages::INDEX;
         let has_triangles = !geometry.indices.is_empty();
-        let casters = caster_indices(geometry);
+        let casters = caster_indices(geometry, casters);
         SceneBuffers {
             vertices: has_triangles.then(|| {
                 buffer(
@@ -411,6 +443,10 @@ impl Renderer {
             shade: self.target("centre shade", w, h, CENTRE_FORMAT, usage_rt),
             depth_m: self.target("label depth", w, h, ACCUM_FORMAT, usage_rt),
             target_id: self.target("label id", w, h, ID_FORMAT, usage_rt),
+            near: [
+                self.target("near field a", w, h, NEAR_FORMAT, usage_rt),
+                self.target("near field b", w, h, NEAR_FORMAT, usage_rt),
+            ],
             lines: self.target("feature edges", w, h, LINE_FORMAT, usage_rt),
             depth: self.target(
                 "depth",
@@ -460,6 +496,7 @@ impl Renderer {
             view(&targets.target_id),
             view(&targets.lines),
         );
+        let (near_a, near_b) = (view(&targets.near[0]), view(&targets.near[1]));
         let drawable = buffers.vertices.as_ref().zip(buffers.indices.as_ref());
         {
             let mut pre = begin_pass(
@@ -485,6 +522,8 @@ impl Renderer {
                     Some(color_attachment(&shade, true)),
                     Some(color_attachment(&depth_m, true)),
                     Some(color_attachment(&target_id, true)),
+                    Some(color_attachment(&near_a, true)),
+                    Some(color_attachment(&near_b, true)),
                 ],
                 Some(depth_attachment(&depth_view, None)),
             );

@@ -15,6 +15,16 @@ pub(crate) struct Draw {
     pub material: usize,
 }
 
+/// Where one scene object lies in the flattened buffers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct ObjectSpan {
+    /// Its triangles: `indices[first_index .. first_index + index_count]`.
+    pub first_index: u32,
+    pub index_count: u32,
+    /// Whether it casts shadows (see [`SceneGeometry::casts_shadow`]).
+    pub caster: bool,
+}
+
 /// The scene flattened into one vertex and index buffer in the camera optical frame.
 pub(crate) struct SceneGeometry {
     pub vertices: Vec<Vertex>,
@@ -24,6 +34,10 @@ pub(crate) struct SceneGeometry {
     pub casts_shadow: Vec<bool>,
     /// Line list (pairs into `vertices`) of every feature edge: see [`feature_edges`].
     pub lines: Vec<u32>,
+    /// Per scene object, in the scene's order: its triangles.
+    pub objects: Vec<ObjectSpan>,
+    /// Per vertex: the index of its object in [`Self::objects`].
+    pub object_of_vertex: Vec<u32>,
 }
 
 /// Two faces of one surface meeting at more than this angle make a crease (a feature edge).
@@ -127,12 +141,16 @@ impl SceneGeometry {
             draws: Vec::new(),
             casts_shadow: Vec::new(),
             lines: Vec::new(),
+            objects: Vec::new(),
+            object_of_vertex: Vec::new(),
         };
         let heights = object_heights(scene);
         let lowest = heights.iter().map(|h| h.0).fold(f64::INFINITY, f64::min);
         for (obj, &(_, top)) in scene.objects.iter().zip(&heights) {
             let caster = top > lowest + SHADOW_CASTER_MIN_HEIGHT_M;
             let optical_from_object = optical_from_vehicle.then(&obj.vehicle_from_object);
+            let first_index = geometry.indices.len() as u32;
+            let first_vertex = geometry.vertices.len();
             for (pi, prim) in obj.primitives.iter().enumerate() {
                 let nv = prim.positions.len();
                 if let Some(&bad) = prim.indices.iter().find(|&&i| i as usize >= nv) {
@@ -143,6 +161,16 @@ impl SceneGeometry {
                 }
                 geometry.push_primitive(prim, &optical_from_object, obj.target_id, caster);
             }
+            let object = geometry.objects.len() as u32;
+            geometry.objects.push(ObjectSpan {
+                first_index,
+                index_count: geometry.indices.len() as u32 - first_index,
+                caster,
+            });
+            let added = geometry.vertices.len() - first_vertex;
+            geometry
+                .object_of_vertex
+                .extend(std::iter::repeat_n(object, added));
         }
         Ok(geometry)
     }

@@ -25,6 +25,8 @@ mod coverage_pass;
 mod env_brdf;
 mod frame;
 mod geometry;
+mod near_field;
+mod occluders;
 mod pipelines;
 mod raster;
 mod readback;

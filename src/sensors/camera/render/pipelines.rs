@@ -18,6 +18,8 @@ pub(super) const ACCUM_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::R32Flo
 pub(super) const ID_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::R32Uint;
 /// Centre-pass shade and surface id (as an exact small float).
 pub(super) const CENTRE_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rg32Float;
+/// The centre pass's near-field coefficients (`scene.wgsl`'s `near_a`, `near_b`).
+pub(super) const NEAR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba32Float;
 /// Feature-edge lines: non-zero where a line was drawn.
 pub(super) const LINE_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::R8Unorm;
 /// Coverage atlas: 1 + the index of the triangle each sample sees, 0 for the sky.
@@ -386,6 +388,16 @@ fn scene_pipelines(
         }),
         red_target(ACCUM_FORMAT),
         red_target(ID_FORMAT),
+        Some(wgpu::ColorTargetState {
+            format: NEAR_FORMAT,
+            blend: None,
+            write_mask: wgpu::ColorWrites::ALL,
+        }),
+        Some(wgpu::ColorTargetState {
+            format: NEAR_FORMAT,
+            blend: None,
+            write_mask: wgpu::ColorWrites::ALL,
+        }),
     ];
     let centre = pipeline(
         "centre",

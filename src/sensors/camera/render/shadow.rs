@@ -15,13 +15,23 @@ pub(super) const SHADOW_NORMAL_OFFSET_TEXELS: f64 = 1.5;
 /// Constant depth bias of the shadow lookup, in metres along the sun direction.
 pub(super) const SHADOW_DEPTH_BIAS_M: f64 = 0.01;
 
-/// The indices of the triangles that go into the shadow map: those of shadow casters (the ground, the
-/// lowest surface, shadows nothing).
-pub(super) fn caster_indices(geometry: &SceneGeometry) -> Vec<u32> {
+/// Per vertex: whether its triangles go into the shadow map — those of shadow casters (the ground, the lowest
+/// surface, shadows nothing) that the analytic occluders do not draw (`analytic`, per object).
+pub(super) fn map_casters(geometry: &SceneGeometry, analytic: &[bool]) -> Vec<bool> {
+    geometry
+        .casts_shadow
+        .iter()
+        .zip(&geometry.object_of_vertex)
+        .map(|(&c, &o)| c && !analytic.get(o as usize).copied().unwrap_or(false))
+        .collect()
+}
+
+/// The indices of the triangles that go into the shadow map (`casters`: [`map_casters`]).
+pub(super) fn caster_indices(geometry: &SceneGeometry, casters: &[bool]) -> Vec<u32> {
     geometry
         .indices
         .chunks_exact(3)
-        .filter(|t| geometry.casts_shadow[t[0] as usize])
+        .filter(|t| casters[t[0] as usize])
         .flatten()
         .copied()
         .collect()

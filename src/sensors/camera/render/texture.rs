@@ -56,6 +56,18 @@ fn mip_count(width: u32, height: u32) -> u32 {
     32 - width.max(height).max(1).leading_zeros()
 }
 
+/// The mean linear-light RGB of a texture's texels (its sRGB decoded per texel).
+pub(super) fn mean_linear_rgb(t: &crate::scene::Texture) -> [f64; 3] {
+    let mut sum = [0.0f64; 3];
+    for px in t.rgba8.chunks_exact(4) {
+        for c in 0..3 {
+            sum[c] += srgb_to_linear(px[c]) as f64;
+        }
+    }
+    let n = (t.rgba8.len() / 4).max(1) as f64;
+    sum.map(|s| s / n)
+}
+
 pub(super) fn srgb_to_linear(c: u8) -> f32 {
     let c = c as f32 / 255.0;
     if c <= 0.04045 {
