@@ -36,6 +36,11 @@ pub(crate) struct Ambient {
     /// `π L` of the lower hemisphere, linear RGB: the ground's `ρ_g · E_g`, or the sky where there is no
     /// ground.
     pub below: [f64; 3],
+    /// The share of `below`'s luminance that is the sun's light off the ground (0 without a ground): what a
+    /// shadow on the ground takes away from it.
+    pub below_sun_share: f64,
+    /// The ground's height along `up` in the optical frame (`up · p` of its points), if there is one.
+    pub ground_offset: Option<f64>,
 }
 
 impl Ambient {
@@ -49,7 +54,9 @@ impl Ambient {
         let sky = lighting.sky_irradiance;
         let sin_h = lighting.sun_elevation_deg.to_radians().sin().max(0.0);
         let sun_on_ground = lighting.sun_irradiance * sin_h;
-        let below = match ground_material(scene, geometry) {
+        let ground = ground_material(scene, geometry);
+        let mut below_sun = [0.0f64; 3];
+        let below = match &ground {
             Some(g) => {
                 let [sun_a, sun_b] = super::env_brdf::lookup(sin_h, g.roughness);
                 // The cosine-weighted mean over the hemisphere, ∫ S(μ) 2μ dμ, by the midpoint rule.
@@ -61,14 +68,35 @@ impl Ambient {
                     sky_a += a * 2.0 * mu / STEPS as f64;
                     sky_b += b * 2.0 * mu / STEPS as f64;
                 }
-                [0, 1, 2].map(|c| {
-                    (g.diffuse[c] + g.f0[c] * sun_a + sun_b) * sun_on_ground
-                        + (g.diffuse[c] + g.f0[c] * sky_a + sky_b) * sky
-                })
+                below_sun =
+                    [0, 1, 2].map(|c| (g.diffuse[c] + g.f0[c] * sun_a + sun_b) * sun_on_ground);
+                [0, 1, 2].map(|c| below_sun[c] + (g.diffuse[c] + g.f0[c] * sky_a + sky_b) * sky)
             }
             None => [sky; 3],
         };
-        Self { up, sky, below }
+        let luma = |c: [f64; 3]| 0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2];
+        let below_sun_share = if luma(below) > 0.0 {
+            luma(below_sun) / luma(below)
+        } else {
+            0.0
+        };
+        // The ground: the lowest of the surfaces that cast no shadow.
+        let ground_offset = ground.as_ref().and_then(|_| {
+            geometry
+                .vertices
+                .iter()
+                .zip(&geometry.casts_shadow)
+                .filter(|(_, &c)| !c)
+                .map(|(v, _)| Vec3::from_array(v.position).as_dvec3().dot(up))
+                .reduce(f64::min)
+        });
+        Self {
+            up,
+            sky,
+            below,
+            below_sun_share,
+            ground_offset,
+        }
     }
 
     /// `E_ambient(n)` per RGB channel (module docs), `n` a unit normal in the optical frame.
@@ -148,6 +176,8 @@ mod tests {
             up,
             sky: 0.4,
             below: [0.1; 3],
+            below_sun_share: 0.0,
+            ground_offset: None,
         }
     }
 

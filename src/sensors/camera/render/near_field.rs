@@ -100,7 +100,10 @@ struct Node {
 impl Node {
     /// Nothing hidden, the sun open over its whole neighbourhood: the near field changes nothing here.
     fn is_open(&self) -> bool {
-        self.hidden.above == 0.0 && self.hidden.below == 0.0 && self.sun == Some(1.0)
+        self.hidden.above == 0.0
+            && self.hidden.below == 0.0
+            && self.hidden.dark == 0.0
+            && self.sun == Some(1.0)
     }
 }
 
@@ -230,6 +233,7 @@ pub(super) fn apply(
                             hidden.above += weight * node.hidden.above;
                             hidden.below += weight * node.hidden.below;
                             hidden.bounce += weight * node.hidden.bounce;
+                            hidden.dark += weight * node.hidden.dark;
                         }
                         _ => {
                             flat = false;
@@ -364,7 +368,7 @@ fn tile_candidates(occluders: &Occluders, bounds: &TileBounds, l: DVec3) -> (Vec
         if !behind && (d <= 0.0 || pc.area >= SKY_CULL * std::f64::consts::PI * d * d) {
             sky.push(k);
         }
-        if pc.closed && pc.normal.dot(l) <= 0.0 {
+        if pc.ground_shadow || (pc.closed && pc.normal.dot(l) <= 0.0) {
             continue;
         }
         let t = c.dot(l);
@@ -401,8 +405,13 @@ fn shade_change(
         delta -= s * (1.0 - v);
     }
     let covered = hidden.above + hidden.below;
+    let tilt = pt.n.dot(ambient.up).clamp(-1.0, 1.0);
+    if hidden.dark > 0.0 {
+        // The ground it sees in shadow, where the occluders do not hide it, lacks the sun's share.
+        let open_down = 0.5 - 0.5 * tilt - hidden.below;
+        delta -= beta * ambient.below_sun_share * hidden.dark.min(open_down.max(0.0));
+    }
     if covered > 0.0 {
-        let tilt = pt.n.dot(ambient.up).clamp(-1.0, 1.0);
         let (open_up, open_down) = (0.5 + 0.5 * tilt, 0.5 - 0.5 * tilt);
         let (up, down) = (hidden.above.min(open_up), hidden.below.min(open_down));
         // Where the hemispheres were over-covered (overlapping occluders), their light shrinks with them.

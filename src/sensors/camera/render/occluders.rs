@@ -217,6 +217,9 @@ pub(super) struct Piece {
     pub radius: f64,
     /// Luminance of π × radiance of the normal's side, then of the other.
     pub luminance: [f64; 2],
+    /// Not an occluder but the shadow another piece casts on the ground: it darkens the ground's bounce
+    /// where a receiver sees it, and takes no part in the sun's test.
+    pub ground_shadow: bool,
 }
 
 impl Piece {
@@ -485,10 +488,15 @@ impl Occluders {
                         centre,
                         radius,
                         luminance: [luma(poly.radiance[0]), luma(poly.radiance[1])],
+                        ground_shadow: false,
                     }
                 })
             })
             .collect();
+        if let Some(ground) = ambient.ground_offset {
+            let shadows = ground_shadows(&occluders.pieces, ambient.up, ground, sun);
+            occluders.pieces.extend(shadows);
+        }
         occluders
     }
 
@@ -612,6 +620,56 @@ pub(super) struct AmbientHidden {
     pub below: f64,
     /// Luminance of π × radiance the covering polygons send, weighted by their shares.
     pub bounce: f64,
+    /// Cosine-weighted share of the hemisphere that sees the ground in the occluders' shadows.
+    pub dark: f64,
+}
+
+/// The shadows the pieces cast on the ground plane (`up · p = ground`) under the sun `l`: each sun-facing
+/// piece (any side of a sheet) projected along the sun onto it. A closed convex object's sun-facing faces
+/// tile its shadow once; overlaps between objects are clamped by the receiver.
+fn ground_shadows(pieces: &[Piece], up: DVec3, ground: f64, l: DVec3) -> Vec<Piece> {
+    let rise = up.dot(l);
+    if rise <= 1e-3 {
+        return Vec::new();
+    }
+    pieces
+        .iter()
+        .filter(|pc| !(pc.closed && pc.normal.dot(l) <= 0.0))
+        .filter_map(|pc| {
+            let mut ring = pc.ring;
+            for q in &mut ring.v[..ring.n] {
+                let height = (up.dot(*q) - ground).max(0.0);
+                *q -= l * (height / rise);
+            }
+            let poly = Polygon {
+                vertices: ring.points().to_vec(),
+                normal: up,
+                albedo: [0.0; 3],
+                radiance: [[0.0; 3]; 2],
+            };
+            let area = poly.area();
+            (area > 1e-6).then(|| {
+                let centre = poly.centroid();
+                let radius = poly
+                    .vertices
+                    .iter()
+                    .map(|x| (*x - centre).length())
+                    .fold(0.0, f64::max);
+                Piece {
+                    object: pc.object,
+                    closed: false,
+                    ring,
+                    normal: up,
+                    offset: ground,
+                    area,
+                    centre,
+                    radius,
+                    luminance: [0.0; 2],
+                    ground_shadow: true,
+                }
+            })
+        })
+        .collect()
 }
 
 /// An orthonormal pair perpendicular to the unit vector `l`.
@@ -857,6 +915,15 @@ impl Occluders {
         u: DVec3,
     ) -> AmbientHidden {
         let mut out = AmbientHidden::default();
+        // The ground in shadow: pieces of one object add, objects' shadows overlap as if independent over
+        // the lower share `open` of the hemisphere.
+        let open = (0.5 - 0.5 * n.dot(u).clamp(-1.0, 1.0)).max(1e-9);
+        let (mut shadow_object, mut object_dark) = (usize::MAX, 0.0);
+        let fold_dark = |dark: &mut f64, object_dark: &mut f64| {
+            let (a, b) = ((*dark / open).min(1.0), (*object_dark / open).min(1.0));
+            *dark = open * (1.0 - (1.0 - a) * (1.0 - b));
+            *object_dark = 0.0;
+        };
         for &k in candidates {
             let pc = &self.pieces[k as usize];
             let side = pc.normal.dot(p) - pc.offset;
@@ -900,11 +967,20 @@ impl Occluders {
                     form_factor(&seen.clip(-u, 0.0), n),
                 )
             };
+            if pc.ground_shadow {
+                if pc.object != shadow_object {
+                    fold_dark(&mut out.dark, &mut object_dark);
+                    shadow_object = pc.object;
+                }
+                object_dark += above + below;
+                continue;
+            }
             let luminance = pc.luminance[if side > 0.0 { 0 } else { 1 }];
             out.above += above;
             out.below += below;
             out.bounce += luminance * (above + below);
         }
+        fold_dark(&mut out.dark, &mut object_dark);
         out
     }
 }
@@ -1189,6 +1265,7 @@ mod tests {
                 centre,
                 radius: half * std::f64::consts::SQRT_2,
                 luminance: [0.5, 0.1],
+                ground_shadow: false,
             }],
             analytic: vec![true],
         }
@@ -1258,6 +1335,35 @@ mod tests {
         // Behind the receiver's tangent plane: nothing.
         let behind = side.ambient_hidden(&[0], DVec3::ZERO, -DVec3::X, DVec3::Z);
         assert_eq!(behind, AmbientHidden::default());
+    }
+
+    #[test]
+    fn a_sheets_shadow_on_the_ground_is_it_moved_along_the_sun_and_darkens_what_sees_it() {
+        // A 1 m square 1 m above the ground z = 0, the sun at 45° from +x: its shadow is the same square
+        // 1 m towards −x on the ground.
+        let occ = sheet(DVec3::new(0.0, 0.0, 1.0), 0.5);
+        let l = DVec3::new(1.0, 0.0, 1.0).normalize();
+        let shadows = ground_shadows(&occ.pieces, DVec3::Z, 0.0, l);
+        assert_eq!(shadows.len(), 1);
+        let sh = &shadows[0];
+        assert!(sh.ground_shadow && (sh.area - 1.0).abs() < 1e-12);
+        assert!(
+            (sh.centre - DVec3::new(-1.0, 0.0, 0.0)).length() < 1e-12,
+            "{}",
+            sh.centre
+        );
+        // A receiver facing down 0.5 m above the shadow's centre sees it as dark ground, exactly its form
+        // factor (a square of half-side 0.5 at distance 0.5, four corner rectangles of X = Y = 1).
+        let mut both = occ.clone();
+        both.pieces.extend(shadows);
+        let hidden = both.ambient_hidden(&[1], DVec3::new(-1.0, 0.0, 0.5), -DVec3::Z, DVec3::Z);
+        let x: f64 = 1.0;
+        let corner = 2.0 * (x / (1.0 + x * x).sqrt() * (x / (1.0 + x * x).sqrt()).atan())
+            / std::f64::consts::TAU;
+        assert!((hidden.dark - 4.0 * corner).abs() < 1e-9, "{hidden:?}");
+        assert_eq!((hidden.above, hidden.below, hidden.bounce), (0.0, 0.0, 0.0));
+        // The sun at the horizon casts none.
+        assert!(ground_shadows(&occ.pieces, DVec3::Z, 0.0, DVec3::X).is_empty());
     }
 
     #[test]
