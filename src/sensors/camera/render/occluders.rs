@@ -915,14 +915,13 @@ impl Occluders {
         u: DVec3,
     ) -> AmbientHidden {
         let mut out = AmbientHidden::default();
-        // The ground in shadow: pieces of one object add, objects' shadows overlap as if independent over
-        // the lower share `open` of the hemisphere.
+        // The ground in shadow: the patches overlap as if independent over the lower share `open` of the
+        // hemisphere (a sheet's two sides' shadows, and different objects', do overlap; the pieces of one
+        // face do not, and lose only the product of their shares).
         let open = (0.5 - 0.5 * n.dot(u).clamp(-1.0, 1.0)).max(1e-9);
-        let (mut shadow_object, mut object_dark) = (usize::MAX, 0.0);
-        let fold_dark = |dark: &mut f64, object_dark: &mut f64| {
-            let (a, b) = ((*dark / open).min(1.0), (*object_dark / open).min(1.0));
+        let add_dark = |dark: &mut f64, patch: f64| {
+            let (a, b) = ((*dark / open).min(1.0), (patch / open).min(1.0));
             *dark = open * (1.0 - (1.0 - a) * (1.0 - b));
-            *object_dark = 0.0;
         };
         for &k in candidates {
             let pc = &self.pieces[k as usize];
@@ -968,11 +967,7 @@ impl Occluders {
                 )
             };
             if pc.ground_shadow {
-                if pc.object != shadow_object {
-                    fold_dark(&mut out.dark, &mut object_dark);
-                    shadow_object = pc.object;
-                }
-                object_dark += above + below;
+                add_dark(&mut out.dark, above + below);
                 continue;
             }
             let luminance = pc.luminance[if side > 0.0 { 0 } else { 1 }];
@@ -980,7 +975,6 @@ impl Occluders {
             out.below += below;
             out.bounce += luminance * (above + below);
         }
-        fold_dark(&mut out.dark, &mut object_dark);
         out
     }
 }
