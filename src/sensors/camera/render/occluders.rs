@@ -93,6 +93,17 @@ impl Polygon {
         out
     }
 
+    /// A sphere about the vertex centroid through the farthest vertex.
+    fn bounding_sphere(&self) -> (DVec3, f64) {
+        let centre = self.centroid();
+        let radius = self
+            .vertices
+            .iter()
+            .map(|x| (*x - centre).length())
+            .fold(0.0, f64::max);
+        (centre, radius)
+    }
+
     fn centroid(&self) -> DVec3 {
         self.vertices.iter().copied().sum::<DVec3>() / self.vertices.len() as f64
     }
@@ -471,12 +482,7 @@ impl Occluders {
             .enumerate()
             .flat_map(|(o, obj)| {
                 obj.polygons.iter().map(move |poly| {
-                    let centre = poly.centroid();
-                    let radius = poly
-                        .vertices
-                        .iter()
-                        .map(|x| (*x - centre).length())
-                        .fold(0.0, f64::max);
+                    let (centre, radius) = poly.bounding_sphere();
                     let luma = |c: [f64; 3]| (0..3).map(|i| c[i] * LUMA[i]).sum::<f64>();
                     Piece {
                         object: o,
@@ -649,12 +655,7 @@ fn ground_shadows(pieces: &[Piece], up: DVec3, ground: f64, l: DVec3) -> Vec<Pie
             };
             let area = poly.area();
             (area > 1e-6).then(|| {
-                let centre = poly.centroid();
-                let radius = poly
-                    .vertices
-                    .iter()
-                    .map(|x| (*x - centre).length())
-                    .fold(0.0, f64::max);
+                let (centre, radius) = poly.bounding_sphere();
                 Piece {
                     object: pc.object,
                     closed: false,
