@@ -147,7 +147,7 @@ struct Shade {
 // (π × radiance: a white Lambertian surface facing the sun reads sun + sky irradiance). Light transport
 // (docs/camera.md): the sun (shadow-mapped, GGX + Lambert), the uniform sky above the horizon and the ground's
 // bounce below it, split by the normal's tilt, and their specular reflection through the split-sum
-// environment BRDF.
+// environment BRDF — the open field. The near field's occluders are added on the CPU from `Shade`.
 fn shade(inp: VertexOut, lod: f32) -> Shade {
     var base = material.base_color.rgb;
     // Sampled in uniform control flow (untextured materials bind a 1×1 white texture): lavapipe (Mesa 22.3)

@@ -21,7 +21,7 @@
 use glam::{DVec3, Vec3};
 use rayon::prelude::*;
 
-use super::render::{Ambient, RasterCamera, SceneGeometry, NEAR_PLANE_M};
+use super::render::{Ambient, RasterCamera, SceneGeometry, LUMA, NEAR_PLANE_M};
 use crate::pinhole::Intrinsics;
 use crate::scenario::Lighting;
 use crate::scene::Scene;
@@ -460,9 +460,6 @@ pub(crate) struct FallbackShade {
     ambient: Ambient,
 }
 
-/// Rec. 709 / sRGB luminance weights of linear RGB (as `LUMA` in scene.wgsl).
-const LUMA: [f32; 3] = [0.2126, 0.7152, 0.0722];
-
 impl FallbackShade {
     /// The fallback shades of `geometry`'s triangles under `lighting`, `sun` the unit sun direction in the
     /// optical frame.
@@ -523,7 +520,9 @@ impl FallbackShade {
         let sun = self.sun_irradiance * n.dot(Vec3::from_array(self.sun)).max(0.0);
         let ambient = self.ambient.diffuse_irradiance(n);
         let d = self.diffuse[tri];
-        (0..3).map(|c| d[c] * LUMA[c] * (sun + ambient[c])).sum()
+        (0..3)
+            .map(|c| d[c] * LUMA[c] as f32 * (sun + ambient[c]))
+            .sum()
     }
 }
 

@@ -20,7 +20,7 @@ use std::collections::BTreeMap;
 use glam::{DVec3, Vec3};
 
 use super::texture::mean_linear_rgb;
-use super::SceneGeometry;
+use super::{luma, SceneGeometry};
 use crate::geometry::RigidTransform;
 use crate::scenario::Lighting;
 use crate::scene::Scene;
@@ -74,7 +74,6 @@ impl Ambient {
             }
             None => [sky; 3],
         };
-        let luma = |c: [f64; 3]| 0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2];
         let below_sun_share = if luma(below) > 0.0 {
             luma(below_sun) / luma(below)
         } else {

@@ -45,6 +45,14 @@ pub(crate) use geometry::SceneGeometry;
 pub use pipelines::FILL_WGSL;
 pub(crate) use raster::RasterCamera;
 
+/// Rec. 709 / sRGB luminance weights of linear RGB: the mono CCD's spectral response (`LUMA` in scene.wgsl).
+pub(crate) const LUMA: [f64; 3] = [0.2126, 0.7152, 0.0722];
+
+/// The luminance of a linear RGB value.
+pub(crate) fn luma(rgb: [f64; 3]) -> f64 {
+    (0..3).map(|c| rgb[c] * LUMA[c]).sum()
+}
+
 /// Near plane of the reverse-Z projection, metres along the optical axis.
 pub(crate) const NEAR_PLANE_M: f64 = 0.05;
 

@@ -16,7 +16,7 @@
 use glam::DVec3;
 use rayon::prelude::*;
 
-use super::occluders::{AmbientHidden, Occluders, SKY_CULL, SUN_ANGULAR_RADIUS_DEG};
+use super::occluders::{sun_disc_radius, AmbientHidden, Occluders, SKY_CULL};
 use super::{Ambient, RasterCamera};
 
 /// Side of a culling tile, pixels.
@@ -52,16 +52,20 @@ struct Point {
     n: DVec3,
 }
 
+/// The ray through raster point `(u, v)` in the optical frame, scaled to unit depth.
+fn ray(cam: &RasterCamera, u: f64, v: f64) -> DVec3 {
+    let k = &cam.intrinsics;
+    DVec3::new((u - k.cx) / k.fx, (v - k.cy) / k.fy, 1.0)
+}
+
 impl Point {
     /// The surface's change per pixel in x and y: the neighbouring pixels' rays met with the tangent plane;
     /// at grazing incidence, at most 20× the fronto-parallel footprint.
     fn footprint(&self, cam: &RasterCamera) -> (DVec3, DVec3) {
-        let k = &cam.intrinsics;
         let w = cam.width as usize;
         let (x, y) = ((self.index % w) as f64, (self.index / w) as f64);
-        let ray = |u: f64, v: f64| DVec3::new((u - k.cx) / k.fx, (v - k.cy) / k.fy, 1.0);
         let (p, n, z) = (self.p, self.n, self.p.z);
-        let r0 = ray(x, y);
+        let r0 = ray(cam, x, y);
         let step = |r1: DVec3| {
             let den = n.dot(r1);
             let flat = (r1 - r0) * z;
@@ -76,7 +80,7 @@ impl Point {
                 d
             }
         };
-        (step(ray(x + 1.0, y)), step(ray(x, y + 1.0)))
+        (step(ray(cam, x + 1.0, y)), step(ray(cam, x, y + 1.0)))
     }
 }
 
@@ -119,13 +123,12 @@ fn point(cam: &RasterCamera, planes: &Planes<'_>, index: usize) -> Option<Point>
     if !(z > 0.0 && z.is_finite()) {
         return None;
     }
-    let k = &cam.intrinsics;
     let w = cam.width as usize;
     let (x, y) = ((index % w) as f64, (index / w) as f64);
     let b = planes.b[index];
     Some(Point {
         index,
-        p: DVec3::new((x - k.cx) / k.fx * z, (y - k.cy) / k.fy * z, z),
+        p: ray(cam, x, y) * z,
         n: octahedral_decode(b[2], b[3]),
     })
 }
@@ -320,7 +323,7 @@ impl TileBounds {
         for u in [xs.start as f64 - 0.5, xs.end as f64 - 0.5] {
             for v in [ys.start as f64 - 0.5, ys.end as f64 - 0.5] {
                 for z in [z_lo, z_hi] {
-                    let p = DVec3::new((u - k.cx) / k.fx * z, (v - k.cy) / k.fy * z, z);
+                    let p = ray(cam, u, v) * z;
                     lo = lo.min(p);
                     hi = hi.max(p);
                 }
@@ -338,7 +341,7 @@ impl TileBounds {
 fn tile_candidates(occluders: &Occluders, bounds: &TileBounds, l: DVec3) -> (Vec<u32>, Vec<u32>) {
     let TileBounds { lo, hi, reach } = *bounds;
     let (centre, half) = ((lo + hi) * 0.5, (hi - lo).length() * 0.5);
-    let r_sun = SUN_ANGULAR_RADIUS_DEG.to_radians().tan();
+    let r_sun = sun_disc_radius();
     let (mut sun, mut sky) = (Vec::new(), Vec::new());
     let corners: [DVec3; 8] = std::array::from_fn(|i| {
         DVec3::new(

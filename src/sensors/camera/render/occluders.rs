@@ -22,17 +22,15 @@ use std::collections::BTreeMap;
 use glam::{DVec2, DVec3, Vec3};
 
 use super::texture::mean_linear_rgb;
-use super::{Ambient, SceneGeometry};
+use super::{luma, Ambient, SceneGeometry};
 use crate::scene::Scene;
 
 /// Half the sun's 0.53° apparent diameter.
 pub(crate) const SUN_ANGULAR_RADIUS_DEG: f64 = 0.265;
-/// Rec. 709 luminance weights (as `LUMA` in scene.wgsl).
-const LUMA: [f64; 3] = [0.2126, 0.7152, 0.0722];
 /// Faces wider than this are cut into pieces about this size, metres.
-pub(super) const PIECE_SIZE_M: f64 = 2.0;
+const PIECE_SIZE_M: f64 = 2.0;
 /// Vertices of one polygon at most; a larger convex face is split into a fan of such pieces.
-pub(super) const MAX_POLYGON_VERTICES: usize = 8;
+const MAX_POLYGON_VERTICES: usize = 8;
 /// An object of more polygons (before cutting into pieces) than this is left to the shadow map.
 const MAX_OBJECT_POLYGONS: usize = 64;
 /// Polygon pieces of a frame at most; the objects nearest the camera come first.
@@ -483,7 +481,6 @@ impl Occluders {
             .flat_map(|(o, obj)| {
                 obj.polygons.iter().map(move |poly| {
                     let (centre, radius) = poly.bounding_sphere();
-                    let luma = |c: [f64; 3]| (0..3).map(|i| c[i] * LUMA[i]).sum::<f64>();
                     Piece {
                         object: o,
                         closed: obj.closed,
@@ -673,10 +670,45 @@ fn ground_shadows(pieces: &[Piece], up: DVec3, ground: f64, l: DVec3) -> Vec<Pie
         .collect()
 }
 
-/// An orthonormal pair perpendicular to the unit vector `l`.
-pub(super) fn basis(l: DVec3) -> (DVec3, DVec3) {
-    let e1 = l.any_orthonormal_vector();
-    (e1, l.cross(e1))
+/// The tangent of the sun disc's angular radius: its radius in the gnomonic projection.
+pub(super) fn sun_disc_radius() -> f64 {
+    SUN_ANGULAR_RADIUS_DEG.to_radians().tan()
+}
+
+/// The sun seen from a receiver: the unit direction `l`, an orthonormal pair `e1`, `e2` across it (the
+/// gnomonic projection's axes), the disc's radius there, and the pixel footprint `fx`, `fy` with its
+/// component along the sun removed.
+struct SunView {
+    l: DVec3,
+    e1: DVec3,
+    e2: DVec3,
+    r_sun: f64,
+    fx: DVec3,
+    fy: DVec3,
+}
+
+impl SunView {
+    fn new(l: DVec3, dpx: DVec3, dpy: DVec3) -> Self {
+        let e1 = l.any_orthonormal_vector();
+        Self {
+            l,
+            e1,
+            e2: l.cross(e1),
+            r_sun: sun_disc_radius(),
+            fx: dpx - l * dpx.dot(l),
+            fy: dpy - l * dpy.dot(l),
+        }
+    }
+
+    /// The footprint's extent across the sun, metres per pixel.
+    fn spread(&self) -> f64 {
+        self.fx.length() + self.fy.length()
+    }
+
+    /// A piece seen along the sun from `origin` (see [`projected`]).
+    fn project(&self, ring: &Ring, origin: DVec3) -> ([DVec2; RING], usize) {
+        projected(ring, origin, self.e1, self.e2, self.l)
+    }
 }
 
 /// The 2-D cross product.
@@ -809,11 +841,10 @@ impl Occluders {
         dpy: DVec3,
         l: DVec3,
     ) -> f64 {
-        let (e1, e2) = basis(l);
-        let r_sun = SUN_ANGULAR_RADIUS_DEG.to_radians().tan();
-        let (fx, fy) = (dpx - l * dpx.dot(l), dpy - l * dpy.dot(l));
-        let foot2 = (fx.length_squared() + fy.length_squared()) / 24.0;
-        let spread = fx.length() + fy.length();
+        let sun = SunView::new(l, dpx, dpy);
+        let r_sun = sun.r_sun;
+        let foot2 = (sun.fx.length_squared() + sun.fy.length_squared()) / 24.0;
+        let spread = sun.spread();
         let reach = dpx.length().max(dpy.length());
         let mut vis = [1.0f64; 4];
         let mut hidden = [0.0f64; 4];
@@ -838,7 +869,7 @@ impl Occluders {
                 continue;
             }
             let along = |q: DVec3| pc.along_sun(q, l);
-            let (poly, m) = projected(&pc.ring, p, e1, e2, l);
+            let (poly, m) = sun.project(&pc.ring, p);
             match disc_place(&poly[..m], r_sun + spread / along(p)) {
                 DiscPlace::Outside => continue,
                 DiscPlace::Inside => {
@@ -851,7 +882,7 @@ impl Occluders {
                 let pj = p + dpx * *ox + dpy * *oy;
                 let dist = along(pj);
                 let r = (r_sun * r_sun + foot2 / (dist * dist)).sqrt();
-                let (poly, m) = projected(&pc.ring, pj, e1, e2, l);
+                let (poly, m) = sun.project(&pc.ring, pj);
                 hidden[j] += disc_fraction(&poly[..m], r);
             }
         }
@@ -871,10 +902,9 @@ impl Occluders {
         l: DVec3,
         cells: f64,
     ) -> Option<f64> {
-        let (e1, e2) = basis(l);
-        let r_sun = SUN_ANGULAR_RADIUS_DEG.to_radians().tan();
-        let (fx, fy) = (dpx - l * dpx.dot(l), dpy - l * dpy.dot(l));
-        let spread = (fx.length() + fy.length()) * (cells + 1.0);
+        let sun = SunView::new(l, dpx, dpy);
+        let r_sun = sun.r_sun;
+        let spread = sun.spread() * (cells + 1.0);
         let reach = dpx.length().max(dpy.length()) * (cells + 1.0);
         let mut across = false;
         for &k in candidates {
@@ -896,7 +926,7 @@ impl Occluders {
                 continue;
             }
             let dist = pc.along_sun(p, l);
-            let (poly, m) = projected(&pc.ring, p, e1, e2, l);
+            let (poly, m) = sun.project(&pc.ring, p);
             match disc_place(&poly[..m], r_sun + spread / dist) {
                 DiscPlace::Outside => {}
                 DiscPlace::Inside => return Some(0.0),
@@ -1283,7 +1313,7 @@ mod tests {
         assert!(v.windows(2).all(|w| w[1] >= w[0]), "{v:?}");
         assert!(v[0] < 0.02 && v[16] > 0.98, "{v:?}");
         // The sun's own disc, the pixel shrunk to nothing: the closed-form chord at 2 mm off the edge.
-        let r = SUN_ANGULAR_RADIUS_DEG.to_radians().tan();
+        let r = sun_disc_radius();
         let theta = 2.0 * (0.002 / r).acos();
         let segment = (theta - theta.sin()) / std::f64::consts::TAU;
         let point = occ.sun_visibility(
